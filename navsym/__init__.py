@@ -1,0 +1,20 @@
+"""navsym: decentralized navigation functions for formation stabilization, built and checked.
+
+Public API
+----------
+Scenario, load_scenario, builtin_scenarios  -- scenarios (TOML, validated, frozen)
+NavModel, build_model                       -- CasADi model, interpreted or compiled C
+NavsymError, ScenarioError, BuildError, SingularityError
+"""
+
+from .errors import BuildError, NavsymError, ScenarioError, SingularityError
+from .model import FUNCTION_NAMES, NavModel, build_model
+from .scenario import Scenario, builtin_scenarios, default_lambda, load_scenario
+
+__version__ = "0.1.0"
+
+__all__ = [
+    "BuildError", "NavsymError", "ScenarioError", "SingularityError",
+    "FUNCTION_NAMES", "NavModel", "build_model",
+    "Scenario", "builtin_scenarios", "default_lambda", "load_scenario",
+]

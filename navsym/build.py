@@ -1,0 +1,227 @@
+"""C generation, a content-addressed cache, compilation and loading.
+
+The cache key is a SHA-256 of the generated C source, the compiler flags, the
+CasADi version and the compiler's identity; the file name plays no part, so an
+edited scenario can never load a stale binary.  A build happens in a private
+temporary directory inside the cache root and is renamed into place
+atomically, so two processes building the same content at once both succeed
+(the loser of the rename discards its copy and uses the winner's).  Every entry
+records the SHA-256 of its shared library; an entry whose library no longer
+matches (truncated, corrupted) is detected on load and rebuilt.
+
+Environment
+-----------
+NAVSYM_CACHE_DIR : cache root (default ``$XDG_CACHE_HOME/navsym`` or ``~/.cache/navsym``).
+NAVSYM_CC        : the C compiler (default ``cc``, or ``gcc`` if ``cc`` is missing).
+NAVSYM_CFLAGS    : replaces the default optimisation flags (``-O1``: for CasADi's
+                   straight-line code as fast as -O2 here, and 2.7x quicker to compile).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import functools
+import hashlib
+import json
+import logging
+import os
+import shlex
+import shutil
+import subprocess
+import tempfile
+import time
+from pathlib import Path
+from typing import Sequence
+
+import casadi as ca
+
+from .errors import BuildError
+
+__all__ = ["BuildInfo", "cache_dir", "compile_functions", "generate_source"]
+
+log = logging.getLogger("navsym.build")
+
+_LIB = "functions.so"
+_SRC = "functions.c"
+_META = "meta.json"
+
+
+@dataclasses.dataclass(frozen=True)
+class BuildInfo:
+    """Where a compiled library lives and how it was obtained.
+
+    Attributes
+    ----------
+    path : Path
+        The shared library.
+    key : str
+        The content hash (cache key).
+    reused : bool
+        True if an existing cache entry was loaded instead of compiling.
+    seconds : float
+        Time spent generating, compiling (if not reused) and loading.
+    """
+
+    path: Path
+    key: str
+    reused: bool
+    seconds: float
+
+    def describe(self) -> str:
+        how = "reused cached build" if self.reused else "compiled"
+        return f"{how} {self.key[:12]} ({self.path}) in {self.seconds:.2f} s"
+
+
+def cache_dir(override: str | os.PathLike | None = None) -> Path:
+    """The cache root: ``override``, else $NAVSYM_CACHE_DIR, else the user cache dir."""
+    if override is not None:
+        return Path(override)
+    env = os.environ.get("NAVSYM_CACHE_DIR")
+    if env:
+        return Path(env)
+    base = os.environ.get("XDG_CACHE_HOME") or os.path.join(os.path.expanduser("~"), ".cache")
+    return Path(base) / "navsym"
+
+
+def _compiler() -> str:
+    cc = os.environ.get("NAVSYM_CC")
+    if cc:
+        return cc
+    return "cc" if shutil.which("cc") else "gcc"
+
+
+@functools.lru_cache(maxsize=8)
+def _compiler_id(cc: str) -> str:
+    try:
+        out = subprocess.run([cc, "--version"], capture_output=True, text=True, timeout=30)
+    except (OSError, subprocess.TimeoutExpired) as exc:
+        raise BuildError(f"C compiler {cc!r} is not usable: {exc}") from None
+    if out.returncode != 0:
+        raise BuildError(f"C compiler {cc!r} is not usable", stderr=out.stderr)
+    return out.stdout.splitlines()[0] if out.stdout else cc
+
+
+def _flags() -> list[str]:
+    env = os.environ.get("NAVSYM_CFLAGS")
+    opt = shlex.split(env) if env is not None else ["-O1"]
+    return opt + ["-fPIC", "-shared"]
+
+
+def generate_source(functions: Sequence[ca.Function], name: str = "navsym_functions") -> str:
+    """C source (a string) defining every function in ``functions``."""
+    cg = ca.CodeGenerator(name + ".c", {"with_header": False, "with_mem": False})
+    for f in functions:
+        cg.add(f)
+    return cg.dump()
+
+
+def _sha256_file(path: Path) -> str:
+    h = hashlib.sha256()
+    with open(path, "rb") as fh:
+        for chunk in iter(lambda: fh.read(1 << 20), b""):
+            h.update(chunk)
+    return h.hexdigest()
+
+
+def _entry_valid(entry: Path) -> bool:
+    try:
+        meta = json.loads((entry / _META).read_text())
+        return meta.get("lib_sha256") == _sha256_file(entry / _LIB)
+    except (OSError, ValueError):
+        return False
+
+
+def _compile(source: str, workdir: Path, cc: str, flags: list[str]) -> None:
+    src = workdir / _SRC
+    src.write_text(source)
+    cmd = [cc, *flags, str(src), "-o", str(workdir / _LIB), "-lm"]
+    try:
+        out = subprocess.run(cmd, capture_output=True, text=True)
+    except OSError as exc:
+        raise BuildError(f"cannot run the C compiler {cc!r}: {exc}") from None
+    if out.returncode != 0:
+        kept = Path(tempfile.mkdtemp(prefix="navsym-failed-")) / _SRC
+        shutil.copyfile(src, kept)
+        raise BuildError(
+            f"compiling generated C failed: {' '.join(cmd)} exited with {out.returncode}",
+            stderr=out.stderr, source=str(kept),
+        )
+
+
+def _discard(path: Path) -> None:
+    trash = path.with_name(f".trash-{path.name}-{os.getpid()}-{time.monotonic_ns()}")
+    try:
+        os.rename(path, trash)
+    except OSError:
+        return
+    shutil.rmtree(trash, ignore_errors=True)
+
+
+def compile_library(
+    source: str, cache: str | os.PathLike | None = None
+) -> tuple[Path, str, bool]:
+    """Compile C ``source`` into the cache (or reuse it); return (library, key, reused)."""
+    cc = _compiler()
+    flags = _flags()
+    key_material = json.dumps(
+        {"source": source, "flags": flags, "casadi": ca.__version__, "cc": _compiler_id(cc)},
+        sort_keys=True,
+    )
+    key = hashlib.sha256(key_material.encode()).hexdigest()
+    root = cache_dir(cache)
+    root.mkdir(parents=True, exist_ok=True)
+    entry = root / key[:32]
+    if entry.exists():
+        if _entry_valid(entry):
+            return entry / _LIB, key, True
+        log.warning("cache entry %s is corrupted; rebuilding", entry)
+        _discard(entry)
+    work = Path(tempfile.mkdtemp(prefix=".build-", dir=root))
+    try:
+        _compile(source, work, cc, flags)
+        meta = {"key": key, "cc": _compiler_id(cc), "flags": flags, "casadi": ca.__version__,
+                "lib_sha256": _sha256_file(work / _LIB)}
+        (work / _META).write_text(json.dumps(meta, indent=1))
+        try:
+            os.rename(work, entry)
+        except OSError:
+            # Another process installed the same content first; use theirs if it is sound.
+            if not _entry_valid(entry):
+                _discard(entry)
+                os.rename(work, entry)
+    finally:
+        if work.exists():
+            shutil.rmtree(work, ignore_errors=True)
+    return entry / _LIB, key, False
+
+
+def compile_functions(
+    functions: Sequence[ca.Function],
+    cache: str | os.PathLike | None = None,
+    name: str = "navsym_functions",
+) -> tuple[dict[str, ca.Function], BuildInfo]:
+    """Generate C for ``functions``, compile (or reuse) it and load each with ``casadi.external``.
+
+    Parameters
+    ----------
+    functions : sequence of casadi.Function
+        Functions with distinct names that are valid C identifiers.
+    cache : path, optional
+        Cache root (default :func:`cache_dir`).
+
+    Returns
+    -------
+    (dict of name -> casadi.Function, BuildInfo)
+
+    Raises
+    ------
+    BuildError
+        If the compiler fails (the message carries its stderr and the kept source).
+    """
+    t0 = time.perf_counter()
+    source = generate_source(functions, name)
+    lib, key, reused = compile_library(source, cache)
+    loaded = {f.name(): ca.external(f.name(), str(lib)) for f in functions}
+    info = BuildInfo(path=lib, key=key, reused=reused, seconds=time.perf_counter() - t0)
+    log.info(info.describe())
+    return loaded, info

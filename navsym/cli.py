@@ -1,0 +1,67 @@
+"""The ``navsym`` command: a thin layer over the API.
+
+Each subcommand lives in a module of :mod:`navsym.commands` that defines
+``register(subparsers)``; the parser is assembled from whatever modules exist.
+Bad input prints one line (``navsym: error: ...``) and exits 2; other navsym
+errors exit 1; no traceback reaches the user.
+"""
+
+from __future__ import annotations
+
+import argparse
+import importlib
+import pkgutil
+import sys
+from typing import Sequence
+
+from . import commands
+from .errors import NavsymError, ScenarioError
+
+EXIT_BAD_INPUT = 2
+EXIT_FAILURE = 1
+
+
+class _Parser(argparse.ArgumentParser):
+    def error(self, message: str):  # one line, exit 2 (argparse prints usage too)
+        self.exit(EXIT_BAD_INPUT, f"navsym: error: {message}\n")
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = _Parser(prog="navsym", description=__doc__.splitlines()[0])
+    parser.add_argument("--version", action="version", version=_version())
+    sub = parser.add_subparsers(dest="command", metavar="COMMAND", parser_class=_Parser)
+    sub.required = True
+    for info in sorted(pkgutil.iter_modules(commands.__path__), key=lambda m: m.name):
+        if info.name.startswith("_"):
+            continue
+        importlib.import_module(f"{commands.__name__}.{info.name}").register(sub)
+    return parser
+
+
+def _version() -> str:
+    from . import __version__
+
+    return f"navsym {__version__}"
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    try:
+        return int(args.func(args) or 0)
+    except ScenarioError as exc:
+        print(f"navsym: error: {exc}", file=sys.stderr)
+        return EXIT_BAD_INPUT
+    except NavsymError as exc:
+        first, *rest = str(exc).splitlines() or [""]
+        print(f"navsym: error: {first}", file=sys.stderr)
+        if rest and getattr(args, "verbose", False):
+            print("\n".join(rest), file=sys.stderr)
+        return EXIT_FAILURE if not isinstance(exc, ValueError) else EXIT_BAD_INPUT
+    except KeyboardInterrupt:
+        print("navsym: interrupted", file=sys.stderr)
+        return 130
+
+
+if __name__ == "__main__":  # pragma: no cover
+    sys.exit(main())

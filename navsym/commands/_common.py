@@ -1,0 +1,92 @@
+"""Helpers shared by the CLI subcommands."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from contextlib import contextmanager
+from pathlib import Path
+from typing import Any, Iterable, Iterator
+
+from rich.console import Console
+
+from ..errors import NavsymError, ScenarioError
+from ..scenario import Scenario, load_scenario
+
+
+class OutputExistsError(NavsymError, ValueError):
+    """An output file already exists and --force was not given."""
+
+
+def console(stderr: bool = False) -> Console:
+    """A rich console (stderr for progress, so --json stdout stays clean)."""
+    c = Console(stderr=stderr, highlight=False)
+    if not c.is_terminal:  # piped or captured: do not squeeze tables into 80 columns
+        c = Console(stderr=stderr, highlight=False, width=160)
+    return c
+
+
+def add_scenario_argument(p: argparse.ArgumentParser, default: str | None = None) -> None:
+    """SCENARIO positional (built-in name or TOML path) and --k to override k."""
+    if default is None:
+        p.add_argument("scenario", metavar="SCENARIO", help="built-in name or path to a .toml file")
+    else:
+        p.add_argument("scenario", metavar="SCENARIO", nargs="?", default=default,
+                       help=f"built-in name or path to a .toml file (default: {default})")
+    p.add_argument("--k", type=float, default=None, help="override the scenario's k")
+
+
+def scenario_from_args(args: argparse.Namespace) -> Scenario:
+    sc = load_scenario(args.scenario)
+    if getattr(args, "k", None) is not None:
+        sc = sc.replace(k=args.k)
+    return sc
+
+
+def prepare_out_dir(path: str | Path, files: Iterable[str], force: bool = False) -> Path:
+    """Create ``path`` if needed; refuse (OutputExistsError) if any of ``files`` exists there."""
+    out = Path(path)
+    if out.exists() and not out.is_dir():
+        raise OutputExistsError(f"--out {str(out)!r} exists and is not a directory")
+    clash = [f for f in files if (out / f).exists()]
+    if clash and not force:
+        raise OutputExistsError(
+            f"{str(out)!r} already holds {', '.join(sorted(clash))}; choose another --out or pass --force"
+        )
+    out.mkdir(parents=True, exist_ok=True)
+    return out
+
+
+def print_json(obj: Any) -> None:
+    """Write one JSON object to stdout and nothing else."""
+    json.dump(obj, sys.stdout, indent=1, default=_json_default, allow_nan=False)
+    sys.stdout.write("\n")
+
+
+def _json_default(o: Any) -> Any:
+    import numpy as np
+
+    if isinstance(o, np.ndarray):
+        return o.tolist()
+    if isinstance(o, (np.floating, np.integer, np.bool_)):
+        return o.item()
+    if isinstance(o, Path):
+        return str(o)
+    raise TypeError(f"not JSON serialisable: {type(o).__name__}")
+
+
+@contextmanager
+def status(message: str, enabled: bool = True) -> Iterator[None]:
+    """A spinner on stderr while a step runs (silent when disabled or not a TTY)."""
+    if not enabled:
+        yield
+        return
+    with console(stderr=True).status(message):
+        yield
+
+
+__all__ = [
+    "OutputExistsError", "ScenarioError", "add_scenario_argument", "console", "prepare_out_dir",
+    "print_json", "scenario_from_args", "status",
+]

@@ -1,0 +1,128 @@
+"""CasADi SX builders, one per term of MATH.md.
+
+Every function here takes SX expressions and plain scenario numbers and returns
+an SX expression; nothing is evaluated.  Agent positions are a list of (n, 1)
+SX columns ``qs[i]``.
+
+The proximity function (4)/(6) is evaluated in a form that is algebraically
+identical to the paper's ``1 - lambda z^2 / (z^2 + 1)`` but free of cancellation
+near contact when lambda = (1 + d^4)/d^4:  with w = r^2 / d^2,
+
+    1 - lambda z^2 / (z^2 + 1) = (1 - (lambda - 1) z^2) / (1 + z^2)
+                               = w (2 - w) / (1 + z^2)        (lambda default)
+
+so beta_it is exactly 0 only at exact contact (r = 0) and positive otherwise,
+instead of suffering round-off to negative values for r below ~1e-8.
+"""
+
+from __future__ import annotations
+
+from typing import Sequence
+
+import casadi as ca
+import numpy as np
+
+from .scenario import Scenario
+
+__all__ = [
+    "proximity", "proximity_inside", "edge_label", "gamma_d", "gamma_di", "beta_it", "beta_boundary",
+    "b_ij", "beta", "beta_i", "nav", "agent_columns",
+]
+
+
+def agent_columns(q: ca.SX, n_agents: int, dim: int) -> list[ca.SX]:
+    """Split the row-major flat q (N*n) into N columns of length n."""
+    return [q[i * dim:(i + 1) * dim] for i in range(n_agents)]
+
+
+def proximity_inside(r2: ca.SX, d: float, lam: float, lam_is_default: bool) -> ca.SX:
+    """1 - lam z^2/(z^2+1) with z = r^2 - d^2, given r2 = r^2 (the r < d branch)."""
+    z = r2 - d * d
+    if lam_is_default:
+        w = r2 / (d * d)
+        return w * (2.0 - w) / (1.0 + z * z)
+    return (1.0 - (lam - 1.0) * z * z) / (1.0 + z * z)
+
+
+def proximity(r2: ca.SX, d: float, lam: float, lam_is_default: bool) -> ca.SX:
+    """beta(r) of (4)/(6): the inside branch for r < d, else exactly 1."""
+    return ca.if_else(r2 < d * d, proximity_inside(r2, d, lam, lam_is_default), 1.0)
+
+
+def edge_label(qi: ca.SX, qj: ca.SX, c: np.ndarray) -> ca.SX:
+    """gamma_ij = ||q_i - q_j - c_ij||^2."""
+    e = qi - qj - ca.DM(np.asarray(c, dtype=float))
+    return ca.dot(e, e)
+
+
+def gamma_d(qs: Sequence[ca.SX], sc: Scenario) -> ca.SX:
+    """gamma_d = sum over (i, j) in E of gamma_ij (3)."""
+    total = ca.SX(0)
+    for i, j, c in sc.edges:
+        total += edge_label(qs[i], qs[j], c)
+    return total
+
+
+def gamma_di(qs: Sequence[ca.SX], sc: Scenario, i: int) -> ca.SX:
+    """gamma_di = sum over l in N_i of gamma_il, each stored edge at i counted once (8)."""
+    total = ca.SX(0)
+    for a, b, c in sc.edges:
+        if i in (a, b):
+            total += edge_label(qs[a], qs[b], c)
+    return total
+
+
+def beta_it(qi: ca.SX, p: np.ndarray, sc: Scenario) -> ca.SX:
+    """Agent-obstacle proximity (4), r = ||q_i - p_t||."""
+    e = qi - ca.DM(np.asarray(p, dtype=float))
+    return proximity(ca.dot(e, e), sc.d, sc.lam, sc.lam_is_default)
+
+
+def beta_boundary(qi: ca.SX, sc: Scenario) -> ca.SX:
+    """beta_i0: the same formula with r = R - ||q_i|| (MATH.md decision).
+
+    The branch condition is on the signed distance, so an agent beyond the
+    boundary is never mistaken for one far from it.
+    """
+    r = sc.R - ca.sqrt(ca.dot(qi, qi))
+    inside = proximity_inside(r * r, sc.d, sc.lam, sc.lam_is_default)
+    return ca.if_else(r < sc.d, inside, 1.0)
+
+
+def b_ij(qi: ca.SX, qj: ca.SX, sc: Scenario) -> ca.SX:
+    """Agent-agent proximity (6), r = ||q_i - q_j||."""
+    e = qi - qj
+    return proximity(ca.dot(e, e), sc.d, sc.lam, sc.lam_is_default)
+
+
+def _agent_env(qs: Sequence[ca.SX], sc: Scenario, i: int) -> ca.SX:
+    """prod over t = 0..s of beta_it for agent i (boundary and obstacles)."""
+    out = beta_boundary(qs[i], sc)
+    for p in sc.obstacles:
+        out *= beta_it(qs[i], p, sc)
+    return out
+
+
+def beta(qs: Sequence[ca.SX], sc: Scenario) -> ca.SX:
+    """Centralized obstacle function: prod_{i, t=0..s} beta_it * prod_{i<j} b_ij (MATH.md)."""
+    out = ca.SX(1)
+    for i in range(sc.n_agents):
+        out *= _agent_env(qs, sc, i)
+    for i in range(sc.n_agents):
+        for j in range(i + 1, sc.n_agents):
+            out *= b_ij(qs[i], qs[j], sc)
+    return out
+
+
+def beta_i(qs: Sequence[ca.SX], sc: Scenario, i: int) -> ca.SX:
+    """Local obstacle function (9): prod_{t=0..s} beta_it * prod_{j != i} b_ij."""
+    out = _agent_env(qs, sc, i)
+    for j in range(sc.n_agents):
+        if j != i:
+            out *= b_ij(qs[i], qs[j], sc)
+    return out
+
+
+def nav(gamma: ca.SX, beta_: ca.SX, k: ca.SX) -> ca.SX:
+    """gamma * exp(-beta^(1/k)): the form of both phi (2) and phi_i (7)."""
+    return gamma * ca.exp(-(beta_ ** (1.0 / k)))
