@@ -44,12 +44,15 @@ from .build import BuildInfo, compile_functions
 from .errors import NavsymError, SingularityError
 from .scenario import Scenario
 
-__all__ = ["NavModel", "build_model", "FUNCTION_NAMES"]
+__all__ = ["NavModel", "build_model", "FUNCTION_NAMES", "COMPILED_BY_DEFAULT"]
 
 FUNCTION_NAMES = (
     "gamma_d", "beta", "phi", "grad_phi", "gamma_di", "beta_i", "phi_i", "grad_phi_i",
     "u", "P", "S", "jac_u",
 )
+# jac_u's code grows like (N n)^2 (74k instructions, 2.5 MB of C at N = 8 in 3-D), so it is
+# compiled only on request; otherwise the compiled model evaluates it with the SX VM.
+COMPILED_BY_DEFAULT = tuple(n for n in FUNCTION_NAMES if n != "jac_u")
 
 Backend = Literal["compiled", "interpreted"]
 _F64 = np.dtype(np.float64)
@@ -123,6 +126,9 @@ class NavModel:
     scenario : Scenario
     backend : {"compiled", "interpreted"}
     functions, symbolic : dict of name -> casadi.Function
+        ``functions`` has every name of :data:`FUNCTION_NAMES`; those not in
+        ``compiled_names`` are the SX functions.
+    compiled_names : tuple of str
     build_info : BuildInfo or None
         For the compiled backend: cache path and whether the build was reused.
     """
@@ -140,6 +146,7 @@ class NavModel:
         self.functions = functions
         self.symbolic = symbolic
         self.build_info = build_info
+        self.compiled_names = tuple(n for n, f in functions.items() if f is not symbolic.get(n))
         self.params = np.array([scenario.k, scenario.K], dtype=float)
         self._calls: dict[str, _BufferedCall] = {}
         self._shape = (scenario.n_agents, scenario.dim)
@@ -313,7 +320,7 @@ def build_model(
     scenario: Scenario,
     backend: Backend = "compiled",
     cache: str | os.PathLike | None = None,
-    names: Iterable[str] = FUNCTION_NAMES,
+    names: Iterable[str] = COMPILED_BY_DEFAULT,
 ) -> NavModel:
     """Build the CasADi model of ``scenario``.
 
@@ -326,7 +333,8 @@ def build_model(
     cache : path, optional
         Cache root for the compiled backend (default: $NAVSYM_CACHE_DIR or ~/.cache/navsym).
     names : iterable of str
-        Which functions to compile (default all of :data:`FUNCTION_NAMES`).
+        Which functions to compile (default :data:`COMPILED_BY_DEFAULT`: all but
+        ``jac_u``); the others are evaluated by the SX VM.
 
     Returns
     -------
@@ -352,9 +360,9 @@ def build_model(
     if unknown:
         raise NavsymError(f"unknown function(s) {unknown}; available: {', '.join(sym)}")
     if backend == "interpreted":
-        return NavModel(scenario, backend, {n: sym[n] for n in names}, sym)
+        return NavModel(scenario, backend, dict(sym), sym)
     if backend == "compiled":
         funcs, info = compile_functions([sym[n] for n in names], cache,
                                         name="navsym_model")
-        return NavModel(scenario, backend, funcs, sym, info)
+        return NavModel(scenario, backend, {**sym, **funcs}, sym, info)
     raise NavsymError(f"backend must be 'compiled' or 'interpreted', got {backend!r}")

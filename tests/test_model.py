@@ -1,0 +1,213 @@
+"""The CasADi model: AD gradients vs finite differences, compiled vs interpreted, invariants,
+the singularity at contact, and the numpy interface."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+import navsym
+from navsym import NavsymError, Scenario, SingularityError
+
+BUILTINS = ["triangle", "triangle_k1.2", "diamond"]
+
+
+def random_configuration(sc: Scenario, rng, clearance: float = 0.02, near: bool = True) -> np.ndarray:
+    """Random positions in the workspace at least ``clearance`` from each other and the obstacles.
+
+    With ``near``, agents are drawn close to the obstacles and to each other so the proximity
+    terms are active (r < d) for many pairs.
+    """
+    N, n = sc.n_agents, sc.dim
+    anchors = np.vstack([sc.obstacles, sc.positions]) if near else None
+    for _ in range(10000):
+        if near:
+            base = anchors[rng.integers(0, len(anchors), N)]
+            q = base + rng.normal(scale=sc.d * 0.7, size=(N, n))
+        else:
+            q = rng.uniform(-sc.R, sc.R, (N, n))
+        if np.any(np.linalg.norm(q, axis=1) > sc.R - clearance):
+            continue
+        dist = [np.linalg.norm(q[i] - q[j]) for i in range(N) for j in range(i + 1, N)]
+        dist += [np.linalg.norm(q[i] - p) for i in range(N) for p in sc.obstacles]
+        if min(dist, default=1.0) > clearance:
+            return q
+    raise RuntimeError("no configuration found")
+
+
+def central_difference(f, q: np.ndarray, h: float = 1e-6) -> np.ndarray:
+    """d f / d q by central differences; f maps (N, n) to a flat array; result (len(f), N*n)."""
+    x = q.reshape(-1)
+    cols = []
+    for a in range(x.size):
+        e = np.zeros_like(x)
+        e[a] = h
+        cols.append((np.atleast_1d(f((x + e).reshape(q.shape))) - np.atleast_1d(f((x - e).reshape(q.shape))))
+                    / (2 * h))
+    return np.array(cols).T
+
+
+def _scenarios(make_random_scenario, rng):
+    out = [navsym.load_scenario(n) for n in BUILTINS]
+    for N in (2, 3, 5, 8):
+        for dim in (2, 3):
+            out.append(make_random_scenario(rng, n_agents=N, dim=dim))
+    return out
+
+
+def _assert_close(ad, fd, what, rtol=2e-6):
+    scale = max(1.0, float(np.max(np.abs(ad))))
+    err = float(np.max(np.abs(ad - fd)))
+    assert err <= rtol * scale, f"{what}: max |AD - FD| = {err:.3g} (scale {scale:.3g})"
+
+
+def test_gradients_vs_finite_differences(make_random_scenario, rng):
+    active = 0
+    for sc in _scenarios(make_random_scenario, rng):
+        m = navsym.build_model(sc, backend="interpreted")
+        for _ in range(3):
+            q = random_configuration(sc, rng)
+            active += int(m.beta(q) < 1.0)
+            _assert_close(m.grad_phi(q).reshape(1, -1), central_difference(m.phi, q), f"grad phi {sc.name}")
+            J = central_difference(lambda x: m.call("phi_i", x), q)  # (N, N*n)
+            G = m.grad_phi_i(q, 0)
+            n = sc.dim
+            for i in range(sc.n_agents):
+                _assert_close(m.grad_phi_i(q, i), J[i, i * n:(i + 1) * n], f"grad_{i} phi_{i} {sc.name}")
+            _assert_close(m.jac_u(q), central_difference(lambda x: m.u(x).reshape(-1), q), f"jac u {sc.name}",
+                          rtol=1e-5)
+            assert G.shape == (n,)
+    assert active >= 10  # the proximity terms were really exercised
+
+
+def test_compiled_matches_interpreted(get_model, make_random_scenario, rng):
+    scs = [navsym.load_scenario(n) for n in BUILTINS] + [
+        make_random_scenario(rng, n_agents=6, dim=3, n_obstacles=3),
+        make_random_scenario(rng, n_agents=5, dim=2, n_obstacles=2),
+    ]
+    for sc in scs:
+        mi, mc = get_model(sc, "interpreted"), get_model(sc, "compiled")
+        assert mc.build_info is not None and mi.build_info is None
+        assert set(mc.compiled_names) == set(navsym.FUNCTION_NAMES) - {"jac_u"} and not mi.compiled_names
+        for _ in range(5):
+            q = random_configuration(sc, rng)
+            for name in navsym.FUNCTION_NAMES:
+                a, b = mi.call(name, q), mc.call(name, q)
+                scale = np.maximum(np.abs(a), 1e-300)
+                assert np.all(np.abs(a - b) <= 1e-12 * np.maximum(scale, np.max(np.abs(a)) * 1e-3)), name
+
+
+def test_invariants(make_random_scenario, rng):
+    for sc in _scenarios(make_random_scenario, rng):
+        m = navsym.build_model(sc, backend="interpreted")
+        # phi, gamma_d, P and S never see the agents' order
+        perm = rng.permutation(sc.n_agents)
+        inv = np.argsort(perm)
+        sp = sc.replace(positions=sc.positions[perm],
+                        edges=[(int(inv[i]), int(inv[j]), c) for i, j, c in sc.edges],
+                        agent_names=[sc.agent_names[p] for p in perm])
+        mp = navsym.build_model(sp, backend="interpreted")
+        for _ in range(5):
+            q = random_configuration(sc, rng, near=False)
+            assert m.phi(q) >= 0.0
+            assert m.gamma_d(q) == pytest.approx(0.5 * m.call("gamma_di", q).sum(), rel=1e-13, abs=1e-15)
+            t = rng.normal(size=sc.dim)
+            assert m.gamma_d(q + t) == pytest.approx(m.gamma_d(q), rel=1e-10)
+            assert mp.phi(q[perm]) == pytest.approx(m.phi(q), rel=1e-12)
+            assert mp.S(q[perm]) == pytest.approx(m.S(q), rel=1e-9, abs=1e-12)
+            assert np.allclose(mp.P(q[perm]), m.P(q)[perm], rtol=1e-9, atol=1e-12)
+
+
+def test_translation_of_everything_leaves_phi_unchanged(rng):
+    # Away from the boundary, moving agents and obstacles together changes nothing.
+    sc = navsym.load_scenario("diamond")
+    m = navsym.build_model(sc, backend="interpreted")
+    t = np.array([0.05, -0.03])
+    moved = navsym.build_model(sc.replace(obstacles=sc.obstacles + t, positions=sc.positions + t),
+                               backend="interpreted")
+    for _ in range(5):
+        q = random_configuration(sc, rng)
+        q = q * 0.5  # keep clear of the boundary
+        if min(np.linalg.norm(q[i] - p) for i in range(4) for p in sc.obstacles) < 0.01:
+            continue
+        assert moved.phi(q + t) == pytest.approx(m.phi(q), rel=1e-10)
+
+
+def test_phi_zero_exactly_at_formation():
+    sc = navsym.load_scenario("diamond")
+    m = navsym.build_model(sc, backend="interpreted")
+    # Dyadic coordinates: q_i - q_j - c_ij is exactly zero in floating point.
+    q = np.array([[0.0, 0.25], [-0.25, 0.0], [0.25, 0.0], [0.0, -0.25]]) + np.array([0.5, 0.125])
+    assert m.gamma_d(q) == 0.0 and m.phi(q) == 0.0
+    assert np.all(m.u(q) == 0.0) and m.S(q) == 0.0
+    tri = navsym.load_scenario("triangle")
+    mt = navsym.build_model(tri, backend="interpreted")
+    assert mt.phi(tri.formation()) < 1e-28
+
+
+def test_singularity_at_contact_is_an_error_not_nan():
+    sc = Scenario(positions=[[0.0, 0.0], [0.1, 0.0]], edges=[(0, 1, (0.3, 0.0))], obstacles=[[0.0, 0.3]],
+                  R=1.0, d=0.2, k=2.0)
+    m = navsym.build_model(sc, backend="interpreted")
+    contact = np.array([[0.0, 0.0], [0.0, 0.0]])
+    assert m.beta(contact) == 0.0
+    assert m.phi(contact) == pytest.approx(m.gamma_d(contact))  # phi = gamma_d exp(0) at contact
+    raw = np.array(m.functions["u"](contact.reshape(-1), m.params)).ravel()
+    assert np.isnan(raw).any()  # the raw casadi.Function returns NaN ...
+    for f in (m.u, m.grad_phi, m.S, m.P):
+        with pytest.raises(SingularityError, match="agents 1 and 2"):  # ... the numpy methods refuse it
+            f(contact)
+    with pytest.raises(SingularityError, match="obstacle 0"):
+        m.u(np.array([[0.0, 0.3], [0.5, 0.0]]))
+    # For k < 1, beta^(1/k - 1) -> 0 and the gradient is defined (and finite) at contact.
+    m08 = navsym.build_model(sc.replace(k=0.8), backend="interpreted")
+    assert np.isfinite(m08.u(contact)).all()
+    # Near (not at) contact everything is finite: the proximity function has no cancellation.
+    for r in (1e-6, 1e-9, 1e-12):
+        q = np.array([[0.0, 0.0], [r, 0.0]])
+        assert 0.0 < m.beta(q) and np.isfinite(m.u(q)).all() and np.isfinite(m.S(q))
+
+
+def test_proximity_matches_paper_formula(rng):
+    # Our cancellation-free form equals the paper's 1 - lam z^2/(z^2+1) (4) away from contact.
+    sc = Scenario(positions=[[0.0, 0.0], [0.5, 0.0]], edges=[(0, 1, (0.3, 0.0))], R=1.0, d=0.2, k=2.0)
+    for lam in (None, 300.0):
+        s = sc.replace(lam=lam)
+        m = navsym.build_model(s, backend="interpreted")
+        for r in rng.uniform(0.001, 0.3, 50):
+            q = np.array([[0.0, 0.0], [r, 0.0]])
+            z = r * r - s.d ** 2
+            expected = 1.0 - s.lam * z * z / (z * z + 1.0) if r < s.d else 1.0
+            assert m.beta(q) == pytest.approx(expected, rel=1e-9, abs=1e-12)
+
+
+def test_numpy_interface_shapes_and_errors():
+    sc = navsym.load_scenario("diamond")
+    m = navsym.build_model(sc, backend="interpreted")
+    q = sc.positions
+    assert m.grad_phi(q).shape == (4, 2) and m.u(q).shape == (4, 2) and m.P(q).shape == (4,)
+    assert isinstance(m.S(q), float) and m.S(q) == pytest.approx(m.P(q).sum())
+    assert np.allclose(m.u(q), -sc.K * np.array([m.grad_phi_i(q, i) for i in range(4)]))
+    assert np.array_equal(m.u(q.reshape(-1)), m.u(q))  # flat input accepted
+    assert np.array_equal(m.u(q.tolist()), m.u(q))
+    with pytest.raises(NavsymError, match=r"shape \(4, 2\)"):
+        m.u(np.zeros((3, 2)))
+    with pytest.raises(NavsymError, match="agent index"):
+        m.phi_i(q, 4)
+    with pytest.raises(NavsymError, match="backend"):
+        navsym.build_model(sc, backend="jit")
+    m3 = m.with_k(3.0)
+    assert m3.scenario.k == 3.0 and m3.functions is m.functions
+    assert m3.phi(q) != m.phi(q) or m.beta(q) in (0.0, 1.0)
+    ref = navsym.build_model(sc.replace(k=3.0), backend="interpreted")
+    assert m3.S(q) == pytest.approx(ref.S(q), rel=1e-14)
+
+
+def test_S_is_the_derivative_of_phi_along_the_closed_loop():
+    sc = navsym.load_scenario("triangle")
+    m = navsym.build_model(sc, backend="interpreted")
+    q = sc.positions
+    h = 1e-6
+    dphi = (m.phi(q + h * m.u(q)) - m.phi(q - h * m.u(q))) / (2 * h)
+    assert dphi == pytest.approx(-sc.K * m.S(q), rel=1e-6)
+    assert m.S(q) == pytest.approx(float(np.sum(m.grad_phi(q) * (-m.u(q) / sc.K))), rel=1e-12)
