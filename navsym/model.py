@@ -34,7 +34,8 @@ from __future__ import annotations
 
 import math
 import os
-from typing import Iterable, Literal
+from collections.abc import Iterable
+from typing import Literal
 
 import casadi as ca
 import numpy as np
@@ -162,7 +163,7 @@ class NavModel:
     def dim(self) -> int:
         return self.scenario.dim
 
-    def with_k(self, k: float) -> "NavModel":
+    def with_k(self, k: float) -> NavModel:
         """The same compiled functions with another k (k is a runtime parameter)."""
         return NavModel(self.scenario.replace(k=k), self.backend, self.functions,
                         self.symbolic, self.build_info)

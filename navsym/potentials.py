@@ -17,7 +17,7 @@ instead of suffering round-off to negative values for r below ~1e-8.
 
 from __future__ import annotations
 
-from typing import Sequence
+from collections.abc import Sequence
 
 import casadi as ca
 import numpy as np

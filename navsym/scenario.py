@@ -37,9 +37,10 @@ import hashlib
 import json
 import math
 import tomllib
+from collections.abc import Iterable, Sequence
 from importlib import resources
 from pathlib import Path
-from typing import Any, Iterable, Sequence
+from typing import Any
 
 import numpy as np
 
@@ -397,7 +398,7 @@ class Scenario:
             agent_names=self.agent_names, allow_inconsistent_offsets=self.allow_inconsistent_offsets,
         )
 
-    def replace(self, **changes: Any) -> "Scenario":
+    def replace(self, **changes: Any) -> Scenario:
         """A new validated scenario with some fields changed (e.g. ``replace(k=3.0)``).
 
         Raises
@@ -457,7 +458,7 @@ class Scenario:
         return "\n".join(lines) + "\n"
 
     @classmethod
-    def from_dict(cls, data: dict[str, Any]) -> "Scenario":
+    def from_dict(cls, data: dict[str, Any]) -> Scenario:
         """Build from the TOML layout (see the module docstring).
 
         Raises
@@ -528,7 +529,7 @@ class Scenario:
         )
 
     @classmethod
-    def from_toml(cls, text: str) -> "Scenario":
+    def from_toml(cls, text: str) -> Scenario:
         """Parse TOML text (see the module docstring for the layout)."""
         try:
             data = tomllib.loads(text)
@@ -537,7 +538,7 @@ class Scenario:
         return cls.from_dict(data)
 
     @classmethod
-    def from_file(cls, path: str | Path) -> "Scenario":
+    def from_file(cls, path: str | Path) -> Scenario:
         """Read a TOML scenario file."""
         p = Path(path)
         try:

@@ -99,6 +99,29 @@ def random_scenario(
     )
 
 
+def random_configuration(sc: Scenario, rng, clearance: float = 0.02, near: bool = True) -> np.ndarray:
+    """Random positions in the workspace at least ``clearance`` from each other and the obstacles.
+
+    With ``near``, agents are drawn close to the obstacles and to each other so the proximity
+    terms are active (r < d) for many pairs.
+    """
+    N, n = sc.n_agents, sc.dim
+    anchors = np.vstack([sc.obstacles, sc.positions]) if near else None
+    for _ in range(10000):
+        if near:
+            base = anchors[rng.integers(0, len(anchors), N)]
+            q = base + rng.normal(scale=sc.d * 0.7, size=(N, n))
+        else:
+            q = rng.uniform(-sc.R, sc.R, (N, n))
+        if np.any(np.linalg.norm(q, axis=1) > sc.R - clearance):
+            continue
+        dist = [np.linalg.norm(q[i] - q[j]) for i in range(N) for j in range(i + 1, N)]
+        dist += [np.linalg.norm(q[i] - p) for i in range(N) for p in sc.obstacles]
+        if min(dist, default=1.0) > clearance:
+            return q
+    raise RuntimeError("no configuration found")
+
+
 @pytest.fixture
 def make_random_scenario():
     """Factory fixture: make_random_scenario(rng, n_agents=..., dim=..., ...)."""
