@@ -1,0 +1,934 @@
+"""Closed-loop simulation q' = u(q) with the model's own functions.
+
+Two integrators, both driven by the model's ``u`` (compiled C or the SX
+virtual machine, whichever the model holds; the dynamics exist once):
+
+* ``method="adaptive"``: the Dormand-Prince 5(4) pair with error control
+  (scipy's norm: RMS of ``err / (atol + rtol max(|q|, |q_new|))``; FSAL).
+  One attempted step is one call of a CasADi MX function that evaluates the
+  six new stages by calling ``model.functions["u"]``, the error norm and the
+  stop indicators, through ``Function.buffer()`` (see :mod:`navsym.model`).
+  It was chosen by measurement against scipy ``solve_ivp`` fed through
+  ``model.call('u', q)``, and against CasADi's own integrators (which cannot
+  use the model's compiled ``u``: see ``notes/simulate.md`` and
+  ``benchmarks/bench_simulate.py``).
+* ``method="rk4"``: exactly ``round(t_final / dt)`` classical RK4 steps of
+  ``q' = u(q)`` with ``model.call('u', q)``, every step recorded (the reference
+  the embedded C controller is compared with).
+
+Stop events, checked after every accepted step; the first one ends the run:
+
+* ``contact``: an agent-agent or agent-obstacle distance below ``contact_tol``
+  (or the controller undefined, which happens only at exact contact).  The
+  step into contact is shortened by bisection so that the last recorded state
+  lies just outside the tolerance; the pair is named in ``Trajectory.contact``.
+  A collision is reported, never integrated through.
+* ``left_workspace``: an agent within ``contact_tol`` of the boundary sphere
+  ``||q|| = R`` or beyond it (located the same way).
+* ``converged`` (only if ``stop_when_converged``): every edge error
+  ``||q_i - q_j - c_ij||`` below ``formation_tol`` and every ``|u_i|`` below
+  ``speed_tol``.
+* ``time_limit``: ``t_final`` reached.
+* ``integration_failed``: the adaptive step size underflowed or ``max_steps``
+  were taken (never seen on the built-ins; the message says why).
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import time
+import weakref
+from collections.abc import Callable
+from pathlib import Path
+from typing import Any, Literal
+
+import casadi as ca
+import numpy as np
+
+from .errors import NavsymError, SingularityError
+from .model import NavModel
+from .scenario import Scenario
+
+__all__ = ["simulate", "Trajectory", "DEFAULT_CONTACT_TOL", "DEFAULT_FORMATION_TOL", "DEFAULT_SPEED_TOL"]
+
+DEFAULT_CONTACT_TOL = 1e-3
+"""Distance (agent-agent, agent-obstacle, agent-boundary) below which a run stops with a contact."""
+DEFAULT_FORMATION_TOL = 1e-4
+"""Largest edge error ||q_i - q_j - c_ij|| accepted as converged."""
+DEFAULT_SPEED_TOL = 1e-4
+"""Largest agent speed |u_i| accepted as converged."""
+
+# Dormand-Prince 5(4): Butcher tableau rows a_s (stages 2..7) and the error weights b - b*.
+_A = (
+    (1 / 5,),
+    (3 / 40, 9 / 40),
+    (44 / 45, -56 / 15, 32 / 9),
+    (19372 / 6561, -25360 / 2187, 64448 / 6561, -212 / 729),
+    (9017 / 3168, -355 / 33, 46732 / 5247, 49 / 176, -5103 / 18656),
+    (35 / 384, 0.0, 500 / 1113, 125 / 192, -2187 / 6784, 11 / 84),
+)
+_E = (71 / 57600, 0.0, -71 / 16695, 71 / 1920, -17253 / 339200, 22 / 525, -1 / 40)
+_SAFETY, _MIN_FACTOR, _MAX_FACTOR = 0.9, 0.2, 10.0
+
+ProgressCallback = Callable[[float, float], None]
+
+
+def _indicator_function(model: NavModel) -> ca.Function:
+    """g(q, tol): agent-agent, agent-obstacle and agent-boundary distances minus the contact tolerance.
+
+    g < 0 anywhere means a stop event (contact or left workspace).  Order:
+    pairs (i < j) row by row, then agent-obstacle (i, t) row by row, then agents' boundary distances.
+    """
+    sc = model.scenario
+    N, n = sc.n_agents, sc.dim
+    q = ca.SX.sym("q", N * n)
+    tol = ca.SX.sym("tol")
+    qs = [q[i * n:(i + 1) * n] for i in range(N)]
+    g = [ca.norm_2(qs[i] - qs[j]) for i in range(N) for j in range(i + 1, N)]
+    g += [ca.norm_2(qs[i] - ca.DM(p)) for i in range(N) for p in sc.obstacles]
+    g += [sc.R - ca.norm_2(qs[i]) for i in range(N)]
+    return ca.Function("indicators", [q, tol], [ca.vertcat(*g) - tol], ["q", "tol"], ["g"])
+
+
+def _convergence_function(model: NavModel) -> ca.Function:
+    """c([q; u], tols) = max(max edge error / formation_tol, max |u_i| / speed_tol); converged if c < 1."""
+    sc = model.scenario
+    N, n = sc.n_agents, sc.dim
+    qu = ca.SX.sym("qu", 2 * N * n)
+    q, u = qu[:N * n], qu[N * n:]
+    tols = ca.SX.sym("tols", 2)
+    terms = [ca.norm_2(q[i * n:(i + 1) * n] - q[j * n:(j + 1) * n] - ca.DM(c)) / tols[0]
+             for i, j, c in sc.edges]
+    terms += [ca.norm_2(u[i * n:(i + 1) * n]) / tols[1] for i in range(N)]
+    return ca.Function("convergence", [qu, tols], [ca.mmax(ca.vertcat(*terms))], ["qu", "tols"], ["c"])
+
+
+# cfg input of the step function: [rtol, atol, contact_tol, formation_tol, speed_tol, max_displacement]
+_N_CFG = 6
+
+
+def _step_function(model: NavModel, indicators: ca.Function, convergence: ca.Function) -> ca.Function:
+    """One attempted Dormand-Prince step as an MX function calling the model's ``u``.
+
+    Inputs q, k1 = u(q), h, p = [k, K], cfg (see ``_N_CFG``); outputs q_new,
+    k7 = u(q_new) (FSAL), the error norm (accept when <= 1), min g(q_new), the
+    convergence measure at q_new and the step cap max_displacement / max speed at q_new.
+    """
+    f = model.functions["u"]
+    N, n = model.n_agents, model.dim
+    nx = N * n
+    q = ca.MX.sym("q", nx)
+    k1 = ca.MX.sym("k1", nx)
+    h = ca.MX.sym("h")
+    p = ca.MX.sym("p", 2)
+    cfg = ca.MX.sym("cfg", _N_CFG)
+    ks = [k1]
+    for row in _A:
+        y = q
+        for j, a in enumerate(row):
+            if a != 0.0:
+                y = y + (h * a) * ks[j]
+        ks.append(f(y, p))
+    q_new = y  # the last row of _A is the 5th-order solution (FSAL)
+    err = 0
+    for j, e in enumerate(_E):
+        if e != 0.0:
+            err = err + (h * e) * ks[j]
+    scale = cfg[1] + cfg[0] * ca.fmax(ca.fabs(q), ca.fabs(q_new))
+    err_norm = ca.sqrt(ca.sumsqr(err / scale) / nx)
+    g_min = ca.mmin(indicators(q_new, cfg[2]))
+    conv = convergence(ca.vertcat(q_new, ks[6]), cfg[3:5])
+    k_new = ks[6]
+    speed = ca.sqrt(ca.mmax(ca.vertcat(*[ca.sumsqr(k_new[i * n:(i + 1) * n]) for i in range(N)])))
+    h_cap = cfg[5] / speed
+    return ca.Function(
+        "dopri54_step", [q, k1, h, p, cfg], [q_new, k_new, err_norm, g_min, conv, h_cap],
+        ["q", "k1", "h", "p", "cfg"], ["q_new", "k_new", "err", "g_min", "conv", "h_cap"],
+    )
+
+
+_FUNCTIONS: weakref.WeakKeyDictionary = weakref.WeakKeyDictionary()
+
+
+def _functions(model: NavModel) -> dict[str, ca.Function]:
+    """The simulator's CasADi functions of ``model``, built once per model (a few ms)."""
+    cached = _FUNCTIONS.get(model)
+    if cached is None or cached["u"] is not model.functions["u"]:
+        ind = _indicator_function(model)
+        conv = _convergence_function(model)
+        cached = {"u": model.functions["u"], "indicators": ind, "convergence": conv,
+                  "step": _step_function(model, ind, conv), "record": _recorder(model)}
+        _FUNCTIONS[model] = cached
+    return cached
+
+
+class _Stepper:
+    """The step function bound to numpy buffers (one trigger per attempted step)."""
+
+    def __init__(self, f: ca.Function, nx: int, params: np.ndarray, cfg: np.ndarray):
+        self.q = np.zeros(nx)
+        self.k1 = np.zeros(nx)
+        self.h = np.zeros(1)
+        self.p = np.array(params, dtype=float)
+        self.cfg = np.array(cfg, dtype=float)
+        self.q_new = np.zeros(nx)
+        self.k_new = np.zeros(nx)
+        self.err = np.zeros(1)
+        self.g_min = np.zeros(1)
+        self.conv = np.zeros(1)
+        self.h_cap = np.zeros(1)
+        self._buf, self.trigger = f.buffer()
+        for i, a in enumerate((self.q, self.k1, self.h, self.p, self.cfg)):
+            self._buf.set_arg(i, memoryview(a))
+        for i, a in enumerate((self.q_new, self.k_new, self.err, self.g_min, self.conv, self.h_cap)):
+            self._buf.set_res(i, memoryview(a))
+
+
+class _Buffered:
+    """A casadi.Function of (q, const...) called through buffer(): fill ``q``, call, read ``out``."""
+
+    def __init__(self, f: ca.Function, nx: int, *consts: np.ndarray):
+        self.q = np.zeros(nx)
+        self._consts = [np.array(c, dtype=float).reshape(-1) for c in consts]
+        self.out = np.zeros(f.nnz_out(0))
+        self._buf, self._trigger = f.buffer()
+        self._buf.set_arg(0, memoryview(self.q))
+        for i, c in enumerate(self._consts):
+            self._buf.set_arg(i + 1, memoryview(c))
+        self._buf.set_res(0, memoryview(self.out))
+
+    def __call__(self, q: np.ndarray) -> np.ndarray:
+        self.q[:] = np.reshape(q, -1)
+        self._trigger()
+        return self.out
+
+
+def _check_positive(name: str, value: float | None, allow_none: bool = False) -> None:
+    if value is None and allow_none:
+        return
+    if value is None or isinstance(value, bool) or not isinstance(value, (int, float, np.floating, np.integer)) \
+            or not math.isfinite(value) or value <= 0:
+        raise NavsymError(f"{name} must be a positive finite number, got {value!r}")
+
+
+def _initial_step(f0: np.ndarray, q0: np.ndarray, rtol: float, atol: float, call_u) -> float:
+    """Hairer, Norsett & Wanner's starting step for an order-5 method."""
+    scale = atol + np.abs(q0) * rtol
+    d0 = float(np.sqrt(np.mean((q0 / scale) ** 2)))
+    d1 = float(np.sqrt(np.mean((f0 / scale) ** 2)))
+    h0 = 1e-6 if d0 < 1e-5 or d1 < 1e-5 else 0.01 * d0 / d1
+    try:
+        f1 = call_u(q0 + h0 * f0)
+    except SingularityError:
+        return h0
+    d2 = float(np.sqrt(np.mean(((f1 - f0) / scale) ** 2))) / h0
+    h1 = max(1e-6, h0 * 1e-3) if max(d1, d2) <= 1e-15 else (0.01 / max(d1, d2)) ** 0.2
+    return min(100 * h0, h1)
+
+
+def simulate(
+    model: NavModel,
+    q0: np.ndarray | None = None,
+    t_final: float = 20.0,
+    *,
+    method: Literal["adaptive", "rk4"] = "adaptive",
+    dt: float | None = None,
+    rtol: float = 1e-6,
+    atol: float = 1e-9,
+    stop_when_converged: bool = True,
+    contact_tol: float = DEFAULT_CONTACT_TOL,
+    formation_tol: float = DEFAULT_FORMATION_TOL,
+    speed_tol: float = DEFAULT_SPEED_TOL,
+    max_step: float | None = None,
+    max_displacement: float | None = None,
+    max_steps: int = 200_000,
+    progress: ProgressCallback | None = None,
+) -> Trajectory:
+    """Integrate the closed loop q_i' = u_i(q) = -K grad_i phi_i(q) from q0.
+
+    Parameters
+    ----------
+    model : NavModel
+        From :func:`navsym.build_model`; its ``u`` (and k, K) define the dynamics.
+    q0 : array_like, shape (N, n), optional
+        Initial positions (default: the scenario's).
+    t_final : float
+        End of the time span [0, t_final].
+    method : {"adaptive", "rk4"}
+        Dormand-Prince 5(4) with error control, or fixed-step classical RK4.
+    dt : float, optional
+        RK4 step (required for ``method="rk4"``); the run takes exactly
+        ``round(t_final / dt)`` steps of size ``dt``.
+    rtol, atol : float
+        Adaptive error control: a step is accepted when the RMS of
+        ``err / (atol + rtol max(|q|, |q_new|))`` is at most 1.
+    stop_when_converged : bool
+        Stop at the first recorded state where every edge error is below
+        ``formation_tol`` and every speed below ``speed_tol``.  Contact and
+        leaving the workspace always stop the run.
+    contact_tol : float
+        Agent-agent / agent-obstacle distance (and agent-boundary distance)
+        below which the run stops with a contact (default 1e-3 = d / 200 for the
+        paper's d = 0.2).
+    formation_tol, speed_tol : float
+        The convergence tolerances (defaults 1e-4 each).
+    max_step : float, optional
+        Largest adaptive step (default t_final).
+    max_displacement : float, optional
+        Largest distance an agent may move in one adaptive step, estimated
+        from its speed at the start of the step (default d / 4), so no step
+        can jump across a sensing disc or an obstacle.
+    max_steps : int
+        Attempted steps after which the adaptive run gives up.
+    progress : callable(t, t_final), optional
+        Called after accepted steps (at most every ~0.05 s of wall time).
+
+    Returns
+    -------
+    Trajectory
+
+    Raises
+    ------
+    NavsymError
+        On bad arguments (``q0`` of the wrong shape, ``dt`` missing, ...).
+    SingularityError
+        If ``u`` is undefined at ``q0`` (an agent exactly on another or on an obstacle).
+
+    Example
+    -------
+    >>> import navsym
+    >>> m = navsym.build_model(navsym.load_scenario("triangle"))
+    >>> tr = navsym.simulate(m, t_final=30.0)
+    >>> tr.stop_reason
+    'converged'
+    """
+    if not isinstance(model, NavModel):
+        raise NavsymError(f"simulate needs a NavModel (navsym.build_model), got {type(model).__name__}")
+    sc = model.scenario
+    N, n = sc.n_agents, sc.dim
+    q_start = sc.positions if q0 is None else np.asarray(q0, dtype=float)
+    if q_start.shape not in ((N, n), (N * n,)):
+        raise NavsymError(f"q0 must have shape ({N}, {n}), got {q_start.shape}")
+    if not np.all(np.isfinite(q_start)):
+        raise NavsymError("q0 contains non-finite numbers")
+    q_start = np.array(q_start, dtype=float).reshape(N * n)
+    _check_positive("t_final", t_final)
+    for name, v in (("rtol", rtol), ("atol", atol), ("contact_tol", contact_tol),
+                    ("formation_tol", formation_tol), ("speed_tol", speed_tol)):
+        _check_positive(name, v)
+    _check_positive("max_step", max_step, allow_none=True)
+    _check_positive("max_displacement", max_displacement, allow_none=True)
+    if "u" not in model.functions:
+        raise NavsymError("the model has no 'u' function (build it with names including 'u')")
+
+    funcs = _functions(model)
+    nx = N * n
+    indicators = _Buffered(funcs["indicators"], nx, [contact_tol])
+    g0 = indicators(q_start).copy()
+    if np.any(g0 < 0):
+        raise NavsymError(
+            "q0 is already within the contact tolerance: " + _describe_event(sc, g0, contact_tol)
+        )
+    convergence = _Buffered(funcs["convergence"], 2 * nx, [formation_tol, speed_tol])
+    t0 = time.perf_counter()
+    if method == "adaptive":
+        if dt is not None:
+            raise NavsymError("dt is for method='rk4'; the adaptive method chooses its own steps")
+        cfg = [rtol, atol, contact_tol, formation_tol, speed_tol,
+               sc.d / 4 if max_displacement is None else max_displacement]
+        rec = _run_adaptive(model, funcs["step"], cfg, q_start, float(t_final), stop_when_converged,
+                            indicators, max_step or float(t_final), max_steps, progress)
+    elif method == "rk4":
+        if dt is None:
+            raise NavsymError("method='rk4' needs dt")
+        _check_positive("dt", dt)
+        rec = _run_rk4(model, q_start, float(t_final), float(dt), stop_when_converged, indicators,
+                       convergence, progress)
+    else:
+        raise NavsymError(f"method must be 'adaptive' or 'rk4', got {method!r}")
+    wall = time.perf_counter() - t0
+
+    contact = None
+    if rec["reason"] in ("contact", "left_workspace"):
+        contact = _contact_info(sc, rec["g_event"], contact_tol)
+    info = dict(
+        method=method, rtol=rtol, atol=atol, dt=dt, t_final=float(t_final),
+        stop_when_converged=bool(stop_when_converged), contact_tol=contact_tol,
+        formation_tol=formation_tol, speed_tol=speed_tol, n_steps=rec["n_steps"],
+        n_rejected=rec["n_rejected"], n_u_evals=rec["n_evals"], wall_seconds=wall,
+        backend=model.backend, message=rec.get("message", ""),
+    )
+    return Trajectory.from_run(model, rec["times"], rec["positions"], rec["reason"], contact, info,
+                               recorder=funcs["record"])
+
+
+# -- adaptive --------------------------------------------------------------------------------------
+
+def _run_adaptive(model, step_fn, cfg, q0, t_final, stop_when_converged, indicators, max_step,
+                  max_steps, progress) -> dict:
+    nx = q0.size
+    step = _Stepper(step_fn, nx, model.params, cfg)
+    rtol, atol = cfg[0], cfg[1]
+    k1 = model.call("u", q0)
+    h = min(_initial_step(k1, q0, rtol, atol, lambda q: model.call("u", q)), max_step)
+    n_evals = 2
+    speed = float(np.sqrt(np.max(np.sum(k1.reshape(-1, model.dim) ** 2, axis=1))))
+    h_cap = cfg[5] / speed if speed > 0 else max_step
+    times = [0.0]
+    states = [q0.copy()]
+    t = 0.0
+    n_steps = n_rejected = attempts = 0
+    reason, message, g_event = "time_limit", "", None
+    sq, sk1, sh = step.q, step.k1, step.h
+    sq[:] = q0
+    sk1[:] = k1
+    q_new, k_new, err, g_min, conv, cap = step.q_new, step.k_new, step.err, step.g_min, step.conv, step.h_cap
+    trigger = step.trigger
+    end_tol = 1e-13 * max(1.0, t_final)
+    last_report = time.perf_counter()
+    while True:
+        remaining = t_final - t
+        if remaining <= end_tol:
+            reason = "time_limit"
+            break
+        if attempts >= max_steps:
+            reason, message = "integration_failed", f"gave up after {max_steps} attempted steps at t = {t:.6g}"
+            break
+        if h > h_cap:
+            h = h_cap
+        if h > max_step:
+            h = max_step
+        last = h >= remaining
+        if last:
+            h = remaining
+        sh[0] = h
+        trigger()
+        attempts += 1
+        n_evals += 6
+        e = err[0]
+        if not e <= 1.0:  # also catches NaN: u undefined inside the step (exact contact)
+            n_rejected += 1
+            h *= _MIN_FACTOR if e != e or e == math.inf else max(_MIN_FACTOR, _SAFETY * e ** -0.2)
+            if h < 1e-14 * max(1.0, t):
+                reason = "integration_failed"
+                message = f"step size underflow at t = {t:.6g} (h = {h:.3g})"
+                break
+            continue
+        if g_min[0] < 0.0:
+            h_ok, evals = _locate_event(step, h)
+            n_evals += evals
+            if h_ok > 0.0:
+                sh[0] = h_ok
+                trigger()
+                n_evals += 6
+                t += h_ok
+                times.append(t)
+                states.append(q_new.copy())
+                n_steps += 1
+            g_event = _event_indicators(step, h, indicators)
+            reason = "event"
+            break
+        n_steps += 1
+        t = t_final if last else t + h
+        sq[:] = q_new
+        sk1[:] = k_new
+        states.append(sq.copy())
+        times.append(t)
+        if stop_when_converged and conv[0] < 1.0:
+            reason = "converged"
+            break
+        h_cap = cap[0]
+        h *= _MAX_FACTOR if e == 0.0 else min(_MAX_FACTOR, max(_MIN_FACTOR, _SAFETY * e ** -0.2))
+        if progress is not None:
+            now = time.perf_counter()
+            if now - last_report > 0.05:
+                progress(t, t_final)
+                last_report = now
+    if progress is not None:
+        progress(t, t_final)
+    positions = np.array(states).reshape(len(states), model.n_agents, model.dim)
+    if reason == "event":
+        reason = _event_reason(model.scenario, g_event)
+    return dict(times=np.array(times), positions=positions, reason=reason, message=message,
+                n_steps=n_steps, n_rejected=n_rejected, n_evals=n_evals, g_event=g_event)
+
+
+def _locate_event(step: _Stepper, h_bad: float) -> tuple[float, int]:
+    """Largest step h in [0, h_bad) whose end state has every indicator >= 0 (bisection).
+
+    The step's start state is in ``step.q``; ``h_bad`` ends past the event.
+    """
+    lo, hi = 0.0, h_bad
+    evals = 0
+    while hi - lo > 1e-12 * h_bad:
+        mid = 0.5 * (lo + hi)
+        step.h[0] = mid
+        step.trigger()
+        evals += 6
+        if step.g_min[0] >= 0.0 and step.err[0] <= 1.0:
+            lo = mid
+        else:
+            hi = mid
+    return lo, evals
+
+
+def _event_indicators(step: _Stepper, h: float, indicators: _Buffered) -> np.ndarray:
+    """The indicators just past the event: the step of length h from step.q (the first event end)."""
+    step.h[0] = h
+    step.trigger()
+    if np.all(np.isfinite(step.q_new)):
+        g = indicators(step.q_new).copy()
+        if np.all(np.isfinite(g)) and g.min() < 0:
+            return g
+    # u undefined past the event (exact contact): the closest pair at the last good state decides.
+    return indicators(step.q).copy()
+
+
+def _event_reason(sc: Scenario, g_event: np.ndarray) -> str:
+    i = int(np.argmin(g_event))
+    n_pair = sc.n_agents * (sc.n_agents - 1) // 2
+    return "left_workspace" if i >= n_pair + sc.n_agents * sc.n_obstacles else "contact"
+
+
+# -- RK4 -------------------------------------------------------------------------------------------
+
+def _run_rk4(model, q0, t_final, dt, stop_when_converged, indicators, convergence, progress) -> dict:
+    """Exactly round(t_final / dt) classical RK4 steps (fewer only if an event stops the run)."""
+    n_total = int(round(t_final / dt))
+    if n_total < 1:
+        raise NavsymError(f"t_final / dt = {t_final / dt:.3g} rounds to zero steps")
+    call_u = model.call
+    half, sixth = 0.5 * dt, dt / 6.0
+
+    def rk4(qq: np.ndarray, k1: np.ndarray, h: float) -> np.ndarray:
+        b = call_u("u", qq + (0.5 * h) * k1)
+        c = call_u("u", qq + (0.5 * h) * b)
+        e = call_u("u", qq + h * c)
+        return qq + (h / 6.0) * (k1 + 2.0 * b + 2.0 * c + e)
+
+    def outside(qq: np.ndarray) -> bool:
+        return bool(np.all(np.isfinite(qq))) and float(indicators(qq).min()) >= 0.0
+
+    times = np.arange(n_total + 1) * dt
+    states = np.empty((n_total + 1, q0.size))
+    states[0] = q0
+    q = q0.copy()
+    k1 = call_u("u", q)
+    n_evals = 1
+    reason, g_event, done = "time_limit", None, n_total
+    last_report = time.perf_counter()
+    for s in range(n_total):
+        try:
+            k2 = call_u("u", q + half * k1)
+            k3 = call_u("u", q + half * k2)
+            k4 = call_u("u", q + dt * k3)
+            q_next = q + sixth * (k1 + 2.0 * k2 + 2.0 * k3 + k4)
+            ok = outside(q_next)
+            k_next = call_u("u", q_next) if ok else None
+        except SingularityError:
+            ok = False
+        n_evals += 4
+        if not ok:
+            # Shorten the last step by bisection so the recorded state stays outside the tolerance.
+            lo, hi = 0.0, dt
+            while hi - lo > 1e-12 * dt:
+                mid = 0.5 * (lo + hi)
+                try:
+                    good = outside(rk4(q, k1, mid))
+                except SingularityError:
+                    good = False
+                n_evals += 3
+                lo, hi = (mid, hi) if good else (lo, mid)
+            done = s
+            if lo > 0.0:
+                states[s + 1] = rk4(q, k1, lo)
+                times[s + 1] = times[s] + lo
+                done = s + 1
+            try:
+                q_bad = rk4(q, k1, hi)
+                g_event = indicators(q_bad).copy() if np.all(np.isfinite(q_bad)) else None
+            except SingularityError:
+                g_event = None
+            if g_event is None or not g_event.min() < 0:
+                g_event = indicators(states[done]).copy()
+            reason = "event"
+            break
+        q, k1 = q_next, k_next
+        states[s + 1] = q
+        if stop_when_converged:
+            convergence.q[: q.size] = q
+            convergence.q[q.size:] = k1
+            convergence._trigger()
+            if convergence.out[0] < 1.0:
+                done = s + 1
+                reason = "converged"
+                break
+        if progress is not None and time.perf_counter() - last_report > 0.05:
+            progress(float(times[s + 1]), t_final)
+            last_report = time.perf_counter()
+    if progress is not None:
+        progress(float(times[done]), t_final)
+    positions = states[:done + 1].reshape(done + 1, model.n_agents, model.dim)
+    if reason == "event":
+        reason = _event_reason(model.scenario, g_event)
+    return dict(times=times[:done + 1].copy(), positions=positions, reason=reason, n_steps=done,
+                n_rejected=0, n_evals=n_evals, g_event=g_event)
+
+
+
+# -- reporting the event ---------------------------------------------------------------------------
+
+def _contact_info(sc, g: np.ndarray | None, contact_tol: float) -> dict | None:
+    """Which pair (or agent and boundary) triggered the stop: the smallest indicator."""
+    if g is None:
+        return None
+    N, s = sc.n_agents, sc.n_obstacles
+    i = int(np.argmin(g))
+    distance = float(g[i]) + contact_tol
+    n_pair = N * (N - 1) // 2
+    names = sc.agent_names
+    if i < n_pair:
+        a, b = _pair_from_index(N, i)
+        return {"kind": "agent-agent", "agents": [a, b], "obstacle": None, "distance": distance,
+                "label": f"agents {names[a]} and {names[b]}"}
+    i -= n_pair
+    if i < N * s:
+        a, t = divmod(i, s)
+        return {"kind": "agent-obstacle", "agents": [a], "obstacle": t, "distance": distance,
+                "label": f"agent {names[a]} and obstacle {t}"}
+    a = i - N * s
+    return {"kind": "agent-boundary", "agents": [a], "obstacle": None, "distance": distance,
+            "label": f"agent {names[a]} and the workspace boundary"}
+
+
+def _pair_from_index(N: int, k: int) -> tuple[int, int]:
+    for i in range(N):
+        row = N - 1 - i
+        if k < row:
+            return i, i + 1 + k
+        k -= row
+    raise IndexError(k)
+
+
+def _describe_event(sc, g: np.ndarray, contact_tol: float) -> str:
+    info = _contact_info(sc, g, contact_tol)
+    return f"{info['label']} at distance {info['distance']:.3g} < contact_tol = {contact_tol:g}"
+
+
+# -- the result ------------------------------------------------------------------------------------
+
+_ARRAYS = ("times", "positions", "phi", "phi_i", "S", "gamma_d", "beta", "speeds", "edge_errors",
+           "pair_distances", "pairs", "obstacle_distances", "boundary_distances")
+
+
+def _recorder(model: NavModel) -> ca.Function:
+    """r(q) = [phi, gamma_d, beta, S, phi_i (N), |u_i| (N)] from the model's functions."""
+    f = model.functions
+    N, n = model.n_agents, model.dim
+    q = ca.MX.sym("q", N * n)
+    p = ca.MX.sym("p", 2)
+    u = f["u"](q, p)
+    speeds = [ca.norm_2(u[i * n:(i + 1) * n]) for i in range(N)]
+    out = ca.vertcat(f["phi"](q, p), f["gamma_d"](q, p), f["beta"](q, p), f["S"](q, p),
+                     f["phi_i"](q, p), *speeds)
+    return ca.Function("record", [q, p], [out])
+
+
+def geometry(scenario: Scenario, positions: np.ndarray) -> dict[str, np.ndarray]:
+    """Distances along a trajectory (numpy, independent of CasADi).
+
+    Parameters
+    ----------
+    scenario : Scenario
+    positions : ndarray, shape (T, N, n)
+
+    Returns
+    -------
+    dict with ``edge_errors`` (T, E) = ||q_i - q_j - c_ij||, ``pairs`` (P, 2) the agent pairs i < j,
+    ``pair_distances`` (T, P), ``obstacle_distances`` (T, N, s) and ``boundary_distances``
+    (T, N) = R - ||q_i||.
+    """
+    X = np.asarray(positions, dtype=float)
+    T, N, n = X.shape
+    pairs = np.array([(i, j) for i in range(N) for j in range(i + 1, N)], dtype=int).reshape(-1, 2)
+    edge_errors = np.stack(
+        [np.linalg.norm(X[:, i] - X[:, j] - c, axis=1) for i, j, c in scenario.edges], axis=1
+    ) if scenario.edges else np.zeros((T, 0))
+    pair_d = np.linalg.norm(X[:, pairs[:, 0]] - X[:, pairs[:, 1]], axis=2) if len(pairs) else np.zeros((T, 0))
+    obs = scenario.obstacles
+    obs_d = np.linalg.norm(X[:, :, None, :] - obs[None, None, :, :], axis=3) if len(obs) else np.zeros((T, N, 0))
+    bnd = scenario.R - np.linalg.norm(X, axis=2)
+    return dict(edge_errors=edge_errors, pairs=pairs, pair_distances=pair_d, obstacle_distances=obs_d,
+                boundary_distances=bnd)
+
+
+class Trajectory:
+    """A recorded closed-loop run: states, the navigation functions along it, distances, the stop reason.
+
+    Build one with :func:`simulate` or :meth:`load`.  Arrays (T recorded times):
+
+    Attributes
+    ----------
+    times : ndarray (T,)
+    positions : ndarray (T, N, n)
+    phi, gamma_d, beta, S : ndarray (T,)
+        The centralized phi, gamma_d, beta and S = sum_i P_i (phi' = -K S) at each recorded state.
+    phi_i : ndarray (T, N)
+        Each agent's local phi_i.
+    speeds : ndarray (T, N)
+        |u_i| at each recorded state.
+    edge_errors : ndarray (T, E)
+        ||q_i - q_j - c_ij|| per formation edge (in ``scenario.edges`` order).
+    pairs : ndarray (P, 2) of int
+        Agent pairs (i < j, 0-based) in the order of ``pair_distances``'s columns.
+    pair_distances : ndarray (T, P)
+    obstacle_distances : ndarray (T, N, s)
+    boundary_distances : ndarray (T, N)
+        R - ||q_i||.
+    stop_reason : str
+        "converged", "contact", "left_workspace", "time_limit" or "integration_failed".
+    contact : dict or None
+        For contact / left_workspace: ``kind`` ("agent-agent", "agent-obstacle", "agent-boundary"),
+        ``agents`` (0-based), ``obstacle`` (index or None), ``distance`` (at the event, just below
+        ``contact_tol``) and ``label`` (e.g. "agents 2 and 3").
+    scenario : Scenario
+        The scenario the run came from (with the k used).
+    info : dict
+        Integrator settings and statistics (method, rtol, atol, dt, contact_tol, n_steps, ...).
+    """
+
+    def __init__(self, scenario: Scenario, arrays: dict[str, np.ndarray], stop_reason: str,
+                 contact: dict | None, info: dict[str, Any]):
+        self.scenario = scenario
+        for name in _ARRAYS:
+            setattr(self, name, np.asarray(arrays[name]))
+        self.stop_reason = stop_reason
+        self.contact = contact
+        self.info = dict(info)
+
+    @classmethod
+    def from_run(cls, model: NavModel, times: np.ndarray, positions: np.ndarray, stop_reason: str,
+                 contact: dict | None, info: dict[str, Any],
+                 recorder: ca.Function | None = None) -> Trajectory:
+        """Evaluate phi, phi_i, S, ... with the model at every recorded state and wrap the run."""
+        T = len(times)
+        N = model.n_agents
+        rec = (recorder or _recorder(model)).map(T)
+        vals = np.asarray(rec(ca.DM(positions.reshape(T, -1).T), ca.DM(model.params))).T
+        arrays = dict(times=np.asarray(times, dtype=float), positions=np.asarray(positions, dtype=float),
+                      phi=vals[:, 0], gamma_d=vals[:, 1], beta=vals[:, 2], S=vals[:, 3],
+                      phi_i=vals[:, 4:4 + N], speeds=vals[:, 4 + N:4 + 2 * N])
+        arrays.update(geometry(model.scenario, positions))
+        return cls(model.scenario, arrays, stop_reason, contact, info)
+
+    def __repr__(self) -> str:
+        return (f"Trajectory({self.scenario.name!r}, k={self.scenario.k:g}, T={len(self.times)}, "
+                f"t_end={self.t_end:.4g}, stop_reason={self.stop_reason!r})")
+
+    # -- derived summaries ----------------------------------------------------------------------
+    @property
+    def t_end(self) -> float:
+        """The last recorded time."""
+        return float(self.times[-1])
+
+    @property
+    def final_positions(self) -> np.ndarray:
+        """Positions at the last recorded time, shape (N, n)."""
+        return self.positions[-1]
+
+    @property
+    def contact_tol(self) -> float:
+        return float(self.info["contact_tol"])
+
+    def min_pair_distance(self) -> tuple[float, tuple[int, int] | None, float]:
+        """(smallest agent-agent distance, its pair (i, j), its time) over the run."""
+        if self.pair_distances.size == 0:
+            return math.inf, None, math.nan
+        k, p = np.unravel_index(np.argmin(self.pair_distances), self.pair_distances.shape)
+        return float(self.pair_distances[k, p]), tuple(int(x) for x in self.pairs[p]), float(self.times[k])
+
+    def min_obstacle_distance(self) -> tuple[float, tuple[int, int] | None, float]:
+        """(smallest agent-obstacle distance, (agent, obstacle), its time) over the run."""
+        if self.obstacle_distances.size == 0:
+            return math.inf, None, math.nan
+        k, i, t = np.unravel_index(np.argmin(self.obstacle_distances), self.obstacle_distances.shape)
+        return float(self.obstacle_distances[k, i, t]), (int(i), int(t)), float(self.times[k])
+
+    def min_boundary_distance(self) -> float:
+        """Smallest R - ||q_i|| over the run."""
+        return float(self.boundary_distances.min())
+
+    def converged_time(self) -> float | None:
+        """First recorded time with every edge error < formation_tol and every speed < speed_tol."""
+        ok = np.all(self.edge_errors < self.info["formation_tol"], axis=1) & np.all(
+            self.speeds < self.info["speed_tol"], axis=1)
+        idx = np.flatnonzero(ok)
+        return float(self.times[idx[0]]) if idx.size else None
+
+    def phi_increases(self, tol: float | None = None) -> list[dict[str, float]]:
+        """Episodes where the recorded phi increased, each {t_start, t_end, increase}.
+
+        Parameters
+        ----------
+        tol : float, optional
+            Increases between consecutive samples up to ``tol`` are round-off and ignored
+            (default 1e-12 max(phi)).
+        """
+        phi = self.phi
+        if phi.size < 2:
+            return []
+        tol = 1e-12 * float(np.nanmax(np.abs(phi))) if tol is None else tol
+        up = np.diff(phi) > tol
+        out = []
+        k = 0
+        while k < up.size:
+            if up[k]:
+                start = k
+                while k < up.size and up[k]:
+                    k += 1
+                out.append({"t_start": float(self.times[start]), "t_end": float(self.times[k]),
+                            "increase": float(phi[k] - phi[start])})
+            k += 1
+        return out
+
+    @property
+    def phi_monotone(self) -> bool:
+        """Whether the recorded phi(t) never increased (beyond round-off; see :meth:`phi_increases`)."""
+        return not self.phi_increases()
+
+    def S_negative(self) -> dict[str, Any]:
+        """Where S < 0 at a recorded state (there phi' = -K S > 0: phi increases instantaneously)."""
+        neg = np.flatnonzero(self.S < 0)
+        return {"count": int(neg.size), "min_S": float(np.nanmin(self.S)),
+                "t_min_S": float(self.times[int(np.nanargmin(self.S))]),
+                "times": self.times[neg].tolist()[:50]}
+
+    def summary(self) -> dict[str, Any]:
+        """A JSON-able summary: stop reason, time to converge, minimum distances, monotonicity."""
+        sc = self.scenario
+        names = sc.agent_names
+        dmin, pair, tp = self.min_pair_distance()
+        omin, opair, to = self.min_obstacle_distance()
+        incs = self.phi_increases()
+        return {
+            "scenario": sc.name, "k": sc.k, "K": sc.K, "d": sc.d, "method": self.info["method"],
+            "stop_reason": self.stop_reason, "t_end": self.t_end,
+            "contact": self.contact, "message": self.info.get("message", ""),
+            "converged_time": self.converged_time(),
+            "min_agent_distance": None if pair is None else
+            {"distance": dmin, "agents": [names[pair[0]], names[pair[1]]], "t": tp},
+            "min_obstacle_distance": None if opair is None else
+            {"distance": omin, "agent": names[opair[0]], "obstacle": opair[1], "t": to},
+            "min_boundary_distance": self.min_boundary_distance(),
+            "contact_tol": self.contact_tol,
+            "final_max_edge_error": float(self.edge_errors[-1].max()) if self.edge_errors.size else 0.0,
+            "phi_start": float(self.phi[0]), "phi_end": float(self.phi[-1]),
+            "phi_monotone": not incs, "phi_increases": incs[:20], "n_phi_increases": len(incs),
+            "S_negative": self.S_negative(),
+            "n_steps": self.info["n_steps"], "n_rejected": self.info["n_rejected"],
+            "wall_seconds": self.info["wall_seconds"],
+        }
+
+    def summary_text(self) -> str:
+        """The summary as a few human-readable lines."""
+        s = self.summary()
+        lines = [f"scenario {s['scenario']} (k = {s['k']:g}, K = {s['K']:g}, d = {s['d']:g}), "
+                 f"method {s['method']}: {len(self.times)} states, {s['n_steps']} steps "
+                 f"({s['n_rejected']} rejected) in {1e3 * s['wall_seconds']:.3g} ms",
+                 f"stop reason: {s['stop_reason']} at t = {s['t_end']:.6g}"
+                 + (f" ({s['contact']['label']}, distance {s['contact']['distance']:.3g})" if s["contact"] else "")]
+        if s["message"]:
+            lines.append(f"note: {s['message']}")
+        ct = s["converged_time"]
+        lines.append("time to converge: " + (f"{ct:.6g}" if ct is not None else "not converged")
+                     + f" (edge errors < {self.info['formation_tol']:g}, speeds < {self.info['speed_tol']:g});"
+                     f" final max edge error {s['final_max_edge_error']:.3g}")
+        if s["min_agent_distance"]:
+            m = s["min_agent_distance"]
+            lines.append(f"min agent-agent distance: {m['distance']:.6g} (agents {m['agents'][0]} and "
+                         f"{m['agents'][1]} at t = {m['t']:.4g}); d = {s['d']:g}, contact_tol = {s['contact_tol']:g}")
+        if s["min_obstacle_distance"]:
+            m = s["min_obstacle_distance"]
+            lines.append(f"min agent-obstacle distance: {m['distance']:.6g} (agent {m['agent']}, obstacle "
+                         f"{m['obstacle']} at t = {m['t']:.4g})")
+        lines.append(f"min distance to the workspace boundary: {s['min_boundary_distance']:.6g}")
+        if s["phi_monotone"]:
+            lines.append(f"phi monotone non-increasing along the run: yes ({s['phi_start']:.6g} -> {s['phi_end']:.3g})")
+        else:
+            worst = max(s["phi_increases"], key=lambda e: e["increase"])
+            lines.append(f"phi monotone non-increasing along the run: NO, {s['n_phi_increases']} increase(s); "
+                         f"largest +{worst['increase']:.3g} over t in [{worst['t_start']:.4g}, {worst['t_end']:.4g}]")
+        sn = s["S_negative"]
+        lines.append(f"S = -phi'/K: min {sn['min_S']:.3g} at t = {sn['t_min_S']:.4g}; S < 0 at {sn['count']} "
+                     "recorded state(s)")
+        return "\n".join(lines) + "\n"
+
+    # -- persistence ----------------------------------------------------------------------------
+    def save(self, path: str | Path) -> Path:
+        """Write every array and the metadata (scenario TOML, stop reason, info) to one ``.npz``.
+
+        Returns
+        -------
+        Path
+            The file written (``.npz`` is appended if missing).
+        """
+        p = Path(path)
+        if p.suffix != ".npz":
+            p = p.with_name(p.name + ".npz")
+        meta = {"format": "navsym-trajectory", "version": 1, "scenario_toml": self.scenario.to_toml(),
+                "stop_reason": self.stop_reason, "contact": self.contact, "info": self.info}
+        np.savez_compressed(p, meta=np.array(json.dumps(meta, allow_nan=True)),
+                            **{name: getattr(self, name) for name in _ARRAYS})
+        return p
+
+    @classmethod
+    def load(cls, path: str | Path) -> Trajectory:
+        """Read a trajectory written by :meth:`save`.
+
+        Raises
+        ------
+        NavsymError
+            If the file is not a navsym trajectory.
+        """
+        try:
+            with np.load(Path(path), allow_pickle=False) as data:
+                meta = json.loads(str(data["meta"]))
+                arrays = {name: data[name] for name in _ARRAYS}
+        except (OSError, KeyError, ValueError) as exc:
+            raise NavsymError(f"{str(path)!r} is not a navsym trajectory file: {exc}") from None
+        if meta.get("format") != "navsym-trajectory":
+            raise NavsymError(f"{str(path)!r} is not a navsym trajectory file")
+        return cls(Scenario.from_toml(meta["scenario_toml"]), arrays, meta["stop_reason"], meta["contact"],
+                   meta["info"])
+
+    def to_csv(self, path: str | Path) -> Path:
+        """One row per recorded time: t, positions, phi, gamma_d, beta, S, phi_i, distances.
+
+        Column names use the paper's agent names, e.g. ``x_1, y_1, phi_1, d_1_2, d_1_obs0, edge_1_2``.
+        """
+        sc = self.scenario
+        names = sc.agent_names
+        axes = "xyz"[:sc.dim]
+        cols: list[tuple[str, np.ndarray]] = [("t", self.times)]
+        for i, nm in enumerate(names):
+            for a, ax in enumerate(axes):
+                cols.append((f"{ax}_{nm}", self.positions[:, i, a]))
+        cols += [("phi", self.phi), ("gamma_d", self.gamma_d), ("beta", self.beta), ("S", self.S)]
+        cols += [(f"phi_{nm}", self.phi_i[:, i]) for i, nm in enumerate(names)]
+        cols += [(f"speed_{nm}", self.speeds[:, i]) for i, nm in enumerate(names)]
+        cols += [(f"edge_{names[i]}_{names[j]}", self.edge_errors[:, e]) for e, (i, j, _) in enumerate(sc.edges)]
+        cols += [(f"d_{names[i]}_{names[j]}", self.pair_distances[:, p]) for p, (i, j) in enumerate(self.pairs)]
+        for i, nm in enumerate(names):
+            cols += [(f"d_{nm}_obs{t}", self.obstacle_distances[:, i, t]) for t in range(sc.n_obstacles)]
+        cols += [(f"boundary_{nm}", self.boundary_distances[:, i]) for i, nm in enumerate(names)]
+        p = Path(path)
+        table = np.column_stack([c for _, c in cols])
+        np.savetxt(p, table, delimiter=",", header=",".join(n for n, _ in cols), comments="", fmt="%.17g")
+        return p
+
+    def plot(self, kind: str = "trajectories", ax=None, **kwargs):
+        """Shortcut to :mod:`navsym.plot` (``kind`` in trajectories, distances, phi, S)."""
+        from . import plot
+
+        return getattr(plot, f"plot_{kind}")(self, ax=ax, **kwargs)
