@@ -1,0 +1,675 @@
+"""The decrease condition S(q) > 0 against sampled and optimised worst cases.
+
+Along the closed loop phi' = -K S(q) with S = sum_i P_i and
+P_i = <grad_i phi, grad_i phi_i>; the paper claims S > 0 (and argues P_i > 0)
+for k large enough.  :func:`check_condition` puts that to the test on a
+:class:`~navsym.region.Region`:
+
+1. **sampling** -- quasi-random (scrambled Sobol) or random configurations of
+   the region, evaluated through one compiled CasADi ``map`` over fixed-size
+   chunks (:class:`BatchEvaluator`): P_i for every agent, S, |grad phi|, the
+   formation error gamma_d;
+2. **optimisation** -- from the worst samples, IPOPT (``casadi.nlpsol``, exact
+   first and second derivatives, the region as constraints, k a parameter)
+   minimises S and each P_i, multi-start;
+3. **verdict** -- every candidate is re-evaluated by the compiled model and
+   classified: ``violation`` (S < 0 beyond round-off while grad phi is not
+   small: phi increases there), ``critical`` (S < 0 beyond round-off at a
+   near-critical point of phi, |grad phi| < grad_tol), or ``positive``.
+   The condition *holds* when no violation is found.
+
+"Beyond round-off" means S < -rtol * sum_i |grad_i phi| |grad_i phi_i|: the
+normalised value S / scale lies in [-1, 1] and is reported with every case.
+A violated condition is a result, never an exception.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import time
+from collections.abc import Callable, Sequence
+from pathlib import Path
+from typing import Any, Literal
+
+import casadi as ca
+import numpy as np
+
+from .build import compile_functions
+from .errors import NavsymError
+from .model import NavModel
+from .region import Region, SampleMethod, default_region
+
+__all__ = [
+    "BatchEvaluator", "CheckResult", "ConditionChecker", "WorstCase", "WorstCaseSearch",
+    "check_condition", "classify",
+]
+
+#: Default chunk (columns of one compiled map call).
+DEFAULT_CHUNK = 1 << 14
+Kind = Literal["violation", "critical", "positive"]
+Progress = Callable[[str, float], None]
+
+_EVALUATORS: dict[tuple, ca.Function] = {}
+_SOLVERS: dict[tuple, ca.Function] = {}
+
+
+# ---------------------------------------------------------------------------------------------
+# batches through one compiled map
+# ---------------------------------------------------------------------------------------------
+def _model_key(model: NavModel) -> tuple:
+    # The symbolic functions do not depend on k or K (runtime parameters).
+    return (model.scenario.replace(k=1.0, K=1.0).content_hash(), model.backend)
+
+
+def _cache_root(model: NavModel) -> Path | None:
+    info = model.build_info
+    return None if info is None else Path(info.path).parent.parent
+
+
+class BatchEvaluator:
+    """Evaluate the model on many configurations through one compiled, mapped function.
+
+    The per-sample function returns, stacked, for ``outputs="all"``::
+
+        [P_1..P_N, scale_1..scale_N, S, |grad phi|, gamma_d, scale]    (2N + 4 values)
+
+    with ``scale_i = |grad_i phi| |grad_i phi_i|`` (the round-off yardstick of
+    P_i) and ``scale = sum_i scale_i``; for ``outputs="S"``
+    only S.  It is mapped over ``chunk`` columns (``Function.map``, serial),
+    compiled once through :func:`navsym.build.compile_functions` (content-hash
+    cached) and called through ``Function.buffer()`` on zero-copy views of
+    the caller's arrays: no per-sample Python call, no numpy-to-DM conversion.
+
+    Parameters
+    ----------
+    model : NavModel
+        Its backend decides: compiled C, or the SX virtual machine.
+    chunk : int
+        Columns per call (2^14 by default).
+    outputs : {"all", "S"}
+
+    Example
+    -------
+    >>> from navsym import load_scenario, build_model
+    >>> m = build_model(load_scenario("triangle"), backend="interpreted")
+    >>> ev = BatchEvaluator(m, chunk=64)
+    >>> ev(m.scenario.positions[None]).shape
+    (1, 10)
+    """
+
+    def __init__(self, model: NavModel, chunk: int = DEFAULT_CHUNK, outputs: Literal["all", "S"] = "all"):
+        if outputs not in ("all", "S"):
+            raise NavsymError(f"outputs must be 'all' or 'S', got {outputs!r}")
+        if int(chunk) != chunk or chunk < 1:
+            raise NavsymError(f"chunk must be a positive integer, got {chunk!r}")
+        self.model = model
+        self.chunk = int(chunk)
+        self.outputs = outputs
+        sc = model.scenario
+        self.n_in = sc.n_agents * sc.dim
+        self.width = 2 * sc.n_agents + 4 if outputs == "all" else 1
+        key = (*_model_key(model), self.chunk, outputs)
+        fn = _EVALUATORS.get(key)
+        if fn is None:
+            fn = _EVALUATORS[key] = self._build(model, outputs)
+        self.function = fn
+        self._buf, self._trigger = fn.buffer()
+        self._p = np.array(model.params, dtype=float)
+        self._buf.set_arg(1, memoryview(self._p))
+        self._qpad = np.zeros((self.chunk, self.n_in))
+        self._opad = np.zeros((self.chunk, self.width))
+
+    def _build(self, model: NavModel, outputs: str) -> ca.Function:
+        sym = model.symbolic
+        sc = model.scenario
+        N, n = sc.n_agents, sc.dim
+        q = ca.SX.sym("q", N * n)
+        p = ca.SX.sym("p", 2)
+        if outputs == "S":
+            base = sym["S"]
+        else:
+            P = sym["P"](q, p)
+            g = sym["grad_phi"](q, p)
+            gi = sym["grad_phi_i"](q, p)
+            scales = ca.vertcat(*[ca.norm_2(g[i * n:(i + 1) * n]) * ca.norm_2(gi[i * n:(i + 1) * n])
+                                  for i in range(N)])
+            out = ca.vertcat(P, scales, ca.sum1(P), ca.norm_2(g), sym["gamma_d"](q, p), ca.sum1(scales))
+            base = ca.Function("navsym_check_point", [q, p], [out], ["q", "p"], ["v"], {"cse": True})
+        name = f"navsym_batch_{outputs}_{self.chunk}"
+        mapped = base.map(name, "serial", self.chunk, [1], [])
+        if model.backend != "compiled":
+            return mapped
+        funcs, _ = compile_functions([mapped], cache=_cache_root(model), name=name)
+        return funcs[name]
+
+    def __call__(self, q: np.ndarray, k: float | None = None, out: np.ndarray | None = None) -> np.ndarray:
+        """Evaluate at every configuration of q, shape (M, N, n) or (M, N*n) -> (M, width).
+
+        ``k`` overrides the model's k (K stays).  Rows where the model is
+        undefined (exact contact) are NaN; nothing is raised.
+        """
+        Q = np.ascontiguousarray(np.asarray(q, dtype=float).reshape(-1, self.n_in))
+        M = len(Q)
+        res = np.empty((M, self.width)) if out is None else out
+        if res.shape != (M, self.width) or not res.flags.c_contiguous:
+            raise NavsymError(f"out must be a C-contiguous array of shape {(M, self.width)}")
+        self._p[0] = self.model.params[0] if k is None else float(k)
+        buf, trig, C = self._buf, self._trigger, self.chunk
+        full = M - M % C
+        for a in range(0, full, C):  # zero-copy: column-major (n_in x C) == row-major (C, n_in)
+            buf.set_arg(0, memoryview(Q[a:a + C]))
+            buf.set_res(0, memoryview(res[a:a + C]))
+            trig()
+        if full < M:
+            rest = M - full
+            self._qpad[:rest] = Q[full:]
+            self._qpad[rest:] = Q[full]  # a valid point: no NaN in the padding
+            buf.set_arg(0, memoryview(self._qpad))
+            buf.set_res(0, memoryview(self._opad))
+            trig()
+            res[full:] = self._opad[:rest]
+        return res
+
+    def fields(self, values: np.ndarray) -> dict[str, np.ndarray]:
+        """Name the columns of an ``outputs="all"`` result."""
+        N = self.model.scenario.n_agents
+        return {"P": values[:, :N], "P_scale": values[:, N:2 * N], "S": values[:, 2 * N],
+                "grad_norm": values[:, 2 * N + 1], "gamma_d": values[:, 2 * N + 2],
+                "scale": values[:, 2 * N + 3]}
+
+
+# ---------------------------------------------------------------------------------------------
+# optimised worst cases
+# ---------------------------------------------------------------------------------------------
+IPOPT_OPTIONS = {
+    "print_level": 0, "sb": "yes", "max_iter": 200, "tol": 1e-9, "constr_viol_tol": 1e-10,
+    "acceptable_iter": 5,
+}
+
+
+class WorstCaseSearch:
+    """Local minimisation of S (or of one P_i) over a region with IPOPT.
+
+    The NLP is ``min_q f(q; k, K)`` subject to the region's constraints
+    (:meth:`Region.constraints`, smooth squared distances) and simple bounds;
+    f is the model's symbolic S or P_i, so IPOPT gets exact gradients and an
+    exact Hessian from CasADi's AD.  k and K are NLP parameters: one solver
+    serves every k.
+
+    Parameters
+    ----------
+    model : NavModel
+    region : Region
+    objective : "S" or int
+        ``"S"`` or the 0-based agent index i for P_i.
+    """
+
+    def __init__(self, model: NavModel, region: Region, objective: str | int = "S"):
+        sc = model.scenario
+        if objective != "S" and not (isinstance(objective, (int, np.integer))
+                                     and 0 <= objective < sc.n_agents):
+            raise NavsymError(f"objective must be 'S' or an agent index, got {objective!r}")
+        self.model, self.region, self.objective = model, region, objective
+        key = (*_model_key(model)[:1], region, str(objective))
+        self.g_bounds = None
+        x = ca.SX.sym("q", sc.n_agents * sc.dim)
+        g, self.lbg, self.ubg = region.constraints(sc, x)
+        self.lbx, self.ubx = region.variable_bounds(sc)
+        solver = _SOLVERS.get(key)
+        if solver is None:
+            p = ca.SX.sym("p", 2)
+            f = model.symbolic["S"](x, p) if objective == "S" else model.symbolic["P"](x, p)[int(objective)]
+            solver = _SOLVERS[key] = ca.nlpsol(
+                f"navsym_worst_{objective}", "ipopt", {"x": x, "p": p, "f": f, "g": g},
+                {"print_time": False, "show_eval_warnings": False, "ipopt": dict(IPOPT_OPTIONS)},
+            )
+        self.solver = solver
+
+    def minimise(self, start: np.ndarray, k: float) -> tuple[np.ndarray, str, int]:
+        """One local solve from ``start`` (N, n); returns (q (N, n), IPOPT status, iterations)."""
+        sc = self.model.scenario
+        x0 = np.clip(np.asarray(start, dtype=float).ravel(), self.lbx, self.ubx)
+        r = self.solver(x0=x0, p=[float(k), sc.K], lbg=self.lbg, ubg=self.ubg,
+                        lbx=self.lbx, ubx=self.ubx)
+        st = self.solver.stats()
+        q = np.array(r["x"], dtype=float).reshape(sc.n_agents, sc.dim)
+        return q, str(st.get("return_status", "")), int(st.get("iter_count", -1))
+
+
+# ---------------------------------------------------------------------------------------------
+# results
+# ---------------------------------------------------------------------------------------------
+@dataclasses.dataclass
+class WorstCase:
+    """One candidate worst configuration, re-evaluated by the compiled model.
+
+    Attributes
+    ----------
+    objective : str
+        ``"S"`` or ``"P_<agent name>"``.
+    value : float
+        The objective at ``configuration``.
+    S, grad_norm, normalised : float
+        S there, |grad phi| there, S / sum_i |grad_i phi||grad_i phi_i|.
+    kind : {"violation", "critical", "positive"}
+        Classification of S (see the module docstring).
+    configuration : ndarray, shape (N, n)
+    source : {"sample", "ipopt"}
+    start_value : float
+        The objective at the start point (= value for samples).
+    status : str
+        IPOPT's return status ("" for samples).
+    """
+
+    objective: str
+    value: float
+    S: float
+    grad_norm: float
+    normalised: float
+    kind: Kind
+    configuration: np.ndarray
+    source: str
+    start_value: float
+    status: str = ""
+    iterations: int = 0
+
+    def to_dict(self) -> dict[str, Any]:
+        d = dataclasses.asdict(self)
+        d["configuration"] = np.asarray(self.configuration).tolist()
+        return d
+
+
+@dataclasses.dataclass
+class CheckResult:
+    """The outcome of :func:`check_condition`: a verdict earned by computation.
+
+    Attributes
+    ----------
+    holds : bool
+        No configuration with S < 0 (beyond round-off, away from critical
+        points) was found by sampling or optimisation.
+    worst_value : float
+        The smallest S found (min over samples and optimised points).
+    worst_configuration : ndarray, shape (N, n)
+    worst : WorstCase
+        The case attaining ``worst_value``.
+    n_samples, n_violating : int
+        Samples evaluated; samples that violate (kind "violation").
+    violating_fraction : float
+        n_violating / n_samples.
+    n_critical : int
+        Samples with S < 0 beyond round-off but |grad phi| < grad_tol.
+    sampled_min : float
+        The smallest sampled S.
+    worst_cases : list of WorstCase
+        Distinct optimised cases for S, best (lowest) first.
+    agents : list of dict
+        Per agent i: name, min_P (the smallest P_i found), its configuration and
+        source, P_negative (min_P < 0 beyond round-off), S there and its kind.
+    k, K : float
+    region : Region
+    scenario : str
+    settings : dict
+        Everything the run used (samples, method, seed, starts, tolerances, ...).
+    seconds : float
+    samples : dict or None
+        With ``keep_samples=True``: q (M, N, n) and the evaluated columns.
+    """
+
+    holds: bool
+    worst_value: float
+    worst_configuration: np.ndarray
+    worst: WorstCase
+    n_samples: int
+    n_violating: int
+    violating_fraction: float
+    n_critical: int
+    sampled_min: float
+    worst_cases: list[WorstCase]
+    agents: list[dict[str, Any]]
+    k: float
+    K: float
+    region: Region
+    scenario: str
+    settings: dict[str, Any]
+    seconds: float
+    samples: dict[str, np.ndarray] | None = None
+
+    @property
+    def verdict(self) -> str:
+        return "holds" if self.holds else "violated"
+
+    def to_dict(self) -> dict[str, Any]:
+        """JSON-ready: holds, worst_value, worst_configuration (N lists of n), k, region, ..."""
+        return {
+            "scenario": self.scenario, "holds": self.holds, "verdict": self.verdict,
+            "condition": "S(q) = sum_i <grad_i phi, grad_i phi_i> > 0",
+            "worst_value": self.worst_value,
+            "worst_configuration": np.asarray(self.worst_configuration).tolist(),
+            "worst_kind": self.worst.kind, "worst_source": self.worst.source,
+            "worst_grad_norm": self.worst.grad_norm, "worst_normalised": self.worst.normalised,
+            "k": self.k, "K": self.K, "region": self.region.to_dict(),
+            "n_samples": self.n_samples, "n_violating": self.n_violating,
+            "violating_fraction": self.violating_fraction, "n_critical": self.n_critical,
+            "sampled_min": self.sampled_min,
+            "worst_cases": [w.to_dict() for w in self.worst_cases],
+            "agents": [{**a, "configuration": np.asarray(a["configuration"]).tolist()} for a in self.agents],
+            "settings": self.settings, "seconds": self.seconds,
+        }
+
+    def summary(self) -> str:
+        w = self.worst
+        return (f"{self.scenario}, k = {self.k:g}: S > 0 {self.verdict} on the region; worst S = "
+                f"{self.worst_value:.6g} ({w.kind}, from {w.source}, |grad phi| = {w.grad_norm:.3g}, "
+                f"S/scale = {w.normalised:.3g}); {self.n_violating} of {self.n_samples} samples violate "
+                f"({100 * self.violating_fraction:.3g} %)")
+
+    def plot(self, model: NavModel | None = None, ax=None):
+        """Draw the worst configuration (see :func:`plot_configuration`); returns the Axes."""
+        if model is None:
+            from .model import build_model
+            from .scenario import load_scenario
+
+            model = build_model(load_scenario(self.scenario), backend="interpreted")
+        title = f"worst S = {self.worst_value:.4g} ({self.worst.kind}), k = {self.k:g}"
+        return plot_configuration(model.with_k(self.k), self.worst_configuration, ax=ax, title=title)
+
+
+def classify(S: np.ndarray, grad_norm: np.ndarray, scale: np.ndarray, rtol: float,
+             grad_tol: float) -> np.ndarray:
+    """Kinds of S values: 'violation', 'critical' or 'positive' (vectorised)."""
+    S, g, sc = (np.asarray(a, dtype=float) for a in (S, grad_norm, scale))
+    negative = S < -rtol * sc
+    out = np.full(S.shape, "positive", dtype=object)
+    out[negative & (g < grad_tol)] = "critical"
+    out[negative & ~(g < grad_tol)] = "violation"
+    out[~np.isfinite(S)] = "violation"
+    return out
+
+
+# ---------------------------------------------------------------------------------------------
+# the checker
+# ---------------------------------------------------------------------------------------------
+class ConditionChecker:
+    """Samples of one region, evaluated and optimised at any k (k is a runtime parameter).
+
+    :func:`check_condition` is ``ConditionChecker(...).run(k)``; the k-bound
+    search reuses one checker (the same samples, the same compiled map and
+    IPOPT solvers) across many k.
+
+    Parameters
+    ----------
+    model : NavModel
+    region : Region, optional
+        Default :func:`navsym.region.default_region` (clearance d / 10).
+    samples : int
+        Number of samples of the region.
+    method : {"sobol", "random"}
+    seed : int
+    chunk : int
+        Columns per compiled map call.
+    rtol, grad_tol : float
+        Round-off threshold of S (relative to sum_i |grad_i phi||grad_i phi_i|)
+        and the |grad phi| below which a point counts as critical.
+    """
+
+    def __init__(self, model: NavModel, region: Region | None = None, samples: int = 4096,
+                 method: SampleMethod = "sobol", seed: int = 0, chunk: int = DEFAULT_CHUNK,
+                 rtol: float = 1e-9, grad_tol: float = 1e-7, progress: Progress | None = None):
+        self.model = model
+        self.region = default_region(model.scenario) if region is None else region
+        self.method, self.seed, self.rtol, self.grad_tol = method, int(seed), float(rtol), float(grad_tol)
+        self.progress = progress
+        self._report("sampling the region", 0.0)
+        self.q = self.region.sample(model.scenario, samples, method=method, seed=seed)
+        self.evaluator = BatchEvaluator(model, chunk=chunk)
+        self._values = np.empty((len(self.q), self.evaluator.width))
+        self._searches: dict[str, WorstCaseSearch] = {}
+
+    def _report(self, what: str, fraction: float) -> None:
+        if self.progress is not None:
+            self.progress(what, fraction)
+
+    def search(self, objective: str | int) -> WorstCaseSearch:
+        key = str(objective)
+        if key not in self._searches:
+            self._searches[key] = WorstCaseSearch(self.model, self.region, objective)
+        return self._searches[key]
+
+    def evaluate(self, q: np.ndarray, k: float) -> dict[str, np.ndarray]:
+        """The evaluated columns (P, S, grad_norm, gamma_d, scale) at q (M, N, n)."""
+        return self.evaluator.fields(self.evaluator(q, k=k))
+
+    def run(self, k: float | None = None, optimise: bool = True, n_starts: int = 8,
+            agents: bool = True, extra_starts: Sequence[np.ndarray] = (),
+            keep_samples: bool = False) -> CheckResult:
+        """Check S > 0 at k (default the model's k); see :func:`check_condition`."""
+        t0 = time.perf_counter()
+        sc = self.model.scenario
+        k = float(sc.k if k is None else k)
+        if not (math.isfinite(k) and k > 0):
+            raise NavsymError(f"k must be a positive number, got {k!r}")
+        self._report(f"evaluating {len(self.q)} samples at k = {k:g}", 0.1)
+        vals = self.evaluator.fields(self.evaluator(self.q, k=k, out=self._values))
+        S = vals["S"]
+        kinds = classify(S, vals["grad_norm"], vals["scale"], self.rtol, self.grad_tol)
+        n_viol = int(np.sum(kinds == "violation"))
+        n_crit = int(np.sum(kinds == "critical"))
+        order = np.argsort(np.where(np.isfinite(S), S, -np.inf))
+        cand_q = [self.q[order[0]]]
+        cand_src, cand_start, cand_status, cand_obj, cand_it = ["sample"], [S[order[0]]], [""], ["S"], [0]
+
+        def add(q, src, start, status, obj, it):
+            cand_q.append(q)
+            cand_src.append(src)
+            cand_start.append(start)
+            cand_status.append(status)
+            cand_obj.append(obj)
+            cand_it.append(it)
+
+        objectives: list[str | int] = ["S"] + (list(range(sc.n_agents)) if agents else [])
+        per_agent_best: dict[int, int] = {}
+        for i in range(sc.n_agents):  # best sample of each P_i
+            j = int(np.nanargmin(vals["P"][:, i])) if np.isfinite(vals["P"][:, i]).any() else 0
+            per_agent_best[i] = len(cand_q)
+            add(self.q[j], "sample", vals["P"][j, i], "", f"P{i}", 0)
+        if optimise and n_starts > 0:
+            jobs = []
+            for obj in objectives:
+                if obj == "S":
+                    starts = [self.q[j] for j in _distinct(order, self.q, n_starts)] + list(extra_starts)
+                else:
+                    o = np.argsort(np.where(np.isfinite(vals["P"][:, obj]), vals["P"][:, obj], -np.inf))
+                    starts = [self.q[j] for j in _distinct(o, self.q, max(2, n_starts // 2))]
+                jobs += [(obj, s) for s in starts]
+            for n_done, (obj, start) in enumerate(jobs):
+                self._report(f"IPOPT from {len(jobs)} starts at k = {k:g}", 0.2 + 0.8 * n_done / len(jobs))
+                q_opt, status, it = self.search(obj).minimise(start, k)
+                if not self.region.contains(sc, q_opt, tol=1e-9):
+                    continue  # an infeasible end point proves nothing; its start was a sample
+                add(q_opt, "ipopt", np.nan, status, "S" if obj == "S" else f"P{obj}", it)
+                cand_start[-1] = _start_value(self, start, obj, k)
+        Cq = np.array(cand_q)
+        cv = self.evaluate(Cq, k)
+        ckind = classify(cv["S"], cv["grad_norm"], cv["scale"], self.rtol, self.grad_tol)
+        names = sc.agent_names
+        cases = []
+        for c in range(len(Cq)):
+            obj = cand_obj[c]
+            value = cv["S"][c] if obj == "S" else cv["P"][c, int(obj[1:])]
+            cases.append(WorstCase(
+                objective="S" if obj == "S" else f"P_{names[int(obj[1:])]}", value=float(value),
+                S=float(cv["S"][c]), grad_norm=float(cv["grad_norm"][c]),
+                normalised=float(cv["S"][c] / cv["scale"][c]) if cv["scale"][c] > 0 else 0.0,
+                kind=ckind[c], configuration=Cq[c], source=cand_src[c], start_value=float(cand_start[c]),
+                status=cand_status[c], iterations=cand_it[c]))
+        # Every candidate is a configuration of the region: its S counts whatever it minimised.
+        finite = [c for c in cases if math.isfinite(c.S)]
+        worst = min(finite, key=lambda c: c.S) if finite else cases[0]
+        s_cases = sorted((c for c in cases if c.objective == "S" and c.source == "ipopt"), key=lambda c: c.S)
+        agents_out = []
+        for i in range(sc.n_agents):
+            mine = [c for c in cases if c.objective == f"P_{names[i]}"]
+            best = min(mine, key=lambda c: c.value if math.isfinite(c.value) else -np.inf)
+            idx = next(c for c, case in enumerate(cases) if case is best)
+            negative = bool(best.value < -self.rtol * cv["P_scale"][idx, i])
+            agents_out.append({"agent": names[i], "min_P": best.value, "configuration": best.configuration,
+                               "source": best.source, "P_negative": negative, "S_there": best.S,
+                               "S_kind": best.kind})
+        holds = not any(c.kind == "violation" for c in cases) and n_viol == 0
+        settings = {
+            "samples": len(self.q), "method": self.method, "seed": self.seed, "optimise": optimise,
+            "n_starts": n_starts, "agents_optimised": agents, "extra_starts": len(extra_starts),
+            "chunk": self.evaluator.chunk, "rtol": self.rtol, "grad_tol": self.grad_tol,
+            "backend": self.model.backend, "ipopt": dict(IPOPT_OPTIONS),
+            "region_description": self.region.describe(sc),
+        }
+        kept = None
+        if keep_samples:
+            kept = {"q": self.q.copy(), **{key: v.copy() for key, v in vals.items()}}
+        self._report("done", 1.0)
+        return CheckResult(
+            holds=holds, worst_value=worst.S, worst_configuration=worst.configuration, worst=worst,
+            n_samples=len(self.q), n_violating=n_viol, violating_fraction=n_viol / len(self.q),
+            n_critical=n_crit, sampled_min=float(np.nanmin(S)) if np.isfinite(S).any() else math.nan,
+            worst_cases=_unique(s_cases), agents=agents_out, k=k, K=sc.K, region=self.region,
+            scenario=sc.name, settings=settings, seconds=time.perf_counter() - t0, samples=kept,
+        )
+
+
+def _start_value(checker: ConditionChecker, start: np.ndarray, obj: str | int, k: float) -> float:
+    v = checker.evaluate(np.asarray(start)[None], k)
+    return float(v["S"][0] if obj == "S" else v["P"][0, int(obj)])
+
+
+def _distinct(order: np.ndarray, q: np.ndarray, n: int, min_dist: float = 1e-3) -> list[int]:
+    """The first n indices of ``order`` whose configurations are pairwise apart."""
+    out: list[int] = []
+    for j in order:
+        if all(np.linalg.norm(q[j] - q[i]) > min_dist for i in out):
+            out.append(int(j))
+            if len(out) == n:
+                break
+    return out
+
+
+def _unique(cases: list[WorstCase], tol: float = 1e-6) -> list[WorstCase]:
+    out: list[WorstCase] = []
+    for c in cases:
+        if all(np.linalg.norm(c.configuration - o.configuration) > tol for o in out):
+            out.append(c)
+    return out
+
+
+def check_condition(
+    model: NavModel,
+    region: Region | None = None,
+    k: float | None = None,
+    samples: int = 4096,
+    method: SampleMethod = "sobol",
+    seed: int = 0,
+    optimise: bool = True,
+    n_starts: int = 8,
+    agents: bool = True,
+    keep_samples: bool = False,
+    progress: Progress | None = None,
+    **options: Any,
+) -> CheckResult:
+    """Check S(q) > 0 on a region by sampling and by IPOPT worst cases.
+
+    Parameters
+    ----------
+    model : NavModel
+        The scenario's model (compiled for speed; interpreted works too).
+    region : Region, optional
+        Default :func:`~navsym.region.default_region`: clearance epsilon = d / 10,
+        no label floor.  Always stated in the result.
+    k : float, optional
+        Tuning parameter (default the scenario's).
+    samples : int
+        Configurations sampled from the region.
+    method : {"sobol", "random"}
+    seed : int
+        Same seed, same samples, same result.
+    optimise : bool
+        Run IPOPT from the worst samples.
+    n_starts : int
+        IPOPT starts for S (half as many, at least 2, for each P_i).
+    agents : bool
+        Also minimise each P_i.
+    keep_samples : bool
+        Keep the sampled configurations and values in ``result.samples``.
+    progress : callable(str, float), optional
+        Called with a message and the fraction done.
+    **options
+        ``chunk``, ``rtol``, ``grad_tol`` for :class:`ConditionChecker`.
+
+    Returns
+    -------
+    CheckResult
+        A violated condition is a result (``holds`` False with the worst case).
+
+    Example
+    -------
+    >>> from navsym import load_scenario, build_model
+    >>> from navsym.region import Region
+    >>> m = build_model(load_scenario("triangle"), backend="interpreted")
+    >>> r = check_condition(m, Region(epsilon=0.02, delta=0.05), samples=256, n_starts=2, agents=False)
+    >>> r.holds, r.worst_value >= 0
+    (True, True)
+    """
+    checker = ConditionChecker(model, region, samples=samples, method=method, seed=seed,
+                               progress=progress, **options)
+    return checker.run(k, optimise=optimise, n_starts=n_starts, agents=agents, keep_samples=keep_samples)
+
+
+# ---------------------------------------------------------------------------------------------
+# the picture of a configuration
+# ---------------------------------------------------------------------------------------------
+def plot_configuration(model: NavModel, q: np.ndarray, ax=None, title: str | None = None):
+    """Draw a configuration: agents, formation edges, obstacles with their sensing discs,
+    the workspace, and per agent the arrows -grad_i phi (centralized descent) and
+    -grad_i phi_i (the controller's direction), each scaled to a common length.
+
+    Planar scenarios are drawn as they are; 3-D ones are projected onto (x, y).
+
+    Returns
+    -------
+    matplotlib.axes.Axes
+    """
+    import matplotlib.pyplot as plt
+    from matplotlib.patches import Circle
+
+    if ax is None:
+        _, ax = plt.subplots(figsize=(5.5, 5.5))
+    sc = model.scenario
+    Q = np.asarray(q, dtype=float).reshape(sc.n_agents, sc.dim)
+    ax.add_patch(Circle((0, 0), sc.R, fill=False, color="0.3", lw=1))
+    for p in sc.obstacles:
+        ax.add_patch(Circle((p[0], p[1]), sc.d, color="tab:red", alpha=0.08, lw=0))
+        ax.plot(p[0], p[1], "x", color="tab:red", ms=7, mew=2)
+    for i, j, _ in sc.edges:
+        ax.plot([Q[i, 0], Q[j, 0]], [Q[i, 1], Q[j, 1]], "-", color="0.5", lw=1.2)
+    try:
+        g = model.grad_phi(Q)
+        gi = np.array([model.grad_phi_i(Q, i) for i in range(sc.n_agents)])
+    except NavsymError:
+        g = gi = np.zeros_like(Q)
+    span = max(np.ptp(Q[:, 0]), np.ptp(Q[:, 1]), 4 * sc.d)
+    for vec, color, label in ((-g, "tab:blue", r"$-\nabla_i\varphi$"), (-gi, "tab:green", r"$-\nabla_i\varphi_i$")):
+        norms = np.linalg.norm(vec[:, :2], axis=1)
+        L = 0.25 * span / max(norms.max(), 1e-300)
+        ax.quiver(Q[:, 0], Q[:, 1], vec[:, 0] * L, vec[:, 1] * L, angles="xy", scale_units="xy", scale=1,
+                  color=color, width=0.006, label=label)
+    ax.plot(Q[:, 0], Q[:, 1], "o", color="k", ms=6)
+    for i, name in enumerate(sc.agent_names):
+        ax.annotate(name, Q[i, :2], textcoords="offset points", xytext=(5, 5), fontsize=10)
+    pad = 0.2 * span + sc.d
+    ax.set_xlim(Q[:, 0].min() - pad, Q[:, 0].max() + pad)
+    ax.set_ylim(Q[:, 1].min() - pad, Q[:, 1].max() + pad)
+    ax.set_aspect("equal")
+    ax.legend(loc="upper right", fontsize=8)
+    if title:
+        ax.set_title(title, fontsize=10)
+    return ax

@@ -1,0 +1,308 @@
+"""Regions of configurations on which a condition is checked.
+
+A :class:`Region` is an explicit set of configurations q (N agents in R^n):
+
+* every agent inside the workspace with clearance ``epsilon`` from the
+  boundary: ``||q_i|| <= R - epsilon``;
+* clearance ``epsilon`` between every pair of agents and between every agent
+  and every obstacle: ``||q_i - q_j|| >= epsilon``, ``||q_i - p_t|| >= epsilon``;
+* optionally a floor ``delta^2`` on every edge label, ``gamma_ij >= delta^2``
+  (the premise of Lemma IV.1 for every agent at once);
+* optionally a floor on gamma_d, ``gamma_d >= gamma_floor``;
+* optionally a box ``lo <= q_i <= hi`` (every agent, every coordinate).
+
+The same description yields numpy margins (for samples), CasADi constraints
+(for IPOPT) and quasi-random or random samples, so a sampled point and an
+optimised point are judged by one definition of the region.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import warnings
+from typing import Any, Literal
+
+import casadi as ca
+import numpy as np
+
+from .errors import NavsymError
+from .scenario import Scenario
+
+__all__ = ["Region", "default_region", "DEFAULT_EPSILON_FRACTION"]
+
+#: The default clearance is this fraction of the sensing radius d.
+DEFAULT_EPSILON_FRACTION = 0.1
+
+SampleMethod = Literal["sobol", "random"]
+
+
+class RegionError(NavsymError, ValueError):
+    """A region is malformed or cannot be sampled."""
+
+
+@dataclasses.dataclass(frozen=True)
+class Region:
+    """An explicit set of configurations (see the module docstring).
+
+    Parameters
+    ----------
+    epsilon : float
+        Minimum clearance between agents, between agents and obstacles, and to
+        the workspace boundary (>= 0).
+    delta : float or None
+        If given, every edge label satisfies gamma_ij >= delta^2.
+    gamma_floor : float or None
+        If given, gamma_d >= gamma_floor.
+    box : (float, float) or None
+        If given, every coordinate of every agent lies in [lo, hi].
+
+    Example
+    -------
+    >>> from navsym import load_scenario
+    >>> r = Region(epsilon=0.02, delta=0.05)
+    >>> q = r.sample(load_scenario("triangle"), 4, seed=1)
+    >>> q.shape, bool(r.contains(load_scenario("triangle"), q).all())
+    ((4, 3, 2), True)
+    """
+
+    epsilon: float = 0.02
+    delta: float | None = None
+    gamma_floor: float | None = None
+    box: tuple[float, float] | None = None
+
+    def __post_init__(self) -> None:
+        def number(name: str, v: Any, allow_zero: bool) -> float:
+            if isinstance(v, bool) or not isinstance(v, (int, float, np.integer, np.floating)):
+                raise RegionError(f"region {name} must be a number, got {v!r}")
+            v = float(v)
+            if not math.isfinite(v) or v < 0 or (v == 0 and not allow_zero):
+                raise RegionError(f"region {name} must be finite and {'>=' if allow_zero else '>'} 0, "
+                                  f"got {v!r}")
+            return v
+
+        object.__setattr__(self, "epsilon", number("epsilon", self.epsilon, True))
+        if self.delta is not None:
+            object.__setattr__(self, "delta", number("delta", self.delta, False))
+        if self.gamma_floor is not None:
+            object.__setattr__(self, "gamma_floor", number("gamma_floor", self.gamma_floor, False))
+        if self.box is not None:
+            try:
+                lo, hi = (float(x) for x in self.box)
+            except (TypeError, ValueError):
+                raise RegionError(f"region box must be (lo, hi), got {self.box!r}") from None
+            if not (math.isfinite(lo) and math.isfinite(hi) and lo < hi):
+                raise RegionError(f"region box needs finite lo < hi, got {self.box!r}")
+            object.__setattr__(self, "box", (lo, hi))
+
+    # -- description ------------------------------------------------------------
+    def to_dict(self) -> dict[str, Any]:
+        """The region as plain JSON-ready values."""
+        return {"epsilon": self.epsilon, "delta": self.delta, "gamma_floor": self.gamma_floor,
+                "box": None if self.box is None else list(self.box)}
+
+    @classmethod
+    def from_dict(cls, data: dict[str, Any]) -> Region:
+        """Inverse of :meth:`to_dict`."""
+        box = data.get("box")
+        return cls(epsilon=data.get("epsilon", 0.02), delta=data.get("delta"),
+                   gamma_floor=data.get("gamma_floor"), box=None if box is None else tuple(box))
+
+    def describe(self, scenario: Scenario | None = None) -> str:
+        """One line stating every constraint of the region."""
+        R = "R" if scenario is None else f"{scenario.R:g}"
+        e = f"{self.epsilon:g}"
+        parts = [f"||q_i|| <= {R} - {e}", f"||q_i - q_j|| >= {e}", f"||q_i - p_t|| >= {e}"]
+        if self.delta is not None:
+            parts.append(f"every edge label >= delta^2 = {self.delta:g}^2")
+        if self.gamma_floor is not None:
+            parts.append(f"gamma_d >= {self.gamma_floor:g}")
+        if self.box is not None:
+            parts.append(f"every coordinate in [{self.box[0]:g}, {self.box[1]:g}]")
+        return "; ".join(parts)
+
+    def replace(self, **changes: Any) -> Region:
+        """A copy with some fields changed."""
+        return dataclasses.replace(self, **changes)
+
+    # -- membership (numpy) -------------------------------------------------------
+    def margins(self, scenario: Scenario, q: np.ndarray) -> np.ndarray:
+        """Signed margins of every constraint; q of shape (M, N, n) -> (M, C), >= 0 inside.
+
+        Distances (not squares) so that a margin reads as a length, except for
+        the label and gamma_d floors, which are in squared units.
+        """
+        Q = _as_batch(scenario, q)
+        M, N, _ = Q.shape
+        cols = [(scenario.R - self.epsilon) - np.linalg.norm(Q, axis=2)]
+        if N > 1:
+            iu, ju = np.triu_indices(N, 1)
+            cols.append(np.linalg.norm(Q[:, iu] - Q[:, ju], axis=2) - self.epsilon)
+        if scenario.n_obstacles:
+            diff = Q[:, :, None, :] - scenario.obstacles[None, None, :, :]
+            cols.append(np.linalg.norm(diff, axis=3).reshape(M, -1) - self.epsilon)
+        labels = edge_labels(scenario, Q)
+        if self.delta is not None and labels.shape[1]:
+            cols.append(labels - self.delta**2)
+        if self.gamma_floor is not None:
+            cols.append(labels.sum(axis=1, keepdims=True) - self.gamma_floor)
+        if self.box is not None:
+            flat = Q.reshape(M, -1)
+            cols.append(np.minimum(flat - self.box[0], self.box[1] - flat))
+        return np.concatenate(cols, axis=1)
+
+    def contains(self, scenario: Scenario, q: np.ndarray, tol: float = 0.0) -> np.ndarray | bool:
+        """Whether q lies in the region (within ``tol``); (N, n) -> bool, (M, N, n) -> (M,) bool."""
+        shape = np.shape(q)
+        single = shape == (scenario.n_agents, scenario.dim) or len(shape) == 1
+        inside = (self.margins(scenario, q) >= -tol).all(axis=1)
+        return bool(inside[0]) if single else inside
+
+    # -- constraints (CasADi) -----------------------------------------------------
+    def constraints(self, scenario: Scenario, x: ca.SX) -> tuple[ca.SX, np.ndarray, np.ndarray]:
+        """The region as smooth constraints ``lbg <= g(x) <= ubg`` on the flat q (N*n SX).
+
+        Squared distances keep every constraint differentiable.
+        """
+        N, n = scenario.n_agents, scenario.dim
+        qs = [x[i * n:(i + 1) * n] for i in range(N)]
+        g, lb, ub = [], [], []
+        inf = np.inf
+        for i in range(N):
+            g.append(ca.sumsqr(qs[i]))
+            lb.append(0.0)
+            ub.append((scenario.R - self.epsilon) ** 2)
+        e2 = self.epsilon**2
+        for i in range(N):
+            for j in range(i + 1, N):
+                g.append(ca.sumsqr(qs[i] - qs[j]))
+                lb.append(e2)
+                ub.append(inf)
+            for p in scenario.obstacles:
+                g.append(ca.sumsqr(qs[i] - ca.DM(p)))
+                lb.append(e2)
+                ub.append(inf)
+        labels = [ca.sumsqr(qs[i] - qs[j] - ca.DM(c)) for i, j, c in scenario.edges]
+        if self.delta is not None:
+            for lab in labels:
+                g.append(lab)
+                lb.append(self.delta**2)
+                ub.append(inf)
+        if self.gamma_floor is not None and labels:
+            g.append(sum(labels[1:], labels[0]))
+            lb.append(self.gamma_floor)
+            ub.append(inf)
+        return ca.vertcat(*g), np.array(lb), np.array(ub)
+
+    def variable_bounds(self, scenario: Scenario) -> tuple[np.ndarray, np.ndarray]:
+        """Simple bounds on the flat q: the box if any, else [-R, R]."""
+        size = scenario.n_agents * scenario.dim
+        lo, hi = self.box if self.box is not None else (-scenario.R, scenario.R)
+        return np.full(size, max(lo, -scenario.R)), np.full(size, min(hi, scenario.R))
+
+    # -- sampling -------------------------------------------------------------------
+    def sample(
+        self,
+        scenario: Scenario,
+        n_samples: int,
+        method: SampleMethod = "sobol",
+        seed: int | None = 0,
+        max_draws: int = 200,
+    ) -> np.ndarray:
+        """``n_samples`` configurations of the region, shape (n_samples, N, n).
+
+        Each agent is drawn uniformly in the ball ||q_i|| <= R - epsilon (or in
+        the box, when one is set) from a scrambled Sobol sequence or a seeded
+        pseudo-random generator; draws that break another constraint are
+        rejected.  The same seed gives the same samples.
+
+        Raises
+        ------
+        RegionError
+            If rejection keeps too few draws (the region is empty or tiny).
+        """
+        if isinstance(n_samples, bool) or int(n_samples) != n_samples or n_samples < 1:
+            raise RegionError(f"n_samples must be a positive integer, got {n_samples!r}")
+        if method not in ("sobol", "random"):
+            raise RegionError(f"sampling method must be 'sobol' or 'random', got {method!r}")
+        if self.epsilon >= scenario.R:
+            raise RegionError(f"epsilon = {self.epsilon:g} leaves no room in a workspace of R = {scenario.R:g}")
+        N, n = scenario.n_agents, scenario.dim
+        dims = N * n
+        chunk = 1 << max(10, int(math.ceil(math.log2(max(n_samples, 2)))))
+        if method == "sobol":
+            from scipy.stats import qmc
+
+            engine = qmc.Sobol(d=dims, scramble=True, seed=seed)
+            draw = lambda: _quiet(engine.random, chunk)
+        else:
+            rng = np.random.default_rng(seed)
+            draw = lambda: rng.random((chunk, dims))
+        kept: list[np.ndarray] = []
+        total = drawn = 0
+        for _ in range(max_draws):
+            Q = self._transform(scenario, draw())
+            drawn += len(Q)
+            Q = Q[self.contains(scenario, Q)]
+            kept.append(Q)
+            total += len(Q)
+            if total >= n_samples:
+                return np.concatenate(kept)[:n_samples]
+        raise RegionError(
+            f"only {total} of {drawn} draws fell in the region ({self.describe(scenario)}); "
+            "relax epsilon, delta or the box"
+        )
+
+    def _transform(self, scenario: Scenario, U: np.ndarray) -> np.ndarray:
+        """Map points of the unit cube (M, N*n) to configurations (M, N, n)."""
+        N, n = scenario.n_agents, scenario.dim
+        U = U.reshape(len(U), N, n)
+        if self.box is not None:
+            lo, hi = self.variable_bounds(scenario)
+            return lo[0] + (hi[0] - lo[0]) * U
+        rmax = scenario.R - self.epsilon
+        if n == 2:
+            r = rmax * np.sqrt(U[..., 0])
+            t = 2.0 * np.pi * U[..., 1]
+            return np.stack([r * np.cos(t), r * np.sin(t)], axis=-1)
+        r = rmax * np.cbrt(U[..., 0])
+        c = 1.0 - 2.0 * U[..., 1]
+        s = np.sqrt(np.maximum(0.0, 1.0 - c * c))
+        a = 2.0 * np.pi * U[..., 2]
+        return np.stack([r * s * np.cos(a), r * s * np.sin(a), r * c], axis=-1)
+
+
+def default_region(scenario: Scenario, epsilon: float | None = None, delta: float | None = None,
+                   **kwargs: Any) -> Region:
+    """The default region: clearance epsilon = d / 10 unless given."""
+    eps = DEFAULT_EPSILON_FRACTION * scenario.d if epsilon is None else epsilon
+    return Region(epsilon=eps, delta=delta, **kwargs)
+
+
+def edge_labels(scenario: Scenario, q: np.ndarray) -> np.ndarray:
+    """Every edge label gamma_ij, q of shape (M, N, n) -> (M, |E|)."""
+    Q = _as_batch(scenario, q)
+    if not scenario.edges:
+        return np.zeros((len(Q), 0))
+    i = np.array([e[0] for e in scenario.edges])
+    j = np.array([e[1] for e in scenario.edges])
+    c = np.array([e[2] for e in scenario.edges])
+    return np.sum((Q[:, i] - Q[:, j] - c[None]) ** 2, axis=2)
+
+
+def _as_batch(scenario: Scenario, q: np.ndarray) -> np.ndarray:
+    N, n = scenario.n_agents, scenario.dim
+    a = np.asarray(q, dtype=float)
+    if a.ndim == 1 and a.size == N * n or a.shape == (N, n):
+        return a.reshape(1, N, n)
+    if a.ndim == 2 and a.shape[1] == N * n:
+        return a.reshape(len(a), N, n)
+    if a.ndim == 3 and a.shape[1:] == (N, n):
+        return a
+    raise RegionError(f"configurations must have shape (N, n) = ({N}, {n}) or (M, {N}, {n}), got {a.shape}")
+
+
+def _quiet(f, m: int) -> np.ndarray:
+    with warnings.catch_warnings():  # Sobol balance warnings for non-powers of two
+        warnings.simplefilter("ignore")
+        return f(m)
