@@ -1,0 +1,777 @@
+"""Standalone per-agent controller C code: one generic function serving every agent.
+
+The controller of agent i, u_i = -K grad_i phi_i, is built from the same SX
+builders as the model (:mod:`navsym.potentials`), but on *symbolic* inputs: the
+agent's own position, fixed-capacity slots for what it knows (graph neighbours
+with their offsets, sensed agents, sensed obstacles) and counts saying how many
+slots are filled.  CasADi differentiates it and its C generator writes the
+straight-line kernel; navsym keeps only that kernel (no CasADi runtime, no
+sparsity tables, no memory management), renames it under a prefix, turns it
+into float arithmetic when asked, and wraps it in a small documented C API.
+
+Inputs of agent i (what MATH.md lets it use):
+
+* ``q``           its position, (n,);
+* neighbour slots one per stored edge incident to i, with the neighbour's
+                  position q_l and the offset o such that the edge label is
+                  ||q_i - q_l - o||^2: o = c_il for an edge (i, l), o = -c_li for
+                  an edge (l, i) (the direction only sets the sign);
+* agent slots     positions of the other agents it senses (closer than d);
+* obstacle slots  positions of the obstacles it senses (closer than d);
+* the workspace radius R, d, k, K and lambda, baked into the code or passed at
+  run time (``constants="runtime"``).
+
+A slot at or beyond its count contributes exactly nothing: its term is selected
+away (``if_else`` on the count) to exactly 0 in gamma_di and exactly 1 in
+beta_i, and its inputs are selected away too, so even NaN there cannot leak into
+the result.  Listing an agent or obstacle beyond d is harmless: the proximity
+function is exactly 1 there, as in the model.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import re
+from pathlib import Path
+from types import SimpleNamespace
+from typing import Literal
+
+import casadi as ca
+import numpy as np
+
+from . import potentials as pot
+from .errors import NavsymError
+from .scenario import Scenario
+
+__all__ = [
+    "GeneratedController", "generate_controller", "controller_function", "controller_inputs",
+    "operation_counts", "CController", "load_controller", "strict_flags",
+]
+
+Precision = Literal["double", "float"]
+Constants = Literal["baked", "runtime"]
+Scratch = Literal["stack", "caller"]
+
+_PREFIX_RE = re.compile(r"^[A-Za-z][A-Za-z0-9_]{0,30}$")
+# math.h functions CasADi may emit, and their float versions.
+_MATH_FUNCS = ("exp", "log", "sqrt", "pow", "fabs", "sin", "cos", "tan", "asin", "acos", "atan",
+               "atan2", "sinh", "cosh", "tanh", "asinh", "acosh", "atanh", "floor", "ceil", "fmod",
+               "fmin", "fmax", "erf", "copysign", "log1p", "expm1", "hypot")
+_MATH_RE = re.compile(r"\b(" + "|".join(_MATH_FUNCS) + r")\(")
+# A C floating literal as CasADi prints it (1., 2.5e-01, 1.0000000000000001e-01).
+_FLOAT_LIT_RE = re.compile(r"(?<![\w.])(\d+\.\d*(?:[eE][+-]?\d+)?)(?![\w.])")
+
+
+# -- the symbolic controller ----------------------------------------------------------------
+def _capacities(sc: Scenario, max_neighbours: int | None, max_sensed_agents: int | None,
+                max_sensed_obstacles: int | None) -> tuple[int, int, int]:
+    slots = [sum(1 for a, b, _ in sc.edges if i in (a, b)) for i in range(sc.n_agents)]
+    need_nb = max(slots) if slots else 0
+    caps = []
+    for name, value, default, need in (
+        ("max_neighbours", max_neighbours, need_nb, need_nb),
+        ("max_sensed_agents", max_sensed_agents, sc.n_agents - 1, 0),
+        ("max_sensed_obstacles", max_sensed_obstacles, sc.n_obstacles, 0),
+    ):
+        v = default if value is None else value
+        if isinstance(v, bool) or not isinstance(v, (int, np.integer)) or v < 0:
+            raise NavsymError(f"{name} must be a non-negative integer, got {v!r}")
+        if v < need:
+            raise NavsymError(
+                f"{name} = {v} is too small for scenario {sc.name!r}: an agent has {need} "
+                "incident edges (one neighbour slot per edge)"
+            )
+        caps.append(int(v))
+    return caps[0], caps[1], caps[2]
+
+
+def _param_names(sc: Scenario) -> tuple[str, ...]:
+    # With the default lambda = (1 + d^4)/d^4 the model uses a cancellation-free form that
+    # needs only d; lambda is then implied by d and is not an input.
+    return ("R", "d", "k", "K") if sc.lam_is_default else ("R", "d", "k", "K", "lam")
+
+
+def controller_function(
+    scenario: Scenario,
+    max_neighbours: int | None = None,
+    max_sensed_agents: int | None = None,
+    max_sensed_obstacles: int | None = None,
+    constants: Constants = "baked",
+) -> ca.Function:
+    """The generic per-agent controller as an SX ``casadi.Function``.
+
+    Parameters
+    ----------
+    scenario : Scenario
+        Supplies n, and (``constants="baked"``) R, d, k, K, lambda.
+    max_neighbours, max_sensed_agents, max_sensed_obstacles : int, optional
+        Slot capacities M, A, B (defaults: the largest number of edges at one agent,
+        N - 1, s).
+    constants : {"baked", "runtime"}
+        Bake R, d, k, K, lambda in as numbers, or take them as the input ``par``.
+
+    Returns
+    -------
+    casadi.Function
+        ``ctrl(q[n], nb[M*n], off[M*n], sa[A*n], so[B*n], cnt[3] [, par]) -> (u[n], g[n])``:
+        slot arrays row-major (slot, coordinate); ``cnt`` = (neighbours, sensed agents,
+        sensed obstacles) in use; ``par`` = (R, d, k, K[, lambda]); ``g`` = grad_i phi_i,
+        ``u`` = -K g.
+
+    Example
+    -------
+    >>> import navsym
+    >>> f = controller_function(navsym.load_scenario("diamond"))
+    >>> f.name_in()[:3]
+    ['q', 'nb', 'off']
+    """
+    sc = scenario
+    M, A, B = _capacities(sc, max_neighbours, max_sensed_agents, max_sensed_obstacles)
+    n = sc.dim
+    q = ca.SX.sym("q", n)
+    nb, off = ca.SX.sym("nb", M * n), ca.SX.sym("off", M * n)
+    sa, so = ca.SX.sym("sa", A * n), ca.SX.sym("so", B * n)
+    cnt = ca.SX.sym("cnt", 3)
+    ins, names = [q, nb, off, sa, so, cnt], ["q", "nb", "off", "sa", "so", "cnt"]
+    if constants == "baked":
+        env = SimpleNamespace(R=sc.R, d=sc.d, lam=sc.lam, lam_is_default=sc.lam_is_default)
+        k, K = sc.k, sc.K
+    elif constants == "runtime":
+        par = ca.SX.sym("par", len(_param_names(sc)))
+        ins.append(par)
+        names.append("par")
+        lam = par[4] if not sc.lam_is_default else None
+        env = SimpleNamespace(R=par[0], d=par[1], lam=lam, lam_is_default=sc.lam_is_default)
+        k, K = par[2], par[3]
+    else:
+        raise NavsymError(f"constants must be 'baked' or 'runtime', got {constants!r}")
+
+    def slot(v: ca.SX, m: int, active: ca.SX) -> ca.SX:
+        # Inputs of an unused slot are replaced by 0 so that nothing read there (not even
+        # NaN) reaches the result, also through the chain rule.
+        return ca.if_else(active, v[m * n:(m + 1) * n], 0.0)
+
+    # gamma_di: the model's edge_label with the offset as an input, in slot order.
+    gamma = ca.SX(0)
+    for m in range(M):
+        active = m < cnt[0]
+        e = q - slot(nb, m, active) - slot(off, m, active)
+        gamma += ca.if_else(active, ca.dot(e, e), 0.0)
+    # beta_i in the model's order: boundary, obstacles, then agents.  An obstacle term is
+    # the same proximity of ||q_i - p|| as an agent term, so b_ij serves both.
+    beta = pot.beta_boundary(q, env)
+    for m in range(B):
+        active = m < cnt[2]
+        beta *= ca.if_else(active, pot.b_ij(q, slot(so, m, active), env), 1.0)
+    for m in range(A):
+        active = m < cnt[1]
+        beta *= ca.if_else(active, pot.b_ij(q, slot(sa, m, active), env), 1.0)
+    phi_i = pot.nav(gamma, beta, k)
+    g = ca.gradient(phi_i, q)
+    u = -K * g
+    return ca.Function("ctrl", ins, [u, g], names, ["u", "g"], {"cse": True})
+
+
+def controller_inputs(
+    scenario: Scenario,
+    q: np.ndarray,
+    i: int,
+    max_neighbours: int | None = None,
+    max_sensed_agents: int | None = None,
+    max_sensed_obstacles: int | None = None,
+    fill: float = 0.0,
+) -> dict[str, np.ndarray]:
+    """What agent ``i`` knows at configuration ``q``, packed into the controller's slots.
+
+    Neighbour slots follow the order of ``scenario.edges`` (one per incident edge, offset
+    signed by direction); agents and obstacles closer than d are listed in index order
+    (the model's order of the factors of beta_i).  Unused slots hold ``fill``.
+
+    Parameters
+    ----------
+    scenario : Scenario
+    q : ndarray, shape (N, n)
+        All positions (only what agent i may use is read).
+    i : int
+        The agent, 0-based.
+    max_neighbours, max_sensed_agents, max_sensed_obstacles : int, optional
+        Slot capacities, as for :func:`controller_function`.
+    fill : float
+        Value written into unused slots (they must not matter: tests use NaN).
+
+    Returns
+    -------
+    dict
+        ``q`` (n,), ``nb`` (M, n), ``off`` (M, n), ``sa`` (A, n), ``so`` (B, n) and
+        ``cnt`` (3,) = (neighbours, sensed agents, sensed obstacles) as integers.
+
+    Raises
+    ------
+    NavsymError
+        If agent i senses more agents or obstacles than the capacities allow.
+    """
+    sc = scenario
+    M, A, B = _capacities(sc, max_neighbours, max_sensed_agents, max_sensed_obstacles)
+    Q = np.asarray(q, dtype=float).reshape(sc.n_agents, sc.dim)
+    n = sc.dim
+    nb, off = np.full((M, n), fill), np.full((M, n), fill)
+    m = 0
+    for a, b, c in sc.edges:
+        if a == i:
+            nb[m], off[m], m = Q[b], c, m + 1
+        elif b == i:
+            nb[m], off[m], m = Q[a], -np.asarray(c), m + 1
+    d2 = sc.d * sc.d
+    agents = [j for j in range(sc.n_agents) if j != i and _dist2(Q[i], Q[j]) < d2]
+    obst = [t for t in range(sc.n_obstacles) if _dist2(Q[i], sc.obstacles[t]) < d2]
+    if len(agents) > A or len(obst) > B:
+        raise NavsymError(
+            f"agent {sc.agent_names[i]} senses {len(agents)} agents and {len(obst)} obstacles; "
+            f"the capacities are {A} and {B}"
+        )
+    sa, so = np.full((A, n), fill), np.full((B, n), fill)
+    sa[:len(agents)] = Q[agents]
+    so[:len(obst)] = sc.obstacles[obst]
+    return {"q": Q[i].copy(), "nb": nb, "off": off, "sa": sa, "so": so,
+            "cnt": np.array([m, len(agents), len(obst)])}
+
+
+def _dist2(a: np.ndarray, b: np.ndarray) -> float:
+    # The same arithmetic as the generated proximity test: sum of squared differences.
+    e = a - b
+    return float(np.dot(e, e))
+
+
+def operation_counts(f: ca.Function) -> dict[str, int]:
+    """Count the SX instructions of ``f`` by kind (CasADi's own instruction list).
+
+    Returns
+    -------
+    dict
+        ``total`` and one entry per operation class: ``add_sub_mul`` (add, sub, mul, neg,
+        square, ...), ``div``, ``sqrt``, ``exp``, ``log``, ``pow``, ``compare_select``
+        (comparisons, logic, if_else_zero), ``const``, ``input``, ``output``, ``other``.
+    """
+    classes = {
+        "add_sub_mul": (ca.OP_ADD, ca.OP_SUB, ca.OP_MUL, ca.OP_NEG, ca.OP_SQ, ca.OP_TWICE,
+                        ca.OP_FABS, ca.OP_SIGN, ca.OP_FMIN, ca.OP_FMAX, ca.OP_ASSIGN),
+        "div": (ca.OP_DIV, ca.OP_INV),
+        "sqrt": (ca.OP_SQRT,),
+        "exp": (ca.OP_EXP,),
+        "log": (ca.OP_LOG,),
+        "pow": (ca.OP_POW, ca.OP_CONSTPOW),
+        "compare_select": (ca.OP_LT, ca.OP_LE, ca.OP_EQ, ca.OP_NE, ca.OP_NOT, ca.OP_AND,
+                           ca.OP_OR, ca.OP_IF_ELSE_ZERO),
+        "const": (ca.OP_CONST,),
+        "input": (ca.OP_INPUT,),
+        "output": (ca.OP_OUTPUT,),
+    }
+    lookup = {op: name for name, ops in classes.items() for op in ops}
+    out = {name: 0 for name in classes} | {"other": 0}
+    for k in range(f.n_instructions()):
+        out[lookup.get(f.instruction_id(k), "other")] += 1
+    out["total"] = f.n_instructions()
+    return out
+
+
+# -- C generation ----------------------------------------------------------------------------
+@dataclasses.dataclass(frozen=True)
+class GeneratedController:
+    """The generated C of one scenario's per-agent controller.
+
+    Attributes
+    ----------
+    prefix : str
+        C identifier prefix (files ``<prefix>.h``, ``<prefix>.c``, ``<prefix>_scenario.h``).
+    precision : {"double", "float"}
+    constants : {"baked", "runtime"}
+    scratch : {"stack", "caller"}
+    dim, max_neighbours, max_sensed_agents, max_sensed_obstacles : int
+    work_size : int
+        Reals of scratch memory the kernel needs (0 for ``scratch="stack"``).
+    param_names : tuple of str
+        Order of the ``params`` array (``constants="runtime"``), else empty.
+    function : casadi.Function
+        The SX function the kernel was generated from (see :func:`controller_function`).
+    files : dict of str -> str
+        File name -> contents.
+    """
+
+    prefix: str
+    precision: Precision
+    constants: Constants
+    scratch: Scratch
+    dim: int
+    max_neighbours: int
+    max_sensed_agents: int
+    max_sensed_obstacles: int
+    work_size: int
+    param_names: tuple[str, ...]
+    function: ca.Function
+    files: dict[str, str]
+
+    @property
+    def header(self) -> str:
+        return self.files[f"{self.prefix}.h"]
+
+    @property
+    def source(self) -> str:
+        return self.files[f"{self.prefix}.c"]
+
+    def write(self, out_dir: str | Path) -> list[Path]:
+        """Write every file into ``out_dir`` (created if needed); return the paths."""
+        out = Path(out_dir)
+        out.mkdir(parents=True, exist_ok=True)
+        paths = []
+        for name, text in self.files.items():
+            path = out / name
+            path.write_text(text)
+            paths.append(path)
+        return paths
+
+
+def generate_controller(
+    scenario: Scenario,
+    precision: Precision = "double",
+    max_neighbours: int | None = None,
+    max_sensed_agents: int | None = None,
+    max_sensed_obstacles: int | None = None,
+    prefix: str = "navctrl",
+    constants: Constants = "baked",
+    scratch: Scratch = "stack",
+) -> GeneratedController:
+    """Generate the standalone C99 per-agent controller of ``scenario``.
+
+    Parameters
+    ----------
+    scenario : Scenario
+    precision : {"double", "float"}
+        Arithmetic of the generated code; float uses float literals and float math
+        functions throughout (clean under ``-Wdouble-promotion -Wfloat-conversion``).
+    max_neighbours, max_sensed_agents, max_sensed_obstacles : int, optional
+        Slot capacities (defaults: the most edges at one agent, N - 1, s).
+    prefix : str
+        Prefix of every C identifier and file name (a C identifier, at most 31 chars).
+    constants : {"baked", "runtime"}
+        R, d, k, K, lambda as compile-time numbers, or a ``params`` argument.
+    scratch : {"stack", "caller"}
+        Kernel temporaries as C locals (the compiler keeps most in registers), or in a
+        work array of ``<PREFIX>_WORK_SIZE`` reals that the caller may provide.
+
+    Returns
+    -------
+    GeneratedController
+        Use ``.write(dir)`` to write ``<prefix>.h``, ``<prefix>.c``, ``<prefix>_scenario.h``.
+
+    Raises
+    ------
+    NavsymError
+        For a bad option value or capacities too small for the scenario.
+
+    Example
+    -------
+    >>> import navsym
+    >>> gc = navsym.generate_controller(navsym.load_scenario("diamond"), precision="float")
+    >>> sorted(gc.files)
+    ['navctrl.c', 'navctrl.h', 'navctrl_scenario.h']
+    """
+    if not isinstance(scenario, Scenario):
+        raise NavsymError(f"generate_controller needs a Scenario, got {type(scenario).__name__}")
+    if precision not in ("double", "float"):
+        raise NavsymError(f"precision must be 'double' or 'float', got {precision!r}")
+    if scratch not in ("stack", "caller"):
+        raise NavsymError(f"scratch must be 'stack' or 'caller', got {scratch!r}")
+    if not isinstance(prefix, str) or not _PREFIX_RE.match(prefix):
+        raise NavsymError(f"prefix must be a C identifier of at most 31 characters, got {prefix!r}")
+    f = controller_function(scenario, max_neighbours, max_sensed_agents, max_sensed_obstacles,
+                            constants)
+    M, A, B = _capacities(scenario, max_neighbours, max_sensed_agents, max_sensed_obstacles)
+    kernel, work = _kernel_source(f, prefix, precision, scratch)
+    params = _param_names(scenario) if constants == "runtime" else ()
+    gc = dict(prefix=prefix, precision=precision, constants=constants, scratch=scratch,
+              dim=scenario.dim, max_neighbours=M, max_sensed_agents=A, max_sensed_obstacles=B,
+              work_size=work, param_names=params)
+    files = {
+        f"{prefix}.h": _header(scenario, f, **gc),
+        f"{prefix}.c": _source(kernel, **gc),
+        f"{prefix}_scenario.h": _scenario_header(scenario, prefix, precision),
+    }
+    return GeneratedController(function=f, files=files, **gc)
+
+
+def _kernel_source(f: ca.Function, prefix: str, precision: Precision,
+                   scratch: Scratch) -> tuple[str, int]:
+    """CasADi's C for ``f``, reduced to the static kernel and its helpers."""
+    opts = {"with_header": False, "with_mem": False, "with_export": False, "mex": False,
+            "main": False, "casadi_real": precision, "casadi_int": "int",
+            "avoid_stack": scratch == "caller", "indent": 2}
+    cg = ca.CodeGenerator(f"{prefix}_kernel.c", opts)
+    cg.add(f)
+    text = cg.dump()
+    m = re.search(r"^static int casadi_f0\(.*?^}\n", text, re.S | re.M)
+    if m is None:
+        raise NavsymError("unexpected CasADi output: no kernel casadi_f0 found")
+    body = m.group(0)
+    helpers = []
+    for h in sorted(set(re.findall(r"\bcasadi_(?!f0\b|real\b|int\b)(\w+)\(", body))):
+        # CasADi writes some helpers on one line, others over several.
+        hm = re.search(rf"^casadi_real casadi_{h}\([^\n]*\}}\n|^casadi_real casadi_{h}\(.*?^}}\n",
+                       text, re.S | re.M)
+        if hm is None:
+            raise NavsymError(f"unexpected CasADi output: helper casadi_{h} not found")
+        helpers.append("static " + hm.group(0))
+    code = "\n".join(helpers + [body])
+    code = code.replace("casadi_f0", f"{prefix}_kernel")
+    code = re.sub(r"\bcasadi_real\b", f"{prefix}_real", code)
+    code = re.sub(r"\bcasadi_int\b", "int", code)
+    code = re.sub(r"\bcasadi_(\w+)\(", rf"{prefix}_\1(", code)
+    if precision == "float":
+        code = _MATH_RE.sub(lambda mm: mm.group(1) + "f(", code)
+        code = _FLOAT_LIT_RE.sub(lambda mm: mm.group(1) + "f", code)
+    # CasADi passes an unused integer work array and memory index; keep the signature
+    # private and silence the unused parameters explicitly.
+    code = code.replace(
+        f"static int {prefix}_kernel(const {prefix}_real** arg, {prefix}_real** res, int* iw, "
+        f"{prefix}_real* w, int mem) {{\n",
+        f"static int {prefix}_kernel(const {prefix}_real** arg, {prefix}_real** res, int* iw, "
+        f"{prefix}_real* w, int mem) {{\n  (void)iw; (void)w; (void)mem;\n",
+    )
+    return code, int(f.sz_w()) if scratch == "caller" else 0
+
+
+def _macros(prefix: str) -> str:
+    return prefix.upper()
+
+
+def _header(sc: Scenario, f: ca.Function, *, prefix: str, precision: str, constants: str,
+            scratch: str, dim: int, max_neighbours: int, max_sensed_agents: int,
+            max_sensed_obstacles: int, work_size: int, param_names: tuple[str, ...]) -> str:
+    P = _macros(prefix)
+    guard = f"{P}_H"
+    counts = operation_counts(f)
+    if constants == "baked":
+        consts = (f"R = {sc.R!r}, d = {sc.d!r}, k = {sc.k!r}, K = {sc.K!r}, "
+                  f"lambda = {sc.lam!r}{' (default (1+d^4)/d^4)' if sc.lam_is_default else ''}")
+        params_doc = " *   (none: R, d, k, K and lambda are compiled in, see above)"
+        params_arg = ""
+        params_macro = ""
+    else:
+        consts = "passed at run time in params[], see " + f"{P}_N_PARAMS"
+        lam_note = ("" if "lam" in param_names else
+                    "\n *   lambda is not an input: this controller implements the default "
+                    "lambda = (1 + d^4)/d^4\n *   (in a cancellation-free form), so it follows d.")
+        params_doc = (f" * params      [{P}_N_PARAMS] = {{" + ", ".join(param_names) + "}: workspace "
+                      "radius R,\n *             sensing radius d, tuning k > 0, gain K > 0"
+                      + (", lambda" if "lam" in param_names else "") + "." + lam_note)
+        params_arg = f"\n             const {prefix}_real params[{P}_N_PARAMS],"
+        params_macro = (f"/** Number of run-time parameters (params[]: "
+                        f"{', '.join(param_names)}). */\n#define {P}_N_PARAMS {len(param_names)}\n")
+    scratch_doc = (
+        f" * work        Unused ({P}_WORK_SIZE is 0: temporaries are C locals); pass NULL."
+        if scratch == "stack" else
+        f" * work        Scratch memory of {P}_WORK_SIZE reals, or NULL to use a local array of\n"
+        " *             that size on the stack.  Not shared between concurrent calls."
+    )
+    return f"""\
+/*
+ * {prefix}.h -- decentralized navigation-function controller of one agent.
+ *
+ * Generated by navsym from scenario "{sc.name}" (content hash {sc.content_hash()[:16]})
+ * with CasADi {ca.__version__}.  Do not edit; regenerate with
+ *   navsym codegen {sc.name} --precision {precision} --prefix {prefix}
+ *     --max-neighbours {max_neighbours} --max-sensed-agents {max_sensed_agents}
+ *     --max-sensed-obstacles {max_sensed_obstacles} --constants {constants} --scratch {scratch}
+ *
+ * Computes, for the agent that calls it, u_i = -K grad_i phi_i with
+ *   phi_i = gamma_di exp(-beta_i^(1/k)),
+ *   gamma_di = sum over neighbour slots of ||q_i - q_l - o_l||^2,
+ *   beta_i   = beta_i0(boundary) * prod(sensed obstacles) * prod(sensed agents),
+ * each proximity factor 1 - lambda z^2/(z^2 + 1), z = r^2 - d^2, for r < d, else 1.
+ * One function serves every agent: each robot passes its own data.
+ *
+ * Constants: {consts}.
+ * Arithmetic: {precision} throughout.  C99, libm only, no allocation, no static
+ * mutable state: the function is reentrant.  Kernel: {counts['total']} CasADi operations
+ * ({counts['div']} divisions, {counts['sqrt']} square roots, {counts['exp']} exp, {counts['pow']} pow).
+ */
+#ifndef {guard}
+#define {guard}
+
+#ifdef __cplusplus
+extern "C" {{
+#endif
+
+/** The real type of every argument. */
+typedef {precision} {prefix}_real;
+
+/** Dimension n of positions (metres, or the scenario's length unit). */
+#define {P}_DIM {dim}
+/** Capacity of the neighbour slots: one slot per formation edge at the agent. */
+#define {P}_MAX_NEIGHBOURS {max_neighbours}
+/** Capacity of the sensed-agent slots (other agents closer than d). */
+#define {P}_MAX_SENSED_AGENTS {max_sensed_agents}
+/** Capacity of the sensed-obstacle slots (point obstacles closer than d). */
+#define {P}_MAX_SENSED_OBSTACLES {max_sensed_obstacles}
+/** Reals of scratch memory the controller needs in work[] (0: none). */
+#define {P}_WORK_SIZE {work_size}
+{params_macro}
+/** Return codes. */
+#define {P}_OK 0
+#define {P}_EBADCOUNT (-1)  /* a count is negative or above its capacity */
+#define {P}_ENULL (-2)      /* a required pointer is NULL */
+#define {P}_ENONFINITE (-3) /* the result is not finite (exact contact, beta_i = 0) */
+
+/*
+ * {prefix}_u -- the control input u_i of the calling agent.
+ *
+ * All arrays are row-major: slot s, coordinate c at [s * {P}_DIM + c].
+ * Positions are in one common frame whose origin is the workspace centre.
+ *
+ * q           [{P}_DIM] the agent's own position q_i.
+ * n_neighbours number of neighbour slots in use, 0..{P}_MAX_NEIGHBOURS.
+ * neighbours  [{P}_MAX_NEIGHBOURS * {P}_DIM] neighbour positions q_l, one slot per
+ *             formation edge at the agent (a neighbour joined by two edges fills two).
+ * offsets     [{P}_MAX_NEIGHBOURS * {P}_DIM] the matching offsets o_l, so that the edge
+ *             label is ||q_i - q_l - o_l||^2: o_l = c_il for an edge i->l and
+ *             o_l = -c_li for an edge l->i.
+ * n_agents    number of sensed-agent slots in use, 0..{P}_MAX_SENSED_AGENTS.
+ * agents      [{P}_MAX_SENSED_AGENTS * {P}_DIM] positions of sensed agents.
+ * n_obstacles number of sensed-obstacle slots in use, 0..{P}_MAX_SENSED_OBSTACLES.
+ * obstacles   [{P}_MAX_SENSED_OBSTACLES * {P}_DIM] positions of sensed obstacles.
+{params_doc}
+ * u           [{P}_DIM] output: u_i = -K grad_i phi_i (velocity command, length/time).
+ * grad        [{P}_DIM] output: grad_i phi_i, or NULL if not wanted.
+{scratch_doc}
+ *
+ * Slots at and beyond their count are ignored: any content, even NaN, gives the same
+ * result.  An array may be NULL when its count is 0.  Listing an agent or obstacle
+ * at distance >= d is harmless (its factor is exactly 1).
+ *
+ * Returns {P}_OK, or a negative code (then u and grad are unspecified).
+ */
+int {prefix}_u(const {prefix}_real q[{P}_DIM],
+             int n_neighbours, const {prefix}_real *neighbours, const {prefix}_real *offsets,
+             int n_agents, const {prefix}_real *agents,
+             int n_obstacles, const {prefix}_real *obstacles,{params_arg}
+             {prefix}_real u[{P}_DIM], {prefix}_real grad[{P}_DIM],
+             {prefix}_real *work);
+
+#ifdef __cplusplus
+}}
+#endif
+
+#endif /* {guard} */
+"""
+
+
+def _source(kernel: str, *, prefix: str, precision: str, constants: str, scratch: str, dim: int,
+            max_neighbours: int, max_sensed_agents: int, max_sensed_obstacles: int,
+            work_size: int, param_names: tuple[str, ...]) -> str:
+    P = _macros(prefix)
+    runtime = constants == "runtime"
+    n_in = 7 if runtime else 6
+    params_arg = f"\n             const {prefix}_real params[{P}_N_PARAMS]," if runtime else ""
+    params_set = "  arg[6] = params;\n" if runtime else ""
+    params_check = " || params == 0" if runtime else ""
+    fin = "isfinite"
+    if scratch == "caller":
+        work_decl = (f"  {prefix}_real local_work[{P}_WORK_SIZE > 0 ? {P}_WORK_SIZE : 1];\n"
+                     "  if (work == 0) work = local_work;\n")
+    else:
+        work_decl = "  (void)work;\n"
+    return f"""\
+/*
+ * {prefix}.c -- generated by navsym (see {prefix}.h).  The kernel below is CasADi's
+ * straight-line C for the controller's gradient, renamed and made static.
+ */
+#include <math.h>
+#include "{prefix}.h"
+
+{kernel}
+int {prefix}_u(const {prefix}_real q[{P}_DIM],
+             int n_neighbours, const {prefix}_real *neighbours, const {prefix}_real *offsets,
+             int n_agents, const {prefix}_real *agents,
+             int n_obstacles, const {prefix}_real *obstacles,{params_arg}
+             {prefix}_real u[{P}_DIM], {prefix}_real grad[{P}_DIM],
+             {prefix}_real *work) {{
+  const {prefix}_real *arg[{n_in}];
+  {prefix}_real *res[2];
+  {prefix}_real cnt[3];
+  int c;
+{work_decl}  if (n_neighbours < 0 || n_neighbours > {P}_MAX_NEIGHBOURS
+      || n_agents < 0 || n_agents > {P}_MAX_SENSED_AGENTS
+      || n_obstacles < 0 || n_obstacles > {P}_MAX_SENSED_OBSTACLES) return {P}_EBADCOUNT;
+  if (q == 0 || u == 0{params_check}
+      || (n_neighbours > 0 && (neighbours == 0 || offsets == 0))
+      || (n_agents > 0 && agents == 0) || (n_obstacles > 0 && obstacles == 0)) return {P}_ENULL;
+  cnt[0] = ({prefix}_real)n_neighbours;
+  cnt[1] = ({prefix}_real)n_agents;
+  cnt[2] = ({prefix}_real)n_obstacles;
+  arg[0] = q;
+  arg[1] = neighbours;
+  arg[2] = offsets;
+  arg[3] = agents;
+  arg[4] = obstacles;
+  arg[5] = cnt;
+{params_set}  res[0] = u;
+  res[1] = grad;
+  {prefix}_kernel(arg, res, 0, {"work" if scratch == "caller" else "0"}, 0);
+  for (c = 0; c < {P}_DIM; ++c) {{
+    if (!{fin}(u[c])) return {P}_ENONFINITE;
+  }}
+  return {P}_OK;
+}}
+"""
+
+
+def _c_num(x: float, precision: str) -> str:
+    s = repr(float(x))
+    if "e" not in s and "." not in s and "inf" not in s and "nan" not in s:
+        s += ".0"
+    return s + ("f" if precision == "float" else "")
+
+
+def _scenario_header(sc: Scenario, prefix: str, precision: str) -> str:
+    """The scenario's data as C tables, for firmware set-up and the example loop."""
+    P = _macros(prefix)
+    n = sc.dim
+
+    def rows(a: np.ndarray) -> str:
+        if len(a) == 0:
+            return "  {" + ", ".join(["0"] * n) + "}  /* none: one placeholder row */"
+        return ",\n".join("  {" + ", ".join(_c_num(v, precision) for v in row) + "}" for row in a)
+
+    edges = sc.edges
+    pairs = ",\n".join(f"  {{{i}, {j}}}" for i, j, _ in edges) or "  {0, 0}  /* none */"
+    offs = np.array([c for _, _, c in edges]).reshape(len(edges), n)
+    return f"""\
+/*
+ * {prefix}_scenario.h -- the data of scenario "{sc.name}" as C tables (generated by navsym).
+ * Agents are 0-based here; the paper's agent names are {", ".join(sc.agent_names)}.
+ * Include it in one translation unit only (the tables are static).
+ */
+#ifndef {P}_SCENARIO_H
+#define {P}_SCENARIO_H
+
+#include "{prefix}.h"
+
+#define {P}_N_AGENTS {sc.n_agents}
+#define {P}_N_EDGES {len(edges)}
+#define {P}_N_OBSTACLES {sc.n_obstacles}
+#define {P}_SC_R {_c_num(sc.R, precision)}
+#define {P}_SC_D {_c_num(sc.d, precision)}
+#define {P}_SC_K_TUNING {_c_num(sc.k, precision)}
+#define {P}_SC_K_GAIN {_c_num(sc.K, precision)}
+#define {P}_SC_LAMBDA {_c_num(sc.lam, precision)}
+
+/** Initial positions q_i(0). */
+static const {prefix}_real {prefix}_sc_positions[{max(sc.n_agents, 1)}][{n}] = {{
+{rows(sc.positions)}
+}};
+/** Formation edges (i, j): label ||q_i - q_j - c_ij||^2 with c_ij below. */
+static const int {prefix}_sc_edges[{max(len(edges), 1)}][2] = {{
+{pairs}
+}};
+static const {prefix}_real {prefix}_sc_offsets[{max(len(edges), 1)}][{n}] = {{
+{rows(offs)}
+}};
+/** Point obstacles p_t. */
+static const {prefix}_real {prefix}_sc_obstacles[{max(sc.n_obstacles, 1)}][{n}] = {{
+{rows(sc.obstacles)}
+}};
+
+#endif /* {P}_SCENARIO_H */
+"""
+
+
+# -- compiling and calling the generated C from Python (tests, benchmarks) -------------------
+STRICT_FLAGS = ("-std=c99", "-pedantic", "-Wall", "-Wextra", "-Werror")
+FLOAT_FLAGS = ("-Wdouble-promotion", "-Wfloat-conversion")
+
+
+def strict_flags(precision: Precision) -> list[str]:
+    """The warning flags the generated code is clean under (float adds promotion checks)."""
+    return list(STRICT_FLAGS) + (list(FLOAT_FLAGS) if precision == "float" else [])
+
+
+class CController:
+    """The generated controller compiled into a shared library and called through ctypes.
+
+    Use :func:`load_controller`.  Calling it costs microseconds of ctypes overhead; it is
+    meant for checking the C against the model, not for speed.
+    """
+
+    def __init__(self, gc: GeneratedController, library: Path):
+        import ctypes
+
+        self.gc = gc
+        self.library = Path(library)
+        self._lib = ctypes.CDLL(str(self.library))
+        self._ct = ctypes.c_float if gc.precision == "float" else ctypes.c_double
+        self._np = np.float32 if gc.precision == "float" else np.float64
+        ptr = ctypes.POINTER(self._ct)
+        fn = getattr(self._lib, f"{gc.prefix}_u")
+        argtypes = [ptr, ctypes.c_int, ptr, ptr, ctypes.c_int, ptr, ctypes.c_int, ptr]
+        if gc.constants == "runtime":
+            argtypes.append(ptr)
+        fn.argtypes = argtypes + [ptr, ptr, ptr]
+        fn.restype = ctypes.c_int
+        self._fn = fn
+        self._ptr = ptr
+
+    def _p(self, a: np.ndarray | None):
+        if a is None:
+            return None
+        return a.ctypes.data_as(self._ptr)
+
+    def __call__(self, inputs: dict[str, np.ndarray], params: np.ndarray | None = None,
+                 counts: tuple[int, int, int] | None = None,
+                 pass_work: bool = True) -> tuple[int, np.ndarray, np.ndarray]:
+        """Call ``<prefix>_u`` on the slots of :func:`controller_inputs`.
+
+        ``counts`` overrides ``inputs["cnt"]``; ``pass_work=False`` passes work = NULL.
+
+        Returns
+        -------
+        (int, ndarray, ndarray)
+            The return code, u (n,) and grad (n,), as float64 arrays.
+        """
+        conv = {k: np.ascontiguousarray(inputs[k], dtype=self._np) for k in ("q", "nb", "off", "sa", "so")}
+        c = inputs["cnt"] if counts is None else counts
+        u = np.zeros(self.gc.dim, dtype=self._np)
+        g = np.zeros(self.gc.dim, dtype=self._np)
+        args = [self._p(conv["q"]), int(c[0]), self._p(conv["nb"]), self._p(conv["off"]),
+                int(c[1]), self._p(conv["sa"]), int(c[2]), self._p(conv["so"])]
+        if self.gc.constants == "runtime":
+            par = np.ascontiguousarray(params, dtype=self._np)
+            args.append(self._p(par))
+        work = None
+        if self.gc.work_size and pass_work:
+            work = np.zeros(self.gc.work_size, dtype=self._np)
+        rc = self._fn(*args, self._p(u), self._p(g), self._p(work))
+        return rc, u.astype(float), g.astype(float)
+
+
+def load_controller(gc: GeneratedController, workdir: str | Path, cc: str = "cc",
+                    opt: str = "-O2") -> CController:
+    """Write ``gc`` into ``workdir``, compile it with the strict flags and load it.
+
+    Raises
+    ------
+    BuildError
+        If the compiler fails or warns (the flags include ``-Werror``).
+    """
+    import subprocess
+
+    from .errors import BuildError
+
+    work = Path(workdir)
+    gc.write(work)
+    lib = work / f"lib{gc.prefix}.so"
+    cmd = [cc, *strict_flags(gc.precision), opt, "-fPIC", "-shared",
+           str(work / f"{gc.prefix}.c"), "-o", str(lib), "-lm"]
+    out = subprocess.run(cmd, capture_output=True, text=True)
+    if out.returncode != 0:
+        raise BuildError(f"compiling the generated controller failed: {' '.join(cmd)}",
+                         stderr=out.stderr, source=str(work / f"{gc.prefix}.c"))
+    return CController(gc, lib)
