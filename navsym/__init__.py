@@ -10,6 +10,8 @@ NavsymError, ScenarioError, BuildError, SingularityError
 from .errors import BuildError, NavsymError, ScenarioError, SingularityError
 from .model import FUNCTION_NAMES, NavModel, build_model
 from .scenario import Scenario, builtin_scenarios, default_lambda, load_scenario
+from .simulate import Trajectory, simulate  # noqa: E402
+from . import plot  # noqa: E402
 
 __version__ = "0.1.0"
 
@@ -17,4 +19,5 @@ __all__ = [
     "BuildError", "NavsymError", "ScenarioError", "SingularityError",
     "FUNCTION_NAMES", "NavModel", "build_model",
     "Scenario", "builtin_scenarios", "default_lambda", "load_scenario",
+    "Trajectory", "simulate", "plot",
 ]
