@@ -7,11 +7,11 @@ NavModel, build_model                       -- CasADi model, interpreted or comp
 NavsymError, ScenarioError, BuildError, SingularityError
 """
 
+from . import plot
 from .errors import BuildError, NavsymError, ScenarioError, SingularityError
 from .model import FUNCTION_NAMES, NavModel, build_model
 from .scenario import Scenario, builtin_scenarios, default_lambda, load_scenario
-from .simulate import Trajectory, simulate  # noqa: E402
-from . import plot  # noqa: E402
+from .simulate import Trajectory, simulate
 
 __version__ = "0.1.0"
 
