@@ -255,7 +255,8 @@ class WorstCase:
     kind : {"violation", "critical", "positive"}
         Classification of S (see the module docstring).
     configuration : ndarray, shape (N, n)
-    source : {"sample", "ipopt"}
+    source : {"sample", "ipopt", "carried"}
+        "carried": a configuration passed in ``extra_starts`` (found at another k).
     start_value : float
         The objective at the start point (= value for samples).
     status : str
@@ -342,7 +343,7 @@ class CheckResult:
 
     def to_dict(self) -> dict[str, Any]:
         """JSON-ready: holds, worst_value, worst_configuration (N lists of n), k, region, ..."""
-        return {
+        return jsonable({
             "scenario": self.scenario, "holds": self.holds, "verdict": self.verdict,
             "condition": "S(q) = sum_i <grad_i phi, grad_i phi_i> > 0",
             "worst_value": self.worst_value,
@@ -356,7 +357,7 @@ class CheckResult:
             "worst_cases": [w.to_dict() for w in self.worst_cases],
             "agents": [{**a, "configuration": np.asarray(a["configuration"]).tolist()} for a in self.agents],
             "settings": self.settings, "seconds": self.seconds,
-        }
+        })
 
     def summary(self) -> str:
         w = self.worst
@@ -441,6 +442,20 @@ class ConditionChecker:
         """The evaluated columns (P, S, grad_norm, gamma_d, scale) at q (M, N, n)."""
         return self.evaluator.fields(self.evaluator(q, k=k))
 
+    def _solve(self, jobs, k: float, add, what: str, lo: float, hi: float) -> list[np.ndarray]:
+        """Run IPOPT for each (objective, start); record feasible end points; return them."""
+        sc = self.model.scenario
+        ends = []
+        for n_done, (obj, start) in enumerate(jobs):
+            self._report(what, lo + (hi - lo) * n_done / max(len(jobs), 1))
+            q_opt, status, it = self.search(obj).minimise(start, k)
+            if not self.region.contains(sc, q_opt, tol=1e-9):
+                continue  # an infeasible end point proves nothing; its start was a sample
+            add(q_opt, "ipopt", _start_value(self, start, obj, k), status,
+                "S" if obj == "S" else f"P{obj}", it)
+            ends.append(q_opt)
+        return ends
+
     def run(self, k: float | None = None, optimise: bool = True, n_starts: int = 8,
             agents: bool = True, extra_starts: Sequence[np.ndarray] = (),
             keep_samples: bool = False) -> CheckResult:
@@ -468,28 +483,29 @@ class ConditionChecker:
             cand_obj.append(obj)
             cand_it.append(it)
 
-        objectives: list[str | int] = ["S"] + (list(range(sc.n_agents)) if agents else [])
-        per_agent_best: dict[int, int] = {}
+        for q_extra in extra_starts:  # configurations from elsewhere (e.g. another k) count too
+            if self.region.contains(sc, q_extra, tol=1e-9):
+                add(np.asarray(q_extra, dtype=float), "carried", np.nan, "", "S", 0)
         for i in range(sc.n_agents):  # best sample of each P_i
             j = int(np.nanargmin(vals["P"][:, i])) if np.isfinite(vals["P"][:, i]).any() else 0
-            per_agent_best[i] = len(cand_q)
             add(self.q[j], "sample", vals["P"][j, i], "", f"P{i}", 0)
         if optimise and n_starts > 0:
-            jobs = []
-            for obj in objectives:
-                if obj == "S":
-                    starts = [self.q[j] for j in _distinct(order, self.q, n_starts)] + list(extra_starts)
-                else:
-                    o = np.argsort(np.where(np.isfinite(vals["P"][:, obj]), vals["P"][:, obj], -np.inf))
-                    starts = [self.q[j] for j in _distinct(o, self.q, max(2, n_starts // 2))]
-                jobs += [(obj, s) for s in starts]
-            for n_done, (obj, start) in enumerate(jobs):
-                self._report(f"IPOPT from {len(jobs)} starts at k = {k:g}", 0.2 + 0.8 * n_done / len(jobs))
-                q_opt, status, it = self.search(obj).minimise(start, k)
-                if not self.region.contains(sc, q_opt, tol=1e-9):
-                    continue  # an infeasible end point proves nothing; its start was a sample
-                add(q_opt, "ipopt", np.nan, status, "S" if obj == "S" else f"P{obj}", it)
-                cand_start[-1] = _start_value(self, start, obj, k)
+            # P_i first: where some P_i is very negative is where S is most likely to fail.
+            jobs: list[tuple[str | int, np.ndarray]] = []
+            for i in range(sc.n_agents) if agents else ():
+                col = vals["P"][:, i]
+                o = np.argsort(np.where(np.isfinite(col), col / np.maximum(vals["P_scale"][:, i], 1e-300),
+                                        -np.inf))
+                jobs += [(i, self.q[j]) for j in _distinct(o, self.q, max(2, n_starts // 2))]
+            p_ends = self._solve(jobs, k, add, f"IPOPT on P_i at k = {k:g}", 0.1, 0.5)
+            # S: from the lowest S, the lowest S / scale (worst alignment whatever the size),
+            # the caller's extra starts and the P_i minimisers.
+            norm = np.where(np.isfinite(S), S / np.maximum(vals["scale"], 1e-300), -np.inf)
+            by_norm = np.argsort(norm)
+            picks = _distinct(order, self.q, (n_starts + 1) // 2)
+            picks += [j for j in _distinct(by_norm, self.q, n_starts) if j not in picks][: n_starts // 2]
+            starts = [self.q[j] for j in picks] + list(extra_starts) + p_ends
+            self._solve([("S", s) for s in starts], k, add, f"IPOPT on S at k = {k:g}", 0.5, 1.0)
         Cq = np.array(cand_q)
         cv = self.evaluate(Cq, k)
         ckind = classify(cv["S"], cv["grad_norm"], cv["scale"], self.rtol, self.grad_tol)
@@ -673,3 +689,23 @@ def plot_configuration(model: NavModel, q: np.ndarray, ax=None, title: str | Non
     if title:
         ax.set_title(title, fontsize=10)
     return ax
+
+
+def jsonable(o: Any) -> Any:
+    """Plain JSON values: arrays to lists, numpy scalars to Python, non-finite floats to None."""
+    if isinstance(o, dict):
+        return {str(k): jsonable(v) for k, v in o.items()}
+    if isinstance(o, (list, tuple)):
+        return [jsonable(v) for v in o]
+    if isinstance(o, np.ndarray):
+        return jsonable(o.tolist())
+    if isinstance(o, (bool, np.bool_)):
+        return bool(o)
+    if isinstance(o, (np.integer,)):
+        return int(o)
+    if isinstance(o, (np.floating, float)):
+        v = float(o)
+        return v if math.isfinite(v) else None
+    if isinstance(o, Region):
+        return o.to_dict()
+    return o

@@ -9,6 +9,9 @@ A :class:`Region` is an explicit set of configurations q (N agents in R^n):
 * optionally a floor ``delta^2`` on every edge label, ``gamma_ij >= delta^2``
   (the premise of Lemma IV.1 for every agent at once);
 * optionally a floor on gamma_d, ``gamma_d >= gamma_floor``;
+* optionally a floor on the goal gradient of every agent with edges,
+  ``||grad_i gamma_di|| >= grad_floor`` (the assumption the corrected bound
+  needs where Lemma IV.1 gives none);
 * optionally a box ``lo <= q_i <= hi`` (every agent, every coordinate).
 
 The same description yields numpy margins (for samples), CasADi constraints
@@ -29,7 +32,8 @@ import numpy as np
 from .errors import NavsymError
 from .scenario import Scenario
 
-__all__ = ["Region", "default_region", "DEFAULT_EPSILON_FRACTION"]
+__all__ = ["Region", "RegionError", "clearance", "default_region", "edge_labels", "goal_gradients",
+           "DEFAULT_EPSILON_FRACTION"]
 
 #: The default clearance is this fraction of the sensing radius d.
 DEFAULT_EPSILON_FRACTION = 0.1
@@ -56,6 +60,8 @@ class Region:
         If given, gamma_d >= gamma_floor.
     box : (float, float) or None
         If given, every coordinate of every agent lies in [lo, hi].
+    grad_floor : float or None
+        If given, ||grad_i gamma_di|| >= grad_floor for every agent with edges.
 
     Example
     -------
@@ -70,6 +76,7 @@ class Region:
     delta: float | None = None
     gamma_floor: float | None = None
     box: tuple[float, float] | None = None
+    grad_floor: float | None = None
 
     def __post_init__(self) -> None:
         def number(name: str, v: Any, allow_zero: bool) -> float:
@@ -86,6 +93,8 @@ class Region:
             object.__setattr__(self, "delta", number("delta", self.delta, False))
         if self.gamma_floor is not None:
             object.__setattr__(self, "gamma_floor", number("gamma_floor", self.gamma_floor, False))
+        if self.grad_floor is not None:
+            object.__setattr__(self, "grad_floor", number("grad_floor", self.grad_floor, False))
         if self.box is not None:
             try:
                 lo, hi = (float(x) for x in self.box)
@@ -99,14 +108,15 @@ class Region:
     def to_dict(self) -> dict[str, Any]:
         """The region as plain JSON-ready values."""
         return {"epsilon": self.epsilon, "delta": self.delta, "gamma_floor": self.gamma_floor,
-                "box": None if self.box is None else list(self.box)}
+                "box": None if self.box is None else list(self.box), "grad_floor": self.grad_floor}
 
     @classmethod
     def from_dict(cls, data: dict[str, Any]) -> Region:
         """Inverse of :meth:`to_dict`."""
         box = data.get("box")
         return cls(epsilon=data.get("epsilon", 0.02), delta=data.get("delta"),
-                   gamma_floor=data.get("gamma_floor"), box=None if box is None else tuple(box))
+                   gamma_floor=data.get("gamma_floor"), box=None if box is None else tuple(box),
+                   grad_floor=data.get("grad_floor"))
 
     def describe(self, scenario: Scenario | None = None) -> str:
         """One line stating every constraint of the region."""
@@ -117,6 +127,8 @@ class Region:
             parts.append(f"every edge label >= delta^2 = {self.delta:g}^2")
         if self.gamma_floor is not None:
             parts.append(f"gamma_d >= {self.gamma_floor:g}")
+        if self.grad_floor is not None:
+            parts.append(f"||grad_i gamma_di|| >= {self.grad_floor:g} for every agent with edges")
         if self.box is not None:
             parts.append(f"every coordinate in [{self.box[0]:g}, {self.box[1]:g}]")
         return "; ".join(parts)
@@ -146,6 +158,10 @@ class Region:
             cols.append(labels - self.delta**2)
         if self.gamma_floor is not None:
             cols.append(labels.sum(axis=1, keepdims=True) - self.gamma_floor)
+        if self.grad_floor is not None:
+            G = goal_gradients(scenario, Q)
+            active = scenario.degrees > 0
+            cols.append(np.linalg.norm(G, axis=2)[:, active] - self.grad_floor)
         if self.box is not None:
             flat = Q.reshape(M, -1)
             cols.append(np.minimum(flat - self.box[0], self.box[1] - flat))
@@ -192,6 +208,14 @@ class Region:
             g.append(sum(labels[1:], labels[0]))
             lb.append(self.gamma_floor)
             ub.append(inf)
+        if self.grad_floor is not None:
+            for i in range(N):
+                if scenario.degrees[i] == 0:
+                    continue
+                gdi = sum((lab for lab, (a, b, _) in zip(labels, scenario.edges) if i in (a, b)), ca.SX(0))
+                g.append(ca.sumsqr(ca.gradient(gdi, qs[i])))
+                lb.append(self.grad_floor**2)
+                ub.append(inf)
         return ca.vertcat(*g), np.array(lb), np.array(ub)
 
     def variable_bounds(self, scenario: Scenario) -> tuple[np.ndarray, np.ndarray]:
@@ -290,6 +314,17 @@ def edge_labels(scenario: Scenario, q: np.ndarray) -> np.ndarray:
     return np.sum((Q[:, i] - Q[:, j] - c[None]) ** 2, axis=2)
 
 
+def goal_gradients(scenario: Scenario, q: np.ndarray) -> np.ndarray:
+    """grad_i gamma_di for every agent, q of shape (M, N, n) -> (M, N, n) (eq. (13))."""
+    Q = _as_batch(scenario, q)
+    G = np.zeros_like(Q)
+    for i, j, c in scenario.edges:
+        e = 2.0 * (Q[:, i] - Q[:, j] - c)  # d/dq_i of ||q_i - q_j - c||^2, and minus it for q_j
+        G[:, i] += e
+        G[:, j] -= e
+    return G
+
+
 def _as_batch(scenario: Scenario, q: np.ndarray) -> np.ndarray:
     N, n = scenario.n_agents, scenario.dim
     a = np.asarray(q, dtype=float)
@@ -306,3 +341,21 @@ def _quiet(f, m: int) -> np.ndarray:
     with warnings.catch_warnings():  # Sobol balance warnings for non-powers of two
         warnings.simplefilter("ignore")
         return f(m)
+
+
+def clearance(scenario: Scenario, q: np.ndarray) -> np.ndarray:
+    """The smallest geometric clearance of each configuration, (M, N, n) -> (M,).
+
+    The minimum over agent-agent distances, agent-obstacle distances and
+    distances to the boundary (R - ||q_i||).
+    """
+    Q = _as_batch(scenario, q)
+    M, N, _ = Q.shape
+    cols = [scenario.R - np.linalg.norm(Q, axis=2)]
+    if N > 1:
+        iu, ju = np.triu_indices(N, 1)
+        cols.append(np.linalg.norm(Q[:, iu] - Q[:, ju], axis=2))
+    if scenario.n_obstacles:
+        diff = Q[:, :, None, :] - scenario.obstacles[None, None, :, :]
+        cols.append(np.linalg.norm(diff, axis=3).reshape(M, -1))
+    return np.concatenate(cols, axis=1).min(axis=1)
