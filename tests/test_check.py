@@ -1,0 +1,190 @@
+"""check_condition: batches against the model, verdicts against independent recomputation."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+
+import navsym
+from navsym.check import BatchEvaluator, CheckResult, check_condition, classify
+from navsym.region import Region
+
+
+# --- an independent reference: numpy phi and phi_i, gradients by central differences ----------
+def _prox(r, d, lam):
+    z = r * r - d * d
+    return np.where(r < d, 1.0 - lam * z * z / (z * z + 1.0), 1.0)
+
+
+def _ref_phi(sc, q, k, agent=None):
+    """phi (agent None) or phi_i, straight from the paper's (2)-(9) with MATH.md's decisions."""
+    N = sc.n_agents
+    labels = [(i, j, float(np.sum((q[i] - q[j] - c) ** 2))) for i, j, c in sc.edges]
+
+    def env(i):
+        b = float(_prox(sc.R - np.linalg.norm(q[i]), sc.d, sc.lam))
+        for p in sc.obstacles:
+            b *= float(_prox(np.linalg.norm(q[i] - p), sc.d, sc.lam))
+        return b
+
+    if agent is None:
+        gamma = sum(v for _, _, v in labels)
+        beta = np.prod([env(i) for i in range(N)])
+        for i in range(N):
+            for j in range(i + 1, N):
+                beta *= float(_prox(np.linalg.norm(q[i] - q[j]), sc.d, sc.lam))
+    else:
+        gamma = sum(v for i, j, v in labels if agent in (i, j))
+        beta = env(agent)
+        for j in range(N):
+            if j != agent:
+                beta *= float(_prox(np.linalg.norm(q[agent] - q[j]), sc.d, sc.lam))
+    return gamma * np.exp(-beta ** (1.0 / k))
+
+
+def reference_S(sc, q, k, h=1e-7):
+    """S = sum_i <grad_i phi, grad_i phi_i> with central differences of the numpy reference."""
+    q = np.array(q, dtype=float)
+    total = 0.0
+    for i in range(sc.n_agents):
+        g, gi = np.zeros(sc.dim), np.zeros(sc.dim)
+        for a in range(sc.dim):
+            e = np.zeros_like(q)
+            e[i, a] = h
+            g[a] = (_ref_phi(sc, q + e, k) - _ref_phi(sc, q - e, k)) / (2 * h)
+            gi[a] = (_ref_phi(sc, q + e, k, i) - _ref_phi(sc, q - e, k, i)) / (2 * h)
+        total += g @ gi
+    return total
+
+
+def pair_scenario(**kw):
+    """One agent and one neighbour, no obstacles."""
+    return navsym.Scenario(positions=[[0.3, 0.1], [-0.3, -0.2]], edges=[(0, 1, (0.3, 0.0))],
+                           R=1.0, d=0.2, k=kw.pop("k", 2.0), K=1.0, name="pair", **kw)
+
+
+# --- batches ----------------------------------------------------------------------------------
+def test_batches_match_the_model_on_both_backends(get_model, backend):
+    sc = navsym.load_scenario("diamond")
+    m = get_model(sc, backend)
+    Q = Region(epsilon=0.01).sample(sc, 70, seed=4)
+    ev = BatchEvaluator(m, chunk=32 if backend == "interpreted" else BatchEvaluator(m).chunk)
+    f = ev.fields(ev(Q, k=3.0))  # 70 = 2 full chunks + a partial one when chunk = 32
+    mk = m.with_k(3.0)
+    for j in (0, 31, 32, 69):
+        assert f["S"][j] == pytest.approx(mk.S(Q[j]), rel=1e-12, abs=1e-14)
+        np.testing.assert_allclose(f["P"][j], mk.P(Q[j]), rtol=1e-12, atol=1e-14)
+        assert f["grad_norm"][j] == pytest.approx(np.linalg.norm(mk.grad_phi(Q[j])), rel=1e-12)
+        assert f["gamma_d"][j] == pytest.approx(mk.gamma_d(Q[j]), rel=1e-12)
+        gi = np.array([mk.grad_phi_i(Q[j], i) for i in range(4)])
+        scale = np.linalg.norm(mk.grad_phi(Q[j]), axis=1) * np.linalg.norm(gi, axis=1)
+        np.testing.assert_allclose(f["P_scale"][j], scale, rtol=1e-12)
+    S_only = BatchEvaluator(m, chunk=ev.chunk, outputs="S")(Q, k=3.0)[:, 0]
+    np.testing.assert_allclose(S_only, f["S"], rtol=1e-12, atol=1e-14)
+
+
+def test_model_S_agrees_with_the_independent_reference(get_model):
+    sc = navsym.load_scenario("diamond")
+    m = get_model(sc, "compiled").with_k(2.5)
+    for q in Region(epsilon=0.02).sample(sc, 5, seed=9):
+        assert m.S(q) == pytest.approx(reference_S(sc, q, 2.5), rel=1e-5, abs=1e-6)
+
+
+# --- verdicts ---------------------------------------------------------------------------------
+def test_condition_holds_where_S_is_a_sum_of_squares(get_model):
+    # With clearance >= d no proximity term is active: beta = beta_i = 1, phi = gamma_d / e and
+    # phi_i = gamma_di / e with gamma_d = gamma_d1 = gamma_d2, so P_i = |grad_i phi|^2 >= 0.
+    sc = pair_scenario()
+    m = get_model(sc, "compiled")
+    res = check_condition(m, Region(epsilon=sc.d), samples=512, n_starts=3, seed=1)
+    assert res.holds
+    assert res.n_violating == 0 and res.violating_fraction == 0.0
+    assert res.worst_value >= 0.0
+    assert all(a["min_P"] >= -1e-12 for a in res.agents)
+
+
+def test_a_known_violation_is_reported_with_a_genuine_counterexample(get_model):
+    # Diamond at k = 1 with clearance 0.02: agents between obstacles see repulsions of very
+    # different strength in phi (gamma_d) and phi_i (gamma_di), and S < 0 there.
+    sc = navsym.load_scenario("diamond")
+    m = get_model(sc, "compiled")
+    region = Region(epsilon=0.02)
+    res = check_condition(m, region, k=1.0, samples=1024, n_starts=4, seed=0)
+    assert not res.holds
+    assert res.worst.kind == "violation"
+    q = res.worst_configuration
+    assert region.contains(sc, q, tol=1e-9)
+    s_ref = reference_S(sc, q, 1.0)
+    assert s_ref < 0
+    assert s_ref == pytest.approx(res.worst_value, rel=1e-4)
+    assert res.worst.grad_norm > 1e-3  # not a critical point: phi really increases
+
+
+def test_optimised_worst_is_never_above_the_sampled_worst_and_stays_in_the_region(get_model):
+    sc = navsym.load_scenario("triangle")
+    m = get_model(sc, "compiled")
+    region = Region(epsilon=0.02, delta=0.05)
+    res = check_condition(m, region, k=1.0, samples=512, n_starts=4, seed=2)
+    assert res.worst_value <= res.sampled_min
+    for case in res.worst_cases:
+        assert region.contains(sc, case.configuration, tol=1e-9)
+    for a in res.agents:
+        assert region.contains(sc, a["configuration"], tol=1e-9)
+        # P_i at its reported configuration, recomputed by the model.
+        assert m.with_k(1.0).P(a["configuration"])[sc.agent_names.index(a["agent"])] == pytest.approx(
+            a["min_P"], rel=1e-10, abs=1e-14)
+    assert res.worst_value == pytest.approx(m.with_k(1.0).S(res.worst_configuration), rel=1e-10)
+
+
+def test_same_seed_same_result(get_model):
+    m = get_model("triangle", "compiled")
+    kw = dict(region=Region(epsilon=0.02, delta=0.05), k=3.0, samples=256, n_starts=2, agents=False)
+    a, b = check_condition(m, seed=5, **kw), check_condition(m, seed=5, **kw)
+    assert a.worst_value == b.worst_value
+    assert np.array_equal(a.worst_configuration, b.worst_configuration)
+    assert a.n_violating == b.n_violating
+    c = check_condition(m, seed=6, optimise=False, **kw)
+    assert c.sampled_min != a.sampled_min
+
+
+def test_sampling_only_counts_violating_samples(get_model):
+    sc = navsym.load_scenario("diamond")
+    m = get_model(sc, "compiled")
+    res = check_condition(m, Region(epsilon=0.02), k=0.75, samples=2048, optimise=False, seed=0,
+                          keep_samples=True)
+    S = res.samples["S"]
+    expected = classify(S, res.samples["grad_norm"], res.samples["scale"], 1e-9, 1e-7)
+    assert res.n_violating == int(np.sum(expected == "violation")) > 0
+    assert res.violating_fraction == pytest.approx(res.n_violating / 2048)
+    assert res.sampled_min == pytest.approx(S.min())
+    j = int(np.argmin(S))
+    assert reference_S(sc, res.samples["q"][j], 0.75) == pytest.approx(S[j], rel=1e-4)
+
+
+def test_classify():
+    kinds = classify(np.array([1.0, -1.0, -1e-20, -1.0, np.nan]), np.array([1.0, 1.0, 1.0, 1e-9, 1.0]),
+                     np.array([2.0, 2.0, 1.0, 2.0, 1.0]), rtol=1e-9, grad_tol=1e-7)
+    assert list(kinds) == ["positive", "violation", "positive", "critical", "violation"]
+
+
+def test_result_is_json_ready(get_model):
+    m = get_model("triangle", "compiled")
+    res = check_condition(m, Region(epsilon=0.02), samples=128, n_starts=1, agents=False)
+    assert isinstance(res, CheckResult)
+    d = json.loads(json.dumps(res.to_dict(), allow_nan=False))
+    for key in ("holds", "worst_value", "worst_configuration", "k", "region", "n_violating",
+                "violating_fraction", "settings"):
+        assert key in d
+    assert len(d["worst_configuration"]) == 3 and all(len(r) == 2 for r in d["worst_configuration"])
+    assert d["region"]["epsilon"] == 0.02
+    assert "2" in res.summary()
+
+
+def test_plot_worst_configuration(get_model):
+    m = get_model("diamond", "compiled")
+    res = check_condition(m, Region(epsilon=0.02), samples=128, n_starts=1, agents=False)
+    ax = res.plot(m)
+    assert len(ax.collections) >= 2  # the two quiver fields
+    assert len(ax.patches) >= 1 + m.scenario.n_obstacles
