@@ -45,7 +45,8 @@ from .scenario import Scenario
 
 __all__ = [
     "GeneratedController", "generate_controller", "controller_function", "controller_inputs",
-    "operation_counts", "CController", "load_controller", "strict_flags",
+    "operation_counts", "CController", "load_controller", "strict_flags", "Footprint",
+    "arm_footprint",
 ]
 
 Precision = Literal["double", "float"]
@@ -355,8 +356,9 @@ def generate_controller(
     constants : {"baked", "runtime"}
         R, d, k, K, lambda as compile-time numbers, or a ``params`` argument.
     scratch : {"stack", "caller"}
-        Kernel temporaries as C locals (the compiler keeps most in registers), or in a
-        work array of ``<PREFIX>_WORK_SIZE`` reals that the caller may provide.
+        Kernel temporaries as C locals (registers and stack), or in a work array of
+        ``<PREFIX>_WORK_SIZE`` reals that the caller provides (e.g. a static buffer when
+        the stack is small).
 
     Returns
     -------
@@ -469,8 +471,8 @@ def _header(sc: Scenario, f: ca.Function, *, prefix: str, precision: str, consta
     scratch_doc = (
         f" * work        Unused ({P}_WORK_SIZE is 0: temporaries are C locals); pass NULL."
         if scratch == "stack" else
-        f" * work        Scratch memory of {P}_WORK_SIZE reals, or NULL to use a local array of\n"
-        " *             that size on the stack.  Not shared between concurrent calls."
+        f" * work        Scratch memory of {P}_WORK_SIZE reals (required: the kernel's temporaries\n"
+        " *             live there, not on the stack).  One per concurrent caller."
     )
     return f"""\
 /*
@@ -573,10 +575,11 @@ def _source(kernel: str, *, prefix: str, precision: str, constants: str, scratch
     params_arg = f"\n             const {prefix}_real params[{P}_N_PARAMS]," if runtime else ""
     params_set = "  arg[6] = params;\n" if runtime else ""
     params_check = " || params == 0" if runtime else ""
+    if scratch == "caller":
+        params_check += " || work == 0"
     fin = "isfinite"
     if scratch == "caller":
-        work_decl = (f"  {prefix}_real local_work[{P}_WORK_SIZE > 0 ? {P}_WORK_SIZE : 1];\n"
-                     "  if (work == 0) work = local_work;\n")
+        work_decl = ""
     else:
         work_decl = "  (void)work;\n"
     return f"""\
@@ -775,3 +778,69 @@ def load_controller(gc: GeneratedController, workdir: str | Path, cc: str = "cc"
         raise BuildError(f"compiling the generated controller failed: {' '.join(cmd)}",
                          stderr=out.stderr, source=str(work / f"{gc.prefix}.c"))
     return CController(gc, lib)
+
+
+CORTEX_M4F_FLAGS = ("-mcpu=cortex-m4", "-mfpu=fpv4-sp-d16", "-mfloat-abi=hard", "-mthumb", "-Os")
+
+
+@dataclasses.dataclass(frozen=True)
+class Footprint:
+    """Code size and stack of the controller object built for a Cortex-M4F.
+
+    Attributes
+    ----------
+    text, data, bss : int
+        Section sizes in bytes (``arm-none-eabi-size``).
+    stack : dict of str -> int
+        Bytes of stack per function (``-fstack-usage``; each function's own frame).
+    stack_worst : int
+        ``<prefix>_u``'s frame plus the kernel's (the deepest call chain; libm not included).
+    undefined : tuple of str
+        Symbols the object needs from elsewhere (libm, and any compiler runtime routines:
+        for a float build, no ``__aeabi_d*`` double routines may appear).
+    """
+
+    text: int
+    data: int
+    bss: int
+    stack: dict[str, int]
+    stack_worst: int
+    undefined: tuple[str, ...]
+
+
+def arm_footprint(gc: GeneratedController, workdir: str | Path,
+                  cc: str = "arm-none-eabi-gcc") -> Footprint:
+    """Cross-compile ``gc`` for a Cortex-M4F (``-Os``, hard float) and measure it.
+
+    Raises
+    ------
+    BuildError
+        If the cross-compiler fails (strict warnings are errors).
+    """
+    import shutil
+    import subprocess
+
+    from .errors import BuildError
+
+    work = Path(workdir)
+    gc.write(work)
+    obj = work / f"{gc.prefix}.arm.o"
+    cmd = [cc, *strict_flags(gc.precision), *CORTEX_M4F_FLAGS, "-fstack-usage", "-c",
+           str(work / f"{gc.prefix}.c"), "-o", str(obj)]
+    out = subprocess.run(cmd, capture_output=True, text=True, cwd=work)
+    if out.returncode != 0:
+        raise BuildError(f"cross-compiling the controller failed: {' '.join(cmd)}", stderr=out.stderr)
+    prefix = cc[: -len("gcc")] if cc.endswith("gcc") else "arm-none-eabi-"
+    size = subprocess.run([prefix + "size", str(obj)], capture_output=True, text=True, check=True)
+    text, data, bss = (int(x) for x in size.stdout.splitlines()[1].split()[:3])
+    stack = {}
+    su = obj.with_suffix(".su")
+    for line in su.read_text().splitlines():
+        # "navctrl.c:12:13:navctrl_kernel\t136\tstatic"
+        where, nbytes, _kind = line.split("\t")
+        stack[where.rsplit(":", 1)[-1]] = int(nbytes)
+    nm = shutil.which(prefix + "nm") or "nm"
+    syms = subprocess.run([nm, "-u", str(obj)], capture_output=True, text=True, check=True).stdout
+    undefined = tuple(sorted(line.split()[-1] for line in syms.splitlines() if line.strip()))
+    worst = stack.get(f"{gc.prefix}_u", 0) + stack.get(f"{gc.prefix}_kernel", 0)
+    return Footprint(text, data, bss, stack, worst, undefined)

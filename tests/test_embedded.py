@@ -227,9 +227,11 @@ def test_caller_scratch_matches_stack_scratch(build, rng):
     for q in _configs(sc, rng, 30):
         for i in range(sc.n_agents):
             inp = controller_inputs(sc, q, i)
-            ra, rb, rn = a(inp), b(inp), b(inp, pass_work=False)
+            ra, rb = a(inp), b(inp)
+            assert ra[0] == rb[0] == 0
             np.testing.assert_array_equal(ra[1], rb[1])
-            np.testing.assert_array_equal(ra[1], rn[1])
+            np.testing.assert_array_equal(ra[2], rb[2])
+            assert b(inp, pass_work=False)[0] == -2  # work is required
 
 
 def test_return_codes(build):
