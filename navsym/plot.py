@@ -226,7 +226,7 @@ def save_figure(fig_or_ax, path: str | Path, formats: tuple[str, ...] = ("png", 
     return out
 
 
-def animate(tr: Trajectory, path: str | Path, *, fps: int = 20, duration: float = 6.0, dpi: int = 80) -> Path:
+def animate(tr: Trajectory, path: str | Path, *, fps: int = 15, duration: float = 5.0, dpi: int = 72) -> Path:
     """Animate the agents along the run and save it as GIF (pillow) or MP4 (ffmpeg).
 
     The run is resampled to ``fps * duration`` evenly spaced times (linear interpolation of

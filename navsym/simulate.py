@@ -75,20 +75,32 @@ ProgressCallback = Callable[[float, float], None]
 
 
 def _indicator_function(model: NavModel) -> ca.Function:
-    """g(q, tol): agent-agent, agent-obstacle and agent-boundary distances minus the contact tolerance.
+    """g(q_old, q_new, tol): the stop indicators of a step from q_old to q_new; g < 0 means an event.
 
-    g < 0 anywhere means a stop event (contact or left workspace).  Order:
-    pairs (i < j) row by row, then agent-obstacle (i, t) row by row, then agents' boundary distances.
+    For each agent pair and each agent-obstacle pair: the smallest distance along the straight
+    segment from the old to the new relative position, minus tol (so two agents that swap places
+    within one step are caught, not only ones that end a step close).  For each agent: R minus
+    ||q_i|| at the new state, minus tol (the ball is convex, so the end points decide).  Order:
+    pairs (i < j) row by row, then agent-obstacle (i, t) row by row, then the agents' boundary terms.
+    Called with q_old = q_new it gives the distances of one state.
     """
     sc = model.scenario
     N, n = sc.n_agents, sc.dim
-    q = ca.SX.sym("q", N * n)
+    q0 = ca.SX.sym("q_old", N * n)
+    q1 = ca.SX.sym("q_new", N * n)
     tol = ca.SX.sym("tol")
-    qs = [q[i * n:(i + 1) * n] for i in range(N)]
-    g = [ca.norm_2(qs[i] - qs[j]) for i in range(N) for j in range(i + 1, N)]
-    g += [ca.norm_2(qs[i] - ca.DM(p)) for i in range(N) for p in sc.obstacles]
-    g += [sc.R - ca.norm_2(qs[i]) for i in range(N)]
-    return ca.Function("indicators", [q, tol], [ca.vertcat(*g) - tol], ["q", "tol"], ["g"])
+    a = [q0[i * n:(i + 1) * n] for i in range(N)]
+    b = [q1[i * n:(i + 1) * n] for i in range(N)]
+
+    def segment_min(e0, e1):
+        de = e1 - e0
+        s = ca.fmin(1.0, ca.fmax(0.0, -ca.dot(e0, de) / ca.fmax(ca.dot(de, de), 1e-300)))
+        return ca.norm_2(e0 + s * de)
+
+    g = [segment_min(a[i] - a[j], b[i] - b[j]) for i in range(N) for j in range(i + 1, N)]
+    g += [segment_min(a[i] - ca.DM(p), b[i] - ca.DM(p)) for i in range(N) for p in sc.obstacles]
+    g += [sc.R - ca.norm_2(b[i]) for i in range(N)]
+    return ca.Function("indicators", [q0, q1, tol], [ca.vertcat(*g) - tol], ["q_old", "q_new", "tol"], ["g"])
 
 
 def _convergence_function(model: NavModel) -> ca.Function:
@@ -137,7 +149,7 @@ def _step_function(model: NavModel, indicators: ca.Function, convergence: ca.Fun
             err = err + (h * e) * ks[j]
     scale = cfg[1] + cfg[0] * ca.fmax(ca.fabs(q), ca.fabs(q_new))
     err_norm = ca.sqrt(ca.sumsqr(err / scale) / nx)
-    g_min = ca.mmin(indicators(q_new, cfg[2]))
+    g_min = ca.mmin(indicators(q, q_new, cfg[2]))
     conv = convergence(ca.vertcat(q_new, ks[6]), cfg[3:5])
     k_new = ks[6]
     speed = ca.sqrt(ca.mmax(ca.vertcat(*[ca.sumsqr(k_new[i * n:(i + 1) * n]) for i in range(N)])))
@@ -185,23 +197,44 @@ class _Stepper:
             self._buf.set_res(i, memoryview(a))
 
 
-class _Buffered:
-    """A casadi.Function of (q, const...) called through buffer(): fill ``q``, call, read ``out``."""
+class _Indicators:
+    """The indicator function bound to buffers: ``g = ind(q_old, q_new)`` (q_new defaults to q_old)."""
 
-    def __init__(self, f: ca.Function, nx: int, *consts: np.ndarray):
-        self.q = np.zeros(nx)
-        self._consts = [np.array(c, dtype=float).reshape(-1) for c in consts]
+    def __init__(self, f: ca.Function, nx: int, tol: float):
+        self.q_old = np.zeros(nx)
+        self.q_new = np.zeros(nx)
+        self._tol = np.array([tol], dtype=float)
         self.out = np.zeros(f.nnz_out(0))
         self._buf, self._trigger = f.buffer()
-        self._buf.set_arg(0, memoryview(self.q))
-        for i, c in enumerate(self._consts):
-            self._buf.set_arg(i + 1, memoryview(c))
+        for i, a in enumerate((self.q_old, self.q_new, self._tol)):
+            self._buf.set_arg(i, memoryview(a))
         self._buf.set_res(0, memoryview(self.out))
 
-    def __call__(self, q: np.ndarray) -> np.ndarray:
-        self.q[:] = np.reshape(q, -1)
+    def __call__(self, q_old: np.ndarray, q_new: np.ndarray | None = None) -> np.ndarray:
+        self.q_old[:] = np.reshape(q_old, -1)
+        self.q_new[:] = self.q_old if q_new is None else np.reshape(q_new, -1)
         self._trigger()
         return self.out
+
+
+class _Convergence:
+    """The convergence measure bound to buffers: ``c = conv(q, u)``; converged when c < 1."""
+
+    def __init__(self, f: ca.Function, nx: int, formation_tol: float, speed_tol: float):
+        self.qu = np.zeros(2 * nx)
+        self._nx = nx
+        self._tols = np.array([formation_tol, speed_tol], dtype=float)
+        self.out = np.zeros(1)
+        self._buf, self._trigger = f.buffer()
+        self._buf.set_arg(0, memoryview(self.qu))
+        self._buf.set_arg(1, memoryview(self._tols))
+        self._buf.set_res(0, memoryview(self.out))
+
+    def __call__(self, q: np.ndarray, u: np.ndarray) -> float:
+        self.qu[:self._nx] = q
+        self.qu[self._nx:] = u
+        self._trigger()
+        return float(self.out[0])
 
 
 def _check_positive(name: str, value: float | None, allow_none: bool = False) -> None:
@@ -324,13 +357,13 @@ def simulate(
 
     funcs = _functions(model)
     nx = N * n
-    indicators = _Buffered(funcs["indicators"], nx, [contact_tol])
+    indicators = _Indicators(funcs["indicators"], nx, contact_tol)
     g0 = indicators(q_start).copy()
     if np.any(g0 < 0):
         raise NavsymError(
             "q0 is already within the contact tolerance: " + _describe_event(sc, g0, contact_tol)
         )
-    convergence = _Buffered(funcs["convergence"], 2 * nx, [formation_tol, speed_tol])
+    convergence = _Convergence(funcs["convergence"], nx, formation_tol, speed_tol)
     t0 = time.perf_counter()
     if method == "adaptive":
         if dt is not None:
@@ -473,12 +506,12 @@ def _locate_event(step: _Stepper, h_bad: float) -> tuple[float, int]:
     return lo, evals
 
 
-def _event_indicators(step: _Stepper, h: float, indicators: _Buffered) -> np.ndarray:
+def _event_indicators(step: _Stepper, h: float, indicators: _Indicators) -> np.ndarray:
     """The indicators just past the event: the step of length h from step.q (the first event end)."""
     step.h[0] = h
     step.trigger()
     if np.all(np.isfinite(step.q_new)):
-        g = indicators(step.q_new).copy()
+        g = indicators(step.q, step.q_new).copy()
         if np.all(np.isfinite(g)) and g.min() < 0:
             return g
     # u undefined past the event (exact contact): the closest pair at the last good state decides.
@@ -507,8 +540,8 @@ def _run_rk4(model, q0, t_final, dt, stop_when_converged, indicators, convergenc
         e = call_u("u", qq + h * c)
         return qq + (h / 6.0) * (k1 + 2.0 * b + 2.0 * c + e)
 
-    def outside(qq: np.ndarray) -> bool:
-        return bool(np.all(np.isfinite(qq))) and float(indicators(qq).min()) >= 0.0
+    def outside(qq: np.ndarray, q_from: np.ndarray) -> bool:
+        return bool(np.all(np.isfinite(qq))) and float(indicators(q_from, qq).min()) >= 0.0
 
     times = np.arange(n_total + 1) * dt
     states = np.empty((n_total + 1, q0.size))
@@ -524,7 +557,7 @@ def _run_rk4(model, q0, t_final, dt, stop_when_converged, indicators, convergenc
             k3 = call_u("u", q + half * k2)
             k4 = call_u("u", q + dt * k3)
             q_next = q + sixth * (k1 + 2.0 * k2 + 2.0 * k3 + k4)
-            ok = outside(q_next)
+            ok = outside(q_next, q)
             k_next = call_u("u", q_next) if ok else None
         except SingularityError:
             ok = False
@@ -535,7 +568,7 @@ def _run_rk4(model, q0, t_final, dt, stop_when_converged, indicators, convergenc
             while hi - lo > 1e-12 * dt:
                 mid = 0.5 * (lo + hi)
                 try:
-                    good = outside(rk4(q, k1, mid))
+                    good = outside(rk4(q, k1, mid), q)
                 except SingularityError:
                     good = False
                 n_evals += 3
@@ -547,7 +580,7 @@ def _run_rk4(model, q0, t_final, dt, stop_when_converged, indicators, convergenc
                 done = s + 1
             try:
                 q_bad = rk4(q, k1, hi)
-                g_event = indicators(q_bad).copy() if np.all(np.isfinite(q_bad)) else None
+                g_event = indicators(q, q_bad).copy() if np.all(np.isfinite(q_bad)) else None
             except SingularityError:
                 g_event = None
             if g_event is None or not g_event.min() < 0:
@@ -557,10 +590,7 @@ def _run_rk4(model, q0, t_final, dt, stop_when_converged, indicators, convergenc
         q, k1 = q_next, k_next
         states[s + 1] = q
         if stop_when_converged:
-            convergence.q[: q.size] = q
-            convergence.q[q.size:] = k1
-            convergence._trigger()
-            if convergence.out[0] < 1.0:
+            if convergence(q, k1) < 1.0:
                 done = s + 1
                 reason = "converged"
                 break

@@ -1,0 +1,133 @@
+"""``navsym simulate SCENARIO``: run the closed loop, write the trajectory, figures and a summary."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import time
+
+from ..errors import NavsymError
+from ..model import build_model
+from ..simulate import DEFAULT_CONTACT_TOL, simulate
+from . import _common
+
+FIGURES = ("trajectories", "distances", "phi", "S")
+
+
+def register(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser("simulate", help="simulate a scenario; write trajectory, figures (PNG, SVG) and a summary")
+    _common.add_scenario_argument(p)
+    p.add_argument("--t-final", type=float, default=20.0, help="end time (default 20)")
+    p.add_argument("--out", metavar="DIR", default=None, help="write trajectory.npz, .csv, figures, summary here")
+    p.add_argument("--animate", action="store_true", help="also write animation.gif (and .mp4 if ffmpeg exists)")
+    p.add_argument("--rk4", action="store_true", help="fixed-step classical RK4 instead of adaptive RK45")
+    p.add_argument("--dt", type=float, default=None, help="RK4 step (with --rk4; default 0.01)")
+    p.add_argument("--rtol", type=float, default=1e-6, help="adaptive relative tolerance (default 1e-6)")
+    p.add_argument("--atol", type=float, default=1e-9, help="adaptive absolute tolerance (default 1e-9)")
+    p.add_argument("--contact-tol", type=float, default=DEFAULT_CONTACT_TOL,
+                   help=f"stop when a distance falls below this (default {DEFAULT_CONTACT_TOL:g})")
+    p.add_argument("--no-stop", action="store_true", help="do not stop when converged; run to --t-final")
+    p.add_argument("--interpreted", action="store_true", help="use CasADi's SX VM instead of compiling C")
+    p.add_argument("--force", action="store_true", help="overwrite existing output files in DIR")
+    p.add_argument("--json", action="store_true", help="print the summary as JSON on stdout")
+    p.set_defaults(func=run)
+
+
+def _out_files(animate: bool) -> list[str]:
+    files = ["trajectory.npz", "trajectory.csv", "summary.txt", "summary.json"]
+    files += [f"{name}.{ext}" for name in FIGURES for ext in ("png", "svg")]
+    if animate:
+        files += ["animation.gif", "animation.mp4"]
+    return files
+
+
+class _Progress:
+    """A rich progress bar on stderr that appears only once a run has taken more than a second."""
+
+    def __init__(self, enabled: bool):
+        self.enabled = enabled
+        self.start = time.perf_counter()
+        self.bar = None
+        self.task = None
+
+    def __call__(self, t: float, t_final: float) -> None:
+        if not self.enabled:
+            return
+        if self.bar is None:
+            if time.perf_counter() - self.start < 1.0:
+                return
+            from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn
+
+            self.bar = Progress(TextColumn("simulating"), BarColumn(), TextColumn("t = {task.completed:.3g}"),
+                                TimeElapsedColumn(), console=_common.console(stderr=True), transient=True)
+            self.bar.start()
+            self.task = self.bar.add_task("sim", total=t_final)
+        self.bar.update(self.task, completed=t)
+
+    def close(self) -> None:
+        if self.bar is not None:
+            self.bar.stop()
+
+
+def run(args: argparse.Namespace) -> int:
+    sc = _common.scenario_from_args(args)
+    if args.dt is not None and not args.rk4:
+        raise _BadArgument("--dt needs --rk4")
+    if not args.t_final > 0:
+        raise _BadArgument(f"--t-final must be > 0, got {args.t_final}")
+    out_dir = None
+    if args.out is not None:
+        out_dir = _common.prepare_out_dir(args.out, _out_files(args.animate), force=args.force)
+    with _common.status("building the model", enabled=not args.json):
+        model = build_model(sc, backend="interpreted" if args.interpreted else "compiled")
+    progress = _Progress(enabled=not args.json)
+    try:
+        tr = simulate(model, t_final=args.t_final, method="rk4" if args.rk4 else "adaptive",
+                      dt=(args.dt or 0.01) if args.rk4 else None, rtol=args.rtol, atol=args.atol,
+                      contact_tol=args.contact_tol, stop_when_converged=not args.no_stop, progress=progress)
+    finally:
+        progress.close()
+    summary = tr.summary()
+    text = tr.summary_text()
+    if out_dir is not None:
+        _write_outputs(tr, out_dir, text, summary, args.animate)
+    if args.json:
+        if out_dir is not None:
+            summary = {**summary, "out": str(out_dir)}
+        _common.print_json(summary)
+    else:
+        con = _common.console()
+        con.print(text, end="", markup=False, highlight=False)
+        if out_dir is not None:
+            con.print(f"wrote {out_dir}/: " + ", ".join(sorted(p.name for p in out_dir.iterdir())), markup=False)
+    return 0
+
+
+class _BadArgument(NavsymError, ValueError):
+    """A command-line value is out of range."""
+
+
+def _write_outputs(tr, out_dir, text: str, summary: dict, animate: bool) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg", force=False)
+    import matplotlib.pyplot as plt
+
+    from .. import plot
+
+    tr.save(out_dir / "trajectory.npz")
+    tr.to_csv(out_dir / "trajectory.csv")
+    (out_dir / "summary.txt").write_text(text)
+    (out_dir / "summary.json").write_text(json.dumps(summary, indent=1, default=_common._json_default) + "\n")
+    for name in FIGURES:
+        if name == "trajectories" and tr.scenario.dim != 2:
+            continue
+        ax = getattr(plot, f"plot_{name}")(tr)
+        plot.save_figure(ax.figure, out_dir / name)
+        plt.close(ax.figure)
+    if animate and tr.scenario.dim == 2:
+        plot.animate(tr, out_dir / "animation.gif")
+        import shutil
+
+        if shutil.which("ffmpeg"):
+            plot.animate(tr, out_dir / "animation.mp4")
