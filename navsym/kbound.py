@@ -41,13 +41,13 @@ __all__ = ["DEFAULT_K_GRID", "KBoundResult", "EmpiricalK", "empirical_k", "k_bou
 #: The grid of k tried by default (then refined by bisection).
 DEFAULT_K_GRID = (0.75, 1.0, 1.5, 2.0, 3.0, 4.0, 6.0, 8.0, 12.0, 16.0, 24.0, 32.0, 64.0, 128.0, 256.0)
 
-#: The default label floor delta as a fraction of the sensing radius d.
-DEFAULT_DELTA_FRACTION = 0.25
+#: The default label floor delta is the sensing radius d divided by this.
+DEFAULT_DELTA_DIVISOR = 4
 
 
 def default_delta(scenario) -> float:
     """delta = d / 4 unless given."""
-    return DEFAULT_DELTA_FRACTION * scenario.d
+    return scenario.d / DEFAULT_DELTA_DIVISOR
 
 
 @dataclasses.dataclass
@@ -369,7 +369,7 @@ def k_bounds(
             return None
         return lambda msg, f: progress(msg, lo + (hi - lo) * f)
 
-    eps_list = [0.05 * sc.d, 0.1 * sc.d, 0.25 * sc.d, 0.5 * sc.d] if epsilons is None else list(epsilons)
+    eps_list = [sc.d / 20, sc.d / 10, sc.d / 4, sc.d / 2] if epsilons is None else list(epsilons)
     share = 1.0 / (1 + len(eps_list))
     emp = empirical_k(model, region, k_grid=k_grid, samples=samples, seed=seed, n_starts=n_starts,
                       bisection_steps=bisection_steps, progress=sub(0.0, share))

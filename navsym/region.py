@@ -33,10 +33,10 @@ from .errors import NavsymError
 from .scenario import Scenario
 
 __all__ = ["Region", "RegionError", "clearance", "default_region", "edge_labels", "goal_gradients",
-           "DEFAULT_EPSILON_FRACTION"]
+           "DEFAULT_EPSILON_DIVISOR"]
 
-#: The default clearance is this fraction of the sensing radius d.
-DEFAULT_EPSILON_FRACTION = 0.1
+#: The default clearance is the sensing radius d divided by this.
+DEFAULT_EPSILON_DIVISOR = 10
 
 SampleMethod = Literal["sobol", "random"]
 
@@ -299,7 +299,7 @@ class Region:
 def default_region(scenario: Scenario, epsilon: float | None = None, delta: float | None = None,
                    **kwargs: Any) -> Region:
     """The default region: clearance epsilon = d / 10 unless given."""
-    eps = DEFAULT_EPSILON_FRACTION * scenario.d if epsilon is None else epsilon
+    eps = scenario.d / DEFAULT_EPSILON_DIVISOR if epsilon is None else epsilon
     return Region(epsilon=eps, delta=delta, **kwargs)
 
 

@@ -122,4 +122,4 @@ def test_region_round_trip_and_description(diamond):
     text = r.describe(diamond)
     for piece in ("0.03", "delta^2 = 0.1^2", "[-0.5, 0.5]", "grad_i gamma_di"):
         assert piece in text
-    assert default_region(diamond).epsilon == pytest.approx(0.1 * diamond.d)
+    assert default_region(diamond).epsilon == diamond.d / 10

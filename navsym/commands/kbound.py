@@ -1,0 +1,108 @@
+"""``navsym kbound SCENARIO``: the paper's k-bound (23), the corrected bound and the empirical k."""
+
+from __future__ import annotations
+
+import argparse
+import json
+
+from rich.table import Table
+
+from ..kbound import DEFAULT_K_GRID, default_delta, k_bounds
+from ..model import build_model
+from . import _common
+from .check import add_region_arguments, progress_bar, region_from_args
+
+KBOUND_FILES = ("kbound.json", "kbound_epsilon.png", "kbound_defeating.png")
+
+
+def register(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser("kbound", help="k for a scenario: (23) as printed, corrected, and empirical")
+    _common.add_scenario_argument(p)
+    add_region_arguments(p)
+    p.add_argument("--samples", type=int, default=2048, help="configurations sampled (default 2048)")
+    p.add_argument("--seed", type=int, default=0, help="sampling seed (default 0)")
+    p.add_argument("--starts", type=int, default=6, help="IPOPT starts for S at each k (default 6)")
+    p.add_argument("--k-grid", type=float, nargs="+", default=list(DEFAULT_K_GRID), metavar="K",
+                   help="k values tried before bisection")
+    p.add_argument("--bisection", type=int, default=6, help="bisection steps (default 6)")
+    p.add_argument("--epsilons", type=float, nargs="*", default=None, metavar="E",
+                   help="clearances for the epsilon table (default d/20 d/10 d/4 d/2; none to skip)")
+    p.add_argument("--out", default=None, help="write kbound.json and the figures here")
+    p.add_argument("--force", action="store_true", help="overwrite files in --out")
+    p.add_argument("--json", action="store_true", help="print one JSON object on stdout and nothing else")
+    p.add_argument("--interpreted", action="store_true", help="CasADi's SX VM instead of compiled C")
+    p.set_defaults(func=run)
+
+
+def run(args: argparse.Namespace) -> int:
+    sc = _common.scenario_from_args(args)
+    delta = args.delta if args.delta is not None else default_delta(sc)
+    region = region_from_args(args, sc, delta_default=delta)
+    out_dir = _common.prepare_out_dir(args.out, KBOUND_FILES, args.force) if args.out else None
+    with _common.status("building the model", enabled=not args.json):
+        model = build_model(sc, backend="interpreted" if args.interpreted else "compiled")
+    with progress_bar(f"kbound {sc.name}") as update:
+        res = k_bounds(model, region, delta=delta, epsilons=args.epsilons, k_grid=args.k_grid,
+                       samples=args.samples, seed=args.seed, n_starts=args.starts,
+                       bisection_steps=args.bisection, progress=update)
+    data = res.to_dict()
+    if out_dir is not None:
+        (out_dir / "kbound.json").write_text(json.dumps(data, indent=1, allow_nan=False) + "\n")
+        from ..report import kbound_figures
+
+        kbound_figures(model, res, out_dir)
+    if args.json:
+        _common.print_json(data)
+        return 0
+    print_kbound(res, sc)
+    if out_dir is not None:
+        _common.console().print(f"wrote {out_dir / 'kbound.json'} and figures")
+    return 0
+
+
+def fmt_k(v) -> str:
+    if v is None:
+        return "none"
+    return f"{v:.4g}"
+
+
+def print_kbound(res, sc) -> None:
+    out = _common.console()
+    emp = res.empirical
+    out.print(f"[bold]{sc.name}[/bold]: N = {sc.n_agents}, R = {sc.R:g}, s = {sc.n_obstacles}, d = {sc.d:g}, "
+              f"degrees n_i = {list(map(int, sc.degrees))}, delta = {res.delta:g}")
+    out.print(f"region: {res.region.describe(sc)}")
+    t = Table(title="how large must k be?")
+    for col in ("paper (23) as printed", "corrected (sufficient)", "empirical (S > 0 not violated)",
+                "paper / empirical", "corrected / empirical", "paper / corrected"):
+        t.add_column(col, justify="right")
+    r = res.ratios
+    t.add_row(fmt_k(res.paper_bound), fmt_k(res.corrected_bound), fmt_k(res.empirical_k),
+              fmt_k(r["paper_over_empirical"]), fmt_k(r["corrected_over_empirical"]),
+              fmt_k(r["paper_over_corrected"]))
+    out.print(t)
+    if res.corrected_bound is None and res.corrected_details.get("reason"):
+        out.print(f"corrected bound: {res.corrected_details['reason']}")
+    if emp.defeating is not None:
+        d = emp.defeating
+        out.print(f"largest failing k = {d['k']:.4g}: S = {d['S']:.4g} ({d['kind']}) at clearance "
+                  f"{d['clearance']:.4g}, configuration "
+                  + " ".join("(" + ", ".join(f"{x:.4f}" for x in row) + ")" for row in d["configuration"]))
+    for w in emp.warnings:
+        out.print(f"[yellow]warning:[/yellow] {w}")
+    g = Table(title="k tried (grid, bisection, recheck)")
+    for col in ("k", "S > 0", "worst S", "kind", "from", "clearance of worst", "violating samples"):
+        g.add_column(col, justify="right")
+    for row in sorted(emp.grid + [b for b in emp.bisection if b not in emp.grid], key=lambda x: x["k"]):
+        g.add_row(f"{row['k']:.4g}", "holds" if row["holds"] else "[red]violated[/red]", f"{row['worst_S']:.4g}",
+                  row["worst_kind"], row["worst_source"], f"{row['clearance']:.4g}", str(row["n_violating"]))
+    out.print(g)
+    if res.epsilon_table:
+        e = Table(title="dependence on the clearance epsilon")
+        for col in ("epsilon", "empirical k", "largest failing k", "corrected bound", "monotone"):
+            e.add_column(col, justify="right")
+        for row in res.epsilon_table:
+            e.add_row(f"{row['epsilon']:g}", fmt_k(row["empirical_k"]), fmt_k(row["largest_failing_k"]),
+                      fmt_k(row["corrected_bound"]), "yes" if row["monotone"] else "no")
+        out.print(e)
+    out.print(f"{res.seconds:.1f} s")
