@@ -1,0 +1,48 @@
+"""``navsym simulate``: output files, the summary, refusing to clobber."""
+
+from __future__ import annotations
+
+import json
+
+import pytest
+
+from navsym import Trajectory
+from navsym.cli import main
+
+
+@pytest.fixture(autouse=True)
+def _cache(cache_dir, monkeypatch):
+    monkeypatch.setenv("NAVSYM_CACHE_DIR", cache_dir)
+
+
+def test_simulate_writes_outputs_and_refuses_to_clobber(tmp_path, capsys):
+    out = tmp_path / "run"
+    assert main(["simulate", "triangle", "--out", str(out)]) == 0
+    names = {p.name for p in out.iterdir()}
+    for stem in ("trajectories", "distances", "phi", "S"):
+        assert {f"{stem}.png", f"{stem}.svg"} <= names
+    assert {"trajectory.npz", "trajectory.csv", "summary.txt", "summary.json"} <= names
+    tr = Trajectory.load(out / "trajectory.npz")
+    assert tr.stop_reason == "converged" and tr.scenario.name == "triangle"
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["stop_reason"] == "converged" and summary["phi_monotone"] is False
+    assert "stop reason: converged" in (out / "summary.txt").read_text()
+    assert "stop reason: converged" in capsys.readouterr().out
+    before = (out / "summary.txt").read_bytes(), (out / "trajectory.npz").stat().st_mtime_ns
+    assert main(["simulate", "triangle", "--out", str(out), "--k", "1.2"]) == 2
+    assert "already holds" in capsys.readouterr().err
+    assert ((out / "summary.txt").read_bytes(), (out / "trajectory.npz").stat().st_mtime_ns) == before
+    assert main(["simulate", "triangle", "--out", str(out), "--k", "1.2", "--force"]) == 0
+    assert Trajectory.load(out / "trajectory.npz").scenario.k == 1.2
+
+
+def test_simulate_rk4_json(capsys):
+    assert main(["simulate", "triangle", "--rk4", "--dt", "0.05", "--t-final", "1", "--json", "--no-stop"]) == 0
+    s = json.loads(capsys.readouterr().out)
+    assert s["method"] == "rk4" and s["stop_reason"] == "time_limit" and s["n_steps"] == 20
+
+
+def test_simulate_bad_input(capsys):
+    assert main(["simulate", "triangle", "--dt", "0.1"]) == 2
+    assert "--dt needs --rk4" in capsys.readouterr().err
+    assert main(["simulate", "no_such_scenario"]) == 2
