@@ -8,10 +8,12 @@ virtual machine, whichever the model holds; the dynamics exist once):
   One attempted step is one call of a CasADi MX function that evaluates the
   six new stages by calling ``model.functions["u"]``, the error norm and the
   stop indicators, through ``Function.buffer()`` (see :mod:`navsym.model`).
-  It was chosen by measurement against scipy ``solve_ivp`` fed through
-  ``model.call('u', q)``, and against CasADi's own integrators (which cannot
-  use the model's compiled ``u``: see ``notes/simulate.md`` and
-  ``benchmarks/bench_simulate.py``).
+  It was chosen by measurement: on ``diamond`` (t in [0, 20], rtol 1e-6) it
+  takes ~3 ms against ~9 ms for scipy ``solve_ivp`` fed through
+  ``model.call('u', q)`` (``benchmarks/bench_simulate.py`` prints both), and
+  CasADi's own integrators (``erk``, ``cvodes``) refuse the model's compiled
+  ``u`` (an external without Jacobian sparsity) and would need a second
+  compiled copy of the dynamics.  Owning the loop also gives exact stop events.
 * ``method="rk4"``: exactly ``round(t_final / dt)`` classical RK4 steps of
   ``q' = u(q)`` with ``model.call('u', q)``, every step recorded (the reference
   the embedded C controller is compared with).
