@@ -1,0 +1,336 @@
+"""The ``navsym verify`` report: report.md plus a self-contained report.html (figures embedded).
+
+:func:`run_verify` is the composition: build and compile, simulate, check the decrease
+condition, compute the three k values, run the lemma checks of ``proofs_check``; then
+:func:`write_report` writes the figures (PNG), ``report.md`` (linking them), ``report.html``
+(the same content with the figures embedded as base64) and ``verify.json``.
+"""
+
+from __future__ import annotations
+
+import base64
+import html
+import json
+import math
+import time
+from collections.abc import Callable
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from .check import CheckResult, check_condition, jsonable, plot_configuration
+from .kbound import KBoundResult, default_delta, k_bounds
+from .model import NavModel, build_model
+from .region import Region, default_region
+from .scenario import Scenario
+
+__all__ = ["REPORT_FILES", "VerifySettings", "run_verify", "write_report", "kbound_figures"]
+
+REPORT_FILES = ("report.md", "report.html", "verify.json", "fig_trajectory.png", "fig_simulation.png",
+                "fig_worst_configuration.png", "fig_kbound_epsilon.png", "fig_kbound_trail.png")
+
+Step = Callable[[str, float], None]
+
+
+class VerifySettings(dict):
+    """Settings of a verify run (a dict with defaults; every value lands in the report)."""
+
+    DEFAULTS = {"samples": 4096, "seed": 0, "n_starts": 8, "kbound_samples": 2048, "kbound_starts": 6,
+                "bisection_steps": 6, "epsilons": None, "lemma_samples": 2048, "t_final": 20.0}
+
+    def __init__(self, **kw: Any):
+        unknown = set(kw) - set(self.DEFAULTS)
+        if unknown:
+            raise TypeError(f"unknown verify settings: {sorted(unknown)}")
+        super().__init__({**self.DEFAULTS, **kw})
+
+
+def kbound_figures(model: NavModel, res: KBoundResult, out: Path, prefix: str = "kbound_") -> dict[str, Path]:
+    """Figures of a k-bound result: empirical / corrected k against epsilon, the violating trail."""
+    import matplotlib.pyplot as plt
+
+    files = {}
+    sc = model.scenario
+    fig, ax = plt.subplots(figsize=(6, 4))
+    eps = [r["epsilon"] for r in res.epsilon_table]
+    for key, label, style in (("empirical_k", "empirical k (S > 0 not violated)", "o-"),
+                              ("largest_failing_k", "largest failing k", "x--"),
+                              ("corrected_bound", "corrected bound", "s-")):
+        ys = [r[key] if r[key] is not None else np.nan for r in res.epsilon_table]
+        if np.isfinite(ys).any():
+            ax.plot(eps, ys, style, label=label)
+    ax.axhline(res.paper_bound, color="tab:red", lw=1, label=f"paper (23): {res.paper_bound:.3g}")
+    ax.set_xscale("log")
+    ax.set_yscale("log")
+    ax.set_xlabel("clearance epsilon")
+    ax.set_ylabel("k")
+    ax.set_title(f"{sc.name}: k against the clearance (delta = {res.delta:g})", fontsize=10)
+    ax.legend(fontsize=8)
+    files["epsilon"] = out / f"{prefix}epsilon.png"
+    fig.savefig(files["epsilon"], dpi=120, bbox_inches="tight")
+    plt.close(fig)
+
+    trail = res.empirical.trail
+    fig, axs = plt.subplots(1, 2, figsize=(10, 4))
+    if trail:
+        ks = [t["k"] for t in trail]
+        axs[0].semilogx(ks, [-t["worst_S"] for t in trail], "o-", label="-(worst S)")
+        axs[0].semilogx(ks, [t["clearance"] for t in trail], "s--", label="clearance of the worst configuration")
+        axs[0].axhline(res.region.epsilon, color="0.5", lw=1, ls=":", label="epsilon")
+        axs[0].set_yscale("log")
+        axs[0].set_xlabel("k")
+        axs[0].legend(fontsize=8)
+        axs[0].set_title("violations as k grows", fontsize=10)
+    else:
+        axs[0].text(0.5, 0.5, "no violation found at any k", ha="center", transform=axs[0].transAxes)
+    d = res.empirical.defeating
+    if d is not None:
+        plot_configuration(model.with_k(d["k"]), np.array(d["configuration"]), ax=axs[1],
+                           title=f"defeating configuration at k = {d['k']:.4g}: S = {d['S']:.3g}")
+    else:
+        axs[1].axis("off")
+    fig.tight_layout()
+    files["trail"] = out / f"{prefix}trail.png"
+    fig.savefig(files["trail"], dpi=120, bbox_inches="tight")
+    plt.close(fig)
+    return files
+
+
+def run_verify(scenario: Scenario, out: Path, settings: VerifySettings | None = None,
+               step: Step | None = None, cache: str | None = None,
+               lemma_checks: Callable[..., list[dict]] | None = None) -> dict[str, Any]:
+    """Build, simulate, check, compute k, run the lemma checks and write the report into ``out``.
+
+    ``lemma_checks`` is ``proofs_check.run_all`` (passed in by the CLI, the composition root:
+    navsym's core never imports proofs_check); None skips that section.
+    Returns the verify data (also written as ``verify.json``) with the report paths.
+    """
+    import matplotlib
+
+    matplotlib.use("Agg")
+    from . import plot
+    from .simulate import simulate
+
+    s = VerifySettings() if settings is None else settings
+    step = step or (lambda msg, f: None)
+    times: dict[str, float] = {}
+    data: dict[str, Any] = {"scenario": scenario.name, "settings": dict(s)}
+
+    t = time.perf_counter()
+    step("building and compiling the model", 0.0)
+    model = build_model(scenario, cache=cache)
+    times["build"] = time.perf_counter() - t
+    data["build"] = model.build_info.describe() if model.build_info else "interpreted"
+
+    t = time.perf_counter()
+    step("simulating the closed loop", 0.05)
+    traj = simulate(model, t_final=s["t_final"])
+    times["simulate"] = time.perf_counter() - t
+    data["simulation"] = traj.summary()
+    data["simulation_text"] = traj.summary_text()
+    figs: dict[str, Path] = {}
+    ax = plot.plot_trajectories(traj)
+    figs["trajectory"] = out / "fig_trajectory.png"
+    ax.figure.savefig(figs["trajectory"], dpi=120, bbox_inches="tight")
+    fig = plot.plot_summary(traj)
+    figs["simulation"] = out / "fig_simulation.png"
+    fig.savefig(figs["simulation"], dpi=110, bbox_inches="tight")
+    import matplotlib.pyplot as plt
+
+    plt.close("all")
+
+    t = time.perf_counter()
+    step("checking S > 0 (sampling + IPOPT)", 0.15)
+    region = default_region(scenario)
+    chk = check_condition(model, region, samples=s["samples"], seed=s["seed"], n_starts=s["n_starts"])
+    times["check"] = time.perf_counter() - t
+    data["check"] = chk.to_dict()
+    ax = chk.plot(model)
+    figs["worst_configuration"] = out / "fig_worst_configuration.png"
+    ax.figure.savefig(figs["worst_configuration"], dpi=120, bbox_inches="tight")
+    plt.close("all")
+
+    t = time.perf_counter()
+    delta = default_delta(scenario)
+    kregion = default_region(scenario, delta=delta)
+    kb = k_bounds(model, kregion, delta=delta, epsilons=s["epsilons"], samples=s["kbound_samples"],
+                  seed=s["seed"], n_starts=s["kbound_starts"], bisection_steps=s["bisection_steps"],
+                  progress=lambda msg, f: step(f"k for the scenario: {msg}", 0.25 + 0.6 * f))
+    times["kbound"] = time.perf_counter() - t
+    data["kbound"] = kb.to_dict()
+    kf = kbound_figures(model, kb, out, prefix="fig_kbound_")
+    figs["kbound_epsilon"], figs["kbound_trail"] = kf["epsilon"], kf["trail"]
+
+    t = time.perf_counter()
+    step("lemma checks (proofs_check)", 0.85)
+    data["lemmas"] = [] if lemma_checks is None else lemma_checks(
+        scenario, epsilon=region.epsilon, delta=delta, samples=s["lemma_samples"], seed=s["seed"], model=model)
+    times["lemmas"] = time.perf_counter() - t
+    data["seconds"] = times
+    step("writing the report", 0.98)
+    paths = write_report(out, data, figs, scenario, chk, kb)
+    data["report"] = {k: str(v) for k, v in paths.items()}
+    return data
+
+
+def _fmt(v: Any, digits: int = 4) -> str:
+    if v is None:
+        return "none"
+    if isinstance(v, bool):
+        return "yes" if v else "no"
+    if isinstance(v, float):
+        if not math.isfinite(v):
+            return str(v)
+        return f"{v:.{digits}g}"
+    return str(v)
+
+
+def _table(header: list[str], rows: list[list[Any]]) -> list[str]:
+    lines = ["| " + " | ".join(header) + " |", "|" + "---|" * len(header)]
+    lines += ["| " + " | ".join(_fmt(c) for c in r) + " |" for r in rows]
+    return lines
+
+
+def _config(q) -> str:
+    return " ".join("(" + ", ".join(f"{x:.4f}" for x in row) + ")" for row in q)
+
+
+def _markdown(data: dict[str, Any], figs: dict[str, Path], sc: Scenario, chk: CheckResult,
+              kb: KBoundResult) -> str:
+    sim = data["simulation"]
+    L = [f"# navsym verify: `{sc.name}`", ""]
+    L += [f"N = {sc.n_agents} agents in R^{sc.dim}, s = {sc.n_obstacles} obstacles, R = {sc.R:g}, d = {sc.d:g}, "
+          f"k = {sc.k:g}, K = {sc.K:g}, lambda = {sc.lam:.8g}; degrees n_i = {list(map(int, sc.degrees))}.",
+          f"Model: {data['build']}.", ""]
+    L += ["## Summary", ""]
+    L += _table(["question", "answer"], [
+        ["simulation stop reason", sim["stop_reason"]],
+        ["phi monotone along the run", sim["phi_monotone"]],
+        [f"S > 0 on the default region (k = {chk.k:g})", "holds" if chk.holds else "VIOLATED"],
+        ["worst S found", chk.worst_value],
+        ["paper's bound (23) as printed", kb.paper_bound],
+        ["corrected bound", kb.corrected_bound],
+        ["empirical k", kb.empirical_k],
+        ["lemma checks that hold", f"{sum(r['holds'] for r in data['lemmas'])} of {len(data['lemmas'])}"],
+    ])
+    L += ["", "## 1. Simulation", "", "```", data["simulation_text"], "```", "",
+          f"![trajectories]({figs['trajectory'].name})", "", f"![simulation]({figs['simulation'].name})", ""]
+    L += ["## 2. The decrease condition S(q) = sum_i <grad_i phi, grad_i phi_i> > 0", "",
+          f"Region: {chk.region.describe(sc)}.", "",
+          f"Verdict at k = {chk.k:g}: **{'holds' if chk.holds else 'violated'}**. Worst S = {chk.worst_value:.6g} "
+          f"({chk.worst.kind}, found by {chk.worst.source}; |grad phi| = {chk.worst.grad_norm:.3g}, "
+          f"S / sum_i |grad_i phi||grad_i phi_i| = {chk.worst.normalised:.3g}) at {_config(chk.worst_configuration)}.",
+          f"{chk.n_samples} samples ({chk.settings['method']}, seed {chk.settings['seed']}): {chk.n_violating} violate "
+          f"({100 * chk.violating_fraction:.3g} %); sampled minimum {chk.sampled_min:.6g}; IPOPT from "
+          f"{chk.settings['n_starts']} starts for S and from the worst samples of each P_i.", ""]
+    L += _table(["#", "S", "kind", "|grad phi|", "S/scale", "start S", "IPOPT status"],
+                [[n + 1, c.S, c.kind, c.grad_norm, c.normalised, c.start_value, c.status]
+                 for n, c in enumerate(chk.worst_cases[:6])])
+    L += ["", "Per agent, the smallest P_i found (the proof argues every P_i > 0):", ""]
+    L += _table(["agent", "min P_i", "P_i < 0", "S there", "from"],
+                [[a["agent"], a["min_P"], a["P_negative"], a["S_there"], a["source"]] for a in chk.agents])
+    L += ["", f"![worst configuration]({figs['worst_configuration'].name})", ""]
+    emp = kb.empirical
+    L += ["## 3. How large must k be?", "",
+          f"Region: {kb.region.describe(sc)} (delta = {kb.delta:g}).", ""]
+    L += _table(["paper (23) as printed", "corrected", "empirical", "paper / empirical", "corrected / empirical",
+                 "paper / corrected"],
+                [[kb.paper_bound, kb.corrected_bound, kb.empirical_k, kb.ratios["paper_over_empirical"],
+                  kb.ratios["corrected_over_empirical"], kb.ratios["paper_over_corrected"]]])
+    if kb.corrected_bound is None and kb.corrected_details.get("reason"):
+        L += ["", f"Corrected bound: {kb.corrected_details['reason']}."]
+    if emp.defeating:
+        d = emp.defeating
+        L += ["", f"Largest failing k = {d['k']:.5g}: S = {d['S']:.4g} ({d['kind']}) at clearance "
+                  f"{d['clearance']:.4g}, configuration {_config(d['configuration'])}."]
+    for w in emp.warnings:
+        L += ["", f"**Warning:** {w}."]
+    L += ["", "k tried (grid, bisection, rechecks with every violating configuration found):", ""]
+    L += _table(["k", "S > 0", "worst S", "kind", "from", "clearance of worst", "violating samples"],
+                [[r["k"], "holds" if r["holds"] else "violated", r["worst_S"], r["worst_kind"], r["worst_source"],
+                  r["clearance"], r["n_violating"]]
+                 for r in sorted({id(r): r for r in emp.grid + emp.bisection}.values(), key=lambda r: r["k"])])
+    if kb.epsilon_table:
+        L += ["", "Dependence on the clearance epsilon:", ""]
+        L += _table(["epsilon", "empirical k", "largest failing k", "corrected bound", "monotone"],
+                    [[r["epsilon"], r["empirical_k"], r["largest_failing_k"], r["corrected_bound"], r["monotone"]]
+                     for r in kb.epsilon_table])
+    L += ["", f"![k against epsilon]({figs['kbound_epsilon'].name})", "",
+          f"![violations as k grows]({figs['kbound_trail'].name})", ""]
+    L += ["## 4. Lemma checks (optimised values against the printed bounds)", ""]
+    L += _table(["equation", "claim", "optimised value", "bound", "holds", "attained at"],
+                [[r["equation"], r["claim"], r["value"], r["bound"], r["holds"],
+                  _config(np.atleast_2d(r["configuration"]))] for r in data["lemmas"]])
+    L += ["", "## Settings and timings", "", "```", json.dumps(jsonable({"settings": data["settings"],
+                                                                         "seconds": data["seconds"]}), indent=1),
+          "```", ""]
+    return "\n".join(L)
+
+
+def _html(md: str, figs: dict[str, Path], title: str) -> str:
+    """A minimal Markdown-to-HTML rendering (headings, tables, code, images embedded)."""
+    embedded = {p.name: base64.b64encode(p.read_bytes()).decode() for p in figs.values()}
+    out, in_code, in_table = [], False, False
+    for line in md.splitlines():
+        if line.startswith("```"):
+            out.append("<pre>" if not in_code else "</pre>")
+            in_code = not in_code
+            continue
+        if in_code:
+            out.append(html.escape(line))
+            continue
+        if line.startswith("|"):
+            cells = [c.strip() for c in line.strip("|").split("|")]
+            if all(set(c) <= {"-"} for c in cells):
+                continue
+            if not in_table:
+                out.append("<table>")
+                in_table = True
+                out.append("<tr>" + "".join(f"<th>{_inline(c)}</th>" for c in cells) + "</tr>")
+            else:
+                out.append("<tr>" + "".join(f"<td>{_inline(c)}</td>" for c in cells) + "</tr>")
+            continue
+        if in_table:
+            out.append("</table>")
+            in_table = False
+        if line.startswith("!["):
+            alt, src = line[2:].split("](")
+            src = src.rstrip(")")
+            out.append(f'<p><img alt="{html.escape(alt)}" src="data:image/png;base64,{embedded[src]}"></p>')
+        elif line.startswith("#"):
+            level = len(line) - len(line.lstrip("#"))
+            out.append(f"<h{level}>{_inline(line[level:].strip())}</h{level}>")
+        elif line.strip():
+            out.append(f"<p>{_inline(line)}</p>")
+    if in_table:
+        out.append("</table>")
+    style = ("body{font-family:sans-serif;max-width:1100px;margin:2em auto;line-height:1.4}"
+             "table{border-collapse:collapse;margin:1em 0}td,th{border:1px solid #ccc;padding:3px 8px;"
+             "font-size:90%}th{background:#f3f3f3}img{max-width:100%}pre{background:#f7f7f7;padding:1em;"
+             "overflow-x:auto}")
+    return (f"<!DOCTYPE html>\n<html><head><meta charset='utf-8'><title>{html.escape(title)}</title>"
+            f"<style>{style}</style></head><body>\n" + "\n".join(out) + "\n</body></html>\n")
+
+
+def _inline(text: str) -> str:
+    t = html.escape(text)
+    parts = t.split("**")
+    t = "".join(f"<b>{p}</b>" if i % 2 else p for i, p in enumerate(parts))
+    parts = t.split("`")
+    return "".join(f"<code>{p}</code>" if i % 2 else p for i, p in enumerate(parts))
+
+
+def write_report(out: Path, data: dict[str, Any], figs: dict[str, Path], sc: Scenario, chk: CheckResult,
+                 kb: KBoundResult) -> dict[str, Path]:
+    """Write report.md, report.html (figures embedded) and verify.json; return their paths."""
+    md = _markdown(data, figs, sc, chk, kb)
+    paths = {"markdown": out / "report.md", "html": out / "report.html", "json": out / "verify.json"}
+    paths["markdown"].write_text(md)
+    paths["html"].write_text(_html(md, figs, f"navsym verify: {sc.name}"))
+    paths["json"].write_text(json.dumps(jsonable(data), indent=1, allow_nan=False) + "\n")
+    return paths
+
+
+# Region is re-exported for callers building custom verify runs.
+_ = Region
