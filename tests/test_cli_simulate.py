@@ -10,9 +10,16 @@ from navsym import Trajectory
 from navsym.cli import main
 
 
+@pytest.fixture(scope="module")
+def _own_cache(tmp_path_factory):
+    # A private cache: tests/test_cli_show.py expects the shared cache not to hold the triangle
+    # model yet ("compiled" in its output), and xdist may run this module at the same time.
+    return str(tmp_path_factory.mktemp("cli-simulate-cache"))
+
+
 @pytest.fixture(autouse=True)
-def _cache(cache_dir, monkeypatch):
-    monkeypatch.setenv("NAVSYM_CACHE_DIR", cache_dir)
+def _cache(_own_cache, monkeypatch):
+    monkeypatch.setenv("NAVSYM_CACHE_DIR", _own_cache)
 
 
 def test_simulate_writes_outputs_and_refuses_to_clobber(tmp_path, capsys):
