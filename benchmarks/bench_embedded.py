@@ -146,9 +146,7 @@ int main(void) {{
 
 def situations(sc, model, rng, count=256):
     """Agent inputs recorded along a simulated run and around the formation."""
-    from navsym.simulate import simulate
-
-    traj = simulate(model, method="rk4", dt=0.02, t_final=10.0, stop_when_converged=False)
+    traj = navsym.simulate(model, method="rk4", dt=0.02, t_final=10.0, stop_when_converged=False)
     qs = list(traj.positions[:: max(1, len(traj.positions) // 32)])
     while len(qs) < count // sc.n_agents + 1:
         q = sc.formation() + rng.normal(0, 0.1, (sc.n_agents, sc.dim))

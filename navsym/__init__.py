@@ -5,9 +5,11 @@ Public API
 Scenario, load_scenario, builtin_scenarios  -- scenarios (TOML, validated, frozen)
 NavModel, build_model                       -- CasADi model, interpreted or compiled C
 NavsymError, ScenarioError, BuildError, SingularityError
+GeneratedController, generate_controller    -- standalone per-agent controller C code
 """
 
 from . import plot
+from .embedded import GeneratedController, generate_controller
 from .errors import BuildError, NavsymError, ScenarioError, SingularityError
 from .model import FUNCTION_NAMES, NavModel, build_model
 from .scenario import Scenario, builtin_scenarios, default_lambda, load_scenario
@@ -20,4 +22,5 @@ __all__ = [
     "FUNCTION_NAMES", "NavModel", "build_model",
     "Scenario", "builtin_scenarios", "default_lambda", "load_scenario",
     "Trajectory", "simulate", "plot",
+    "GeneratedController", "generate_controller",
 ]

@@ -11,7 +11,6 @@ import numpy as np
 import pytest
 
 import navsym
-from navsym.simulate import simulate
 
 EXAMPLE = Path(__file__).resolve().parents[1] / "examples" / "embedded"
 NAVSYM = str(Path(sys.executable).with_name("navsym"))
@@ -43,7 +42,7 @@ def test_firmware_loop_reproduces_simulate_rk4(name, dt, t_final, get_model, tmp
     sc = navsym.load_scenario(name)
     out = _make("run", tmp_path / "build", SCENARIO=name, DT=str(dt), T_FINAL=str(t_final))
     steps, q_c = _final_positions(out, sc.n_agents)
-    traj = simulate(get_model(sc), method="rk4", dt=dt, t_final=t_final, stop_when_converged=False)
+    traj = navsym.simulate(get_model(sc), method="rk4", dt=dt, t_final=t_final, stop_when_converged=False)
     q_py = traj.positions[-1]
     assert steps == round(t_final / dt) == len(traj.positions) - 1
     err = float(np.max(np.abs(q_c - q_py)))
@@ -63,7 +62,7 @@ def test_firmware_loop_on_emulated_cortex_m4f(get_model, tmp_path):
     dt, t_final = 0.01, 5.0
     out = _make("qemu", tmp_path / "build", SCENARIO="diamond", DT=str(dt), T_FINAL=str(t_final))
     steps, q_arm = _final_positions(out, sc.n_agents)
-    q_py = simulate(get_model(sc), method="rk4", dt=dt, t_final=t_final,
+    q_py = navsym.simulate(get_model(sc), method="rk4", dt=dt, t_final=t_final,
                     stop_when_converged=False).positions[-1]
     assert steps == 500
     err = float(np.max(np.abs(q_arm - q_py)))
