@@ -590,6 +590,8 @@ def check_condition(
     agents: bool = True,
     keep_samples: bool = False,
     progress: Progress | None = None,
+    continuation: Sequence[float] = (0.25, 0.5),
+    extra_starts: Sequence[np.ndarray] = (),
     **options: Any,
 ) -> CheckResult:
     """Check S(q) > 0 on a region by sampling and by IPOPT worst cases.
@@ -618,6 +620,13 @@ def check_condition(
         Keep the sampled configurations and values in ``result.samples``.
     progress : callable(str, float), optional
         Called with a message and the fraction done.
+    continuation : sequence of float
+        Continuation in k: first search at these multiples of k (violations are stronger
+        at smaller k and easier to find), then start IPOPT at k from the violating
+        configurations found there.  ``()`` disables it.
+    extra_starts : sequence of (N, n) arrays
+        Configurations to evaluate and start IPOPT from as well (e.g. states of a
+        simulated trajectory); those outside the region are ignored.
     **options
         ``chunk``, ``rtol``, ``grad_tol`` for :class:`ConditionChecker`.
 
@@ -637,7 +646,17 @@ def check_condition(
     """
     checker = ConditionChecker(model, region, samples=samples, method=method, seed=seed,
                                progress=progress, **options)
-    return checker.run(k, optimise=optimise, n_starts=n_starts, agents=agents, keep_samples=keep_samples)
+    k = float(model.scenario.k if k is None else k)
+    extra = [np.asarray(q, dtype=float) for q in extra_starts
+             if checker.region.contains(model.scenario, q, tol=1e-9)]
+    if optimise and n_starts > 0:
+        for factor in continuation:
+            r = checker.run(k * factor, n_starts=max(2, n_starts // 2), agents=False, extra_starts=extra)
+            extra += [c.configuration for c in r.worst_cases if c.kind == "violation"][:3]
+    res = checker.run(k, optimise=optimise, n_starts=n_starts, agents=agents, keep_samples=keep_samples,
+                      extra_starts=extra)
+    res.settings["continuation"] = [k * f for f in continuation] if optimise else []
+    return res
 
 
 # ---------------------------------------------------------------------------------------------

@@ -141,26 +141,31 @@ def run_verify(scenario: Scenario, out: Path, settings: VerifySettings | None = 
     plt.close("all")
 
     t = time.perf_counter()
-    step("checking S > 0 (sampling + IPOPT)", 0.15)
+    delta = default_delta(scenario)
     region = default_region(scenario)
-    chk = check_condition(model, region, samples=s["samples"], seed=s["seed"], n_starts=s["n_starts"])
+    kregion = region.replace(delta=delta)
+    kb = k_bounds(model, kregion, delta=delta, epsilons=s["epsilons"], samples=s["kbound_samples"],
+                  seed=s["seed"], n_starts=s["kbound_starts"], bisection_steps=s["bisection_steps"],
+                  progress=lambda msg, f: step(f"k for the scenario: {msg}", 0.1 + 0.7 * f))
+    times["kbound"] = time.perf_counter() - t
+    data["kbound"] = kb.to_dict()
+    kf = kbound_figures(model, kb, out, prefix="fig_kbound_")
+    figs["kbound_epsilon"], figs["kbound_trail"] = kf["epsilon"], kf["trail"]
+
+    t = time.perf_counter()
+    step("checking S > 0 (sampling + IPOPT)", 0.8)
+    # Candidates from elsewhere count too: the simulated states where S < 0 and the violating
+    # configurations the k search found (its region is a subset of this one).
+    extra = [traj.positions[j] for j in np.flatnonzero(traj.S < 0)[:8]]
+    extra += [np.array(r["configuration"]) for r in kb.empirical.trail][-8:]
+    chk = check_condition(model, region, samples=s["samples"], seed=s["seed"], n_starts=s["n_starts"],
+                          extra_starts=extra)
     times["check"] = time.perf_counter() - t
     data["check"] = chk.to_dict()
     ax = chk.plot(model)
     figs["worst_configuration"] = out / "fig_worst_configuration.png"
     ax.figure.savefig(figs["worst_configuration"], dpi=120, bbox_inches="tight")
     plt.close("all")
-
-    t = time.perf_counter()
-    delta = default_delta(scenario)
-    kregion = default_region(scenario, delta=delta)
-    kb = k_bounds(model, kregion, delta=delta, epsilons=s["epsilons"], samples=s["kbound_samples"],
-                  seed=s["seed"], n_starts=s["kbound_starts"], bisection_steps=s["bisection_steps"],
-                  progress=lambda msg, f: step(f"k for the scenario: {msg}", 0.25 + 0.6 * f))
-    times["kbound"] = time.perf_counter() - t
-    data["kbound"] = kb.to_dict()
-    kf = kbound_figures(model, kb, out, prefix="fig_kbound_")
-    figs["kbound_epsilon"], figs["kbound_trail"] = kf["epsilon"], kf["trail"]
 
     t = time.perf_counter()
     step("lemma checks (proofs_check)", 0.85)
@@ -223,7 +228,10 @@ def _markdown(data: dict[str, Any], figs: dict[str, Path], sc: Scenario, chk: Ch
           f"S / sum_i |grad_i phi||grad_i phi_i| = {chk.worst.normalised:.3g}) at {_config(chk.worst_configuration)}.",
           f"{chk.n_samples} samples ({chk.settings['method']}, seed {chk.settings['seed']}): {chk.n_violating} violate "
           f"({100 * chk.violating_fraction:.3g} %); sampled minimum {chk.sampled_min:.6g}; IPOPT from "
-          f"{chk.settings['n_starts']} starts for S and from the worst samples of each P_i.", ""]
+          f"{chk.settings['n_starts']} starts for S and from the worst samples of each P_i, after a continuation "
+          f"in k through {', '.join(f'{x:.3g}' for x in chk.settings.get('continuation', []))}; "
+          f"{chk.settings['extra_starts']} further candidates came from the simulated states with S < 0 "
+          "and from the k search.", ""]
     L += _table(["#", "S", "kind", "|grad phi|", "S/scale", "start S", "IPOPT status"],
                 [[n + 1, c.S, c.kind, c.grad_norm, c.normalised, c.start_value, c.status]
                  for n, c in enumerate(chk.worst_cases[:6])])
