@@ -222,7 +222,8 @@ class WorstCaseSearch:
             f = model.symbolic["S"](x, p) if objective == "S" else model.symbolic["P"](x, p)[int(objective)]
             solver = _SOLVERS[key] = ca.nlpsol(
                 f"navsym_worst_{objective}", "ipopt", {"x": x, "p": p, "f": f, "g": g},
-                {"print_time": False, "show_eval_warnings": False, "ipopt": dict(IPOPT_OPTIONS)},
+                {"print_time": False, "show_eval_warnings": False, "calc_lam_p": False, "calc_lam_x": False,
+                 "ipopt": dict(IPOPT_OPTIONS)},
             )
         self.solver = solver
 

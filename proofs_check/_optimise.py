@@ -36,7 +36,8 @@ def extreme(
     best, arg = float(vals[best_j]), samples[best_j].copy()
     sampled = best
     solver = ca.nlpsol("extreme", "ipopt", {"x": x, "f": sign * expr, "g": g},
-                       {"print_time": False, "show_eval_warnings": False, "ipopt": dict(IPOPT_OPTIONS)})
+                       {"print_time": False, "show_eval_warnings": False, "calc_lam_p": False, "calc_lam_x": False,
+                 "ipopt": dict(IPOPT_OPTIONS)})
     n_ipopt = 0
     for j in _spread(order, samples, n_starts):
         r = solver(x0=samples[j], lbg=lbg, ubg=ubg, lbx=lbx, ubx=ubx)
