@@ -6,12 +6,17 @@ Scenario, load_scenario, builtin_scenarios  -- scenarios (TOML, validated, froze
 NavModel, build_model                       -- CasADi model, interpreted or compiled C
 NavsymError, ScenarioError, BuildError, SingularityError
 GeneratedController, generate_controller    -- standalone per-agent controller C code
+Region, check_condition, CheckResult        -- the decrease condition S > 0 on a region
+k_bounds, empirical_k, KBoundResult         -- k for a scenario: (23), corrected, empirical
 """
 
 from . import plot
+from .check import CheckResult, check_condition
 from .embedded import GeneratedController, generate_controller
 from .errors import BuildError, NavsymError, ScenarioError, SingularityError
+from .kbound import KBoundResult, empirical_k, k_bounds
 from .model import FUNCTION_NAMES, NavModel, build_model
+from .region import Region
 from .scenario import Scenario, builtin_scenarios, default_lambda, load_scenario
 from .simulate import Trajectory, simulate
 
@@ -23,4 +28,5 @@ __all__ = [
     "Scenario", "builtin_scenarios", "default_lambda", "load_scenario",
     "Trajectory", "simulate", "plot",
     "GeneratedController", "generate_controller",
+    "Region", "CheckResult", "check_condition", "KBoundResult", "empirical_k", "k_bounds",
 ]
