@@ -49,9 +49,14 @@ def proximity(r2: ca.SX, d: float, lam: float, lam_is_default: bool) -> ca.SX:
     return ca.if_else(r2 < d * d, proximity_inside(r2, d, lam, lam_is_default), 1.0)
 
 
-def edge_label(qi: ca.SX, qj: ca.SX, c: np.ndarray) -> ca.SX:
-    """gamma_ij = ||q_i - q_j - c_ij||^2."""
-    e = qi - qj - ca.DM(np.asarray(c, dtype=float))
+def _const(c) -> ca.SX | ca.DM:
+    """Numbers become a DM column; symbolic values (e.g. an offset input) pass through."""
+    return c if isinstance(c, (ca.SX, ca.MX)) else ca.DM(np.asarray(c, dtype=float))
+
+
+def edge_label(qi: ca.SX, qj: ca.SX, c) -> ca.SX:
+    """gamma_ij = ||q_i - q_j - c_ij||^2 (c numeric or symbolic)."""
+    e = qi - qj - _const(c)
     return ca.dot(e, e)
 
 
@@ -72,9 +77,9 @@ def gamma_di(qs: Sequence[ca.SX], sc: Scenario, i: int) -> ca.SX:
     return total
 
 
-def beta_it(qi: ca.SX, p: np.ndarray, sc: Scenario) -> ca.SX:
-    """Agent-obstacle proximity (4), r = ||q_i - p_t||."""
-    e = qi - ca.DM(np.asarray(p, dtype=float))
+def beta_it(qi: ca.SX, p, sc: Scenario) -> ca.SX:
+    """Agent-obstacle proximity (4), r = ||q_i - p_t|| (p numeric or symbolic)."""
+    e = qi - _const(p)
     return proximity(ca.dot(e, e), sc.d, sc.lam, sc.lam_is_default)
 
 

@@ -32,7 +32,7 @@ def run(args: argparse.Namespace) -> int:
               f"s = {sc.n_obstacles} obstacles, R = {sc.R:g}, d = {sc.d:g}, k = {sc.k:g}, "
               f"K = {sc.K:g}, lambda = {sc.lam:.10g}" + (" (default (1+d^4)/d^4)" if sc.lam_override is None else ""))
     if model.build_info is not None:
-        out.print(f"model: {model.build_info.describe()}")
+        out.print(f"model: compiled C, {model.build_info.describe()}")
     else:
         out.print("model: interpreted (CasADi SX virtual machine)")
     if sc.notes.strip():
