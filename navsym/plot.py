@@ -22,7 +22,7 @@ from .errors import NavsymError
 if TYPE_CHECKING:  # pragma: no cover
     from matplotlib.axes import Axes
 
-    from .simulate import Trajectory
+    from .trajectory import Trajectory
 
 __all__ = ["plot_trajectories", "plot_distances", "plot_phi", "plot_S", "plot_summary", "animate",
            "save_figure", "agent_colors"]

@@ -7,7 +7,8 @@ import pytest
 
 import navsym
 from navsym import NavsymError, Scenario, Trajectory, simulate
-from navsym.simulate import DEFAULT_CONTACT_TOL, DEFAULT_FORMATION_TOL, geometry
+from navsym.simulate import DEFAULT_CONTACT_TOL, DEFAULT_FORMATION_TOL
+from navsym.trajectory import geometry
 
 BUILTINS = ("triangle", "triangle_k1.2", "diamond")
 
