@@ -212,7 +212,6 @@ class WorstCaseSearch:
             raise NavsymError(f"objective must be 'S' or an agent index, got {objective!r}")
         self.model, self.region, self.objective = model, region, objective
         key = (*_model_key(model)[:1], region, str(objective))
-        self.g_bounds = None
         x = ca.SX.sym("q", sc.n_agents * sc.dim)
         g, self.lbg, self.ubg = region.constraints(sc, x)
         self.lbx, self.ubx = region.variable_bounds(sc)

@@ -11,7 +11,9 @@ Three answers to "how large must k be for phi to decrease?", side by side:
     ``None`` where no k can be certified;
 (c) **empirical** -- the smallest k on a grid, refined by bisection, for which
     neither sampling nor IPOPT finds a configuration of the region with S < 0
-    (:class:`~navsym.check.ConditionChecker`, one sample set for every k).
+    (:class:`~navsym.check.ConditionChecker`, one sample set for every k).  It is
+    evidence, not proof: a lower estimate of the k the region needs (a larger
+    search tends to raise it), while (b) is a proven sufficient value.
 
 The empirical k comes with the defeating configuration at the largest
 failing k, a warning where the verdict is not monotone in k, and, where

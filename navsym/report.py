@@ -246,6 +246,9 @@ def _markdown(data: dict[str, Any], figs: dict[str, Path], sc: Scenario, chk: Ch
                  "paper / corrected"],
                 [[kb.paper_bound, kb.corrected_bound, kb.empirical_k, kb.ratios["paper_over_empirical"],
                   kb.ratios["corrected_over_empirical"], kb.ratios["paper_over_corrected"]]])
+    L += ["", "The empirical k is the smallest k at which this search (samples, IPOPT multi-start, rechecks of "
+          "every violating configuration found at any k) found no violation of S > 0: evidence, not proof, and "
+          "a lower estimate of the k the region needs (a larger search tends to raise it)."]
     if kb.corrected_bound is None and kb.corrected_details.get("reason"):
         L += ["", f"Corrected bound: {kb.corrected_details['reason']}."]
     if emp.defeating:
