@@ -146,7 +146,19 @@ def run_verify(scenario: Scenario, out: Path, settings: VerifySettings | None = 
     kregion = region.replace(delta=delta)
     kb = k_bounds(model, kregion, delta=delta, epsilons=s["epsilons"], samples=s["kbound_samples"],
                   seed=s["seed"], n_starts=s["kbound_starts"], bisection_steps=s["bisection_steps"],
-                  progress=lambda msg, f: step(f"k for the scenario: {msg}", 0.1 + 0.7 * f))
+                  progress=lambda msg, f: step(f"k for the scenario: {msg}", 0.1 + 0.6 * f))
+    # The corrected bound needs a floor on ||grad_i gamma_di||, which an edge-label floor gives only
+    # for degree-1 agents.  A second comparison imposes Lemma IV.1's conclusion as an explicit
+    # assumption, g = min_i n_i delta^2 / R, so all three k exist on one region.
+    degrees = [int(n) for n in scenario.degrees if n > 0]
+    g_floor = min(degrees) * delta**2 / scenario.R if degrees else None
+    kb_g = None
+    if g_floor is not None:
+        kb_g = k_bounds(model, kregion.replace(grad_floor=g_floor), delta=delta, epsilons=(),
+                        samples=s["kbound_samples"], seed=s["seed"], n_starts=s["kbound_starts"],
+                        bisection_steps=s["bisection_steps"],
+                        progress=lambda msg, f: step(f"k with a gradient floor: {msg}", 0.7 + 0.1 * f))
+        data["kbound_gradient_floor"] = kb_g.to_dict()
     times["kbound"] = time.perf_counter() - t
     data["kbound"] = kb.to_dict()
     kf = kbound_figures(model, kb, out, prefix="fig_kbound_")
@@ -174,7 +186,7 @@ def run_verify(scenario: Scenario, out: Path, settings: VerifySettings | None = 
     times["lemmas"] = time.perf_counter() - t
     data["seconds"] = times
     step("writing the report", 0.98)
-    paths = write_report(out, data, figs, scenario, chk, kb)
+    paths = write_report(out, data, figs, scenario, chk, kb, kb_g)
     data["report"] = {k: str(v) for k, v in paths.items()}
     return data
 
@@ -191,9 +203,14 @@ def _fmt(v: Any, digits: int = 4) -> str:
     return str(v)
 
 
+def _cell(v: Any) -> str:
+    # A bare "|" would end a Markdown table cell: norms are written with look-alike bars.
+    return _fmt(v).replace("||", "\u2016").replace("|", "\u2223")
+
+
 def _table(header: list[str], rows: list[list[Any]]) -> list[str]:
-    lines = ["| " + " | ".join(header) + " |", "|" + "---|" * len(header)]
-    lines += ["| " + " | ".join(_fmt(c) for c in r) + " |" for r in rows]
+    lines = ["| " + " | ".join(_cell(h) for h in header) + " |", "|" + "---|" * len(header)]
+    lines += ["| " + " | ".join(_cell(c) for c in r) + " |" for r in rows]
     return lines
 
 
@@ -202,7 +219,7 @@ def _config(q) -> str:
 
 
 def _markdown(data: dict[str, Any], figs: dict[str, Path], sc: Scenario, chk: CheckResult,
-              kb: KBoundResult) -> str:
+              kb: KBoundResult, kb_g: KBoundResult | None = None) -> str:
     sim = data["simulation"]
     L = [f"# navsym verify: `{sc.name}`", ""]
     L += [f"N = {sc.n_agents} agents in R^{sc.dim}, s = {sc.n_obstacles} obstacles, R = {sc.R:g}, d = {sc.d:g}, "
@@ -215,7 +232,8 @@ def _markdown(data: dict[str, Any], figs: dict[str, Path], sc: Scenario, chk: Ch
         [f"S > 0 on the default region (k = {chk.k:g})", "holds" if chk.holds else "VIOLATED"],
         ["worst S found", chk.worst_value],
         ["paper's bound (23) as printed", kb.paper_bound],
-        ["corrected bound", kb.corrected_bound],
+        ["corrected bound", kb.corrected_bound if kb_g is None or kb.corrected_bound is not None
+         else f"none; {_fmt(kb_g.corrected_bound)} with a gradient floor"],
         ["empirical k", kb.empirical_k],
         ["lemma checks that hold", f"{sum(r['holds'] for r in data['lemmas'])} of {len(data['lemmas'])}"],
     ])
@@ -242,10 +260,14 @@ def _markdown(data: dict[str, Any], figs: dict[str, Path], sc: Scenario, chk: Ch
     emp = kb.empirical
     L += ["## 3. How large must k be?", "",
           f"Region: {kb.region.describe(sc)} (delta = {kb.delta:g}).", ""]
-    L += _table(["paper (23) as printed", "corrected", "empirical", "paper / empirical", "corrected / empirical",
-                 "paper / corrected"],
-                [[kb.paper_bound, kb.corrected_bound, kb.empirical_k, kb.ratios["paper_over_empirical"],
-                  kb.ratios["corrected_over_empirical"], kb.ratios["paper_over_corrected"]]])
+    rows = [["labels >= delta^2 (the premise of Lemma IV.1)", kb]]
+    if kb_g is not None:
+        rows.append([f"and ||grad_i gamma_di|| >= {kb_g.region.grad_floor:.3g} (Lemma IV.1's conclusion, "
+                     "imposed)", kb_g])
+    L += _table(["region", "paper (23) as printed", "corrected", "empirical", "paper / empirical",
+                 "corrected / empirical", "paper / corrected"],
+                [[label, r.paper_bound, r.corrected_bound, r.empirical_k, r.ratios["paper_over_empirical"],
+                  r.ratios["corrected_over_empirical"], r.ratios["paper_over_corrected"]] for label, r in rows])
     L += ["", "The empirical k is the smallest k at which this search (samples, IPOPT multi-start, rechecks of "
           "every violating configuration found at any k) found no violation of S > 0: evidence, not proof, and "
           "a lower estimate of the k the region needs (a larger search tends to raise it)."]
@@ -333,9 +355,9 @@ def _inline(text: str) -> str:
 
 
 def write_report(out: Path, data: dict[str, Any], figs: dict[str, Path], sc: Scenario, chk: CheckResult,
-                 kb: KBoundResult) -> dict[str, Path]:
+                 kb: KBoundResult, kb_g: KBoundResult | None = None) -> dict[str, Path]:
     """Write report.md, report.html (figures embedded) and verify.json; return their paths."""
-    md = _markdown(data, figs, sc, chk, kb)
+    md = _markdown(data, figs, sc, chk, kb, kb_g)
     paths = {"markdown": out / "report.md", "html": out / "report.html", "json": out / "verify.json"}
     paths["markdown"].write_text(md)
     paths["html"].write_text(_html(md, figs, f"navsym verify: {sc.name}"))
