@@ -167,6 +167,7 @@ def empirical_k(
     agents: bool = False,
     progress: Progress | None = None,
     checker: ConditionChecker | None = None,
+    extra_starts: Sequence[np.ndarray] = (),
 ) -> EmpiricalK:
     """The smallest k for which neither sampling nor IPOPT finds S < 0 on the region.
 
@@ -188,6 +189,11 @@ def empirical_k(
     agents : bool
         Also minimise each P_i at every k (slower; reports the smallest P_i).
     progress : callable(str, float), optional
+    checker : ConditionChecker, optional
+        Reuse a checker (its region and samples).
+    extra_starts : sequence of (N, n) arrays
+        Known configurations (e.g. violators found on a subset of the region); those in
+        the region join the pool of candidates re-evaluated at every k.
 
     Returns
     -------
@@ -201,7 +207,9 @@ def empirical_k(
     if checker is None:
         checker = ConditionChecker(model, region, samples=samples, method=method, seed=seed)
     region = checker.region
-    pool: list[np.ndarray] = []  # every violating configuration found so far, at any k
+    # Every violating configuration found so far, at any k (and the caller's candidates).
+    pool: list[np.ndarray] = [np.asarray(q, dtype=float) for q in extra_starts
+                              if region.contains(sc, q, tol=1e-9)]
     tested: dict[float, dict[str, Any]] = {}
     results: list[CheckResult] = []
     n_total = len(grid) + bisection_steps
@@ -326,6 +334,7 @@ def k_bounds(
     n_starts: int = 6,
     bisection_steps: int = 6,
     progress: Callable[[str, float], None] | None = None,
+    extra_starts: Sequence[np.ndarray] = (),
 ) -> KBoundResult:
     """The paper's (23), the corrected bound and the empirical k, with their ratios.
 
@@ -343,6 +352,8 @@ def k_bounds(
     k_grid, samples, seed, n_starts, bisection_steps
         As in :func:`empirical_k`.
     progress : callable(str, float), optional
+    extra_starts : sequence of (N, n) arrays
+        Known candidate configurations for the main region (see :func:`empirical_k`).
 
     Returns
     -------
@@ -374,7 +385,7 @@ def k_bounds(
     eps_list = [sc.d / 20, sc.d / 10, sc.d / 4, sc.d / 2] if epsilons is None else list(epsilons)
     share = 1.0 / (1 + len(eps_list))
     emp = empirical_k(model, region, k_grid=k_grid, samples=samples, seed=seed, n_starts=n_starts,
-                      bisection_steps=bisection_steps, progress=sub(0.0, share))
+                      bisection_steps=bisection_steps, progress=sub(0.0, share), extra_starts=extra_starts)
     table = []
     for j, eps in enumerate(eps_list):
         if math.isclose(eps, region.epsilon):

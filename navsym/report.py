@@ -22,7 +22,7 @@ import numpy as np
 from .check import CheckResult, check_condition, jsonable, plot_configuration
 from .kbound import KBoundResult, default_delta, k_bounds
 from .model import NavModel, build_model
-from .region import Region, default_region
+from .region import default_region
 from .scenario import Scenario
 
 __all__ = ["REPORT_FILES", "VerifySettings", "run_verify", "write_report", "kbound_figures"]
@@ -144,21 +144,25 @@ def run_verify(scenario: Scenario, out: Path, settings: VerifySettings | None = 
     delta = default_delta(scenario)
     region = default_region(scenario)
     kregion = region.replace(delta=delta)
-    kb = k_bounds(model, kregion, delta=delta, epsilons=s["epsilons"], samples=s["kbound_samples"],
-                  seed=s["seed"], n_starts=s["kbound_starts"], bisection_steps=s["bisection_steps"],
-                  progress=lambda msg, f: step(f"k for the scenario: {msg}", 0.1 + 0.6 * f))
     # The corrected bound needs a floor on ||grad_i gamma_di||, which an edge-label floor gives only
     # for degree-1 agents.  A second comparison imposes Lemma IV.1's conclusion as an explicit
-    # assumption, g = min_i n_i delta^2 / R, so all three k exist on one region.
+    # assumption, g = min_i n_i delta^2 / R, so all three k exist on one region.  It runs first:
+    # its region is a subset of the main one, so its violators are candidates there too.
     degrees = [int(n) for n in scenario.degrees if n > 0]
     g_floor = min(degrees) * delta**2 / scenario.R if degrees else None
     kb_g = None
+    known: list[np.ndarray] = []
     if g_floor is not None:
         kb_g = k_bounds(model, kregion.replace(grad_floor=g_floor), delta=delta, epsilons=(),
                         samples=s["kbound_samples"], seed=s["seed"], n_starts=s["kbound_starts"],
                         bisection_steps=s["bisection_steps"],
-                        progress=lambda msg, f: step(f"k with a gradient floor: {msg}", 0.7 + 0.1 * f))
+                        progress=lambda msg, f: step(f"k with a gradient floor: {msg}", 0.1 + 0.15 * f))
         data["kbound_gradient_floor"] = kb_g.to_dict()
+        known = [np.array(r["configuration"]) for r in kb_g.empirical.trail]
+    kb = k_bounds(model, kregion, delta=delta, epsilons=s["epsilons"], samples=s["kbound_samples"],
+                  seed=s["seed"], n_starts=s["kbound_starts"], bisection_steps=s["bisection_steps"],
+                  progress=lambda msg, f: step(f"k for the scenario: {msg}", 0.25 + 0.55 * f),
+                  extra_starts=known)
     times["kbound"] = time.perf_counter() - t
     data["kbound"] = kb.to_dict()
     kf = kbound_figures(model, kb, out, prefix="fig_kbound_")
@@ -364,6 +368,3 @@ def write_report(out: Path, data: dict[str, Any], figs: dict[str, Path], sc: Sce
     paths["json"].write_text(json.dumps(jsonable(data), indent=1, allow_nan=False) + "\n")
     return paths
 
-
-# Region is re-exported for callers building custom verify runs.
-_ = Region
