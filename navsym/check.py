@@ -644,6 +644,7 @@ def check_condition(
     >>> r.holds, r.worst_value >= 0
     (True, True)
     """
+    t0 = time.perf_counter()
     checker = ConditionChecker(model, region, samples=samples, method=method, seed=seed,
                                progress=progress, **options)
     k = float(model.scenario.k if k is None else k)
@@ -656,6 +657,7 @@ def check_condition(
     res = checker.run(k, optimise=optimise, n_starts=n_starts, agents=agents, keep_samples=keep_samples,
                       extra_starts=extra)
     res.settings["continuation"] = [k * f for f in continuation] if optimise else []
+    res.seconds = time.perf_counter() - t0
     return res
 
 
