@@ -1,0 +1,131 @@
+"""Lemma IV.2, (15)-(18): the bound on |grad_i beta_it|.
+
+Derived (z = |q_i - p_t|^2 - d^2 in (-d^2, 0) inside the sensing ball):
+
+* (15) and (16) hold: |grad beta_it| = -4 lambda z sqrt(z + d^2) / (1 + z^2)^2 (>= 0 for z <= 0);
+* (17) holds trivially; F(z) = -4 lambda z sqrt(z + d^2) is maximised at z = -2 d^2/3 (holds);
+* max F = 8 lambda d^3 / (3 sqrt 3), not 8 lambda / (3 sqrt 3 d^3): the printed value is off by d^6;
+* so (18), 8 (1 + d^4) / (3 sqrt 3 d^7), is a valid but loose bound for d < d* = 1.1153
+  (15 600 times too large at d = 0.2) and FALSE for d > d*;
+* the exact max of |grad beta_it| is at the root in (-d^2, 0) of 5 z^3 + 6 d^2 z^2 - 3 z - 2 d^2;
+  the closed-form bound valid for every d is max F = 8 (1 + d^4) / (3 sqrt 3 d).
+"""
+
+from __future__ import annotations
+
+from functools import lru_cache
+
+import mpmath
+import sympy as sp
+
+from ._sym import LAMBDA_PAPER, beta_z, d, grad, is_zero, lam, sqnorm, vec, z
+from .verdict import Verdict
+
+PAPER_15_FACTOR = -2 * lam * z / (1 + z**2) ** 2
+PAPER_16 = -4 * lam * z / (1 + z**2) ** 2 * sp.sqrt(z + d**2)
+F = (1 + z**2) ** 2 * PAPER_16
+PAPER_MAX_F = 8 * lam / (3 * sp.sqrt(3) * d**3)
+PAPER_18 = 8 * (1 + d**4) / (3 * sp.sqrt(3) * d**7)
+CORRECT_MAX_F = 8 * lam * d**3 / (3 * sp.sqrt(3))
+CORRECT_18 = sp.simplify(CORRECT_MAX_F.subs(lam, LAMBDA_PAPER))     # 8 (1 + d^4) / (3 sqrt 3 d)
+CRITICAL_CUBIC = 5 * z**3 + 6 * d**2 * z**2 - 3 * z - 2 * d**2
+
+
+def check_15_16() -> dict[str, bool]:
+    """Chain rule split: d beta/dz as a function of z, and grad z = 2 (q - p) with |grad z|^2 = 4 (z + d^2)."""
+    q, p = vec("q", 3), vec("p", 3)
+    zz = sqnorm(q - p) - d**2
+    dbdz = sp.diff(beta_z(z, lam), z)
+    gz = grad(zz, q)
+    ok15 = is_zero(dbdz - PAPER_15_FACTOR) and all(is_zero(a - 2 * (b - c)) for a, b, c in zip(gz, q, p))
+    # |grad beta|^2 = (dbeta/dz)^2 |grad z|^2 = (dbeta/dz)^2 4 (z + d^2), versus (16)^2
+    ok16 = is_zero(sqnorm(gz) - 4 * (zz + d**2)) and is_zero(dbdz**2 * 4 * (z + d**2) - PAPER_16**2)
+    return {"(15)": ok15, "(16) squared": ok16}
+
+
+def critical_points() -> dict[str, sp.Expr]:
+    dF = sp.diff(F, z)
+    sol_F = sp.solve(sp.numer(sp.together(dF)), z)
+    g = PAPER_16  # |grad beta| as a function of z
+    num = sp.factor(sp.numer(sp.together(sp.diff(g, z))))
+    return {"F_critical": sol_F, "grad_numerator": num}
+
+
+def true_max(dv: float) -> tuple[float, float]:
+    """(z*, max |grad beta_it|) at d = dv with lambda (5), from the cubic (mpmath, 30 digits)."""
+    with mpmath.workdps(30):
+        dm = mpmath.mpf(dv)
+        roots = mpmath.polyroots([5, 6 * dm**2, -3, -2 * dm**2], maxsteps=200, extraprec=60)
+        zs = [mpmath.re(x) for x in roots if abs(mpmath.im(x)) < mpmath.mpf(10) ** -20 and -dm**2 < mpmath.re(x) < 0]
+        lamv = (1 + dm**4) / dm**4
+        vals = [-4 * lamv * zr * mpmath.sqrt(zr + dm**2) / (1 + zr**2) ** 2 for zr in zs]
+    j = max(range(len(vals)), key=vals.__getitem__)
+    return float(zs[j]), float(vals[j])
+
+
+def _paper18(dv: float) -> float:
+    return 8 * (1 + dv**4) / (3 * 3**0.5 * dv**7)
+
+
+def crossover() -> float:
+    """d* where the exact max of |grad beta_it| equals the printed (18)."""
+    lo, hi = 1.0, 1.5
+    for _ in range(60):
+        mid = 0.5 * (lo + hi)
+        if true_max(mid)[1] > _paper18(mid):
+            hi = mid
+        else:
+            lo = mid
+    return 0.5 * (lo + hi)
+
+
+@lru_cache(maxsize=None)
+def verdicts() -> tuple[Verdict, ...]:
+    c = check_15_16()
+    cp = critical_points()
+    fz = [s for s in cp["F_critical"] if s != 0 and s.could_extract_minus_sign()]
+    maximiser_ok = len(fz) == 1 and is_zero(fz[0] + sp.Rational(2, 3) * d**2)
+    maxF = sp.simplify(F.subs(z, -sp.Rational(2, 3) * d**2))
+    maxF_ok = is_zero(maxF - CORRECT_MAX_F)
+    maxF_paper_wrong = not is_zero(maxF - PAPER_MAX_F)
+    cubic_ok = z not in sp.cancel(cp["grad_numerator"] / CRITICAL_CUBIC).free_symbols
+    dstar = crossover()
+    z02, m02 = true_max(0.2)
+    z2, m2 = true_max(2.0)
+    p02, p2 = float(PAPER_18.subs(d, 0.2)), float(PAPER_18.subs(d, 2))
+    out = [
+        Verdict(claim="Lemma IV.2: gradient of beta_it", equation="(15)", status="holds" if c["(15)"] else "false",
+                paper="grad_i beta_it = -2 lambda z_it / (1 + z_it^2)^2 grad z_it", correct="holds",
+                explanation="sympy: d beta/dz = -2 lambda z/(1+z^2)^2 and grad z = 2 (q_i - p_t) in R^3 (symbolic q_i, p_t, d, lambda).", module=__name__),
+        Verdict(claim="Lemma IV.2: norm of the gradient", equation="(16)",
+                status="holds" if c["(16) squared"] else "false",
+                paper="|grad_i beta_it| = -4 lambda z_it / (1 + z_it^2)^2 sqrt(z_it + d^2)",
+                correct="holds for every d (z + d^2 = r^2, so sqrt(z + d^2) = r; nonnegative since z <= 0 inside)",
+                explanation="sympy: |grad beta|^2 equals the square of (16) identically; |grad z| = 2r = 2 sqrt(z + d^2).",
+                module=__name__),
+        Verdict(claim="Lemma IV.2: maximiser of F", equation="(17)",
+                status="holds" if maximiser_ok else "false",
+                paper="F(z) = (1 + z^2)^2 |grad beta_it| is maximised at z = -2 d^2 / 3", correct="holds",
+                explanation=f"sympy: the critical points of F are {cp['F_critical']}; the interior one is -2d^2/3.",
+                module=__name__),
+        Verdict(claim="Lemma IV.2: maximum of F", equation="(17)-(18)",
+                status="false" if (maxF_ok and maxF_paper_wrong) else "holds",
+                paper="max F = 8 lambda / (3 sqrt(3) d^3) = 8 (1 + d^4) / (3 sqrt(3) d^7)",
+                correct="max F = 8 lambda d^3 / (3 sqrt(3)) = 8 (1 + d^4) / (3 sqrt(3) d)",
+                counterexample={"d": 0.2, "F(-2d^2/3)": float(CORRECT_18.subs(d, 0.2)), "paper": p02},
+                explanation=f"sympy: F(-2d^2/3) = {maxF}; the printed value differs by the factor d^6.",
+                module=__name__, evidence={"maxF": maxF}),
+        Verdict(claim="Lemma IV.2: the bound (18)", equation="(18)",
+                status="false" if (m2 > p2 and m02 < p02 and cubic_ok) else "unclear",
+                paper="|grad_i beta_it| <= 8 (1 + d^4) / (3 sqrt(3) d^7) for every d",
+                correct=("|grad_i beta_it| <= 8 (1 + d^4) / (3 sqrt(3) d) for every d (max F); the exact max is at the "
+                         "root in (-d^2, 0) of 5 z^3 + 6 d^2 z^2 - 3 z - 2 d^2. The printed bound holds only for "
+                         f"d <= d* = {dstar:.6f}"),
+                counterexample={"d": 2.0, "z*": z2, "max |grad beta_it|": m2, "paper bound (18)": p2},
+                explanation=(f"Exact maximiser from the cubic. At d = 0.2 the true max is {m02:.6g} against the printed "
+                             f"{p02:.6g} (ratio {p02 / m02:.0f}: valid but loose); at d = 2 the true max {m2:.6g} exceeds "
+                             f"the printed {p2:.6g}. The curves cross at d* = {dstar:.6f}."),
+                module=__name__, evidence={"d*": dstar, "d=0.2": {"z*": z02, "max": m02, "paper": p02},
+                                            "d=2": {"z*": z2, "max": m2, "paper": p2}}),
+    ]
+    return tuple(out)
