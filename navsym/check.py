@@ -9,7 +9,9 @@ for k large enough.  :func:`check_condition` puts that to the test on a
    the region, evaluated through one compiled CasADi ``map`` over fixed-size
    chunks (:class:`BatchEvaluator`): P_i for every agent, S, |grad phi|, the
    formation error gamma_d;
-2. **optimisation** -- from the worst samples, IPOPT (``casadi.nlpsol``, exact
+2. **optimisation** -- from the worst samples (lowest S and lowest S / scale),
+   from clustered probes (every agent close together) and from any candidates
+   the caller passes (e.g. found at another k), IPOPT (``casadi.nlpsol``, exact
    first and second derivatives, the region as constraints, k a parameter)
    minimises S and each P_i, multi-start;
 3. **verdict** -- every candidate is re-evaluated by the compiled model and
@@ -424,6 +426,9 @@ class ConditionChecker:
         self.progress = progress
         self._report("sampling the region", 0.0)
         self.q = self.region.sample(model.scenario, samples, method=method, seed=seed)
+        # Probes: configurations with every agent close together, where several agents'
+        # proximity terms interact; IPOPT starts only, never counted in the statistics.
+        self.probes = self.region.sample_clustered(model.scenario, max(64, samples // 8), seed=seed)
         self.evaluator = BatchEvaluator(model, chunk=chunk)
         self._values = np.empty((len(self.q), self.evaluator.width))
         self._searches: dict[str, WorstCaseSearch] = {}
@@ -505,6 +510,9 @@ class ConditionChecker:
             picks = _distinct(order, self.q, (n_starts + 1) // 2)
             picks += [j for j in _distinct(by_norm, self.q, n_starts) if j not in picks][: n_starts // 2]
             starts = [self.q[j] for j in picks] + list(extra_starts) + p_ends
+            pv = self.evaluate(self.probes, k)
+            pnorm = np.where(np.isfinite(pv["S"]), pv["S"] / np.maximum(pv["scale"], 1e-300), np.inf)
+            starts += [self.probes[j] for j in _distinct(np.argsort(pnorm), self.probes, max(1, n_starts // 4))]
             self._solve([("S", s) for s in starts], k, add, f"IPOPT on S at k = {k:g}", 0.5, 1.0)
         Cq = np.array(cand_q)
         cv = self.evaluate(Cq, k)

@@ -225,7 +225,15 @@ def empirical_k(
     def run(k: float, how: str) -> dict[str, Any]:
         if progress:
             progress(f"k = {k:.4g} ({how})", min(len(tested) / n_total, 0.99))
-        return record(checker.run(k, n_starts=n_starts, agents=agents, extra_starts=pool[-6:]), how)
+        return record(checker.run(k, n_starts=n_starts, agents=agents, extra_starts=best_of_pool(k)), how)
+
+    def best_of_pool(k: float, n: int = 6) -> list[np.ndarray]:
+        """The n known violators that come closest to violating at this k (lowest S / scale)."""
+        if len(pool) <= n:
+            return list(pool)
+        v = checker.evaluate(np.array(pool), k)
+        score = np.where(np.isfinite(v["S"]), v["S"] / np.maximum(v["scale"], 1e-300), np.inf)
+        return [pool[j] for j in np.argsort(score)[:n]]
 
     def recheck() -> bool:
         """Evaluate every known violator at every k that holds; True if a verdict changed."""

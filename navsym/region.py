@@ -277,6 +277,34 @@ class Region:
             "relax epsilon, delta or the box"
         )
 
+    def sample_clustered(self, scenario: Scenario, n_samples: int, seed: int | None = 0,
+                         max_draws: int = 200) -> np.ndarray:
+        """Configurations of the region with all agents close together, shape (n_samples, N, n).
+
+        Each draw picks a centre uniformly in the workspace and a radius log-uniform in
+        [epsilon, 3 d] (or [d / 100, 3 d] for epsilon = 0) and places every agent uniformly in
+        that ball; draws outside the region are rejected.  Not a uniform sample of the region:
+        probes for where proximity terms of several agents interact (start points, not statistics).
+        """
+        if isinstance(n_samples, bool) or int(n_samples) != n_samples or n_samples < 1:
+            raise RegionError(f"n_samples must be a positive integer, got {n_samples!r}")
+        N, n = scenario.n_agents, scenario.dim
+        rng = np.random.default_rng(seed)
+        lo = max(self.epsilon, scenario.d / 100)
+        hi = max(3.0 * scenario.d, 2 * lo)
+        kept, total = [], 0
+        for _ in range(max_draws):
+            m = max(256, 2 * n_samples)
+            radius = lo * (hi / lo) ** rng.random(m)
+            centre = _ball(rng, m, n, max(scenario.R - self.epsilon - radius.min(), 0.0))
+            Q = centre[:, None, :] + radius[:, None, None] * _ball(rng, m * N, n, 1.0).reshape(m, N, n)
+            Q = Q[self.contains(scenario, Q)]
+            kept.append(Q)
+            total += len(Q)
+            if total >= n_samples:
+                return np.concatenate(kept)[:n_samples]
+        raise RegionError(f"only {total} clustered draws fell in the region ({self.describe(scenario)})")
+
     def _transform(self, scenario: Scenario, U: np.ndarray) -> np.ndarray:
         """Map points of the unit cube (M, N*n) to configurations (M, N, n)."""
         N, n = scenario.n_agents, scenario.dim
@@ -294,6 +322,13 @@ class Region:
         s = np.sqrt(np.maximum(0.0, 1.0 - c * c))
         a = 2.0 * np.pi * U[..., 2]
         return np.stack([r * s * np.cos(a), r * s * np.sin(a), r * c], axis=-1)
+
+
+def _ball(rng: np.random.Generator, m: int, n: int, radius: float) -> np.ndarray:
+    """m points uniform in the n-ball of the given radius."""
+    u = rng.normal(size=(m, n))
+    u /= np.linalg.norm(u, axis=1, keepdims=True)
+    return u * (radius * rng.random((m, 1)) ** (1.0 / n))
 
 
 def default_region(scenario: Scenario, epsilon: float | None = None, delta: float | None = None,

@@ -123,3 +123,17 @@ def test_region_round_trip_and_description(diamond):
     for piece in ("0.03", "delta^2 = 0.1^2", "[-0.5, 0.5]", "grad_i gamma_di"):
         assert piece in text
     assert default_region(diamond).epsilon == diamond.d / 10
+
+
+def test_clustered_probes_lie_in_the_region_and_are_clustered(diamond):
+    region = Region(epsilon=0.02)
+    P = region.sample_clustered(diamond, 300, seed=4)
+    assert P.shape == (300, 4, 2)
+    assert region.contains(diamond, P).all()
+    spread = np.linalg.norm(P - P.mean(axis=1, keepdims=True), axis=2).max(axis=1)
+    assert spread.max() <= 2 * 3 * diamond.d  # every agent within the drawn radius of one centre
+    assert np.median(spread) < np.median(np.linalg.norm(region.sample(diamond, 300, seed=4)
+                                                        - region.sample(diamond, 300, seed=4).mean(axis=1,
+                                                                                                  keepdims=True),
+                                                        axis=2).max(axis=1))
+    assert np.array_equal(P, region.sample_clustered(diamond, 300, seed=4))
