@@ -1,0 +1,98 @@
+"""High-precision (mpmath) evaluation of P_i and S from the derived formulas (10), (12).
+
+An implementation independent of CasADi, used for counterexamples far beyond double
+precision (agents 1e-17 from an obstacle at k ~ 1e15).
+"""
+
+from __future__ import annotations
+
+from typing import Sequence
+
+import mpmath as mp
+
+
+def _v(p):
+    return [mp.mpf(x) for x in p]
+
+
+def _norm(v):
+    return mp.sqrt(sum(x * x for x in v))
+
+
+def _prox(r, d, lam):
+    z = r * r - d * d
+    if lam is None:
+        w = r * r / (d * d)
+        b = w * (2 - w) / (1 + z * z)
+        lam = (1 + d**4) / d**4
+    else:
+        b = 1 - lam * z * z / (1 + z * z)
+    slope = 4 * lam * r * (-z) / (1 + z * z) ** 2
+    return b, slope
+
+
+def evaluate(positions: Sequence, edges: Sequence, obstacles: Sequence, R, d, k, dps: int = 60) -> dict:
+    """P_i for every agent and S = sum P_i (edges: (i, j, offset))."""
+    with mp.workdps(dps):
+        q = [_v(p) for p in positions]
+        obs = [_v(p) for p in obstacles]
+        R, d, k = mp.mpf(R), mp.mpf(d), mp.mpf(k)
+        N, n = len(q), len(q[0])
+        edges = [(i, j, _v(c)) for i, j, c in edges]
+        lab = lambda i, j, c: sum((q[i][a] - q[j][a] - c[a]) ** 2 for a in range(n))
+        gd = sum(lab(i, j, c) for i, j, c in edges)
+        env, grads = [], []
+        for i in range(N):
+            terms = []  # (value, gradient vector) of every active factor of beta_i
+            rb = R - _norm(q[i])
+            if rb < d:
+                b, s = _prox(rb, d, None)
+                terms.append((b, [-s * x / _norm(q[i]) for x in q[i]]))
+            for p in obs + [q[j] for j in range(N) if j != i]:
+                diff = [q[i][a] - p[a] for a in range(n)]
+                r = _norm(diff)
+                if r < d:
+                    b, s = _prox(r, d, None)
+                    terms.append((b, [s * x / r for x in diff]))
+            bi = mp.mpf(1)
+            for b, _ in terms:
+                bi *= b
+            g = [mp.mpf(0)] * n
+            for t, (b, gv) in enumerate(terms):
+                other = mp.mpf(1)
+                for u, (bu, _) in enumerate(terms):
+                    if u != t:
+                        other *= bu
+                g = [g[a] + other * gv[a] for a in range(n)]
+            env.append(bi)
+            grads.append(g)
+        # centralized beta: every agent's environment factors once, every pair once
+        beta = mp.mpf(1)
+        for i in range(N):
+            rb = R - _norm(q[i])
+            if rb < d:
+                beta *= _prox(rb, d, None)[0]
+            for p in obs:
+                r = _norm([q[i][a] - p[a] for a in range(n)])
+                if r < d:
+                    beta *= _prox(r, d, None)[0]
+            for j in range(i + 1, N):
+                r = _norm([q[i][a] - q[j][a] for a in range(n)])
+                if r < d:
+                    beta *= _prox(r, d, None)[0]
+        P = []
+        for i in range(N):
+            gdi = sum(lab(a, b, c) for a, b, c in edges if i in (a, b))
+            x = [mp.mpf(0)] * n
+            for a, b, c in edges:
+                if a == i:
+                    x = [x[t] + 2 * (q[a][t] - q[b][t] - c[t]) for t in range(n)]
+                elif b == i:
+                    x = [x[t] - 2 * (q[a][t] - q[b][t] - c[t]) for t in range(n)]
+            bbar = beta / env[i]
+            gi = grads[i]
+            A = [gd * beta ** (1 / k - 1) * bbar * g for g in gi]         # a_i = gamma_d beta^(1/k-1) grad_i beta
+            B = [gdi * env[i] ** (1 / k - 1) * g for g in gi]             # b_i
+            inner = sum((x[t] - A[t] / k) * (x[t] - B[t] / k) for t in range(n))
+            P.append(mp.e ** (-(beta ** (1 / k) + env[i] ** (1 / k))) * inner)
+        return {"P": P, "S": sum(P), "beta": beta, "beta_i": env, "gamma_d": gd}

@@ -1,0 +1,215 @@
+"""Proposition IV.3: the inner product, its expansion, (22), the k-condition and the bound (23).
+
+Derived:
+
+* P_i = <grad_i phi, grad_i phi_i> = exp(-(beta^(1/k) + beta_i^(1/k))) (x_i - a_i/k)^T (x_i - b_i/k): holds;
+* the printed expansion has the wrong sign on a_i^T b_i / k^2 (it is +); (22) is consistent with +;
+* {A} <= {B} (AM-GM, equality possible, so '<' is '<='); the identity for {B} holds;
+* k > 1/2 is exactly |1 - 1/k| <= 1, which the step needs in general; but a_i = mu_i b_i with
+  mu_i = (gamma_d/gamma_di) bar_beta_i^(1/k) >= 0 (from beta = bar_beta_i beta_i), so a_i^T b_i >= 0 and
+  the assumption is superfluous;
+* the condition k > (1/2)[1 + (|a_i| + |b_i|)^2/|x_i|^2] is sufficient; a sharper one follows from
+  a_i = mu_i b_i: P_i e^(...) >= (|x_i| - |b_i|/k)(|x_i| - |a_i|/k), so k > max(|a_i|, |b_i|)/|x_i| suffices;
+* |a_i| <= gamma_d |grad_i beta| and |b_i| <= gamma_di |grad_i beta_i| drop beta^(1/k-1) >= 1 (k > 1),
+  unbounded near contact: false; |grad_i beta_i| <= |grad_i beta| is reversed: false;
+* (23) (first power of the squared bound (18), no bound on max gamma_di, R^4, (s + 1)) is false: a
+  7-agent chain with one obstacle at k equal to (23) has S < 0, i.e. phi increases.
+"""
+
+from __future__ import annotations
+
+from functools import lru_cache
+
+import mpmath as mp
+import numpy as np
+import sympy as sp
+
+from . import _mpeval
+from ._sym import dot, is_zero, k, sqnorm, vec
+from .verdict import Verdict
+
+DIM = 3
+x, a, b = vec("x", DIM), vec("a", DIM), vec("b", DIM)
+TRUE_PRODUCT = dot(x - a / k, x - b / k)
+PAPER_EXPANSION = dot(x, x) - dot(x, a + b) / k - dot(a, b) / k**2
+CORRECT_EXPANSION = dot(x, x) - dot(x, a + b) / k + dot(a, b) / k**2
+A_EXPR = dot(x, a + b) - dot(a, b) / k
+B_EXPR = sp.Rational(1, 2) * (dot(x, x) + dot(a, a) + dot(b, b) + 2 * (k - 1) / k * dot(a, b))
+
+# (23) as printed, symbolic
+N_, R_, s_, d_, n_i, delta = sp.symbols("N R s d n_i delta", positive=True)
+PAPER_23 = sp.Rational(1, 2) + 2 * N_**2 * R_**4 * (s_ + 1) ** 2 * (8 * (1 + d_**4) / (3 * sp.sqrt(3) * d_**7)) / (
+    n_i**2 * delta**4)
+
+
+def inner_product_identity() -> bool:
+    g, gi, B, Bi = sp.symbols("gamma gamma_i beta beta_i", positive=True)
+    gb, gbi = vec("gb", DIM), vec("gbi", DIM)
+    grad_phi = sp.exp(-B ** (1 / k)) * (x - g / k * B ** (1 / k - 1) * gb)
+    grad_phi_i = sp.exp(-Bi ** (1 / k)) * (x - gi / k * Bi ** (1 / k - 1) * gbi)
+    aa, bb = g * B ** (1 / k - 1) * gb, gi * Bi ** (1 / k - 1) * gbi
+    return is_zero(dot(grad_phi, grad_phi_i) - sp.exp(-(B ** (1 / k) + Bi ** (1 / k))) * dot(x - aa / k, x - bb / k))
+
+
+def a_parallel_b() -> bool:
+    """a_i = mu_i b_i with mu_i = (gamma_d/gamma_di) bar_beta^(1/k), given beta = bar_beta beta_i."""
+    gd, gdi, bbar, bi = sp.symbols("gamma_d gamma_di bar_beta beta_i", positive=True)
+    gbi = vec("gbi", DIM)
+    ai = gd * (bbar * bi) ** (1 / k - 1) * (bbar * gbi)
+    bi_vec = gdi * bi ** (1 / k - 1) * gbi
+    mu = gd / gdi * bbar ** (1 / k)
+    return all(is_zero(sp.powsimp(sp.expand_power_base(u - mu * w, force=True), force=True)) for u, w in zip(ai, bi_vec))
+
+
+def sharp_factorization() -> bool:
+    """With a = mu v k, b = v k and x parallel to v: (x - a/k).(x - b/k) = (|x| - |v|)(|x| - mu |v|)."""
+    X, V, mu = sp.symbols("X V mu", positive=True)
+    return is_zero((X**2 - (1 + mu) * X * V + mu * V**2) - (X - V) * (X - mu * V))
+
+
+def k_half_role() -> sp.Set:
+    """{k > 0 : |1 - 1/k| <= 1}."""
+    kk = sp.Symbol("kk", positive=True)
+    return sp.solveset(sp.Abs(1 - 1 / kk) <= 1, kk, sp.Interval.open(0, sp.oo))
+
+
+def paper_condition_sufficient(samples: int = 2000, seed: int = 7) -> int:
+    """Random vectors: count violations of P > 0 when k > (1/2)(1 + (|a|+|b|)^2/|x|^2)."""
+    rng = np.random.default_rng(seed)
+    bad = 0
+    for _ in range(samples):
+        xv, av, bv = rng.normal(size=(3, DIM)) * rng.uniform(0.1, 10, size=(3, 1))
+        kk = 0.5 * (1 + (np.linalg.norm(av) + np.linalg.norm(bv)) ** 2 / (xv @ xv)) * (1 + 1e-9)
+        if (xv - av / kk) @ (xv - bv / kk) <= 0:
+            bad += 1
+    return bad
+
+
+def chain_counterexample(k_value: float | None = None, eps: str = "0.05", M: int = 6, dps: int = 60) -> dict:
+    """A chain of M + 1 agents, one obstacle: S < 0 at k = (23) (or at a given k > 2).
+
+    Agent 0 sits right above an obstacle with its goal behind it; the others are far from
+    everything, their labels decaying along the chain like cos(pi l / (2M)) so their own
+    P_j are small.  The distance r of agent 0 to the obstacle solves |b_0|/k = |x_0| (1 + mu)/(2 mu),
+    the minimiser of (|x| - |b|/k)(|x| - mu |b|/k).
+    """
+    with mp.workdps(dps):
+        e = mp.mpf(eps)
+        s = [mp.cos(mp.pi * l / (2 * M)) for l in range(M)]
+        c = (-0.25, 0.0)
+        q = [(mp.mpf("-0.75"), mp.mpf(0))]
+        for l in range(M):
+            q.append((q[-1][0] - c[0], q[-1][1] - e * s[l]))
+        labels = [(e * s[l]) ** 2 for l in range(M)]
+        delta2 = min(labels) * mp.mpf("0.99")
+        N, R, d, nobs = M + 1, 1, mp.mpf("0.2"), 1
+        if k_value is None:
+            kk = float(PAPER_23.subs({N_: N, R_: R, s_: nobs, d_: sp.Rational(1, 5), n_i: 1,
+                                      delta: sp.sqrt(sp.Float(delta2, 30))}))
+            kk = float(np.nextafter(kk, np.inf))
+        else:
+            kk = float(k_value)
+        km = mp.mpf(kk)
+        gd, gd0 = sum(labels), labels[0]
+        mu = gd / gd0
+        X = 2 * e * s[0]
+        target = X * (1 + mu) / (2 * mu)
+        lam = (1 + d**4) / d**4
+
+        def logV(lr):
+            r = mp.e**lr
+            w, z = r * r / (d * d), r * r - d * d
+            beta = w * (2 - w) / (1 + z * z)
+            slope = 4 * lam * r * (-z) / (1 + z * z) ** 2
+            return mp.log(gd0 * beta ** (1 / km - 1) * slope / km) - mp.log(target)
+
+        r = mp.e ** mp.findroot(logV, mp.log(4 * mu * gd0 / (km * X * (1 + mu))))
+        positions = [(float(px), float(py)) for px, py in q]
+        positions[0] = (-0.75, float(r))
+        edges = [(l, l + 1, c) for l in range(M)]
+        ev = _mpeval.evaluate(positions, edges, [(-0.75, 0.0)], R, "0.2", kk, dps=dps)
+        return {
+            "positions": positions, "edges": edges, "obstacles": [(-0.75, 0.0)], "R": 1.0, "d": 0.2, "k": kk,
+            "delta": float(mp.sqrt(delta2)), "labels": [float(v) for v in labels], "distance to obstacle": float(r),
+            "P": [float(v) for v in ev["P"]], "S": float(ev["S"]),
+        }
+
+
+@lru_cache(maxsize=None)
+def verdicts() -> tuple[Verdict, ...]:
+    ip = inner_product_identity()
+    exp_wrong = not is_zero(TRUE_PRODUCT - PAPER_EXPANSION)
+    exp_right = is_zero(TRUE_PRODUCT - CORRECT_EXPANSION)
+    eq22 = is_zero((dot(x, x) - A_EXPR / k) - TRUE_PRODUCT)
+    amgm = is_zero((dot(x, x) + sqnorm(a + b)) / 2 - dot(x, a + b) - sqnorm(x - a - b) / 2)
+    bexp = is_zero(((dot(x, x) + sqnorm(a + b)) / 2 - dot(a, b) / k) - B_EXPR)
+    par = a_parallel_b()
+    sharp = sharp_factorization()
+    khalf = k_half_role()
+    bad = paper_condition_sufficient()
+    ce = chain_counterexample()
+    ce3 = chain_counterexample(3.0)
+    xv = sp.Matrix([1, 0, 0])
+    num = {"x": [1, 0, 0], "a": [1, 0, 0], "b": [1, 0, 0], "k": 1,
+           "(x - a/k).(x - b/k)": TRUE_PRODUCT.subs({**dict(zip(x, xv)), **dict(zip(a, xv)), **dict(zip(b, xv)), k: 1}),
+           "paper expansion": PAPER_EXPANSION.subs({**dict(zip(x, xv)), **dict(zip(a, xv)), **dict(zip(b, xv)), k: 1})}
+    beta_ex, k_ex = sp.Rational(1, 100), 2
+    M = __name__
+    return (
+        Verdict("inner product <grad_i phi, grad_i phi_i>", "Prop. IV.3", "holds" if ip else "false",
+                "[grad_i gamma_di - (gamma_d/k) beta^(1/k-1) grad_i beta]^T [grad_i gamma_di - (gamma_di/k) beta_i^(1/k-1) "
+                "grad_i beta_i] / e^(beta^(1/k) + beta_i^(1/k))", "holds",
+                explanation="sympy: the product of (12) and (10) with symbolic vectors equals the printed formula.",
+                module=M),
+        Verdict("expansion of (x_i - a_i/k)^T (x_i - b_i/k)", "Prop. IV.3",
+                "false" if (exp_wrong and exp_right) else "holds",
+                "x^T x - (1/k) x^T (a + b) - (1/k^2) a^T b", "x^T x - (1/k) x^T (a + b) + (1/k^2) a^T b",
+                counterexample=num, explanation="sympy expansion; the sign of the last term is +. (22) uses the + sign.",
+                module=M),
+        Verdict("sufficient condition (22)", "(22)", "holds" if eq22 else "false",
+                "|x_i|^2 > (1/k)[x_i^T (a_i + b_i) - (1/k) a_i^T b_i]", "holds (equivalent to the correct expansion > 0)",
+                explanation="sympy: |x|^2 - {A}/k equals (x - a/k).(x - b/k) identically.", module=M),
+        Verdict("bound {A} < {B}", "Prop. IV.3", "holds_with_correction" if (amgm and bexp) else "false",
+                "{A} < (|x|^2 + |a + b|^2)/2 - (1/k) a^T b = (1/2)[|x|^2 + |a|^2 + |b|^2 + 2 ((k-1)/k) a^T b]",
+                "'<=' (equality when x_i = a_i + b_i); the expression for {B} is right",
+                counterexample={"x": "a + b", "gap": 0},
+                explanation="sympy: (|x|^2 + |a+b|^2)/2 - x.(a+b) = |x - a - b|^2/2 >= 0, zero at x = a + b.", module=M),
+        Verdict("role of k > 1/2", "Prop. IV.3", "holds" if (khalf == sp.Interval(sp.Rational(1, 2), sp.oo) and par)
+                else "unclear",
+                "assuming k > 1/2, {B} < (1/2)[|x|^2 + (|a| + |b|)^2]",
+                "holds: {k > 0 : |1 - 1/k| <= 1} = [1/2, oo); since a_i = mu_i b_i (mu_i >= 0), a_i^T b_i >= 0 and the "
+                "step holds for every k > 0",
+                explanation=f"sympy solveset gives {khalf}; a_i = (gamma_d/gamma_di) bar_beta_i^(1/k) b_i identically.",
+                module=M),
+        Verdict("condition on k from (22)", "Prop. IV.3", "holds" if bad == 0 and sharp else "false",
+                "k > (1/2)[1 + (|a_i| + |b_i|)^2 / |x_i|^2]",
+                "holds (sufficient); sharper: k > max(|a_i|, |b_i|) / |x_i|, because "
+                "P_i e^(beta^(1/k)+beta_i^(1/k)) >= (|x_i| - |b_i|/k)(|x_i| - |a_i|/k) when a_i = mu_i b_i",
+                explanation=f"{2000} random (x, a, b) at k just above the condition: {bad} with P <= 0; the sharp "
+                            "factorization X^2 - (1+mu) X V + mu V^2 = (X - V)(X - mu V) is a sympy identity.",
+                module=M),
+        Verdict("bounds on |a_i| and |b_i|", "Prop. IV.3",
+                "false" if (beta_ex ** sp.Rational(1 - k_ex, k_ex) > 1 and par) else "unclear",
+                "|a_i| <= gamma_d |grad_i beta| <= (N/2) max gamma_di |grad_i beta|, "
+                "|b_i| <= gamma_di |grad_i beta_i| <= (N/2) max gamma_di |grad_i beta|",
+                "|a_i| = gamma_d beta^(1/k-1) |grad_i beta|, |b_i| = gamma_di beta_i^(1/k-1) |grad_i beta_i|: the factor "
+                "beta^(1/k-1) >= 1 for k > 1 is unbounded near contact; and |grad_i beta| = bar_beta_i |grad_i beta_i| "
+                "<= |grad_i beta_i| (the second chain is reversed). gamma_d <= (N/2) max gamma_di holds",
+                counterexample={"beta": float(beta_ex), "k": k_ex, "beta^(1/k-1)": float(beta_ex ** sp.Rational(1 - k_ex, k_ex)),
+                                "bar_beta_i": 0.5, "|grad_i beta| / |grad_i beta_i|": 0.5},
+                explanation="At beta = 1/100, k = 2 the dropped factor is 10; it grows like 1/r^(2 - 2/k) at contact.",
+                module=M),
+        Verdict("the bound (23) and Proposition IV.3", "(23)", "false" if (ce["S"] < 0 and ce3["S"] < 0) else "unclear",
+                "k > 1/2 + 2 N^2 R^4 (s+1)^2 {8 (1+d^4)/(3 sqrt(3) d^7)} / (n_i^2 delta^4) implies dphi/dt < 0",
+                "no k makes dphi/dt < 0 on {labels > delta^2} without a clearance assumption (for every k > 2 a "
+                "configuration with S < 0 exists); see the corrected sufficient condition (clearance epsilon, "
+                "gradient floor) in derivations/corrected_bound.py",
+                counterexample={k_: ce[k_] for k_ in ("positions", "obstacles", "R", "d", "k", "delta", "labels",
+                                                     "distance to obstacle", "P", "S")},
+                explanation=(f"A 7-agent chain (edges l -> l+1, offset (-0.25, 0)), one obstacle, d = 0.2, R = 1, every label "
+                             f"> delta^2, k = (23) = {ce['k']:.6g}: S = {ce['S']:.6g} < 0 (60-digit mpmath; the CasADi model "
+                             f"agrees, tests/test_derivations_crosscheck.py). The same construction at k = 3 gives "
+                             f"S = {ce3['S']:.6g}. (23) is also mis-assembled: (18) enters to the first power, max gamma_di is "
+                             "never bounded, and the beta^(1/k-1) factor and the b_ij terms are missing."),
+                module=M, evidence={"k=3": {k_: ce3[k_] for k_ in ("distance to obstacle", "S", "P")}}),
+    )
