@@ -6,7 +6,7 @@ precision (agents 1e-17 from an obstacle at k ~ 1e15).
 
 from __future__ import annotations
 
-from typing import Sequence
+from collections.abc import Sequence
 
 import mpmath as mp
 

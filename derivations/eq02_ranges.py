@@ -14,7 +14,7 @@ Derived:
 
 from __future__ import annotations
 
-from functools import lru_cache
+from functools import cache
 
 import sympy as sp
 
@@ -48,7 +48,7 @@ def printed_form_agrees() -> bool:
     return all(is_zero(a - b) for a, b in cases)
 
 
-@lru_cache(maxsize=None)
+@cache
 def verdicts() -> tuple[Verdict, ...]:
     out = []
     factor_ok = is_zero(BETA_PAPER_LAMBDA - FACTORED)

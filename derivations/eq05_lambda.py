@@ -8,7 +8,7 @@ lambda = (1 + d^4)/d^4: lambda is what makes beta vanish at contact, as (2) requ
 
 from __future__ import annotations
 
-from functools import lru_cache
+from functools import cache
 
 import sympy as sp
 
@@ -19,7 +19,7 @@ SLOPE_AT_D = sp.simplify(sp.diff(inside(r**2, d, lam), r).subs(r, d))
 LAMBDA_FOR_CONTACT_ZERO = sp.solve(sp.Eq(inside(sp.Integer(0), d, lam), 0), lam)
 
 
-@lru_cache(maxsize=None)
+@cache
 def verdicts() -> tuple[Verdict, ...]:
     slope_free = SLOPE_AT_D == 0
     unique = len(LAMBDA_FOR_CONTACT_ZERO) == 1 and is_zero(LAMBDA_FOR_CONTACT_ZERO[0] - LAMBDA_PAPER)

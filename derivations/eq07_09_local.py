@@ -8,7 +8,7 @@ agent i's labels is zero; beta_i inherits [0, 1] and vanishes iff agent i touche
 
 from __future__ import annotations
 
-from functools import lru_cache
+from functools import cache
 
 import sympy as sp
 
@@ -33,7 +33,7 @@ def example_products() -> dict[str, sp.Expr]:
     return {"all": sp.nsimplify(everything), "sensed": sp.nsimplify(sensed)}
 
 
-@lru_cache(maxsize=None)
+@cache
 def verdicts() -> tuple[Verdict, ...]:
     one = far_factor()
     ex = example_products()

@@ -8,7 +8,7 @@ exp(-beta_i^(1/k)) = 1/e^(beta_i^(1/k)).
 
 from __future__ import annotations
 
-from functools import lru_cache
+from functools import cache
 
 import sympy as sp
 
@@ -28,7 +28,7 @@ def nav_gradient_identity() -> bool:
     return all(is_zero(a - b) for a, b in zip(DERIVED, PAPER))
 
 
-@lru_cache(maxsize=None)
+@cache
 def verdicts() -> tuple[Verdict, ...]:
     ok = nav_gradient_identity()
     return (Verdict(

@@ -8,7 +8,7 @@ and (13) holds with c_il := -c_li for edges stored as (l, i).
 
 from __future__ import annotations
 
-from functools import lru_cache
+from functools import cache
 
 import sympy as sp
 
@@ -44,7 +44,7 @@ def eq13(i: int) -> sp.Matrix:
     return 2 * sum((Q[i] - Q[other(i, e)] - offset_from(i, e) for e in EDGES if i in e), sp.zeros(DIM, 1))
 
 
-@lru_cache(maxsize=None)
+@cache
 def verdicts() -> tuple[Verdict, ...]:
     half_sum = is_zero(GAMMA_D - sp.Rational(1, 2) * sum(GAMMA_DI))
     grads = all(is_zero(a - b) for i in range(N) for a, b in zip(grad(GAMMA_D, Q[i]), grad(GAMMA_DI[i], Q[i])))

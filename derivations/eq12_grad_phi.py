@@ -9,7 +9,7 @@ beta = beta_i * bar_beta_i with bar_beta_i free of q_i, hence grad_i beta = bar_
 
 from __future__ import annotations
 
-from functools import lru_cache
+from functools import cache
 from itertools import combinations
 
 import sympy as sp
@@ -41,7 +41,7 @@ def omitted(i: int) -> sp.Expr:
     return sp.cancel(BETA / BETA_I[i])
 
 
-@lru_cache(maxsize=None)
+@cache
 def verdicts() -> tuple[Verdict, ...]:
     ok12 = all(is_zero(a - b) for i in range(N) for a, b in zip(grad(PHI, Q[i]), eq12(i)))
     free = all(not (omitted(i).free_symbols & set(Q[i])) for i in range(N))

@@ -16,7 +16,7 @@ Derived:
 
 from __future__ import annotations
 
-from functools import lru_cache
+from functools import cache
 
 import sympy as sp
 
@@ -59,7 +59,7 @@ def triangle_counterexample() -> dict:
     }
 
 
-@lru_cache(maxsize=None)
+@cache
 def verdicts() -> tuple[Verdict, ...]:
     pr = product_rule()
     ce = triangle_counterexample()

@@ -15,7 +15,7 @@ Derived (agent i with neighbours l, targets a_l = q_l + c_il, m = mean of the a_
 
 from __future__ import annotations
 
-from functools import lru_cache
+from functools import cache
 
 import sympy as sp
 
@@ -73,7 +73,7 @@ def single_edge_counterexample() -> dict:
     }
 
 
-@lru_cache(maxsize=None)
+@cache
 def verdicts() -> tuple[Verdict, ...]:
     d1, d2, d3 = decomposition(1), decomposition(2), decomposition(3)
     tri = triangle_counterexample()

@@ -13,7 +13,7 @@ Derived (z = |q_i - p_t|^2 - d^2 in (-d^2, 0) inside the sensing ball):
 
 from __future__ import annotations
 
-from functools import lru_cache
+from functools import cache
 
 import mpmath
 import sympy as sp
@@ -79,7 +79,7 @@ def crossover() -> float:
     return 0.5 * (lo + hi)
 
 
-@lru_cache(maxsize=None)
+@cache
 def verdicts() -> tuple[Verdict, ...]:
     c = check_15_16()
     cp = critical_points()

@@ -18,7 +18,7 @@ Derived:
 
 from __future__ import annotations
 
-from functools import lru_cache
+from functools import cache
 
 import mpmath as mp
 import numpy as np
@@ -135,7 +135,7 @@ def chain_counterexample(k_value: float | None = None, eps: str = "0.05", M: int
         }
 
 
-@lru_cache(maxsize=None)
+@cache
 def verdicts() -> tuple[Verdict, ...]:
     ip = inner_product_identity()
     exp_wrong = not is_zero(TRUE_PRODUCT - PAPER_EXPANSION)

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
 from typing import Any, Literal
 
@@ -63,7 +64,7 @@ def _plain(obj: Any) -> Any:
     if isinstance(obj, int):
         return obj
     if isinstance(obj, float):
-        return obj
+        return obj if math.isfinite(obj) else str(obj)
     if isinstance(obj, dict):
         return {str(k): _plain(v) for k, v in obj.items()}
     if isinstance(obj, (list, tuple)):
@@ -76,7 +77,7 @@ def _plain(obj: Any) -> Any:
                 return int(obj)
             if obj.is_number:
                 try:
-                    return float(obj)
+                    return _plain(float(obj))
                 except TypeError:
                     return str(obj)
             return str(obj)
@@ -85,5 +86,5 @@ def _plain(obj: Any) -> Any:
     if hasattr(obj, "tolist"):
         return _plain(obj.tolist())
     if hasattr(obj, "item"):
-        return obj.item()
+        return _plain(obj.item())
     return str(obj)

@@ -1,0 +1,96 @@
+"""``navsym audit``: every claim of the paper with its verdict, then the corrected k-bound.
+
+The CLI is the composition root: it imports :mod:`derivations` (sympy verdicts) and, when it
+exists, :mod:`proofs_check` (numeric evidence, ``run_all(scenario) -> list[dict]`` with keys
+claim, equation, value, bound, configuration), both lazily.
+"""
+
+from __future__ import annotations
+
+import argparse
+import importlib
+import json
+from pathlib import Path
+
+from ..bounds import corrected_k_details, paper_k_bound
+from ..errors import NavsymError
+from ..scenario import builtin_scenarios, load_scenario
+from . import _common
+
+
+class AuditOutputError(NavsymError, ValueError):
+    """--out exists and --force was not given."""
+
+
+def register(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser("audit", help="audit every claim of the paper: verdicts, corrections, counterexamples")
+    p.add_argument("--format", choices=("md", "json", "html"), default="md", help="output format (default md)")
+    p.add_argument("--out", default=None, help="write the report to this file instead of stdout")
+    p.add_argument("--force", action="store_true", help="overwrite --out")
+    p.add_argument("--epsilon", type=float, default=0.05, help="clearance of the corrected bound (default 0.05)")
+    p.add_argument("--floor", type=float, default=0.1, help="gradient floor g of the corrected bound (default 0.1)")
+    p.set_defaults(func=run)
+
+
+def load_evidence(scenario_names: list[str]) -> list[dict] | None:
+    """Numeric evidence from proofs_check.run_all, or None when proofs_check is not installed."""
+    try:
+        mod = importlib.import_module("proofs_check")
+    except ImportError:
+        return None
+    run_all = getattr(mod, "run_all", None)
+    if run_all is None:
+        return None
+    out = []
+    for name in scenario_names:
+        for rec in run_all(load_scenario(name)):
+            out.append({"scenario": name, **rec})
+    return out
+
+
+def bound_rows(epsilon: float, floor: float) -> list[dict]:
+    rows = []
+    for name in builtin_scenarios():
+        sc = load_scenario(name)
+        det = corrected_k_details(sc, epsilon, floor, floor="gradient")
+        rows.append({"scenario": name, "paper (23), delta = 0.1": paper_k_bound(sc, 0.1),
+                     "corrected k*, epsilon = %g, g = %g" % (epsilon, floor): det.k,
+                     "gamma_max": det.gamma_max, "terms": det.terms})
+    return rows
+
+
+def bound_text(rows: list[dict], epsilon: float, floor: float) -> str:
+    from derivations.corrected_bound import verdicts
+
+    v = verdicts()[0]
+    lines = ["## Corrected sufficient condition on k", "", v.correct, "",
+             f"| scenario | paper (23), delta = 0.1 | corrected k*, epsilon = {epsilon:g}, g = {floor:g} |",
+             "|---|---|---|"]
+    for r in rows:
+        vals = list(r.values())
+        lines.append(f"| {vals[0]} | {vals[1]:.4g} | {vals[2]:.6g} |")
+    return "\n".join(lines)
+
+
+def run(args: argparse.Namespace) -> int:
+    if not args.epsilon > 0 or not args.floor > 0:
+        raise AuditOutputError("--epsilon and --floor must be > 0")
+    if args.out and Path(args.out).exists() and not args.force:
+        raise AuditOutputError(f"{args.out!r} exists; choose another --out or pass --force")
+    from derivations import report
+
+    with _common.status("deriving every claim with sympy", enabled=args.out is not None):
+        records = report.to_records()
+    rows = bound_rows(args.epsilon, args.floor)
+    evidence = load_evidence(builtin_scenarios())
+    if args.format == "json":
+        text = json.dumps(records, indent=1, default=str, allow_nan=False)
+    else:
+        section = bound_text(rows, args.epsilon, args.floor)
+        text = (report.to_markdown if args.format == "md" else report.to_html)(records, section, evidence)
+    if args.out:
+        Path(args.out).write_text(text + "\n", encoding="utf-8")
+        _common.console(stderr=True).print(f"wrote {args.out} ({len(records)} claims)")
+    else:
+        print(text)
+    return 0
