@@ -44,12 +44,12 @@ from .region import Region, SampleMethod, default_region
 
 __all__ = [
     "BatchEvaluator", "CheckResult", "ConditionChecker", "WorstCase", "WorstCaseSearch",
-    "check_condition", "classify",
+    "check_condition", "classify", "structured_gradients",
 ]
 
 #: Default chunk (columns of one compiled map call).
 DEFAULT_CHUNK = 1 << 14
-Kind = Literal["violation", "critical", "positive"]
+Kind = Literal["violation", "critical", "positive", "undefined"]
 Progress = Callable[[str, float], None]
 
 _EVALUATORS: dict[tuple, ca.Function] = {}
@@ -83,6 +83,17 @@ class BatchEvaluator:
     cached) and called through ``Function.buffer()`` on zero-copy views of
     the caller's arrays: no per-sample Python call, no numpy-to-DM conversion.
 
+    Two formulations give the same numbers (to round-off; tested):
+
+    * ``"model"`` -- the model's own symbolic grad_phi, grad_phi_i (CasADi AD of
+      phi and of each phi_i);
+    * ``"structured"`` (default) -- :func:`structured_gradients`: the same
+      gradients assembled as in (10) and (12) from the foundation's builders,
+      using beta = beta_i * bar_beta_i with bar_beta_i free of q_i, so that AD
+      only differentiates the N local products beta_i.  For ``diamond`` that is
+      1650 instead of 2394 SX instructions per sample.  At exact contact (beta = 0)
+      it is NaN for every k.
+
     Parameters
     ----------
     model : NavModel
@@ -90,6 +101,7 @@ class BatchEvaluator:
     chunk : int
         Columns per call (2^14 by default).
     outputs : {"all", "S"}
+    formulation : {"structured", "model"}
 
     Example
     -------
@@ -100,9 +112,13 @@ class BatchEvaluator:
     (1, 10)
     """
 
-    def __init__(self, model: NavModel, chunk: int = DEFAULT_CHUNK, outputs: Literal["all", "S"] = "all"):
+    def __init__(self, model: NavModel, chunk: int = DEFAULT_CHUNK, outputs: Literal["all", "S"] = "all",
+                 formulation: Literal["structured", "model"] = "structured"):
         if outputs not in ("all", "S"):
             raise NavsymError(f"outputs must be 'all' or 'S', got {outputs!r}")
+        if formulation not in ("structured", "model"):
+            raise NavsymError(f"formulation must be 'structured' or 'model', got {formulation!r}")
+        self.formulation = formulation
         if int(chunk) != chunk or chunk < 1:
             raise NavsymError(f"chunk must be a positive integer, got {chunk!r}")
         self.model = model
@@ -111,7 +127,7 @@ class BatchEvaluator:
         sc = model.scenario
         self.n_in = sc.n_agents * sc.dim
         self.width = 2 * sc.n_agents + 4 if outputs == "all" else 1
-        key = (*_model_key(model), self.chunk, outputs)
+        key = (*_model_key(model), self.chunk, outputs, formulation)
         fn = _EVALUATORS.get(key)
         if fn is None:
             fn = _EVALUATORS[key] = self._build(model, outputs)
@@ -123,22 +139,26 @@ class BatchEvaluator:
         self._opad = np.zeros((self.chunk, self.width))
 
     def _build(self, model: NavModel, outputs: str) -> ca.Function:
-        sym = model.symbolic
         sc = model.scenario
         N, n = sc.n_agents, sc.dim
         q = ca.SX.sym("q", N * n)
         p = ca.SX.sym("p", 2)
-        if outputs == "S":
-            base = sym["S"]
+        if self.formulation == "model":
+            sym = model.symbolic
+            gphi = sym["grad_phi"](q, p)
+            gphii = sym["grad_phi_i"](q, p)
+            gamma = sym["gamma_d"](q, p)
         else:
-            P = sym["P"](q, p)
-            g = sym["grad_phi"](q, p)
-            gi = sym["grad_phi_i"](q, p)
-            scales = ca.vertcat(*[ca.norm_2(g[i * n:(i + 1) * n]) * ca.norm_2(gi[i * n:(i + 1) * n])
-                                  for i in range(N)])
-            out = ca.vertcat(P, scales, ca.sum1(P), ca.norm_2(g), sym["gamma_d"](q, p), ca.sum1(scales))
-            base = ca.Function("navsym_check_point", [q, p], [out], ["q", "p"], ["v"], {"cse": True})
-        name = f"navsym_batch_{outputs}_{self.chunk}"
+            gphi, gphii, gamma = structured_gradients(sc, q, p)
+        blocks = [(gphi[i * n:(i + 1) * n], gphii[i * n:(i + 1) * n]) for i in range(N)]
+        P = ca.vertcat(*[ca.dot(a, b) for a, b in blocks])
+        if outputs == "S":
+            out = ca.sum1(P)
+        else:
+            scales = ca.vertcat(*[ca.norm_2(a) * ca.norm_2(b) for a, b in blocks])
+            out = ca.vertcat(P, scales, ca.sum1(P), ca.norm_2(gphi), gamma, ca.sum1(scales))
+        base = ca.Function(f"navsym_point_{outputs}", [q, p], [out], ["q", "p"], ["v"], {"cse": True})
+        name = f"navsym_batch_{outputs}_{self.formulation}_{self.chunk}"
         mapped = base.map(name, "serial", self.chunk, [1], [])
         if model.backend != "compiled":
             return mapped
@@ -181,6 +201,57 @@ class BatchEvaluator:
                 "scale": values[:, 2 * N + 3]}
 
 
+def structured_gradients(sc, q: ca.SX, p: ca.SX) -> tuple[ca.SX, ca.SX, ca.SX]:
+    """grad_i phi and grad_i phi_i for every agent (stacked, N*n each) and gamma_d, as SX.
+
+    Built from :mod:`navsym.potentials` with (12) and (10):
+
+        grad_i phi   = e^(-beta^(1/k))   [x_i - (gamma_d / k)  beta^(1/k - 1)   bar_beta_i grad_i beta_i]
+        grad_i phi_i = e^(-beta_i^(1/k)) [x_i - (gamma_di / k) beta_i^(1/k - 1) grad_i beta_i]
+
+    with x_i = grad_i gamma_di (= grad_i gamma_d, (11)), beta = beta_i bar_beta_i and
+    bar_beta_i the product of every factor without q_i; x_i and grad_i beta_i come from
+    CasADi's AD.  At exact contact (beta = 0) the result is NaN for every k (the model's is
+    NaN there for k > 1 and finite for k <= 1).
+    """
+    from . import potentials as pot
+
+    N, n = sc.n_agents, sc.dim
+    k = p[0]
+    qs = pot.agent_columns(q, N, n)
+    env = []
+    for i in range(N):
+        e = pot.beta_boundary(qs[i], sc)
+        for obstacle in sc.obstacles:
+            e = e * pot.beta_it(qs[i], obstacle, sc)
+        env.append(e)
+    pair = {(i, j): pot.b_ij(qs[i], qs[j], sc) for i in range(N) for j in range(i + 1, N)}
+    gamma = pot.gamma_d(qs, sc)
+    gphi, gphii = [], []
+    for i in range(N):
+        b_i = env[i]
+        for j in range(N):
+            if j != i:
+                b_i = b_i * pair[(min(i, j), max(i, j))]
+        bar = ca.SX(1)
+        for j in range(N):
+            if j != i:
+                bar = bar * env[j]
+        for (a, b), v in pair.items():
+            if i not in (a, b):
+                bar = bar * v
+        beta = b_i * bar
+        g_i = pot.gamma_di(qs, sc, i)
+        x = ca.gradient(g_i, qs[i])
+        grad_bi = ca.gradient(b_i, qs[i])
+        # beta^(1/k - 1) as beta^(1/k) / beta: one pow less per term (pow dominates the cost);
+        # it differs from the model only at exact contact (beta = 0), where it gives NaN.
+        pb, pbi = beta ** (1.0 / k), b_i ** (1.0 / k)
+        gphi.append(ca.exp(-pb) * (x - gamma / k * (pb / beta) * bar * grad_bi))
+        gphii.append(ca.exp(-pbi) * (x - g_i / k * (pbi / b_i) * grad_bi))
+    return ca.vertcat(*gphi), ca.vertcat(*gphii), gamma
+
+
 # ---------------------------------------------------------------------------------------------
 # optimised worst cases
 # ---------------------------------------------------------------------------------------------
@@ -220,7 +291,12 @@ class WorstCaseSearch:
         solver = _SOLVERS.get(key)
         if solver is None:
             p = ca.SX.sym("p", 2)
-            f = model.symbolic["S"](x, p) if objective == "S" else model.symbolic["P"](x, p)[int(objective)]
+            # The structured gradients (see BatchEvaluator): the same S and P_i, fewer operations
+            # for IPOPT's exact Hessian to differentiate.
+            gphi, gphii, _ = structured_gradients(sc, x, p)
+            n = sc.dim
+            P = [ca.dot(gphi[i * n:(i + 1) * n], gphii[i * n:(i + 1) * n]) for i in range(sc.n_agents)]
+            f = sum(P[1:], P[0]) if objective == "S" else P[int(objective)]
             solver = _SOLVERS[key] = ca.nlpsol(
                 f"navsym_worst_{objective}", "ipopt", {"x": x, "p": p, "f": f, "g": g},
                 {"print_time": False, "show_eval_warnings": False, "calc_lam_p": False, "calc_lam_x": False,
@@ -254,8 +330,8 @@ class WorstCase:
         The objective at ``configuration``.
     S, grad_norm, normalised : float
         S there, |grad phi| there, S / sum_i |grad_i phi||grad_i phi_i|.
-    kind : {"violation", "critical", "positive"}
-        Classification of S (see the module docstring).
+    kind : {"violation", "critical", "positive", "undefined"}
+        Classification of S (see the module docstring; "undefined": NaN at exact contact).
     configuration : ndarray, shape (N, n)
     source : {"sample", "ipopt", "carried"}
         "carried": a configuration passed in ``extra_starts`` (found at another k).
@@ -381,13 +457,13 @@ class CheckResult:
 
 def classify(S: np.ndarray, grad_norm: np.ndarray, scale: np.ndarray, rtol: float,
              grad_tol: float) -> np.ndarray:
-    """Kinds of S values: 'violation', 'critical' or 'positive' (vectorised)."""
+    """Kinds of S values: 'violation', 'critical', 'positive' or 'undefined' (NaN: exact contact)."""
     S, g, sc = (np.asarray(a, dtype=float) for a in (S, grad_norm, scale))
     negative = S < -rtol * sc
     out = np.full(S.shape, "positive", dtype=object)
     out[negative & (g < grad_tol)] = "critical"
     out[negative & ~(g < grad_tol)] = "violation"
-    out[~np.isfinite(S)] = "violation"
+    out[~np.isfinite(S)] = "undefined"  # exact contact: a singularity, not a verdict
     return out
 
 

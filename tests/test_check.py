@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 import navsym
-from navsym.check import BatchEvaluator, CheckResult, check_condition, classify
+from navsym.check import DEFAULT_CHUNK, BatchEvaluator, CheckResult, check_condition, classify
 from navsym.region import Region
 
 
@@ -83,6 +83,18 @@ def test_batches_match_the_model_on_both_backends(get_model, backend):
         np.testing.assert_allclose(f["P_scale"][j], scale, rtol=1e-12)
     S_only = BatchEvaluator(m, chunk=ev.chunk, outputs="S")(Q, k=3.0)[:, 0]
     np.testing.assert_allclose(S_only, f["S"], rtol=1e-12, atol=1e-14)
+
+
+@pytest.mark.parametrize("dim", [2, 3])
+def test_structured_formulation_equals_the_models(make_random_scenario, rng, get_model, backend, dim):
+    sc = make_random_scenario(rng, n_agents=int(rng.integers(1, 6)), dim=dim, n_obstacles=2, d=0.4)
+    m = get_model(sc, backend)
+    Q = Region(epsilon=0.01).sample(sc, 40, seed=1)
+    chunk = 16 if backend == "interpreted" else DEFAULT_CHUNK  # 40 = 2 chunks + a partial one
+    for k in (0.7, 2.0, 5.0):
+        a = BatchEvaluator(m, chunk=chunk)(Q, k=k)
+        b = BatchEvaluator(m, chunk=chunk, formulation="model")(Q, k=k)
+        np.testing.assert_allclose(a, b, rtol=1e-11, atol=1e-13 * (1 + np.abs(b).max()))
 
 
 def test_model_S_agrees_with_the_independent_reference(get_model):
@@ -166,7 +178,7 @@ def test_sampling_only_counts_violating_samples(get_model):
 def test_classify():
     kinds = classify(np.array([1.0, -1.0, -1e-20, -1.0, np.nan]), np.array([1.0, 1.0, 1.0, 1e-9, 1.0]),
                      np.array([2.0, 2.0, 1.0, 2.0, 1.0]), rtol=1e-9, grad_tol=1e-7)
-    assert list(kinds) == ["positive", "violation", "positive", "critical", "violation"]
+    assert list(kinds) == ["positive", "violation", "positive", "critical", "undefined"]
 
 
 def test_result_is_json_ready(get_model):
