@@ -1,0 +1,120 @@
+"""Every verdict of the audit, asserted: a test fails if a derivation's result changes."""
+
+from __future__ import annotations
+
+import math
+
+import pytest
+import sympy as sp
+
+from derivations import (
+    corrected_bound, eq02_ranges, eq05_lambda, eq07_09_local, eq10_grad_phi_i, eq11_gamma, eq12_grad_phi,
+    eq19_21_product, lemma_iv1, lemma_iv2, prop_iv3, report, safety,
+)
+from derivations._sym import LAMBDA_PAPER, d, lam
+from derivations.verdict import STATUSES, Verdict
+
+EXPECTED = {
+    "eq02_ranges": ["holds", "holds", "holds"],
+    "eq05_lambda": ["false"],
+    "eq07_09_local": ["holds"],
+    "eq10_grad_phi_i": ["holds"],
+    "eq11_gamma": ["holds", "holds"],
+    "eq12_grad_phi": ["holds", "holds"],
+    "lemma_iv1": ["false", "false", "holds_with_correction", "false"],
+    "lemma_iv2": ["holds", "holds", "holds", "false", "false"],
+    "eq19_21_product": ["holds", "holds_with_correction", "holds_with_correction"],
+    "prop_iv3": ["holds", "false", "holds", "holds_with_correction", "holds", "holds", "false", "false"],
+    "safety": ["false", "false", "false", "holds_with_correction"],
+    "corrected_bound": ["holds"],
+}
+MODULES = {m.__name__.split(".")[-1]: m for m in (
+    eq02_ranges, eq05_lambda, eq07_09_local, eq10_grad_phi_i, eq11_gamma, eq12_grad_phi, lemma_iv1, lemma_iv2,
+    eq19_21_product, prop_iv3, safety, corrected_bound)}
+
+
+@pytest.mark.parametrize("name", sorted(EXPECTED))
+def test_module_verdicts(name):
+    got = [v.status for v in MODULES[name].verdicts()]
+    assert got == EXPECTED[name]
+
+
+def test_report_covers_every_module():
+    assert set(report.MODULES) == set(EXPECTED)
+    recs = report.to_records()
+    assert len(recs) == sum(map(len, EXPECTED.values()))
+    for r in recs:
+        assert {"claim", "equation", "verdict", "paper", "correct", "counterexample"} <= set(r)
+        assert r["verdict"] in STATUSES
+        if r["verdict"] == "false":
+            assert r["counterexample"], r["claim"]
+
+
+def test_verdict_rejects_unknown_status():
+    with pytest.raises(ValueError):
+        Verdict("c", "(1)", "maybe", "p", "q")
+
+
+def test_ranges_expressions():
+    assert sp.simplify(eq02_ranges.BETA_PAPER_LAMBDA - eq02_ranges.FACTORED) == 0
+    s = eq02_ranges.one_sided_at_d()
+    assert (s["inside_0"], s["inside_1"]) == (1, 0)
+    assert sp.simplify(s["inside_2"] + 8 * lam * d**2) == 0
+
+
+def test_lambda_expressions():
+    assert eq05_lambda.SLOPE_AT_D == 0
+    assert len(eq05_lambda.LAMBDA_FOR_CONTACT_ZERO) == 1
+    assert sp.simplify(eq05_lambda.LAMBDA_FOR_CONTACT_ZERO[0] - LAMBDA_PAPER) == 0
+
+
+def test_lemma_iv1_numbers():
+    tri = lemma_iv1.triangle_counterexample()
+    assert tri["|grad_i gamma_di|"] == 0 and min(tri["labels"]) > tri["delta^2"]
+    one = lemma_iv1.single_edge_counterexample()
+    assert one["|grad_i gamma_di|"] == sp.Rational(33, 5) and one["paper bound delta^2/R"] == sp.Rational(54, 5)
+    for n in (1, 2, 3):
+        assert all(lemma_iv1.decomposition(n).values())
+
+
+def test_lemma_iv2_expressions():
+    assert sp.simplify(lemma_iv2.CORRECT_18 - 8 * (1 + d**4) / (3 * sp.sqrt(3) * d)) == 0
+    dstar = lemma_iv2.crossover()
+    assert 1.1152 < dstar < 1.1154
+    z02, m02 = lemma_iv2.true_max(0.2)
+    assert m02 == pytest.approx(7.699376656096, rel=1e-11)
+    # the maximiser satisfies the cubic and beats nearby points
+    f = sp.lambdify(sp.Symbol("z", real=True), lemma_iv2.PAPER_16.subs(lam, LAMBDA_PAPER).subs(d, 0.2))
+    assert f(z02) >= max(f(z02 - 1e-4), f(z02 + 1e-4))
+
+
+def test_product_counterexample_exceeds_true_max():
+    ce = eq19_21_product.triangle_counterexample()
+    assert float(ce["ratio"]) == pytest.approx(1.35142, abs=1e-5)
+
+
+def test_prop_iv3_pieces():
+    assert sp.expand(prop_iv3.TRUE_PRODUCT - prop_iv3.CORRECT_EXPANSION) == 0
+    assert prop_iv3.k_half_role() == sp.Interval(sp.Rational(1, 2), sp.oo)
+    assert prop_iv3.a_parallel_b() and prop_iv3.sharp_factorization()
+    assert prop_iv3.paper_condition_sufficient(samples=300) == 0
+
+
+def test_chain_counterexample_at_paper_k():
+    ce = prop_iv3.chain_counterexample()
+    assert ce["k"] > 1e15 and ce["S"] < 0 and ce["P"][0] < 0
+    assert min(ce["labels"]) > ce["delta"] ** 2
+    assert ce["S"] == pytest.approx(-3.27489e-4, rel=1e-4)
+
+
+def test_safety_limits():
+    assert safety.repulsion_limit(sp.Rational(6, 5)) == 0
+    assert safety.repulsion_limit(3) == sp.oo
+    assert sp.simplify(safety.repulsion_limit(2) - 2 * sp.sqrt(2) / (d * sp.sqrt(1 + d**4))) == 0
+    assert safety.diamond_collision_minimum()["gamma_d"] == 0
+
+
+def test_corrected_bound_pieces():
+    assert corrected_bound.step4_identity()
+    assert corrected_bound.H_max(math.inf, 0.05, 0.2) == pytest.approx(38.717166887, rel=1e-9)
+    assert corrected_bound.H_max(1.0, 0.01, 0.2) == pytest.approx(lemma_iv2.true_max(0.2)[1], rel=1e-12)
