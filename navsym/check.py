@@ -394,6 +394,8 @@ class CheckResult:
     seconds : float
     samples : dict or None
         With ``keep_samples=True``: q (M, N, n) and the evaluated columns.
+    n_undefined : int
+        Samples where S is NaN (exact contact, possible only with epsilon = 0).
     """
 
     holds: bool
@@ -414,6 +416,7 @@ class CheckResult:
     settings: dict[str, Any]
     seconds: float
     samples: dict[str, np.ndarray] | None = None
+    n_undefined: int = 0
 
     @property
     def verdict(self) -> str:
@@ -431,6 +434,7 @@ class CheckResult:
             "k": self.k, "K": self.K, "region": self.region.to_dict(),
             "n_samples": self.n_samples, "n_violating": self.n_violating,
             "violating_fraction": self.violating_fraction, "n_critical": self.n_critical,
+            "n_undefined": self.n_undefined,
             "sampled_min": self.sampled_min,
             "worst_cases": [w.to_dict() for w in self.worst_cases],
             "agents": [{**a, "configuration": np.asarray(a["configuration"]).tolist()} for a in self.agents],
@@ -552,6 +556,7 @@ class ConditionChecker:
         kinds = classify(S, vals["grad_norm"], vals["scale"], self.rtol, self.grad_tol)
         n_viol = int(np.sum(kinds == "violation"))
         n_crit = int(np.sum(kinds == "critical"))
+        n_undef = int(np.sum(kinds == "undefined"))
         order = np.argsort(np.where(np.isfinite(S), S, -np.inf))
         cand_q = [self.q[order[0]]]
         cand_src, cand_start, cand_status, cand_obj, cand_it = ["sample"], [S[order[0]]], [""], ["S"], [0]
@@ -635,6 +640,7 @@ class ConditionChecker:
             n_critical=n_crit, sampled_min=float(np.nanmin(S)) if np.isfinite(S).any() else math.nan,
             worst_cases=_unique(s_cases), agents=agents_out, k=k, K=sc.K, region=self.region,
             scenario=sc.name, settings=settings, seconds=time.perf_counter() - t0, samples=kept,
+            n_undefined=n_undef,
         )
 
 
