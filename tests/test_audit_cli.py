@@ -1,0 +1,71 @@
+"""``navsym audit``: the report in every format, the proofs_check hook, refusal to clobber."""
+
+from __future__ import annotations
+
+import json
+import sys
+
+import pytest
+
+from navsym.cli import main
+from navsym.commands import audit
+
+
+@pytest.fixture(scope="module")
+def json_report(tmp_path_factory):
+    out = tmp_path_factory.mktemp("audit") / "audit.json"
+    assert main(["audit", "--format", "json", "--out", str(out)]) == 0
+    return json.loads(out.read_text())
+
+
+def test_json_records(json_report):
+    assert len(json_report) >= 30
+    for r in json_report:
+        assert {"claim", "equation", "verdict", "paper", "correct", "counterexample"} <= set(r)
+        assert r["verdict"] in ("holds", "holds_with_correction", "false", "unclear")
+    by = {r["claim"]: r for r in json_report}
+    assert by["Lemma IV.2: the bound (18)"]["verdict"] == "false"
+    assert by["Lemma IV.1 for n_i >= 2"]["verdict"] == "false"
+    assert by["the bound (23) and Proposition IV.3"]["counterexample"]["S"] < 0
+    assert by["corrected sufficient condition on k"]["verdict"] == "holds"
+
+
+def test_markdown_table_and_bound(capsys, monkeypatch):
+    monkeypatch.setattr(audit, "load_evidence", lambda names: None)
+    assert main(["audit"]) == 0
+    text = capsys.readouterr().out
+    assert "| # | equation | claim | verdict |" in text
+    assert "**false**" in text and "Corrected sufficient condition on k" in text
+    assert "| triangle |" in text and "| diamond |" in text
+
+
+def test_html(tmp_path, monkeypatch):
+    monkeypatch.setattr(audit, "load_evidence", lambda names: [])
+    out = tmp_path / "a.html"
+    assert main(["audit", "--format", "html", "--out", str(out)]) == 0
+    text = out.read_text()
+    assert text.startswith("<!DOCTYPE html>") and "<table>" in text and "proofs_check not installed" in text
+
+
+def test_refuses_to_clobber(tmp_path, capsys):
+    out = tmp_path / "x.md"
+    out.write_text("keep")
+    assert main(["audit", "--out", str(out)]) == 2
+    assert out.read_text() == "keep"
+    assert "exists" in capsys.readouterr().err
+
+
+def test_evidence_hook_absent(monkeypatch):
+    monkeypatch.setitem(sys.modules, "proofs_check", None)  # import raises ImportError
+    assert audit.load_evidence(["triangle"]) is None
+
+
+def test_evidence_hook_present(monkeypatch):
+    import types
+
+    fake = types.ModuleType("proofs_check")
+    fake.run_all = lambda sc: [{"claim": "c", "equation": "(18)", "value": 1.0, "bound": 2.0, "configuration": []}]
+    monkeypatch.setitem(sys.modules, "proofs_check", fake)
+    ev = audit.load_evidence(["triangle"])
+    assert ev == [{"scenario": "triangle", "claim": "c", "equation": "(18)", "value": 1.0, "bound": 2.0,
+                   "configuration": []}]
