@@ -58,7 +58,7 @@ def evaluate(positions: Sequence, edges: Sequence, obstacles: Sequence, R, d, k,
             for b, _ in terms:
                 bi *= b
             g = [mp.mpf(0)] * n
-            for t, (b, gv) in enumerate(terms):
+            for t, (_, gv) in enumerate(terms):
                 other = mp.mpf(1)
                 for u, (bu, _) in enumerate(terms):
                     if u != t:

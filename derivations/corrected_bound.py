@@ -87,11 +87,14 @@ def verdicts() -> tuple[Verdict, ...]:
         claim="corrected sufficient condition on k", equation="(23) corrected",
         status="holds" if (ok4 and mono) else "unclear",
         paper="k > 1/2 + 2 N^2 R^4 (s+1)^2 {8 (1+d^4)/(3 sqrt(3) d^7)} / (n_i^2 delta^4)",
-        correct=("on {clearance >= epsilon, |grad_i gamma_di| >= g_i}: P_i > 0 whenever k g_i > gamma_max m H_k(epsilon), "
-                 "H_k(epsilon) = sup_{epsilon <= r < d} beta(r)^(1/k-1) |beta'(r)|, gamma_max = sum_edges (2(R - epsilon) + "
+        correct=("on {clearance >= epsilon, |grad_i gamma_di| >= g_i}: P_i > 0 whenever k g_i > gamma_max m"
+                 " H_k(epsilon), "
+                 "H_k(epsilon) = sup_{epsilon <= r < d} beta(r)^(1/k-1) |beta'(r)|, gamma_max = sum_edges"
+                 " (2(R - epsilon) + "
                  "|c_ij|)^2, m = s + N; for n_i = 1 an edge floor delta gives g_i = 2 delta, for n_i >= 2 none exists. "
                  "The least such k is the largest fixed point of k = gamma_max m H_k(epsilon)/g_i (navsym.bounds)"),
-        explanation=("Steps 1-2 in prop_iv3, step 3 from bar_beta_i <= 1 and gamma_di <= gamma_d, step 4 a sympy identity; "
+        explanation=("Steps 1-2 in prop_iv3, step 3 from bar_beta_i <= 1 and gamma_di <= gamma_d, step 4 a"
+                     " sympy identity; "
                      "H_k is increasing in k (checked), so the admissible k form an interval."),
         module=__name__, evidence={"h_k": str(H), "condition": str(CONDITION)},
     ),)

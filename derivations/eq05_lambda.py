@@ -37,6 +37,8 @@ def verdicts() -> tuple[Verdict, ...]:
                         "beta_it at contact": float(b_other)},
         explanation=(f"sympy: d beta_it/dr at r = d is {SLOPE_AT_D} for symbolic lambda; solving beta_it(0) = 0 "
                      f"for lambda gives {LAMBDA_FOR_CONTACT_ZERO}. With half the paper's lambda at d = 0.2, "
-                     f"beta_it is still differentiable at d but beta_it(0) = {float(b_other):.6g} > 0: no barrier at contact."),
-        module=__name__, evidence={"slope_at_d": SLOPE_AT_D, "lambda_solutions": [str(x) for x in LAMBDA_FOR_CONTACT_ZERO]},
+                     f"beta_it is still differentiable at d but beta_it(0) = {float(b_other):.6g} > 0: no"
+                     f" barrier at contact."),
+        module=__name__,
+        evidence={"slope_at_d": SLOPE_AT_D, "lambda_solutions": [str(x) for x in LAMBDA_FOR_CONTACT_ZERO]},
     ),)

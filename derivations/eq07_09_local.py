@@ -41,7 +41,8 @@ def verdicts() -> tuple[Verdict, ...]:
     return (Verdict(
         claim="local functions: beta_i is the product over what agent i senses", equation="(7)-(9)",
         status="holds" if ok else "false",
-        paper="beta_i = prod_k beta_ik prod_j b_ij over obstacles and agents within d; gamma_di = sum_{l in N_i} gamma_il",
+        paper="beta_i = prod_k beta_ik prod_j b_ij over obstacles and agents within d; "
+              "gamma_di = sum_{l in N_i} gamma_il",
         correct=("holds: factors beyond d are identically 1, so the product over all obstacles/agents equals the "
                  "product over the sensed ones; the boundary factor beta_i0 is never defined by the paper "
                  "(navsym: the same formula with r = R - |q_i|)"),

@@ -59,9 +59,11 @@ def verdicts() -> tuple[Verdict, ...]:
         Verdict(
             claim="grad_i beta = bar_beta_i grad_i beta_i, bar_beta_i independent of q_i", equation="(21)",
             status="holds" if (free and prod) else "false",
-            paper="beta = bar_beta_i beta_i, bar_beta_i does not depend on q_i, so grad_i beta = bar_beta_i grad_i beta_i",
+            paper="beta = bar_beta_i beta_i, bar_beta_i does not depend on q_i, so grad_i beta = bar_beta_i"
+                  " grad_i beta_i",
             correct="holds (each pair b_ij appears once in beta and once in beta_i)",
-            explanation="sympy: beta/beta_i contains no coordinate of q_i, and grad_i beta - (beta/beta_i) grad_i beta_i = 0.",
+            explanation="sympy: beta/beta_i contains no coordinate of q_i, and grad_i beta - (beta/beta_i)"
+                        " grad_i beta_i = 0.",
             module=__name__,
         ),
     )

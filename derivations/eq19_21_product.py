@@ -72,10 +72,12 @@ def verdicts() -> tuple[Verdict, ...]:
                 explanation="sympy product rule with three undefined factors.", module=__name__),
         Verdict(claim="bound on |grad_i beta_i|: the (s + 1) factor", equation="(20)",
                 status="holds_with_correction" if exceeds else "unclear",
-                paper="max |grad_i beta_i| = (s + 1) {8 (1 + d^4) / (3 sqrt(3) d^7)}  (beta_i = prod_{t=0}^{s} beta_it)",
+                paper="max |grad_i beta_i| = (s + 1) {8 (1 + d^4) / (3 sqrt(3) d^7)}  (beta_i ="
+                      " prod_{t=0}^{s} beta_it)",
                 correct=count_txt, counterexample=ce,
                 explanation=("The paper's product omits the b_ij of (9). Exact evaluation in the triangle scenario "
-                             f"(s = 0): |grad_i beta_i| = {float(ce['|grad_i beta_i|']):.6g} = {float(ce['ratio']):.4f} x the "
+                             f"(s = 0): |grad_i beta_i| = {float(ce['|grad_i beta_i|']):.6g} ="
+                             f" {float(ce['ratio']):.4f} x the "
                              "true per-term max, so (s + 1) terms do not suffice. Against the printed (18) at d = 0.2 "
                              "the violation is masked by that bound's looseness (factor 15 600)."),
                 module=__name__),

@@ -61,7 +61,8 @@ def triangle_counterexample() -> dict:
 def single_edge_counterexample() -> dict:
     """n_i = 1 with a large offset: the printed bound delta^2/R exceeds the true gradient."""
     R = 1
-    qi, ql, c = sp.Matrix([-sp.Rational(9, 10), 0]), sp.Matrix([sp.Rational(9, 10), 0]), sp.Matrix([sp.Rational(3, 2), 0])
+    qi, ql, c = sp.Matrix([-sp.Rational(9, 10), 0]), sp.Matrix([sp.Rational(9, 10), 0]), \
+        sp.Matrix([sp.Rational(3, 2), 0])
     lab = sqnorm(qi - ql - c)
     delta2 = sp.Rational(54, 5)  # 10.8 < label 10.89
     x = 2 * (qi - ql - c)
@@ -93,9 +94,11 @@ def verdicts() -> tuple[Verdict, ...]:
             claim="Lemma IV.1 proof: min over q_i of gamma_di is 0", equation="(14)",
             status="false" if (ident and tri_fails) else "unclear",
             paper="with x the globally optimal argument, gamma_di(x) = 0",
-            correct="min_{q_i} gamma_di = sum_l |a_l - m|^2 (a_l = q_l + c_il, m their mean): zero only if all targets coincide",
+            correct="min_{q_i} gamma_di = sum_l |a_l - m|^2 (a_l = q_l + c_il, m their mean): zero only if"
+                    " all targets coincide",
             counterexample={"labels": tri["labels"], "min_q_i gamma_di": sum(tri["labels"]), "n_i": 2},
-            explanation=("sympy identity gamma_di = n_i |q_i - m|^2 + sum |a_l - m|^2 for n_i = 1, 2, 3; at the triangle "
+            explanation=("sympy identity gamma_di = n_i |q_i - m|^2 + sum |a_l - m|^2 for n_i = 1, 2, 3; at"
+                         " the triangle "
                          "counterexample the minimum is the sum of the two labels, 0.245, not 0."),
             module=__name__, evidence={"n_i=1": d1, "n_i=2": d2, "n_i=3": d3},
         ),
@@ -116,7 +119,8 @@ def verdicts() -> tuple[Verdict, ...]:
             counterexample={k_: one[k_] for k_ in ("R", "q_i", "q_l", "c_il", "label", "delta^2",
                                                   "|grad_i gamma_di|", "paper bound delta^2/R")},
             explanation=("sympy: |grad|q - a|^2|^2 = 4|q - a|^2 exactly, and the convexity step holds "
-                         "(gamma(x) - gamma(y) - grad(y).(x - y) = |x - y|^2). With offset 1.5 in R = 1 the label 10.89 "
+                         "(gamma(x) - gamma(y) - grad(y).(x - y) = |x - y|^2). With offset 1.5 in R = 1 the"
+                         " label 10.89 "
                          "> delta^2 = 10.8 but |grad| = 6.6 < delta^2/R = 10.8."),
             module=__name__,
         ),
@@ -124,12 +128,14 @@ def verdicts() -> tuple[Verdict, ...]:
             claim="Lemma IV.1 for n_i >= 2", equation="(14)",
             status="false" if (ident and tri_fails) else "unclear",
             paper="gamma_il > delta^2 for all l in N_i implies |grad_i gamma_di| >= n_i delta^2 / R",
-            correct=("|grad_i gamma_di|^2 = 4 n_i (gamma_di - min_{q_i} gamma_di); no lower bound follows from edge labels "
+            correct=("|grad_i gamma_di|^2 = 4 n_i (gamma_di - min_{q_i} gamma_di); no lower bound follows"
+                     " from edge labels "
                      "(the gradient vanishes at the centroid of the targets). A sufficient premise must bound "
                      "|grad_i gamma_di| (or |q_i - m|) itself"),
             counterexample={k_: tri[k_] for k_ in ("scenario", "agent", "q", "labels", "delta^2",
                                                   "|grad_i gamma_di|", "paper bound n_i delta^2 / R")},
-            explanation=("Exact: in the built-in triangle scenario, agent 1 at the midpoint of its targets (+-0.35, 0) has "
+            explanation=("Exact: in the built-in triangle scenario, agent 1 at the midpoint of its targets"
+                         " (+-0.35, 0) has "
                          "both labels 0.1225 > delta^2 = 0.12 and zero gradient, below the claimed 0.24."),
             module=__name__,
         ),

@@ -96,12 +96,14 @@ def verdicts() -> tuple[Verdict, ...]:
     out = [
         Verdict(claim="Lemma IV.2: gradient of beta_it", equation="(15)", status="holds" if c["(15)"] else "false",
                 paper="grad_i beta_it = -2 lambda z_it / (1 + z_it^2)^2 grad z_it", correct="holds",
-                explanation="sympy: d beta/dz = -2 lambda z/(1+z^2)^2 and grad z = 2 (q_i - p_t) in R^3 (symbolic q_i, p_t, d, lambda).", module=__name__),
+                explanation="sympy: d beta/dz = -2 lambda z/(1+z^2)^2 and grad z = 2 (q_i - p_t) in R^3"
+                            " (symbolic q_i, p_t, d, lambda).", module=__name__),
         Verdict(claim="Lemma IV.2: norm of the gradient", equation="(16)",
                 status="holds" if c["(16) squared"] else "false",
                 paper="|grad_i beta_it| = -4 lambda z_it / (1 + z_it^2)^2 sqrt(z_it + d^2)",
                 correct="holds for every d (z + d^2 = r^2, so sqrt(z + d^2) = r; nonnegative since z <= 0 inside)",
-                explanation="sympy: |grad beta|^2 equals the square of (16) identically; |grad z| = 2r = 2 sqrt(z + d^2).",
+                explanation="sympy: |grad beta|^2 equals the square of (16) identically; |grad z| = 2r = 2"
+                            " sqrt(z + d^2).",
                 module=__name__),
         Verdict(claim="Lemma IV.2: maximiser of F", equation="(17)",
                 status="holds" if maximiser_ok else "false",
@@ -122,8 +124,10 @@ def verdicts() -> tuple[Verdict, ...]:
                          "root in (-d^2, 0) of 5 z^3 + 6 d^2 z^2 - 3 z - 2 d^2. The printed bound holds only for "
                          f"d <= d* = {dstar:.6f}"),
                 counterexample={"d": 2.0, "z*": z2, "max |grad beta_it|": m2, "paper bound (18)": p2},
-                explanation=(f"Exact maximiser from the cubic. At d = 0.2 the true max is {m02:.6g} against the printed "
-                             f"{p02:.6g} (ratio {p02 / m02:.0f}: valid but loose); at d = 2 the true max {m2:.6g} exceeds "
+                explanation=(f"Exact maximiser from the cubic. At d = 0.2 the true max is {m02:.6g} against"
+                             f" the printed "
+                             f"{p02:.6g} (ratio {p02 / m02:.0f}: valid but loose); at d = 2 the true max"
+                             f" {m2:.6g} exceeds "
                              f"the printed {p2:.6g}. The curves cross at d* = {dstar:.6f}."),
                 module=__name__, evidence={"d*": dstar, "d=0.2": {"z*": z02, "max": m02, "paper": p02},
                                             "d=2": {"z*": z2, "max": m2, "paper": p2}}),

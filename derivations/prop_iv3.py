@@ -58,7 +58,8 @@ def a_parallel_b() -> bool:
     ai = gd * (bbar * bi) ** (1 / k - 1) * (bbar * gbi)
     bi_vec = gdi * bi ** (1 / k - 1) * gbi
     mu = gd / gdi * bbar ** (1 / k)
-    return all(is_zero(sp.powsimp(sp.expand_power_base(u - mu * w, force=True), force=True)) for u, w in zip(ai, bi_vec))
+    simp = lambda e: sp.powsimp(sp.expand_power_base(e, force=True), force=True)
+    return all(is_zero(simp(u - mu * w)) for u, w in zip(ai, bi_vec))
 
 
 def sharp_factorization() -> bool:
@@ -157,23 +158,27 @@ def verdicts() -> tuple[Verdict, ...]:
     M = __name__
     return (
         Verdict("inner product <grad_i phi, grad_i phi_i>", "Prop. IV.3", "holds" if ip else "false",
-                "[grad_i gamma_di - (gamma_d/k) beta^(1/k-1) grad_i beta]^T [grad_i gamma_di - (gamma_di/k) beta_i^(1/k-1) "
+                "[grad_i gamma_di - (gamma_d/k) beta^(1/k-1) grad_i beta]^T [grad_i gamma_di - (gamma_di/k)"
+                " beta_i^(1/k-1) "
                 "grad_i beta_i] / e^(beta^(1/k) + beta_i^(1/k))", "holds",
                 explanation="sympy: the product of (12) and (10) with symbolic vectors equals the printed formula.",
                 module=M),
         Verdict("expansion of (x_i - a_i/k)^T (x_i - b_i/k)", "Prop. IV.3",
                 "false" if (exp_wrong and exp_right) else "holds",
                 "x^T x - (1/k) x^T (a + b) - (1/k^2) a^T b", "x^T x - (1/k) x^T (a + b) + (1/k^2) a^T b",
-                counterexample=num, explanation="sympy expansion; the sign of the last term is +. (22) uses the + sign.",
+                counterexample=num, explanation="sympy expansion; the sign of the last term is +. (22) uses"
+                                                " the + sign.",
                 module=M),
         Verdict("sufficient condition (22)", "(22)", "holds" if eq22 else "false",
-                "|x_i|^2 > (1/k)[x_i^T (a_i + b_i) - (1/k) a_i^T b_i]", "holds (equivalent to the correct expansion > 0)",
+                "|x_i|^2 > (1/k)[x_i^T (a_i + b_i) - (1/k) a_i^T b_i]", "holds (equivalent to the correct"
+                                                                        " expansion > 0)",
                 explanation="sympy: |x|^2 - {A}/k equals (x - a/k).(x - b/k) identically.", module=M),
         Verdict("bound {A} < {B}", "Prop. IV.3", "holds_with_correction" if (amgm and bexp) else "false",
                 "{A} < (|x|^2 + |a + b|^2)/2 - (1/k) a^T b = (1/2)[|x|^2 + |a|^2 + |b|^2 + 2 ((k-1)/k) a^T b]",
                 "'<=' (equality when x_i = a_i + b_i); the expression for {B} is right",
                 counterexample={"x": "a + b", "gap": 0},
-                explanation="sympy: (|x|^2 + |a+b|^2)/2 - x.(a+b) = |x - a - b|^2/2 >= 0, zero at x = a + b.", module=M),
+                explanation="sympy: (|x|^2 + |a+b|^2)/2 - x.(a+b) = |x - a - b|^2/2 >= 0, zero at x = a + b.",
+                module=M),
         Verdict("role of k > 1/2", "Prop. IV.3", "holds" if (khalf == sp.Interval(sp.Rational(1, 2), sp.oo) and par)
                 else "unclear",
                 "assuming k > 1/2, {B} < (1/2)[|x|^2 + (|a| + |b|)^2]",
@@ -192,10 +197,12 @@ def verdicts() -> tuple[Verdict, ...]:
                 "false" if (beta_ex ** sp.Rational(1 - k_ex, k_ex) > 1 and par) else "unclear",
                 "|a_i| <= gamma_d |grad_i beta| <= (N/2) max gamma_di |grad_i beta|, "
                 "|b_i| <= gamma_di |grad_i beta_i| <= (N/2) max gamma_di |grad_i beta|",
-                "|a_i| = gamma_d beta^(1/k-1) |grad_i beta|, |b_i| = gamma_di beta_i^(1/k-1) |grad_i beta_i|: the factor "
+                "|a_i| = gamma_d beta^(1/k-1) |grad_i beta|, |b_i| = gamma_di beta_i^(1/k-1) |grad_i beta_i|:"
+                " the factor "
                 "beta^(1/k-1) >= 1 for k > 1 is unbounded near contact; and |grad_i beta| = bar_beta_i |grad_i beta_i| "
                 "<= |grad_i beta_i| (the second chain is reversed). gamma_d <= (N/2) max gamma_di holds",
-                counterexample={"beta": float(beta_ex), "k": k_ex, "beta^(1/k-1)": float(beta_ex ** sp.Rational(1 - k_ex, k_ex)),
+                counterexample={"beta": float(beta_ex), "k": k_ex,
+                                "beta^(1/k-1)": float(beta_ex ** sp.Rational(1 - k_ex, k_ex)),
                                 "bar_beta_i": 0.5, "|grad_i beta| / |grad_i beta_i|": 0.5},
                 explanation="At beta = 1/100, k = 2 the dropped factor is 10; it grows like 1/r^(2 - 2/k) at contact.",
                 module=M),
@@ -206,10 +213,13 @@ def verdicts() -> tuple[Verdict, ...]:
                 "gradient floor) in derivations/corrected_bound.py",
                 counterexample={k_: ce[k_] for k_ in ("positions", "obstacles", "R", "d", "k", "delta", "labels",
                                                      "distance to obstacle", "P", "S")},
-                explanation=(f"A 7-agent chain (edges l -> l+1, offset (-0.25, 0)), one obstacle, d = 0.2, R = 1, every label "
-                             f"> delta^2, k = (23) = {ce['k']:.6g}: S = {ce['S']:.6g} < 0 (60-digit mpmath; the CasADi model "
+                explanation=(f"A 7-agent chain (edges l -> l+1, offset (-0.25, 0)), one obstacle, d = 0.2, R"
+                             f" = 1, every label "
+                             f"> delta^2, k = (23) = {ce['k']:.6g}: S = {ce['S']:.6g} < 0 (60-digit mpmath;"
+                             f" the CasADi model "
                              f"agrees, tests/test_derivations_crosscheck.py). The same construction at k = 3 gives "
-                             f"S = {ce3['S']:.6g}. (23) is also mis-assembled: (18) enters to the first power, max gamma_di is "
+                             f"S = {ce3['S']:.6g}. (23) is also mis-assembled: (18) enters to the first"
+                             f" power, max gamma_di is "
                              "never bounded, and the beta^(1/k-1) factor and the b_ij terms are missing."),
                 module=M, evidence={"k=3": {k_: ce3[k_] for k_ in ("distance to obstacle", "S", "P")}}),
     )

@@ -53,7 +53,8 @@ def to_markdown(records: list[dict], bound_section: str = "", evidence: list[dic
         if not evidence:
             lines.append("proofs_check is not installed: no numeric evidence joined.")
         for e in evidence:
-            lines.append(f"- {e.get('claim')} {e.get('equation', '')}: value {e.get('value')} vs bound {e.get('bound')}")
+            lines.append(f"- {e.get('claim')} {e.get('equation', '')}: value {e.get('value')} vs bound"
+                         f" {e.get('bound')}")
         lines.append("")
     return "\n".join(lines)
 
@@ -66,7 +67,8 @@ def to_html(records: list[dict], bound_section: str = "", evidence: list[dict] |
         f"<td>{esc(_short(r['counterexample']))}</td></tr>" for r in records)
     ev = ""
     if evidence is not None:
-        items = "".join(f"<li>{esc(e.get('claim'))}: {esc(e.get('value'))} vs {esc(e.get('bound'))}</li>" for e in evidence)
+        items = "".join(f"<li>{esc(e.get('claim'))}: {esc(e.get('value'))} vs {esc(e.get('bound'))}</li>"
+                        for e in evidence)
         ev = f"<h2>Numeric evidence (proofs_check)</h2><ul>{items or '<li>proofs_check not installed</li>'}</ul>"
     return ("<!DOCTYPE html><html><head><meta charset='utf-8'><title>navsym audit</title><style>"
             "td{vertical-align:top;border:1px solid #ccc;padding:4px} .false{background:#fdd} "

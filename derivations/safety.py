@@ -85,7 +85,8 @@ def verdicts() -> tuple[Verdict, ...]:
                 "phi = gamma_d at contact, only e times its value away from obstacles (gamma_d/e); a formation placed "
                 "with an agent on an obstacle has phi = 0, the global minimum",
                 counterexample=dia,
-                explanation=f"sympy: phi(beta = 0) = {cv['phi at contact']}, phi(beta = 1) = {cv['phi far']}. Exact: the "
+                explanation=f"sympy: phi(beta = 0) = {cv['phi at contact']}, phi(beta = 1) = {cv['phi far']}."
+                            f" Exact: the "
                             "diamond translated onto obstacle 0 has gamma_d = 0, so phi = 0 at a collision.",
                 module=M, evidence=cv),
         Verdict("repulsive term at contact; continuity of grad phi", "(5), (10)",
@@ -103,8 +104,10 @@ def verdicts() -> tuple[Verdict, ...]:
                 "or stays bounded (k = 2) and the attraction wins; for k > 2 the repulsion dominates at contact",
                 counterexample={"d": 0.2, "label gamma": float(gam), "distance r": 1e-6, "outward speed": speeds,
                                 "k = 3": speed3},
-                explanation=("One agent, one edge, target straight behind an obstacle (x . n = 2 sqrt(gamma)): its outward "
-                             "speed at r = 1e-6 is negative for k = 6/5 and k = 2 (it keeps moving into the obstacle) and "
+                explanation=("One agent, one edge, target straight behind an obstacle (x . n = 2"
+                             " sqrt(gamma)): its outward "
+                             "speed at r = 1e-6 is negative for k = 6/5 and k = 2 (it keeps moving into the"
+                             " obstacle) and "
                              "positive for k = 3."),
                 module=M),
         Verdict("obstacle effect as k grows", "(23), Sec. V", "holds_with_correction"

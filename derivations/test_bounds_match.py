@@ -47,7 +47,8 @@ def test_repulsion_equals_sympy(rng):
         eps = float(rng.uniform(0.002, 0.9) * dv)
         rv = float(rng.uniform(eps, dv))
         ref_h = corrected_bound.L if math.isinf(kv) else corrected_bound.H.subs(sp.Symbol("k", positive=True), kv)
-        assert bounds.repulsion(rv, kv, dv) == pytest.approx(float(ref_h.subs({d: dv, sp.Symbol("r", nonnegative=True): rv})),
+        ref = float(ref_h.subs({d: dv, sp.Symbol("r", nonnegative=True): rv}))
+        assert bounds.repulsion(rv, kv, dv) == pytest.approx(ref,
                                                              rel=1e-11)
         assert bounds.repulsion_max(kv, eps, dv) == pytest.approx(corrected_bound.H_max(kv, eps, dv), rel=1e-9)
 

@@ -8,8 +8,19 @@ import pytest
 import sympy as sp
 
 from derivations import (
-    corrected_bound, eq02_ranges, eq05_lambda, eq07_09_local, eq10_grad_phi_i, eq11_gamma, eq12_grad_phi,
-    eq19_21_product, lemma_iv1, lemma_iv2, prop_iv3, report, safety,
+    corrected_bound,
+    eq02_ranges,
+    eq05_lambda,
+    eq07_09_local,
+    eq10_grad_phi_i,
+    eq11_gamma,
+    eq12_grad_phi,
+    eq19_21_product,
+    lemma_iv1,
+    lemma_iv2,
+    prop_iv3,
+    report,
+    safety,
 )
 from derivations._sym import LAMBDA_PAPER, d, lam
 from derivations.verdict import STATUSES, Verdict

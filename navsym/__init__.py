@@ -8,9 +8,11 @@ NavsymError, ScenarioError, BuildError, SingularityError
 GeneratedController, generate_controller    -- standalone per-agent controller C code
 Region, check_condition, CheckResult        -- the decrease condition S > 0 on a region
 k_bounds, empirical_k, KBoundResult         -- k for a scenario: (23), corrected, empirical
+paper_k_bound, corrected_k_bound            -- (23) as printed; the corrected sufficient bound
 """
 
 from . import plot
+from .bounds import corrected_k_bound, paper_k_bound
 from .check import CheckResult, check_condition
 from .embedded import GeneratedController, generate_controller
 from .errors import BuildError, NavsymError, ScenarioError, SingularityError
@@ -29,4 +31,5 @@ __all__ = [
     "Trajectory", "simulate", "plot",
     "GeneratedController", "generate_controller",
     "Region", "CheckResult", "check_condition", "KBoundResult", "empirical_k", "k_bounds",
+    "paper_k_bound", "corrected_k_bound",
 ]

@@ -24,7 +24,8 @@ def test_chain_counterexample_S_negative_in_casadi(get_model, k):
     np.testing.assert_allclose(P, ce["P"], rtol=1e-6, atol=1e-12)
     assert m.S(q) < 0 and m.S(q) == pytest.approx(ce["S"], rel=1e-6)
     # the premise of (23): every label above delta^2
-    assert all((q[i] - q[j] - np.asarray(c)) @ (q[i] - q[j] - np.asarray(c)) > ce["delta"] ** 2 for i, j, c in ce["edges"])
+    labels = [float(np.sum((q[i] - q[j] - np.asarray(c)) ** 2)) for i, j, c in ce["edges"]]
+    assert min(labels) > ce["delta"] ** 2
     if k is None:
         assert ce["k"] >= bounds.paper_k_bound(m.scenario, ce["delta"])
 

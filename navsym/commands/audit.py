@@ -54,7 +54,7 @@ def bound_rows(epsilon: float, floor: float) -> list[dict]:
         sc = load_scenario(name)
         det = corrected_k_details(sc, epsilon, floor, floor="gradient")
         rows.append({"scenario": name, "paper (23), delta = 0.1": paper_k_bound(sc, 0.1),
-                     "corrected k*, epsilon = %g, g = %g" % (epsilon, floor): det.k,
+                     f"corrected k*, epsilon = {epsilon:g}, g = {floor:g}": det.k,
                      "gamma_max": det.gamma_max, "terms": det.terms})
     return rows
 
