@@ -7,33 +7,7 @@ import shutil
 import matplotlib.pyplot as plt
 import pytest
 
-import navsym
 from navsym import NavsymError, plot, simulate
-
-# A compile cache of our own: tests/test_cli_show.py expects the shared session cache not to
-# hold the triangle model when it runs, and pytest-xdist may run these tests before it.
-_MY_MODELS: dict = {}
-
-
-@pytest.fixture(scope="session")
-def get_model(tmp_path_factory):
-    import os
-
-    root = tmp_path_factory.getbasetemp()
-    if os.environ.get("PYTEST_XDIST_WORKER"):
-        root = root.parent
-    cache = root / "navsym-cache-simulate"
-    cache.mkdir(exist_ok=True)
-
-    def get(sc, backend: str = "compiled"):
-        if isinstance(sc, str):
-            sc = navsym.load_scenario(sc)
-        key = (sc.content_hash(), backend)
-        if key not in _MY_MODELS:
-            _MY_MODELS[key] = navsym.build_model(sc, backend=backend, cache=str(cache))
-        return _MY_MODELS[key]
-
-    return get
 
 
 @pytest.fixture(scope="module")

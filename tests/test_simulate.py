@@ -13,32 +13,6 @@ from navsym.trajectory import geometry
 BUILTINS = ("triangle", "triangle_k1.2", "diamond")
 
 
-# A compile cache of our own: tests/test_cli_show.py expects the shared session cache not to
-# hold the triangle model when it runs, and pytest-xdist may run these tests before it.
-_MY_MODELS: dict = {}
-
-
-@pytest.fixture(scope="session")
-def get_model(tmp_path_factory):
-    import os
-
-    root = tmp_path_factory.getbasetemp()
-    if os.environ.get("PYTEST_XDIST_WORKER"):
-        root = root.parent
-    cache = root / "navsym-cache-simulate"
-    cache.mkdir(exist_ok=True)
-
-    def get(sc, backend: str = "compiled"):
-        if isinstance(sc, str):
-            sc = navsym.load_scenario(sc)
-        key = (sc.content_hash(), backend)
-        if key not in _MY_MODELS:
-            _MY_MODELS[key] = navsym.build_model(sc, backend=backend, cache=str(cache))
-        return _MY_MODELS[key]
-
-    return get
-
-
 @pytest.fixture(scope="module")
 def runs(get_model):
     return {name: simulate(get_model(name), t_final=40.0) for name in BUILTINS}
