@@ -25,9 +25,15 @@ jac_u          N*n x N*n Jacobian du/dq (decentralization map, implicit integrat
 Singularity.  beta vanishes exactly at contact (an agent on an obstacle, on
 another agent, or on the boundary).  There phi = gamma_d is finite, but for
 k > 1 the gradients contain beta^(1/k - 1) grad beta = inf * 0, which CasADi
-evaluates to NaN.  The raw ``casadi.Function``s return that NaN; every numpy
+evaluates to NaN.  (The limit of that term as the distance r -> 0 behaves like
+r^(2/k - 1): it vanishes for k < 2, is bounded but direction-dependent for
+k = 2 and unbounded for k > 2, so no single value is right for every k; see
+``navsym audit``.)  The raw ``casadi.Function``s return the NaN; every numpy
 method of :class:`NavModel` checks its result and raises
-:class:`~navsym.errors.SingularityError` naming the contact instead.
+:class:`~navsym.errors.SingularityError` naming the contact instead.  For
+k <= 1 the gradients are finite at contact and are returned.  Near (not at)
+contact everything is finite: the proximity function is evaluated without
+cancellation (see :mod:`navsym.potentials`).
 """
 
 from __future__ import annotations
