@@ -15,7 +15,7 @@ from . import plot
 from .bounds import corrected_k_bound, paper_k_bound
 from .check import CheckResult, check_condition
 from .embedded import GeneratedController, generate_controller
-from .errors import BuildError, NavsymError, ScenarioError, SingularityError
+from .errors import BuildError, NavsymError, ParameterError, ScenarioError, SingularityError
 from .kbound import KBoundResult, empirical_k, k_bounds
 from .model import FUNCTION_NAMES, NavModel, build_model
 from .region import Region
@@ -25,7 +25,7 @@ from .simulate import Trajectory, simulate
 __version__ = "0.1.0"
 
 __all__ = [
-    "BuildError", "NavsymError", "ScenarioError", "SingularityError",
+    "BuildError", "NavsymError", "ParameterError", "ScenarioError", "SingularityError",
     "FUNCTION_NAMES", "NavModel", "build_model",
     "Scenario", "builtin_scenarios", "default_lambda", "load_scenario",
     "Trajectory", "simulate", "plot",

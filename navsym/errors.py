@@ -19,6 +19,13 @@ class ScenarioError(NavsymError, ValueError):
         super().__init__(f"scenario field '{field}': {message}")
 
 
+class ParameterError(NavsymError, ValueError):
+    """An argument of a navsym function (or a CLI option) is out of range or malformed.
+
+    The message names the parameter and the bad value; the CLI exits 2 on it.
+    """
+
+
 class BuildError(NavsymError, RuntimeError):
     """Compiling generated C failed.
 

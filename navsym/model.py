@@ -225,7 +225,7 @@ class NavModel:
                 worst = min(worst, (r, f"agents {names[i]} and {names[j]}"))
             for t, pt in enumerate(sc.obstacles):
                 r = float(np.linalg.norm(Q[i] - pt))
-                worst = min(worst, (r, f"agent {names[i]} and obstacle {t}"))
+                worst = min(worst, (r, f"agent {names[i]} and obstacle {sc.obstacle_names[t]}"))
             r = sc.R - float(np.linalg.norm(Q[i]))
             worst = min(worst, (r, f"agent {names[i]} and the workspace boundary"))
         return (

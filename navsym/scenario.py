@@ -351,6 +351,11 @@ class Scenario:
         return int(self.obstacles.shape[0])
 
     @property
+    def obstacle_names(self) -> tuple[str, ...]:
+        """Display names of the obstacles: "p1", ..., "ps" (the paper's p_t, t = 1..s)."""
+        return tuple(f"p{t + 1}" for t in range(self.n_obstacles))
+
+    @property
     def lam(self) -> float:
         """lambda of (4): the override, or (1 + d^4)/d^4 (5)."""
         return default_lambda(self.d) if self.lam_override is None else self.lam_override

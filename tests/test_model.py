@@ -135,7 +135,7 @@ def test_singularity_at_contact_is_an_error_not_nan():
     for f in (m.u, m.grad_phi, m.S, m.P):
         with pytest.raises(SingularityError, match="agents 1 and 2"):  # ... the numpy methods refuse it
             f(contact)
-    with pytest.raises(SingularityError, match="obstacle 0"):
+    with pytest.raises(SingularityError, match="obstacle p1"):
         m.u(np.array([[0.0, 0.3], [0.5, 0.0]]))
     # For k < 1, beta^(1/k - 1) -> 0 and the gradient is defined (and finite) at contact.
     m08 = navsym.build_model(sc.replace(k=0.8), backend="interpreted")
