@@ -58,6 +58,10 @@ def main(argv: Sequence[str] | None = None) -> int:
         if rest and getattr(args, "verbose", False):
             print("\n".join(rest), file=sys.stderr)
         return EXIT_FAILURE if not isinstance(exc, ValueError) else EXIT_BAD_INPUT
+    except OSError as exc:  # a file system problem (disk full, permissions): one line, not a traceback
+        where = f" {exc.filename!r}" if getattr(exc, "filename", None) else ""
+        print(f"navsym: error: {exc.strerror or exc}{where}", file=sys.stderr)
+        return EXIT_FAILURE
     except KeyboardInterrupt:
         print("navsym: interrupted", file=sys.stderr)
         return 130

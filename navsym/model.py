@@ -216,6 +216,10 @@ class NavModel:
 
     def _singularity_message(self, name: str, q: np.ndarray) -> str:
         Q = self.flat(q).reshape(self.n_agents, self.dim)
+        if not np.isfinite(Q).all():
+            bad = sorted({int(i) for i in np.argwhere(~np.isfinite(Q))[:, 0]})
+            return (f"{name}: the positions of agent(s) "
+                    f"{', '.join(self.scenario.agent_names[i] for i in bad)} are not finite")
         sc = self.scenario
         names = sc.agent_names
         worst = (np.inf, "")
@@ -228,6 +232,9 @@ class NavModel:
                 worst = min(worst, (r, f"agent {names[i]} and obstacle {sc.obstacle_names[t]}"))
             r = sc.R - float(np.linalg.norm(Q[i]))
             worst = min(worst, (r, f"agent {names[i]} and the workspace boundary"))
+        if worst[0] < 0:
+            return (f"{name} is not finite at this configuration: {worst[1].split(' and ')[0]} is outside the "
+                    f"workspace (||q|| = {sc.R - worst[0]:.6g} > R = {sc.R:g}), where beta_i0 = 0 (contact)")
         return (
             f"{name} is not finite at this configuration: beta = 0 (contact of {worst[1]}, "
             f"distance {worst[0]:.3g}); for k = {sc.k} > 1 the gradient of beta^(1/k) is "

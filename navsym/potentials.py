@@ -87,11 +87,13 @@ def beta_boundary(qi: ca.SX, sc: Scenario) -> ca.SX:
     """beta_i0: the same formula with r = R - ||q_i|| (MATH.md decision).
 
     The branch condition is on the signed distance, so an agent beyond the
-    boundary is never mistaken for one far from it.
+    boundary is never mistaken for one far from it; on or beyond the boundary
+    (r <= 0) beta_i0 = 0, a contact, instead of the formula's mirror image
+    (which would grow again outside and push the agent further out).
     """
     r = sc.R - ca.sqrt(ca.dot(qi, qi))
     inside = proximity_inside(r * r, sc.d, sc.lam, sc.lam_is_default)
-    return ca.if_else(r < sc.d, inside, 1.0)
+    return ca.if_else(r < sc.d, ca.if_else(r > 0, inside, 0.0), 1.0)
 
 
 def b_ij(qi: ca.SX, qj: ca.SX, sc: Scenario) -> ca.SX:

@@ -260,6 +260,8 @@ class Scenario:
                 "(set allow_inconsistent_offsets = true if this is intended)",
             )
 
+        _check_formation_geometry(edge_list, n_agents, dim, Rv, names)
+
         set_(self, "name", name)
         set_(self, "notes", notes)
         set_(self, "positions", _readonly(pos))
@@ -568,6 +570,38 @@ def _components(n: int, pairs: Iterable[tuple[int, int]]) -> list[set[int]]:
     for a in range(n):
         comps.setdefault(find(a), set()).add(a)
     return list(comps.values())
+
+
+def _check_formation_geometry(edges, n_agents: int, dim: int, R: float, names: Sequence[str]) -> None:
+    """The formation must be reachable: no two agents of one connected component at the same
+    point (that is a collision), and each component must fit in the workspace."""
+    if not edges:
+        return
+    A = np.zeros((len(edges), n_agents))
+    C = np.zeros((len(edges), dim))
+    for e, (i, j, c) in enumerate(edges):
+        A[e, i], A[e, j], C[e] = 1.0, -1.0, c
+    Q = np.linalg.lstsq(A, C, rcond=None)[0]
+    for comp in _components(n_agents, [(i, j) for i, j, _ in edges]):
+        idx = sorted(comp)
+        scale = max(1.0, float(np.abs(C).max()))
+        diameter = 0.0
+        for a_pos, a in enumerate(idx):
+            for b in idx[a_pos + 1:]:
+                dist = float(np.linalg.norm(Q[a] - Q[b]))
+                if dist <= 1e-12 * scale:
+                    raise ScenarioError(
+                        "edges",
+                        f"the offsets put agents {names[a]} and {names[b]} at the same point in the formation "
+                        "(a collision: no collision-free configuration satisfies them)",
+                    )
+                diameter = max(diameter, dist)
+        if diameter >= 2 * R:
+            raise ScenarioError(
+                "edges",
+                f"the formation of agents {', '.join(names[a] for a in idx)} has diameter {diameter:.6g} >= 2R = "
+                f"{2 * R:.6g}: it does not fit in the workspace",
+            )
 
 
 def _offset_residual(edges, n_agents: int, dim: int) -> float:

@@ -189,3 +189,19 @@ def test_S_is_the_derivative_of_phi_along_the_closed_loop():
     dphi = (m.phi(q + h * m.u(q)) - m.phi(q - h * m.u(q))) / (2 * h)
     assert dphi == pytest.approx(-sc.K * m.S(q), rel=1e-6)
     assert m.S(q) == pytest.approx(float(np.sum(m.grad_phi(q) * (-m.u(q) / sc.K))), rel=1e-12)
+
+
+def test_outside_the_workspace_is_a_boundary_contact_and_nan_input_is_named():
+    sc = navsym.load_scenario("diamond")
+    m = navsym.build_model(sc, backend="interpreted")
+    q = sc.positions.copy()
+    for y in (-1.0, -1.05, -1.1, -1.5):  # on and beyond the boundary R = 1
+        q[0] = [0.0, y]
+        assert m.beta_i(q, 0) == 0.0 and m.beta(q) == 0.0
+        assert m.phi_i(q, 0) == pytest.approx(m.gamma_di(q, 0))
+    q[0] = [0.0, -0.95]  # inside, within d of the boundary: the proximity term is active
+    assert 0.0 < m.beta_i(q, 0) < 1.0
+    q = sc.positions.copy()
+    q[2, 1] = np.nan
+    with pytest.raises(SingularityError, match="agent\\(s\\) 3 are not finite"):
+        m.u(q)

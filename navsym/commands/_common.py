@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import sys
 from collections.abc import Iterable, Iterator
 from contextlib import contextmanager
@@ -17,7 +18,7 @@ from ..scenario import Scenario, load_scenario
 
 
 class OutputExistsError(NavsymError, ValueError):
-    """An output file already exists and --force was not given."""
+    """An output file already exists (and --force was not given), or --out cannot be created."""
 
 
 def console(stderr: bool = False) -> Console:
@@ -55,7 +56,12 @@ def prepare_out_dir(path: str | Path, files: Iterable[str], force: bool = False)
         raise OutputExistsError(
             f"{str(out)!r} already holds {', '.join(sorted(clash))}; choose another --out or pass --force"
         )
-    out.mkdir(parents=True, exist_ok=True)
+    try:
+        out.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise OutputExistsError(f"cannot create --out {str(out)!r}: {exc.strerror or exc}") from None
+    if not os.access(out, os.W_OK):
+        raise OutputExistsError(f"cannot write to --out {str(out)!r}: permission denied")
     return out
 
 
