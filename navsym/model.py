@@ -34,6 +34,12 @@ method of :class:`NavModel` checks its result and raises
 k <= 1 the gradients are finite at contact and are returned.  Near (not at)
 contact everything is finite: the proximity function is evaluated without
 cancellation (see :mod:`navsym.potentials`).
+
+Domain.  phi is defined on the workspace ||q_i|| < R.  On or beyond the
+boundary beta_i0 = 0 (a contact with the boundary), so phi_i = gamma_di there;
+the functions are not meant to be used outside (the simulator stops when an
+agent leaves, the checker's regions stay inside), and the numpy methods do not
+spend time checking it on every call.
 """
 
 from __future__ import annotations
