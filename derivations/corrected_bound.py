@@ -91,7 +91,9 @@ def verdicts() -> tuple[Verdict, ...]:
                  " H_k(epsilon), "
                  "H_k(epsilon) = sup_{epsilon <= r < d} beta(r)^(1/k-1) |beta'(r)|, gamma_max = sum_edges"
                  " (2(R - epsilon) + "
-                 "|c_ij|)^2, m = s + N; for n_i = 1 an edge floor delta gives g_i = 2 delta, for n_i >= 2 none exists. "
+                 "|c_ij|)^2, m = s + N; an edge floor delta gives g_i = 2 n_s (delta - rho) when all n_s stored edges "
+                 "at i join one neighbour (offsets c_t seen from i, rho = min_t |c_t - mean c| < delta; 2 delta for"
+                 " one edge), none otherwise (edges (i, l) and (l, i) together, or two or more neighbours). "
                  "The least such k is the largest fixed point of k = gamma_max m H_k(epsilon)/g_i (navsym.bounds)"),
         explanation=("Steps 1-2 in prop_iv3, step 3 from bar_beta_i <= 1 and gamma_di <= gamma_d, step 4 a"
                      " sympy identity; "

@@ -32,10 +32,18 @@ h_k(r_tau) = beta(r_tau)^(1/k - 1) |beta'(r_tau)| (zero for r_tau >= d), so
    at least ``epsilon > 0``; in particular every agent lies in the closed ball of radius R - epsilon.
 2. A floor on the goal gradient of agent i: |grad_i gamma_di| >= g_i > 0.  With
    ``floor="gradient"`` the caller gives g directly.  With ``floor="edge"`` the caller gives delta
-   with every edge label of agent i >= delta^2 (the paper's premise); this implies
-   g_i = 2 delta only for agents of degree n_i = 1.  For n_i >= 2 no gradient floor follows from
-   edge labels (Lemma IV.1 is false: grad_i gamma_di = 0 at the centroid of the targets while
-   every label is large) and the bound is ``inf``: no k can be certified.
+   with every edge label of agent i >= delta^2 (the paper's premise).  A floor follows from it
+   only when every *stored* edge at i (n_s of them, counted with multiplicity: (i, l) and (l, i)
+   are two) joins i to the same neighbour l.  Writing y = q_i - q_l and c_t the offsets seen from
+   i (c_il for (i, l), -c_li for (l, i)), grad_i gamma_di = 2 n_s (y - m) with m the mean of the
+   c_t, and |y - c_t| >= delta gives |y - m| >= delta - rho, rho = min_t |c_t - m|, so
+
+       g_i = 2 n_s (delta - rho)   when delta > rho,
+
+   which is 2 delta for a single stored edge.  Otherwise (delta <= rho, or edges to two or more
+   neighbours) no gradient floor follows from edge labels (grad_i gamma_di vanishes at
+   y = m, resp. at the centroid of the targets, with every label large; Lemma IV.1 is false)
+   and the bound is ``inf``: no k can be certified.
 3. gamma_d <= gamma_max, by default sum over edges of (2 (R - epsilon) + |c_ij|)^2, which the
    clearance to the boundary implies.
 4. At most ``terms`` proximity terms are active for agent i, by default s + N
@@ -57,15 +65,17 @@ from typing import Literal
 
 import numpy as np
 
+from .errors import ParameterError
 from .scenario import Scenario, default_lambda
 
 __all__ = [
     "paper_grad_bound", "max_F", "grad_beta_max", "proximity_value", "proximity_slope",
     "repulsion", "repulsion_max", "paper_k_bound", "corrected_k_bound", "corrected_k_details",
-    "CorrectedBound", "default_gamma_max",
+    "CorrectedBound", "default_gamma_max", "edge_gradient_floor",
 ]
 
 _SQRT3 = math.sqrt(3.0)
+_ROUND_UP = 1e-12  # relative upward rounding of repulsion_max (F3)
 
 
 def paper_grad_bound(d: float) -> float:
@@ -135,10 +145,14 @@ def repulsion_max(k: float, epsilon: float, d: float, lam: float | None = None) 
     """H_k(epsilon) = sup over epsilon <= r < d of h_k(r) (0 when epsilon >= d).
 
     A dense grid (geometric near epsilon, uniform elsewhere) locates the maximiser; a
-    golden-section search on the bracketing cells refines it.
+    golden-section search on the bracketing cells refines it.  The result is rounded up by
+    the relative margin ``_ROUND_UP`` (1e-12): the refined maximum can fall short of the true
+    supremum by the evaluation error of h_k (measured up to 1.04e-15 relative against the
+    40-digit mpmath maximum of derivations/corrected_bound.py), and an underestimate would
+    make the bound insufficient.
     """
     if epsilon <= 0.0:
-        raise ValueError(f"epsilon must be > 0, got {epsilon!r}")
+        raise ParameterError(f"epsilon must be > 0, got {epsilon!r}")
     if epsilon >= d:
         return 0.0
     g1 = epsilon * np.geomspace(1.0, d / epsilon, 1500)
@@ -163,7 +177,7 @@ def repulsion_max(k: float, epsilon: float, d: float, lam: float | None = None) 
             a, c, fc = c, e, fe
             e = a + inv * (b - a)
             fe = f(e)
-    return max(best, fc, fe, f(lo), f(hi) if hi < d else 0.0)
+    return max(best, fc, fe, f(lo), f(hi) if hi < d else 0.0) * (1.0 + _ROUND_UP)
 
 
 def paper_k_bound(scenario: Scenario, delta: float, i: int | None = None) -> float:
@@ -191,7 +205,7 @@ def paper_k_bound(scenario: Scenario, delta: float, i: int | None = None) -> flo
     '2.169e+10'
     """
     if not delta > 0.0:
-        raise ValueError(f"delta must be > 0, got {delta!r}")
+        raise ParameterError(f"delta must be > 0, got {delta!r}")
     sc = scenario
     N, R, s, d = sc.n_agents, sc.R, sc.n_obstacles, sc.d
     degrees = _degrees(sc)
@@ -229,6 +243,8 @@ class CorrectedBound:
         The assumptions used.
     C_inf : tuple of float
         The k-free sufficient bound C_i(inf) = gamma_max terms sup(|beta'|/beta) / g_i >= k*_i.
+    reasons : tuple of str
+        For each agent, why it is skipped or uncertified ("" when certified or not requested).
     """
 
     k: float
@@ -238,12 +254,13 @@ class CorrectedBound:
     terms: int
     epsilon: float
     C_inf: tuple[float, ...]
+    reasons: tuple[str, ...] = ()
 
     def to_dict(self) -> dict:
         return {
             "k": self.k, "per_agent": list(self.per_agent), "gradient_floor": list(self.gradient_floor),
             "gamma_max": self.gamma_max, "terms": self.terms, "epsilon": self.epsilon,
-            "C_inf": list(self.C_inf),
+            "C_inf": list(self.C_inf), "reasons": list(self.reasons),
         }
 
 
@@ -260,37 +277,42 @@ def corrected_k_details(
     """The corrected sufficient bound with its ingredients; see :func:`corrected_k_bound`."""
     sc = scenario
     if not epsilon > 0.0:
-        raise ValueError(f"epsilon must be > 0, got {epsilon!r}")
+        raise ParameterError(f"epsilon must be > 0, got {epsilon!r}")
     if not delta_or_floor > 0.0:
-        raise ValueError(f"delta_or_floor must be > 0, got {delta_or_floor!r}")
+        raise ParameterError(f"delta_or_floor must be > 0, got {delta_or_floor!r}")
     if floor not in ("edge", "gradient"):
-        raise ValueError(f"floor must be 'edge' or 'gradient', got {floor!r}")
+        raise ParameterError(f"floor must be 'edge' or 'gradient', got {floor!r}")
+    if gamma_max is not None and not float(gamma_max) > 0.0:
+        raise ParameterError(f"gamma_max must be > 0, got {gamma_max!r}")
+    if terms is not None and (isinstance(terms, bool) or not isinstance(terms, (int, np.integer)) or terms < 1):
+        raise ParameterError(f"terms must be an integer >= 1, got {terms!r}")
     gmax = default_gamma_max(sc, epsilon) if gamma_max is None else float(gamma_max)
     m = sc.n_obstacles + sc.n_agents if terms is None else int(terms)
-    degrees = _degrees(sc)
     agents = range(sc.n_agents) if i is None else [_agent(sc, i)]
     h_inf = repulsion_max(math.inf, epsilon, sc.d, sc.lam)
-    per, floors, cinf = [math.nan] * sc.n_agents, [math.nan] * sc.n_agents, [math.nan] * sc.n_agents
+    nan = math.nan
+    per, floors, cinf = [nan] * sc.n_agents, [nan] * sc.n_agents, [nan] * sc.n_agents
+    reasons = [""] * sc.n_agents
     for a in agents:
-        n_a = degrees[a]
-        if n_a == 0:
+        if not _stored_edges(sc, a):
+            reasons[a] = "no edges: P_i = 0 identically"
             if i is not None:
                 per[a] = math.inf
             continue
         if floor == "gradient":
             g = float(delta_or_floor)
-        elif n_a == 1:
-            g = 2.0 * float(delta_or_floor)
         else:
-            per[a] = math.inf
-            continue
+            g, reasons[a] = edge_gradient_floor(sc, a, float(delta_or_floor))
+            if not g > 0.0:
+                per[a] = math.inf
+                continue
         floors[a] = g
         coef = gmax * m / g
         cinf[a] = coef * h_inf
         per[a] = _largest_fixed_point(lambda k: coef * repulsion_max(k, epsilon, sc.d, sc.lam), cinf[a])
     finite = [v for v in per if not math.isnan(v)]
     k_all = max(finite) if finite else math.inf
-    return CorrectedBound(k_all, tuple(per), tuple(floors), gmax, m, float(epsilon), tuple(cinf))
+    return CorrectedBound(k_all, tuple(per), tuple(floors), gmax, m, float(epsilon), tuple(cinf), tuple(reasons))
 
 
 def corrected_k_bound(
@@ -315,7 +337,8 @@ def corrected_k_bound(
         Minimum clearance (agent-agent, agent-obstacle, agent-boundary), > 0.
     delta_or_floor : float
         ``floor="edge"``: delta, every edge label of agent i >= delta^2 (certifies only
-        agents of degree 1; others give ``inf``).  ``floor="gradient"``: g, a floor on
+        agents whose stored edges all join one neighbour, see :func:`edge_gradient_floor`;
+        others give ``inf``).  ``floor="gradient"``: g, a floor on
         |grad_i gamma_di|.
     floor : {"edge", "gradient"}
     i : int, optional
@@ -363,7 +386,63 @@ def _degrees(sc: Scenario) -> list[int]:
     return [len(sc.neighbours(a)) for a in range(sc.n_agents)]
 
 
+def _stored_edges(sc: Scenario, i: int) -> list[tuple[int, np.ndarray]]:
+    """Every stored edge at agent i as (other agent, offset seen from i: c_il or -c_li)."""
+    out = []
+    for a, b, c in sc.edges:
+        if a == i:
+            out.append((int(b), np.asarray(c, dtype=float)))
+        elif b == i:
+            out.append((int(a), -np.asarray(c, dtype=float)))
+    return out
+
+
+def edge_gradient_floor(scenario: Scenario, i: int, delta: float) -> tuple[float, str]:
+    """The floor on |grad_i gamma_di| implied by "every label of agent i >= delta^2".
+
+    Parameters
+    ----------
+    scenario : Scenario
+    i : int
+        Agent (0-based).
+    delta : float
+        The edge-label floor, > 0.
+
+    Returns
+    -------
+    (float, str)
+        g_i = 2 n_s (delta - rho) when every stored edge at i (n_s of them) joins the same
+        neighbour and delta > rho = min_t |c_t - mean c| (module docstring, assumption 2);
+        otherwise ``nan`` with the reason no floor follows.
+
+    Example
+    -------
+    >>> from navsym import load_scenario
+    >>> edge_gradient_floor(load_scenario("triangle"), 1, 0.1)
+    (0.2, '')
+    """
+    if not delta > 0.0:
+        raise ParameterError(f"delta must be > 0, got {delta!r}")
+    sc = scenario
+    stored = _stored_edges(sc, _agent(sc, i))
+    if not stored:
+        return math.nan, "no edges: P_i = 0 identically"
+    others = {o for o, _ in stored}
+    if len(others) > 1:
+        return math.nan, (f"{len(others)} neighbours: an edge-label floor gives no floor on |grad_i gamma_di| "
+                          "(it vanishes at the centroid of the targets; Lemma IV.1 fails)")
+    offsets = np.array([c for _, c in stored])
+    mean = offsets.mean(axis=0)
+    rho = float(np.min(np.linalg.norm(offsets - mean, axis=1)))
+    if len(stored) == 1:
+        return 2.0 * delta, ""
+    if delta > rho:
+        return 2.0 * len(stored) * (delta - rho), ""
+    return math.nan, (f"{len(stored)} stored edges to one neighbour with offsets {rho:.6g} from their mean >= "
+                      f"delta = {delta:.6g}: grad_i gamma_di vanishes with every label >= delta^2")
+
+
 def _agent(sc: Scenario, i: int) -> int:
     if isinstance(i, bool) or not isinstance(i, (int, np.integer)) or not 0 <= int(i) < sc.n_agents:
-        raise ValueError(f"agent index must be an integer in 0..{sc.n_agents - 1}, got {i!r}")
+        raise ParameterError(f"agent index must be an integer in 0..{sc.n_agents - 1}, got {i!r}")
     return int(i)

@@ -90,3 +90,102 @@ def test_bad_arguments():
         bounds.corrected_k_bound(sc, 0.05, 0.1, floor="labels")
     with pytest.raises(ValueError):
         bounds.corrected_k_bound(sc, 0.05, 0.1, i=7)
+
+
+# -- F2: the edge floor with two stored edges to one neighbour ------------------------------------------
+
+def _two_edges_one_neighbour() -> navsym.Scenario:
+    """Agent 1 (index 0) has one neighbour, agent 2, joined by both (0, 1) and (1, 0) (review F2)."""
+    return navsym.Scenario(positions=[[0.3, 0.0], [0.0, 0.0], [-0.4, 0.3]],
+                           edges=[(0, 1, (0.6, 0.0)), (1, 0, (0.2, 0.0)), (1, 2, (0.3, -0.3))],
+                           obstacles=[[0.0, 0.06]], R=1.0, d=0.2, k=2.0, allow_inconsistent_offsets=True)
+
+
+def _f2_configuration(m, r: float) -> tuple[np.ndarray, float]:
+    """Agent 0 at distance r above the obstacle, q_0 - q_1 = (0.2, 0) + (0, t); the most negative P_0 over t."""
+    best = (math.inf, None)
+    for t in np.geomspace(1e-6, 1e-1, 400):
+        q0 = np.array([0.0, 0.06 + r])
+        q = np.array([q0, q0 - np.array([0.2, t]), [-0.6, -0.5]])
+        p0 = float(m.P(q)[0])
+        if p0 < best[0]:
+            best = (p0, q)
+    return best[1], best[0]
+
+
+def test_F2_two_stored_edges_to_one_neighbour_are_not_certified(get_model):
+    from navsym.region import Region
+
+    sc = _two_edges_one_neighbour()
+    det = bounds.corrected_k_details(sc, 0.05, 0.3, floor="edge", i=0)
+    # old code: n_0 = |N_0| = 1 -> g = 2 delta = 0.6 and a finite k*_0 (4143.77); it is unsound:
+    assert det.per_agent[0] == math.inf and math.isnan(det.gradient_floor[0])
+    assert "stored edges to one neighbour" in det.reasons[0]
+    old = bounds.corrected_k_details(sc, 0.05, 0.6, floor="gradient", i=0)
+    assert old.per_agent[0] == pytest.approx(4143.77, rel=1e-5)
+    k = 1.01 * old.per_agent[0]
+    m = get_model(sc, "interpreted").with_k(k)
+    q, p0 = _f2_configuration(m, 0.051)
+    region = Region(epsilon=0.05, delta=0.3)
+    assert region.contains(sc, q)
+    labels = [float(np.sum((q[i] - q[j] - c) ** 2)) for i, j, c in sc.edges]
+    assert min(labels[:2]) > 0.16 > 0.09            # both labels of agent 1 well above delta^2
+    g0, g0i = m.grad_phi(q)[0], m.grad_phi_i(q, 0)
+    assert p0 < -1e-6                               # measured -2.0e-6 at k = 4185.2
+    assert p0 / (np.linalg.norm(g0) * np.linalg.norm(g0i)) < -0.99   # the two gradients are opposite
+
+
+def test_edge_floor_for_repeated_edges_is_sound(rng):
+    # offsets seen from agent 0: (0.6, 0) and -(0.2, 0): mean (0.2, 0), rho = 0.4
+    sc = _two_edges_one_neighbour()
+    assert math.isnan(bounds.edge_gradient_floor(sc, 0, 0.4)[0])
+    for delta in (0.45, 0.6, 1.0):
+        g, why = bounds.edge_gradient_floor(sc, 0, delta)
+        assert why == "" and g == pytest.approx(4 * (delta - 0.4), rel=1e-12)
+        # min of |grad_0 gamma_d0| = 4 |y - m| over y = q_0 - q_1 with both labels >= delta^2
+        ang, rad = rng.uniform(0, 2 * np.pi, 200000), rng.uniform(0, 2.0, 200000)
+        y = np.array([0.2, 0.0]) + rad[:, None] * np.c_[np.cos(ang), np.sin(ang)]
+        ok = (np.sum((y - [0.6, 0.0]) ** 2, axis=1) >= delta**2) & (np.sum((y + [0.2, 0.0]) ** 2, axis=1) >= delta**2)
+        grad = 4 * np.linalg.norm(y[ok] - [0.2, 0.0], axis=1)
+        assert grad.min() >= g
+        assert grad.min() == pytest.approx(4 * math.sqrt(delta**2 - 0.16), rel=2e-2)  # exact min, >= the floor
+    # a single stored edge: 2 delta; two neighbours: none
+    tri = navsym.load_scenario("triangle")
+    assert bounds.edge_gradient_floor(tri, 1, 0.1) == (0.2, "")
+    g, why = bounds.edge_gradient_floor(tri, 0, 0.1)
+    assert math.isnan(g) and "2 neighbours" in why
+
+
+# -- F3: repulsion_max never below the true supremum ------------------------------------------------------
+
+def test_repulsion_max_is_an_upper_bound_of_the_mpmath_supremum():
+    from derivations import corrected_bound
+
+    rng = np.random.default_rng(0)
+    below, checked = [], 0
+    for _ in range(40):
+        d = float(rng.uniform(0.1, 1.0))
+        k = float(rng.choice([rng.uniform(0.6, 2.0), rng.uniform(2.0, 50.0), math.inf]))
+        eps = float(rng.uniform(0.002, 0.9) * d)
+        ours, exact = bounds.repulsion_max(k, eps, d), corrected_bound.H_max(k, eps, d, dps=40)
+        checked += 1
+        if ours < exact:
+            below.append((d, k, eps, (ours - exact) / exact))
+        assert ours <= exact * (1 + 1e-11)
+    # without the round-up (bounds._ROUND_UP = 0), 20 of these 40 fell short of the supremum (by up to 6.3e-16)
+    assert checked == 40 and not below, below
+
+
+def test_parameter_errors_are_navsym_errors():
+    from navsym.errors import ParameterError
+
+    sc = navsym.load_scenario("triangle")
+    calls = [lambda: bounds.paper_k_bound(sc, -1.0), lambda: bounds.corrected_k_bound(sc, 0.0, 0.1),
+             lambda: bounds.corrected_k_bound(sc, 0.05, 0.1, floor="x"),
+             lambda: bounds.corrected_k_bound(sc, 0.05, 0.1, i=3),
+             lambda: bounds.corrected_k_bound(sc, 0.05, 0.1, gamma_max=-1.0),
+             lambda: bounds.corrected_k_bound(sc, 0.05, 0.1, terms=0),
+             lambda: bounds.repulsion_max(2.0, -0.1, 0.2), lambda: bounds.edge_gradient_floor(sc, 0, 0.0)]
+    for call in calls:
+        with pytest.raises(ParameterError):
+            call()
