@@ -46,12 +46,13 @@ from typing import Literal
 import casadi as ca
 import numpy as np
 
-from .errors import NavsymError, SingularityError
+from .errors import ParameterError, SingularityError
 from .model import NavModel
 from .scenario import Scenario
 from .trajectory import Trajectory, _recorder
 
-__all__ = ["simulate", "Trajectory", "DEFAULT_CONTACT_TOL", "DEFAULT_FORMATION_TOL", "DEFAULT_SPEED_TOL"]
+__all__ = ["simulate", "check_arguments", "Trajectory", "DEFAULT_CONTACT_TOL", "DEFAULT_FORMATION_TOL",
+           "DEFAULT_SPEED_TOL"]
 
 DEFAULT_CONTACT_TOL = 1e-3
 """Distance (agent-agent, agent-obstacle, agent-boundary) below which a run stops with a contact."""
@@ -243,7 +244,72 @@ def _check_positive(name: str, value: float | None, allow_none: bool = False) ->
         return
     if value is None or isinstance(value, bool) or not isinstance(value, (int, float, np.floating, np.integer)) \
             or not math.isfinite(value) or value <= 0:
-        raise NavsymError(f"{name} must be a positive finite number, got {value!r}")
+        raise ParameterError(f"{name} must be a positive finite number, got {value!r}")
+
+
+def check_arguments(
+    t_final: float = 20.0,
+    *,
+    method: str = "adaptive",
+    dt: float | None = None,
+    rtol: float = 1e-6,
+    atol: float = 1e-9,
+    contact_tol: float = DEFAULT_CONTACT_TOL,
+    formation_tol: float = DEFAULT_FORMATION_TOL,
+    speed_tol: float = DEFAULT_SPEED_TOL,
+    max_step: float | None = None,
+    max_displacement: float | None = None,
+    max_steps: int = 200_000,
+) -> int | None:
+    """Validate the scalar arguments of :func:`simulate` without a model (the CLI calls it first).
+
+    Parameters
+    ----------
+    t_final, method, dt, rtol, atol, contact_tol, formation_tol, speed_tol, max_step, \
+max_displacement, max_steps
+        As in :func:`simulate`.
+
+    Returns
+    -------
+    int or None
+        For ``method="rk4"`` the number of steps ``round(t_final / dt)``, else None.
+
+    Raises
+    ------
+    ParameterError
+        Naming the first argument out of range: a tolerance, time or step that is not a
+        positive finite number, a ``dt`` with the adaptive method (or none with RK4), an RK4
+        run of zero steps or of more than ``max_steps`` steps (each step is recorded: the
+        guard keeps ``dt = 1e-9, t_final = 1e3`` from trying to allocate terabytes).
+    """
+    if method not in ("adaptive", "rk4"):
+        raise ParameterError(f"method must be 'adaptive' or 'rk4', got {method!r}")
+    _check_positive("t_final", t_final)
+    for name, v in (("rtol", rtol), ("atol", atol), ("contact_tol", contact_tol),
+                    ("formation_tol", formation_tol), ("speed_tol", speed_tol)):
+        _check_positive(name, v)
+    _check_positive("max_step", max_step, allow_none=True)
+    _check_positive("max_displacement", max_displacement, allow_none=True)
+    if isinstance(max_steps, bool) or not isinstance(max_steps, (int, np.integer)) or max_steps < 1:
+        raise ParameterError(f"max_steps must be a positive integer, got {max_steps!r}")
+    if method == "adaptive":
+        if dt is not None:
+            raise ParameterError("dt is for method='rk4'; the adaptive method chooses its own steps")
+        return None
+    if dt is None:
+        raise ParameterError("method='rk4' needs dt")
+    _check_positive("dt", dt)
+    ratio = float(t_final) / float(dt)
+    if not ratio < 2.0 ** 62:
+        raise ParameterError(f"t_final / dt = {ratio:.3g} RK4 steps: more than max_steps = {max_steps}")
+    n_total = int(round(ratio))
+    if n_total < 1:
+        raise ParameterError(f"dt = {dt!r} > 2 t_final = {2 * float(t_final):g}: t_final / dt = {ratio:.3g} "
+                             "rounds to zero RK4 steps")
+    if n_total > max_steps:
+        raise ParameterError(f"t_final / dt = {ratio:.3g} RK4 steps: more than max_steps = {max_steps} "
+                             "(every step is recorded); use a larger dt or raise max_steps")
+    return n_total
 
 
 def _initial_step(f0: np.ndarray, q0: np.ndarray, rtol: float, atol: float, call_u) -> float:
@@ -314,7 +380,8 @@ def simulate(
         from its speed at the start of the step (default d / 4), so no step
         can jump across a sensing disc or an obstacle.
     max_steps : int
-        Attempted steps after which the adaptive run gives up.
+        Attempted steps after which the adaptive run gives up; for RK4, the largest
+        ``round(t_final / dt)`` accepted (every RK4 step is recorded, so this bounds memory).
     progress : callable(t, t_final), optional
         Called after accepted steps (at most every ~0.05 s of wall time).
 
@@ -324,8 +391,9 @@ def simulate(
 
     Raises
     ------
-    NavsymError
-        On bad arguments (``q0`` of the wrong shape, ``dt`` missing, ...).
+    ParameterError
+        On bad arguments, before any integration (see :func:`check_arguments`; also ``q0`` of
+        the wrong shape or already within ``contact_tol`` of a contact).
     SingularityError
         If ``u`` is undefined at ``q0`` (an agent exactly on another or on an obstacle).
 
@@ -337,50 +405,40 @@ def simulate(
     >>> tr.stop_reason
     'converged'
     """
+    n_rk4 = check_arguments(t_final, method=method, dt=dt, rtol=rtol, atol=atol, contact_tol=contact_tol,
+                            formation_tol=formation_tol, speed_tol=speed_tol, max_step=max_step,
+                            max_displacement=max_displacement, max_steps=max_steps)
     if not isinstance(model, NavModel):
-        raise NavsymError(f"simulate needs a NavModel (navsym.build_model), got {type(model).__name__}")
+        raise ParameterError(f"simulate needs a NavModel (navsym.build_model), got {type(model).__name__}")
     sc = model.scenario
     N, n = sc.n_agents, sc.dim
     q_start = sc.positions if q0 is None else np.asarray(q0, dtype=float)
     if q_start.shape not in ((N, n), (N * n,)):
-        raise NavsymError(f"q0 must have shape ({N}, {n}), got {q_start.shape}")
+        raise ParameterError(f"q0 must have shape ({N}, {n}), got {q_start.shape}")
     if not np.all(np.isfinite(q_start)):
-        raise NavsymError("q0 contains non-finite numbers")
+        raise ParameterError("q0 contains non-finite numbers")
     q_start = np.array(q_start, dtype=float).reshape(N * n)
-    _check_positive("t_final", t_final)
-    for name, v in (("rtol", rtol), ("atol", atol), ("contact_tol", contact_tol),
-                    ("formation_tol", formation_tol), ("speed_tol", speed_tol)):
-        _check_positive(name, v)
-    _check_positive("max_step", max_step, allow_none=True)
-    _check_positive("max_displacement", max_displacement, allow_none=True)
     if "u" not in model.functions:
-        raise NavsymError("the model has no 'u' function (build it with names including 'u')")
+        raise ParameterError("the model has no 'u' function (build it with names including 'u')")
 
     funcs = _functions(model)
     nx = N * n
     indicators = _Indicators(funcs["indicators"], nx, contact_tol)
     g0 = indicators(q_start).copy()
     if np.any(g0 < 0):
-        raise NavsymError(
+        raise ParameterError(
             "q0 is already within the contact tolerance: " + _describe_event(sc, g0, contact_tol)
         )
     convergence = _Convergence(funcs["convergence"], nx, formation_tol, speed_tol)
     t0 = time.perf_counter()
     if method == "adaptive":
-        if dt is not None:
-            raise NavsymError("dt is for method='rk4'; the adaptive method chooses its own steps")
         cfg = [rtol, atol, contact_tol, formation_tol, speed_tol,
                sc.d / 4 if max_displacement is None else max_displacement]
         rec = _run_adaptive(model, funcs["step"], cfg, q_start, float(t_final), stop_when_converged,
                             indicators, max_step or float(t_final), max_steps, progress)
-    elif method == "rk4":
-        if dt is None:
-            raise NavsymError("method='rk4' needs dt")
-        _check_positive("dt", dt)
-        rec = _run_rk4(model, q_start, float(t_final), float(dt), stop_when_converged, indicators,
-                       convergence, progress)
     else:
-        raise NavsymError(f"method must be 'adaptive' or 'rk4', got {method!r}")
+        rec = _run_rk4(model, q_start, float(t_final), float(dt), n_rk4, stop_when_converged, indicators,
+                       convergence, progress)
     wall = time.perf_counter() - t0
 
     contact = None
@@ -527,11 +585,8 @@ def _event_reason(sc: Scenario, g_event: np.ndarray) -> str:
 
 # -- RK4 -------------------------------------------------------------------------------------------
 
-def _run_rk4(model, q0, t_final, dt, stop_when_converged, indicators, convergence, progress) -> dict:
-    """Exactly round(t_final / dt) classical RK4 steps (fewer only if an event stops the run)."""
-    n_total = int(round(t_final / dt))
-    if n_total < 1:
-        raise NavsymError(f"t_final / dt = {t_final / dt:.3g} rounds to zero steps")
+def _run_rk4(model, q0, t_final, dt, n_total, stop_when_converged, indicators, convergence, progress) -> dict:
+    """Exactly n_total = round(t_final / dt) classical RK4 steps (fewer only if an event stops the run)."""
     call_u = model.call
     half, sixth = 0.5 * dt, dt / 6.0
 

@@ -53,3 +53,41 @@ def test_simulate_bad_input(capsys):
     assert main(["simulate", "triangle", "--dt", "0.1"]) == 2
     assert "--dt needs --rk4" in capsys.readouterr().err
     assert main(["simulate", "no_such_scenario"]) == 2
+
+
+@pytest.mark.parametrize("argv, match", [
+    (["--rk4", "--dt", "0"], "dt must be a positive"),
+    (["--rk4", "--dt", "-0.01"], "dt must be a positive"),
+    (["--rk4", "--dt", "100"], "zero RK4 steps"),
+    (["--rtol", "0"], "rtol"), (["--rtol", "-1"], "rtol"),
+    (["--contact-tol", "-1"], "contact_tol"), (["--t-final", "inf"], "t_final"),
+    (["--rk4", "--dt", "1e-9", "--t-final", "1e3"], "more than max_steps"),
+    (["--max-steps", "0"], "max_steps"),
+])
+def test_out_of_range_options_exit_2_and_write_nothing(tmp_path, capsys, argv, match):
+    out = tmp_path / "never"
+    assert main(["simulate", "triangle", "--out", str(out), *argv]) == 2
+    err = capsys.readouterr().err
+    assert match in err and "Traceback" not in err
+    assert len(err.strip().splitlines()) == 1, err
+    assert not out.exists()  # validated before the output directory is created
+
+
+def test_failed_run_leaves_no_empty_out_dir(tmp_path, capsys):
+    # The start is within contact_tol of a contact: only simulate() can tell; the dir it
+    # created for the outputs is removed again.
+    out = tmp_path / "never"
+    assert main(["simulate", "triangle", "--out", str(out), "--contact-tol", "10"]) == 2
+    assert "contact tolerance" in capsys.readouterr().err
+    assert not out.exists()
+
+
+def test_animate_without_ffmpeg_says_so(tmp_path, capsys, monkeypatch):
+    import navsym.commands.simulate as cmd
+
+    monkeypatch.setattr(cmd.shutil, "which", lambda name: None)
+    out = tmp_path / "run"
+    assert main(["simulate", "triangle", "--out", str(out), "--animate", "--t-final", "2"]) == 0
+    text = capsys.readouterr().out
+    assert (out / "animation.gif").exists() and not (out / "animation.mp4").exists()
+    assert "animation.mp4 not written: ffmpeg is not on PATH" in text

@@ -2,12 +2,15 @@
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 import pytest
 
 import navsym
 from navsym import NavsymError, Scenario, Trajectory, simulate
-from navsym.simulate import DEFAULT_CONTACT_TOL, DEFAULT_FORMATION_TOL
+from navsym.errors import ParameterError
+from navsym.simulate import DEFAULT_CONTACT_TOL, DEFAULT_FORMATION_TOL, check_arguments
 from navsym.trajectory import geometry
 
 BUILTINS = ("triangle", "triangle_k1.2", "diamond")
@@ -261,8 +264,9 @@ def test_contact_tol_is_a_parameter(get_model):
 
 
 def test_agent_driven_out_of_workspace(get_model):
-    # |offset| = 2.4 > 2R: the formation lies outside the workspace.
-    sc = Scenario(positions=[[-0.5, 0.0], [0.5, 0.0]], edges=[(0, 1, (-2.4, 0.0))], R=1.0, d=0.2, k=2.0,
+    # The formation (length 1.9 < 2R) fits, but the gradient flow keeps the centroid at x = 0.45,
+    # so it puts agent 2 at x = 1.4 > R; lam = 1 leaves beta_i0 > 0 at the boundary (no barrier).
+    sc = Scenario(positions=[[0.2, 0.0], [0.7, 0.0]], edges=[(0, 1, (-1.9, 0.0))], R=1.0, d=0.2, k=2.0,
                   K=1.0, lam=1.0, name="escape")
     tr = simulate(get_model(sc, "interpreted"), t_final=20.0)
     assert tr.stop_reason == "left_workspace"
@@ -292,18 +296,54 @@ def test_time_limit_and_no_convergence_stop(get_model):
 
 def test_bad_arguments(get_model):
     m = get_model("triangle")
-    with pytest.raises(NavsymError, match="shape"):
+    with pytest.raises(ParameterError, match="shape"):
         simulate(m, np.zeros((2, 2)))
-    with pytest.raises(NavsymError, match="needs dt"):
+    with pytest.raises(ParameterError, match="needs dt"):
         simulate(m, method="rk4")
-    with pytest.raises(NavsymError, match="method"):
+    with pytest.raises(ParameterError, match="method"):
         simulate(m, method="euler")
-    with pytest.raises(NavsymError, match="t_final"):
+    with pytest.raises(ParameterError, match="t_final"):
         simulate(m, t_final=-1.0)
-    with pytest.raises(NavsymError, match="contact tolerance"):
+    with pytest.raises(ParameterError, match="contact tolerance"):
         simulate(m, np.array([[0.0, 0.0], [0.0005, 0.0], [0.3, 0.3]]))
-    with pytest.raises(NavsymError, match="NavModel"):
+    with pytest.raises(ParameterError, match="NavModel"):
         simulate(m.scenario)
+
+
+@pytest.mark.parametrize("kwargs, match", [
+    (dict(method="rk4", dt=0.0), "dt must be a positive"),
+    (dict(method="rk4", dt=-0.01), "dt must be a positive"),
+    (dict(method="rk4", dt=math.nan), "dt must be a positive"),
+    (dict(method="rk4", dt=100.0), "zero RK4 steps"),
+    (dict(method="rk4", dt=1e-9, t_final=1e3), "more than max_steps"),
+    (dict(method="rk4", dt=1e-300, t_final=1e300), "more than max_steps"),
+    (dict(method="rk4", dt=0.01, t_final=10.0, max_steps=999), "more than max_steps"),
+    (dict(method="adaptive", dt=0.01), "dt is for method='rk4'"),
+    (dict(rtol=0.0), "rtol"), (dict(rtol=-1.0), "rtol"), (dict(atol=0.0), "atol"),
+    (dict(contact_tol=-1.0), "contact_tol"), (dict(t_final=math.inf), "t_final"),
+    (dict(formation_tol=0.0), "formation_tol"), (dict(speed_tol=math.inf), "speed_tol"),
+    (dict(max_step=0.0), "max_step"), (dict(max_displacement=-1.0), "max_displacement"),
+    (dict(max_steps=0), "max_steps"), (dict(max_steps=2.5), "max_steps"),
+])
+def test_out_of_range_arguments_raise_parameter_error(get_model, kwargs, match):
+    # ParameterError is a ValueError (the CLI exits 2), raised by simulate() itself before any work.
+    kwargs = {"t_final": 20.0, **kwargs}
+    with pytest.raises(ParameterError, match=match) as err:
+        simulate(get_model("triangle"), **kwargs)
+    assert isinstance(err.value, ValueError) and isinstance(err.value, NavsymError)
+    t_final = kwargs.pop("t_final")
+    with pytest.raises(ParameterError, match=match):
+        check_arguments(t_final, **kwargs)
+
+
+def test_rk4_step_count_guard_admits_the_boundary(get_model):
+    # round(t_final / dt) == max_steps is allowed; one more step is not.
+    assert check_arguments(1.0, method="rk4", dt=0.1, max_steps=10) == 10
+    with pytest.raises(ParameterError):
+        check_arguments(1.0, method="rk4", dt=0.1, max_steps=9)
+    tr = simulate(get_model("triangle"), t_final=1.0, method="rk4", dt=0.1, max_steps=10,
+                  stop_when_converged=False)
+    assert tr.info["n_steps"] == 10
 
 
 # -- persistence ------------------------------------------------------------------------------------

@@ -4,11 +4,13 @@ from __future__ import annotations
 
 import argparse
 import json
+import shutil
 import time
+from pathlib import Path
 
-from ..errors import NavsymError
+from ..errors import ParameterError
 from ..model import build_model
-from ..simulate import DEFAULT_CONTACT_TOL, simulate
+from ..simulate import DEFAULT_CONTACT_TOL, check_arguments, simulate
 from . import _common
 
 FIGURES = ("trajectories", "distances", "phi", "S")
@@ -22,6 +24,9 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--animate", action="store_true", help="also write animation.gif (and .mp4 if ffmpeg exists)")
     p.add_argument("--rk4", action="store_true", help="fixed-step classical RK4 instead of adaptive RK45")
     p.add_argument("--dt", type=float, default=None, help="RK4 step (with --rk4; default 0.01)")
+    p.add_argument("--max-steps", type=int, default=200_000,
+                   help="adaptive: give up after this many attempted steps; RK4: refuse more steps "
+                        "(default 200000)")
     p.add_argument("--rtol", type=float, default=1e-6, help="adaptive relative tolerance (default 1e-6)")
     p.add_argument("--atol", type=float, default=1e-9, help="adaptive absolute tolerance (default 1e-9)")
     p.add_argument("--contact-tol", type=float, default=DEFAULT_CONTACT_TOL,
@@ -72,42 +77,51 @@ class _Progress:
 def run(args: argparse.Namespace) -> int:
     sc = _common.scenario_from_args(args)
     if args.dt is not None and not args.rk4:
-        raise _BadArgument("--dt needs --rk4")
-    if not args.t_final > 0:
-        raise _BadArgument(f"--t-final must be > 0, got {args.t_final}")
-    out_dir = None
-    if args.out is not None:
-        out_dir = _common.prepare_out_dir(args.out, _out_files(args.animate), force=args.force)
+        raise ParameterError("--dt needs --rk4")
+    method = "rk4" if args.rk4 else "adaptive"
+    dt = (0.01 if args.dt is None else args.dt) if args.rk4 else None
+    options = dict(method=method, dt=dt, rtol=args.rtol, atol=args.atol, contact_tol=args.contact_tol,
+                   max_steps=args.max_steps)
+    # Every argument is checked before anything is built or written (no empty --out left behind).
+    check_arguments(args.t_final, **options)
     with _common.status("building the model", enabled=not args.json):
         model = build_model(sc, backend="interpreted" if args.interpreted else "compiled")
+    out_dir = None
+    created = False
+    if args.out is not None:
+        created = not Path(args.out).exists()
+        out_dir = _common.prepare_out_dir(args.out, _out_files(args.animate), force=args.force)
     progress = _Progress(enabled=not args.json)
     try:
-        tr = simulate(model, t_final=args.t_final, method="rk4" if args.rk4 else "adaptive",
-                      dt=(args.dt or 0.01) if args.rk4 else None, rtol=args.rtol, atol=args.atol,
-                      contact_tol=args.contact_tol, stop_when_converged=not args.no_stop, progress=progress)
+        tr = simulate(model, t_final=args.t_final, stop_when_converged=not args.no_stop, progress=progress,
+                      **options)
+        summary = tr.summary()
+        text = tr.summary_text()
+        notes = _write_outputs(tr, out_dir, text, summary, args.animate) if out_dir is not None else []
+    except BaseException:
+        if created and out_dir is not None and out_dir.is_dir() and not any(out_dir.iterdir()):
+            out_dir.rmdir()
+        raise
     finally:
         progress.close()
-    summary = tr.summary()
-    text = tr.summary_text()
-    if out_dir is not None:
-        _write_outputs(tr, out_dir, text, summary, args.animate)
     if args.json:
         if out_dir is not None:
             summary = {**summary, "out": str(out_dir)}
+            if notes:
+                summary["notes"] = notes
         _common.print_json(summary)
     else:
         con = _common.console()
         con.print(text, end="", markup=False, highlight=False)
         if out_dir is not None:
             con.print(f"wrote {out_dir}/: " + ", ".join(sorted(p.name for p in out_dir.iterdir())), markup=False)
+        for note in notes:
+            con.print(f"note: {note}", markup=False, highlight=False)
     return 0
 
 
-class _BadArgument(NavsymError, ValueError):
-    """A command-line value is out of range."""
-
-
-def _write_outputs(tr, out_dir, text: str, summary: dict, animate: bool) -> None:
+def _write_outputs(tr, out_dir: Path, text: str, summary: dict, animate: bool) -> list[str]:
+    """Write the trajectory, summary and figures; return notes for the user (skipped outputs)."""
     import matplotlib
 
     matplotlib.use("Agg", force=False)
@@ -119,15 +133,22 @@ def _write_outputs(tr, out_dir, text: str, summary: dict, animate: bool) -> None
     tr.to_csv(out_dir / "trajectory.csv")
     (out_dir / "summary.txt").write_text(text)
     (out_dir / "summary.json").write_text(json.dumps(summary, indent=1, default=_common._json_default) + "\n")
+    notes = []
     for name in FIGURES:
         if name == "trajectories" and tr.scenario.dim != 2:
+            notes.append(f"trajectories.png/.svg not written: the path plot is planar and this scenario has "
+                         f"dim = {tr.scenario.dim}")
             continue
         ax = getattr(plot, f"plot_{name}")(tr)
         plot.save_figure(ax.figure, out_dir / name)
         plt.close(ax.figure)
-    if animate and tr.scenario.dim == 2:
-        plot.animate(tr, out_dir / "animation.gif")
-        import shutil
-
-        if shutil.which("ffmpeg"):
-            plot.animate(tr, out_dir / "animation.mp4")
+    if animate:
+        if tr.scenario.dim != 2:
+            notes.append(f"no animation: it is planar and this scenario has dim = {tr.scenario.dim}")
+        else:
+            plot.animate(tr, out_dir / "animation.gif")
+            if shutil.which("ffmpeg"):
+                plot.animate(tr, out_dir / "animation.mp4")
+            else:
+                notes.append("animation.mp4 not written: ffmpeg is not on PATH (animation.gif was written)")
+    return notes
