@@ -38,13 +38,13 @@ import casadi as ca
 import numpy as np
 
 from .build import compile_functions
-from .errors import NavsymError
+from .errors import NavsymError, ParameterError
 from .model import NavModel
 from .region import Region, SampleMethod, default_region
 
 __all__ = [
-    "BatchEvaluator", "CheckResult", "ConditionChecker", "WorstCase", "WorstCaseSearch",
-    "check_condition", "classify", "structured_gradients",
+    "BatchEvaluator", "CheckResult", "ConditionChecker", "LocalSolve", "WorstCase", "WorstCaseSearch",
+    "check_condition", "classify", "distinct_indices", "inner_bounds", "ipopt_solver", "structured_gradients",
 ]
 
 #: Default chunk (columns of one compiled map call).
@@ -115,12 +115,12 @@ class BatchEvaluator:
     def __init__(self, model: NavModel, chunk: int = DEFAULT_CHUNK, outputs: Literal["all", "S"] = "all",
                  formulation: Literal["structured", "model"] = "structured"):
         if outputs not in ("all", "S"):
-            raise NavsymError(f"outputs must be 'all' or 'S', got {outputs!r}")
+            raise ParameterError(f"outputs must be 'all' or 'S', got {outputs!r}")
         if formulation not in ("structured", "model"):
-            raise NavsymError(f"formulation must be 'structured' or 'model', got {formulation!r}")
+            raise ParameterError(f"formulation must be 'structured' or 'model', got {formulation!r}")
         self.formulation = formulation
         if int(chunk) != chunk or chunk < 1:
-            raise NavsymError(f"chunk must be a positive integer, got {chunk!r}")
+            raise ParameterError(f"chunk must be a positive integer, got {chunk!r}")
         self.model = model
         self.chunk = int(chunk)
         self.outputs = outputs
@@ -175,7 +175,7 @@ class BatchEvaluator:
         M = len(Q)
         res = np.empty((M, self.width)) if out is None else out
         if res.shape != (M, self.width) or not res.flags.c_contiguous:
-            raise NavsymError(f"out must be a C-contiguous array of shape {(M, self.width)}")
+            raise ParameterError(f"out must be a C-contiguous array of shape {(M, self.width)}")
         self._p[0] = self.model.params[0] if k is None else float(k)
         buf, trig, C = self._buf, self._trigger, self.chunk
         full = M - M % C
@@ -261,6 +261,98 @@ IPOPT_OPTIONS = {
 }
 
 
+def ipopt_solver(name: str, nlp: dict[str, ca.SX]) -> ca.Function:
+    """A quiet IPOPT ``casadi.nlpsol`` for ``nlp`` (keys x, f, g and optionally p), exact derivatives.
+
+    The one place where navsym sets IPOPT up (:data:`IPOPT_OPTIONS`); the worst-case searches
+    here and the lemma checks of ``proofs_check`` both use it.
+    """
+    return ca.nlpsol(name, "ipopt", nlp, {
+        "print_time": False, "show_eval_warnings": False, "calc_lam_p": False, "calc_lam_x": False,
+        "ipopt": dict(IPOPT_OPTIONS)})
+
+
+#: IPOPT solves against the region's constraint bounds moved inwards by this (in the constraints'
+#: units: squared distances), ten times its ``constr_viol_tol``: a converged end point then lies
+#: in the region itself, not just within IPOPT's tolerance of it.
+INNER_MARGIN = 1e-9
+
+
+def inner_bounds(lbg: np.ndarray, ubg: np.ndarray, margin: float = INNER_MARGIN) -> tuple[np.ndarray, np.ndarray]:
+    """Constraint bounds moved inwards by ``margin`` (nonzero finite bounds only; 0 and inf stay)."""
+    lo, hi = np.array(lbg, dtype=float), np.array(ubg, dtype=float)
+    lo[np.isfinite(lo) & (lo != 0)] += margin
+    hi[np.isfinite(hi) & (hi != 0)] -= margin
+    return lo, hi
+
+
+def distinct_indices(order: Sequence[int] | np.ndarray, points: np.ndarray, n: int,
+                     min_dist: float = 1e-3) -> list[int]:
+    """The first ``n`` indices of ``order`` whose points are pairwise more than ``min_dist`` apart.
+
+    Used to pick multi-start points that are not copies of each other.
+
+    Parameters
+    ----------
+    order : sequence of int
+        Candidate indices into ``points``, best first.
+    points : ndarray, shape (M, ...)
+    n : int
+        How many to keep.
+    min_dist : float
+        Euclidean distance (over every coordinate) below which two points count as one.
+    """
+    out: list[int] = []
+    if n <= 0:
+        return out
+    for j in order:
+        if all(np.linalg.norm(points[j] - points[i]) > min_dist for i in out):
+            out.append(int(j))
+            if len(out) == n:
+                break
+    return out
+
+
+@dataclasses.dataclass(frozen=True)
+class LocalSolve:
+    """The outcome of one :meth:`WorstCaseSearch.minimise`.
+
+    Attributes
+    ----------
+    configuration : ndarray, shape (N, n)
+        IPOPT's end point, or the start where the end point is no improvement.
+    status : str
+        IPOPT's return status.
+    iterations : int
+    start_value, end_value : float
+        The objective at the start and at IPOPT's end point.
+    kept_start : bool
+        True when IPOPT's end point was infeasible, undefined or higher than the start:
+        a local minimiser must never return a worse point than it was given.
+    note : str
+        Why the start was kept ("" otherwise).
+    """
+
+    configuration: np.ndarray
+    status: str
+    iterations: int
+    start_value: float
+    end_value: float
+    kept_start: bool
+    note: str = ""
+
+
+def _no_better(start_value: float, end_value: float, feasible: bool) -> str:
+    """Why an end point is no improvement on its start ("" when it is one)."""
+    if not feasible:
+        return "IPOPT end point outside the region; start kept"
+    if not math.isfinite(end_value):
+        return "objective undefined at the IPOPT end point; start kept"
+    if math.isfinite(start_value) and end_value > start_value:
+        return f"IPOPT end point above its start ({end_value:.6g} > {start_value:.6g}); start kept"
+    return ""
+
+
 class WorstCaseSearch:
     """Local minimisation of S (or of one P_i) over a region with IPOPT.
 
@@ -268,7 +360,9 @@ class WorstCaseSearch:
     (:meth:`Region.constraints`, smooth squared distances) and simple bounds;
     f is the model's symbolic S or P_i, so IPOPT gets exact gradients and an
     exact Hessian from CasADi's AD.  k and K are NLP parameters: one solver
-    serves every k.
+    serves every k.  IPOPT may end above its start (it is not a descent method
+    on a nonconvex problem with constraints): :meth:`minimise` then returns the
+    start, flagged.
 
     Parameters
     ----------
@@ -282,14 +376,15 @@ class WorstCaseSearch:
         sc = model.scenario
         if objective != "S" and not (isinstance(objective, (int, np.integer))
                                      and 0 <= objective < sc.n_agents):
-            raise NavsymError(f"objective must be 'S' or an agent index, got {objective!r}")
+            raise ParameterError(f"objective must be 'S' or an agent index, got {objective!r}")
         self.model, self.region, self.objective = model, region, objective
         key = (*_model_key(model)[:1], region, str(objective))
         x = ca.SX.sym("q", sc.n_agents * sc.dim)
         g, self.lbg, self.ubg = region.constraints(sc, x)
+        self._lbg_in, self._ubg_in = inner_bounds(self.lbg, self.ubg)
         self.lbx, self.ubx = region.variable_bounds(sc)
-        solver = _SOLVERS.get(key)
-        if solver is None:
+        cached = _SOLVERS.get(key)
+        if cached is None:
             p = ca.SX.sym("p", 2)
             # The structured gradients (see BatchEvaluator): the same S and P_i, fewer operations
             # for IPOPT's exact Hessian to differentiate.
@@ -297,22 +392,31 @@ class WorstCaseSearch:
             n = sc.dim
             P = [ca.dot(gphi[i * n:(i + 1) * n], gphii[i * n:(i + 1) * n]) for i in range(sc.n_agents)]
             f = sum(P[1:], P[0]) if objective == "S" else P[int(objective)]
-            solver = _SOLVERS[key] = ca.nlpsol(
-                f"navsym_worst_{objective}", "ipopt", {"x": x, "p": p, "f": f, "g": g},
-                {"print_time": False, "show_eval_warnings": False, "calc_lam_p": False, "calc_lam_x": False,
-                 "ipopt": dict(IPOPT_OPTIONS)},
-            )
-        self.solver = solver
+            cached = _SOLVERS[key] = (ipopt_solver(f"navsym_worst_{objective}", {"x": x, "p": p, "f": f, "g": g}),
+                                      ca.Function(f"navsym_objective_{objective}", [x, p], [f]))
+        self.solver, self.objective_function = cached
 
-    def minimise(self, start: np.ndarray, k: float) -> tuple[np.ndarray, str, int]:
-        """One local solve from ``start`` (N, n); returns (q (N, n), IPOPT status, iterations)."""
+    def value(self, q: np.ndarray, k: float) -> float:
+        """The objective at q (N, n) for this k (NaN where undefined)."""
+        return float(self.objective_function(np.asarray(q, dtype=float).ravel(), [float(k), self.model.scenario.K]))
+
+    def minimise(self, start: np.ndarray, k: float) -> LocalSolve:
+        """One local solve from ``start`` (N, n); never returns a point worse than the start.
+
+        Where IPOPT's end point leaves the region (beyond 1e-9), is undefined, or has a
+        higher objective than the start, the start is returned with ``kept_start`` set.
+        """
         sc = self.model.scenario
         x0 = np.clip(np.asarray(start, dtype=float).ravel(), self.lbx, self.ubx)
-        r = self.solver(x0=x0, p=[float(k), sc.K], lbg=self.lbg, ubg=self.ubg,
+        r = self.solver(x0=x0, p=[float(k), sc.K], lbg=self._lbg_in, ubg=self._ubg_in,
                         lbx=self.lbx, ubx=self.ubx)
         st = self.solver.stats()
         q = np.array(r["x"], dtype=float).reshape(sc.n_agents, sc.dim)
-        return q, str(st.get("return_status", "")), int(st.get("iter_count", -1))
+        f0, f1 = self.value(x0, k), self.value(q, k)
+        note = _no_better(f0, f1, bool(self.region.contains(sc, q, tol=1e-9)))
+        return LocalSolve(configuration=x0.reshape(sc.n_agents, sc.dim) if note else q,
+                          status=str(st.get("return_status", "")), iterations=int(st.get("iter_count", -1)),
+                          start_value=f0, end_value=f1, kept_start=bool(note), note=note)
 
 
 # ---------------------------------------------------------------------------------------------
@@ -333,12 +437,20 @@ class WorstCase:
     kind : {"violation", "critical", "positive", "undefined"}
         Classification of S (see the module docstring; "undefined": NaN at exact contact).
     configuration : ndarray, shape (N, n)
-    source : {"sample", "ipopt", "carried"}
+    source : {"sample", "probe", "ipopt", "carried"}
+        "probe": a clustered probe of the region (not part of the sample statistics);
         "carried": a configuration passed in ``extra_starts`` (found at another k).
     start_value : float
-        The objective at the start point (= value for samples).
+        The objective at the start point (= value for samples, probes, carried points).
     status : str
         IPOPT's return status ("" for samples).
+    iterations : int
+        IPOPT iterations.
+    end_value : float
+        The objective at IPOPT's end point (NaN for non-IPOPT cases); above ``value``
+        where IPOPT climbed and the start was kept.
+    note : str
+        Why IPOPT's end point was discarded in favour of its start ("" otherwise).
     """
 
     objective: str
@@ -352,6 +464,13 @@ class WorstCase:
     start_value: float
     status: str = ""
     iterations: int = 0
+    end_value: float = math.nan
+    note: str = ""
+
+    @property
+    def climbed(self) -> bool:
+        """IPOPT ended worse than (or outside the region from) its start, which was kept."""
+        return bool(self.note)
 
     def to_dict(self) -> dict[str, Any]:
         d = dataclasses.asdict(self)
@@ -369,7 +488,8 @@ class CheckResult:
         No configuration with S < 0 (beyond round-off, away from critical
         points) was found by sampling or optimisation.
     worst_value : float
-        The smallest S found (min over samples and optimised points).
+        The smallest S found: the minimum over every evaluated configuration (samples,
+        clustered probes, carried candidates and IPOPT end points).
     worst_configuration : ndarray, shape (N, n)
     worst : WorstCase
         The case attaining ``worst_value``.
@@ -396,6 +516,11 @@ class CheckResult:
         With ``keep_samples=True``: q (M, N, n) and the evaluated columns.
     n_undefined : int
         Samples where S is NaN (exact contact, possible only with epsilon = 0).
+    n_probes, n_probe_violating : int
+        Clustered probes evaluated (every agent close together; not in the sample
+        statistics) and those that violate.  A violating probe defeats the condition too.
+    n_climbed : int
+        IPOPT runs whose end point was no better than their start (the start was kept).
     """
 
     holds: bool
@@ -417,6 +542,9 @@ class CheckResult:
     seconds: float
     samples: dict[str, np.ndarray] | None = None
     n_undefined: int = 0
+    n_probes: int = 0
+    n_probe_violating: int = 0
+    n_climbed: int = 0
 
     @property
     def verdict(self) -> str:
@@ -434,7 +562,8 @@ class CheckResult:
             "k": self.k, "K": self.K, "region": self.region.to_dict(),
             "n_samples": self.n_samples, "n_violating": self.n_violating,
             "violating_fraction": self.violating_fraction, "n_critical": self.n_critical,
-            "n_undefined": self.n_undefined,
+            "n_undefined": self.n_undefined, "n_probes": self.n_probes,
+            "n_probe_violating": self.n_probe_violating, "n_climbed": self.n_climbed,
             "sampled_min": self.sampled_min,
             "worst_cases": [w.to_dict() for w in self.worst_cases],
             "agents": [{**a, "configuration": np.asarray(a["configuration"]).tolist()} for a in self.agents],
@@ -500,14 +629,22 @@ class ConditionChecker:
     def __init__(self, model: NavModel, region: Region | None = None, samples: int = 4096,
                  method: SampleMethod = "sobol", seed: int = 0, chunk: int = DEFAULT_CHUNK,
                  rtol: float = 1e-9, grad_tol: float = 1e-7, progress: Progress | None = None):
+        samples = check_int("samples", samples, minimum=1)
+        seed = check_int("seed", seed, minimum=0)
+        chunk = check_int("chunk", chunk, minimum=1)
+        rtol = check_number("rtol", rtol, minimum=0.0)
+        grad_tol = check_number("grad_tol", grad_tol, minimum=0.0)
+        if method not in ("sobol", "random"):
+            raise ParameterError(f"method must be 'sobol' or 'random', got {method!r}")
         self.model = model
         self.region = default_region(model.scenario) if region is None else region
-        self.method, self.seed, self.rtol, self.grad_tol = method, int(seed), float(rtol), float(grad_tol)
+        self.method, self.seed, self.rtol, self.grad_tol = method, seed, rtol, grad_tol
         self.progress = progress
         self._report("sampling the region", 0.0)
         self.q = self.region.sample(model.scenario, samples, method=method, seed=seed)
         # Probes: configurations with every agent close together, where several agents'
-        # proximity terms interact; IPOPT starts only, never counted in the statistics.
+        # proximity terms interact.  Not in the sample statistics, but every probe is an
+        # evaluated configuration of the region: the worst ones are candidates and IPOPT starts.
         self.probes = self.region.sample_clustered(model.scenario, max(64, samples // 8), seed=seed)
         self.evaluator = BatchEvaluator(model, chunk=chunk)
         self._values = np.empty((len(self.q), self.evaluator.width))
@@ -527,29 +664,42 @@ class ConditionChecker:
         """The evaluated columns (P, S, grad_norm, gamma_d, scale) at q (M, N, n)."""
         return self.evaluator.fields(self.evaluator(q, k=k))
 
+    def _objective(self, vals: dict[str, np.ndarray], obj: str | int) -> np.ndarray:
+        return vals["S"] if obj == "S" else vals["P"][:, int(obj)]
+
     def _solve(self, jobs, k: float, add, what: str, lo: float, hi: float) -> list[np.ndarray]:
-        """Run IPOPT for each (objective, start); record feasible end points; return them."""
-        sc = self.model.scenario
+        """Run IPOPT for each (objective, start); record every outcome as a candidate; return them.
+
+        The recorded configuration is never worse than its start: where IPOPT ends outside
+        the region, at an undefined point or higher than it began (judged by the same compiled
+        evaluator that judges every candidate), the start itself is recorded, flagged.
+        """
         ends = []
         for n_done, (obj, start) in enumerate(jobs):
             self._report(what, lo + (hi - lo) * n_done / max(len(jobs), 1))
-            q_opt, status, it = self.search(obj).minimise(start, k)
-            if not self.region.contains(sc, q_opt, tol=1e-9):
-                continue  # an infeasible end point proves nothing; its start was a sample
-            add(q_opt, "ipopt", _start_value(self, start, obj, k), status,
-                "S" if obj == "S" else f"P{obj}", it)
-            ends.append(q_opt)
+            sol = self.search(obj).minimise(start, k)
+            start = np.asarray(start, dtype=float).reshape(sol.configuration.shape)
+            v = self._objective(self.evaluate(np.stack([start, sol.configuration]), k), obj)
+            note = sol.note or _no_better(float(v[0]), float(v[1]), True)
+            q = start if note else sol.configuration
+            add(q, "ipopt", float(v[0]), sol.status, "S" if obj == "S" else f"P{obj}", sol.iterations,
+                sol.end_value, note)
+            ends.append(q)
         return ends
 
     def run(self, k: float | None = None, optimise: bool = True, n_starts: int = 8,
             agents: bool = True, extra_starts: Sequence[np.ndarray] = (),
             keep_samples: bool = False) -> CheckResult:
-        """Check S > 0 at k (default the model's k); see :func:`check_condition`."""
+        """Check S > 0 at k (default the model's k); see :func:`check_condition`.
+
+        Every configuration evaluated (samples, probes, ``extra_starts`` in the region, IPOPT
+        outcomes) is a candidate: the worst S over all of them is the reported worst case,
+        and a violation at any of them defeats the condition.
+        """
         t0 = time.perf_counter()
         sc = self.model.scenario
-        k = float(sc.k if k is None else k)
-        if not (math.isfinite(k) and k > 0):
-            raise NavsymError(f"k must be a positive number, got {k!r}")
+        k = check_number("k", sc.k if k is None else k, minimum=0.0, strict=True)
+        n_starts = check_int("n_starts", n_starts, minimum=0)
         self._report(f"evaluating {len(self.q)} samples at k = {k:g}", 0.1)
         vals = self.evaluator.fields(self.evaluator(self.q, k=k, out=self._values))
         S = vals["S"]
@@ -557,24 +707,45 @@ class ConditionChecker:
         n_viol = int(np.sum(kinds == "violation"))
         n_crit = int(np.sum(kinds == "critical"))
         n_undef = int(np.sum(kinds == "undefined"))
-        order = np.argsort(np.where(np.isfinite(S), S, -np.inf))
-        cand_q = [self.q[order[0]]]
-        cand_src, cand_start, cand_status, cand_obj, cand_it = ["sample"], [S[order[0]]], [""], ["S"], [0]
+        pv = self.evaluate(self.probes, k)
+        pkinds = classify(pv["S"], pv["grad_norm"], pv["scale"], self.rtol, self.grad_tol)
+        n_probe_viol = int(np.sum(pkinds == "violation"))
+        cand_q: list[np.ndarray] = []
+        cand_src: list[str] = []
+        cand_start: list[float] = []
+        cand_status: list[str] = []
+        cand_obj: list[str] = []
+        cand_it: list[int] = []
+        cand_end: list[float] = []
+        cand_note: list[str] = []
 
-        def add(q, src, start, status, obj, it):
+        def add(q, src, start, status, obj, it, end=math.nan, note=""):
             cand_q.append(q)
             cand_src.append(src)
             cand_start.append(start)
             cand_status.append(status)
             cand_obj.append(obj)
             cand_it.append(it)
+            cand_end.append(end)
+            cand_note.append(note)
 
+        for pts, v, kd, src in ((self.q, vals, kinds, "sample"), (self.probes, pv, pkinds, "probe")):
+            # The lowest S of the set and, if it is not itself a violation, the lowest violating S.
+            finite_S = np.where(np.isfinite(v["S"]), v["S"], np.inf)
+            picks = [int(np.argmin(finite_S))]
+            viol = np.flatnonzero(kd == "violation")
+            if len(viol) and kd[picks[0]] != "violation":
+                picks.append(int(viol[np.argmin(v["S"][viol])]))
+            for j in picks:
+                add(pts[j], src, float(v["S"][j]), "", "S", 0)
+            for i in range(sc.n_agents):  # the lowest P_i of the set
+                col = v["P"][:, i]
+                if np.isfinite(col).any():
+                    j = int(np.nanargmin(col))
+                    add(pts[j], src, float(col[j]), "", f"P{i}", 0)
         for q_extra in extra_starts:  # configurations from elsewhere (e.g. another k) count too
             if self.region.contains(sc, q_extra, tol=1e-9):
-                add(np.asarray(q_extra, dtype=float), "carried", np.nan, "", "S", 0)
-        for i in range(sc.n_agents):  # best sample of each P_i
-            j = int(np.nanargmin(vals["P"][:, i])) if np.isfinite(vals["P"][:, i]).any() else 0
-            add(self.q[j], "sample", vals["P"][j, i], "", f"P{i}", 0)
+                add(np.asarray(q_extra, dtype=float).reshape(sc.n_agents, sc.dim), "carried", math.nan, "", "S", 0)
         if optimise and n_starts > 0:
             # P_i first: where some P_i is very negative is where S is most likely to fail.
             jobs: list[tuple[str | int, np.ndarray]] = []
@@ -582,18 +753,20 @@ class ConditionChecker:
                 col = vals["P"][:, i]
                 o = np.argsort(np.where(np.isfinite(col), col / np.maximum(vals["P_scale"][:, i], 1e-300),
                                         -np.inf))
-                jobs += [(i, self.q[j]) for j in _distinct(o, self.q, max(2, n_starts // 2))]
+                jobs += [(i, self.q[j]) for j in distinct_indices(o, self.q, max(2, n_starts // 2))]
             p_ends = self._solve(jobs, k, add, f"IPOPT on P_i at k = {k:g}", 0.1, 0.5)
             # S: from the lowest S, the lowest S / scale (worst alignment whatever the size),
-            # the caller's extra starts and the P_i minimisers.
+            # the caller's extra starts, the P_i minimisers and the worst probes.
+            order = np.argsort(np.where(np.isfinite(S), S, -np.inf))
             norm = np.where(np.isfinite(S), S / np.maximum(vals["scale"], 1e-300), -np.inf)
             by_norm = np.argsort(norm)
-            picks = _distinct(order, self.q, (n_starts + 1) // 2)
-            picks += [j for j in _distinct(by_norm, self.q, n_starts) if j not in picks][: n_starts // 2]
-            starts = [self.q[j] for j in picks] + list(extra_starts) + p_ends
-            pv = self.evaluate(self.probes, k)
+            picks = distinct_indices(order, self.q, (n_starts + 1) // 2)
+            picks += [j for j in distinct_indices(by_norm, self.q, n_starts) if j not in picks][: n_starts // 2]
+            starts = [self.q[j] for j in picks] + [c for c, src in zip(cand_q, cand_src) if src == "carried"]
+            starts += p_ends
             pnorm = np.where(np.isfinite(pv["S"]), pv["S"] / np.maximum(pv["scale"], 1e-300), np.inf)
-            starts += [self.probes[j] for j in _distinct(np.argsort(pnorm), self.probes, max(1, n_starts // 4))]
+            starts += [self.probes[j] for j in distinct_indices(np.argsort(pnorm), self.probes,
+                                                                max(1, n_starts // 4))]
             self._solve([("S", s) for s in starts], k, add, f"IPOPT on S at k = {k:g}", 0.5, 1.0)
         Cq = np.array(cand_q)
         cv = self.evaluate(Cq, k)
@@ -603,12 +776,13 @@ class ConditionChecker:
         for c in range(len(Cq)):
             obj = cand_obj[c]
             value = cv["S"][c] if obj == "S" else cv["P"][c, int(obj[1:])]
+            start = float(value) if cand_src[c] == "carried" else float(cand_start[c])
             cases.append(WorstCase(
                 objective="S" if obj == "S" else f"P_{names[int(obj[1:])]}", value=float(value),
                 S=float(cv["S"][c]), grad_norm=float(cv["grad_norm"][c]),
                 normalised=float(cv["S"][c] / cv["scale"][c]) if cv["scale"][c] > 0 else 0.0,
-                kind=ckind[c], configuration=Cq[c], source=cand_src[c], start_value=float(cand_start[c]),
-                status=cand_status[c], iterations=cand_it[c]))
+                kind=ckind[c], configuration=Cq[c], source=cand_src[c], start_value=start,
+                status=cand_status[c], iterations=cand_it[c], end_value=float(cand_end[c]), note=cand_note[c]))
         # Every candidate is a configuration of the region: its S counts whatever it minimised.
         finite = [c for c in cases if math.isfinite(c.S)]
         worst = min(finite, key=lambda c: c.S) if finite else cases[0]
@@ -622,17 +796,19 @@ class ConditionChecker:
             agents_out.append({"agent": names[i], "min_P": best.value, "configuration": best.configuration,
                                "source": best.source, "P_negative": negative, "S_there": best.S,
                                "S_kind": best.kind})
-        holds = not any(c.kind == "violation" for c in cases) and n_viol == 0
+        holds = not any(c.kind == "violation" for c in cases) and n_viol == 0 and n_probe_viol == 0
         settings = {
             "samples": len(self.q), "method": self.method, "seed": self.seed, "optimise": optimise,
             "n_starts": n_starts, "agents_optimised": agents, "extra_starts": len(extra_starts),
+            "probes": len(self.probes),
             "chunk": self.evaluator.chunk, "rtol": self.rtol, "grad_tol": self.grad_tol,
             "backend": self.model.backend, "ipopt": dict(IPOPT_OPTIONS),
             "region_description": self.region.describe(sc),
         }
         kept = None
         if keep_samples:
-            kept = {"q": self.q.copy(), **{key: v.copy() for key, v in vals.items()}}
+            kept = {"q": self.q.copy(), **{key: v.copy() for key, v in vals.items()},
+                    "probes": self.probes.copy(), "probe_S": pv["S"].copy()}
         self._report("done", 1.0)
         return CheckResult(
             holds=holds, worst_value=worst.S, worst_configuration=worst.configuration, worst=worst,
@@ -640,24 +816,46 @@ class ConditionChecker:
             n_critical=n_crit, sampled_min=float(np.nanmin(S)) if np.isfinite(S).any() else math.nan,
             worst_cases=_unique(s_cases), agents=agents_out, k=k, K=sc.K, region=self.region,
             scenario=sc.name, settings=settings, seconds=time.perf_counter() - t0, samples=kept,
-            n_undefined=n_undef,
+            n_undefined=n_undef, n_probes=len(self.probes), n_probe_violating=n_probe_viol,
+            n_climbed=sum(c.climbed for c in cases),
         )
 
 
-def _start_value(checker: ConditionChecker, start: np.ndarray, obj: str | int, k: float) -> float:
-    v = checker.evaluate(np.asarray(start)[None], k)
-    return float(v["S"][0] if obj == "S" else v["P"][0, int(obj)])
+def check_int(name: str, value: Any, minimum: int | None = None) -> int:
+    """``value`` as an int (bools and non-integral numbers refused), at least ``minimum``.
+
+    Raises
+    ------
+    ParameterError
+        Naming the parameter and the bad value.
+    """
+    ok = not isinstance(value, bool) and isinstance(value, (int, np.integer, float, np.floating))
+    if ok and isinstance(value, (float, np.floating)):
+        ok = math.isfinite(value) and float(value).is_integer()
+    if not ok:
+        raise ParameterError(f"{name} must be an integer, got {value!r}")
+    v = int(value)
+    if minimum is not None and v < minimum:
+        raise ParameterError(f"{name} must be >= {minimum}, got {v}")
+    return v
 
 
-def _distinct(order: np.ndarray, q: np.ndarray, n: int, min_dist: float = 1e-3) -> list[int]:
-    """The first n indices of ``order`` whose configurations are pairwise apart."""
-    out: list[int] = []
-    for j in order:
-        if all(np.linalg.norm(q[j] - q[i]) > min_dist for i in out):
-            out.append(int(j))
-            if len(out) == n:
-                break
-    return out
+def check_number(name: str, value: Any, minimum: float | None = None, strict: bool = False) -> float:
+    """``value`` as a finite float, >= ``minimum`` (> with ``strict``).
+
+    Raises
+    ------
+    ParameterError
+        Naming the parameter and the bad value.
+    """
+    if isinstance(value, bool) or not isinstance(value, (int, float, np.integer, np.floating)):
+        raise ParameterError(f"{name} must be a number, got {value!r}")
+    v = float(value)
+    if not math.isfinite(v):
+        raise ParameterError(f"{name} must be finite, got {v!r}")
+    if minimum is not None and (v < minimum or (strict and v == minimum)):
+        raise ParameterError(f"{name} must be {'>' if strict else '>='} {minimum:g}, got {v:g}")
+    return v
 
 
 def _unique(cases: list[WorstCase], tol: float = 1e-6) -> list[WorstCase]:
@@ -725,6 +923,13 @@ def check_condition(
     CheckResult
         A violated condition is a result (``holds`` False with the worst case).
 
+    Raises
+    ------
+    ParameterError
+        For an out-of-range argument (k <= 0, samples < 1, seed < 0, n_starts < 0, ...);
+        a :class:`~navsym.region.RegionError` (also a ParameterError) for a region that
+        cannot be sampled.
+
     Example
     -------
     >>> from navsym import load_scenario, build_model
@@ -735,9 +940,11 @@ def check_condition(
     (True, True)
     """
     t0 = time.perf_counter()
+    k = check_number("k", model.scenario.k if k is None else k, minimum=0.0, strict=True)
+    n_starts = check_int("n_starts", n_starts, minimum=0)
+    continuation = [check_number("continuation factor", f, minimum=0.0, strict=True) for f in continuation]
     checker = ConditionChecker(model, region, samples=samples, method=method, seed=seed,
                                progress=progress, **options)
-    k = float(model.scenario.k if k is None else k)
     extra = [np.asarray(q, dtype=float) for q in extra_starts
              if checker.region.contains(model.scenario, q, tol=1e-9)]
     if optimise and n_starts > 0:

@@ -8,7 +8,15 @@ import numpy as np
 import pytest
 
 import navsym
-from navsym.check import DEFAULT_CHUNK, BatchEvaluator, CheckResult, check_condition, classify
+from navsym.check import (
+    DEFAULT_CHUNK,
+    BatchEvaluator,
+    CheckResult,
+    ConditionChecker,
+    check_condition,
+    classify,
+    distinct_indices,
+)
 from navsym.region import Region
 
 
@@ -134,13 +142,13 @@ def test_a_known_violation_is_reported_with_a_genuine_counterexample(get_model):
     assert res.worst.grad_norm > 1e-3  # not a critical point: phi really increases
 
 
-def test_optimised_worst_is_never_above_the_sampled_worst_and_stays_in_the_region(get_model):
+def test_optimised_cases_stay_in_the_region_and_match_the_model(get_model):
     sc = navsym.load_scenario("triangle")
     m = get_model(sc, "compiled")
     region = Region(epsilon=0.02, delta=0.05)
     res = check_condition(m, region, k=1.0, samples=512, n_starts=4, seed=2)
-    assert res.worst_value <= res.sampled_min
     for case in res.worst_cases:
+        assert case.value <= case.start_value  # a local minimiser never hands back a worse point
         assert region.contains(sc, case.configuration, tol=1e-9)
     for a in res.agents:
         assert region.contains(sc, a["configuration"], tol=1e-9)
@@ -200,3 +208,99 @@ def test_plot_worst_configuration(get_model):
     ax = res.plot(m)
     assert len(ax.collections) >= 2  # the two quiver fields
     assert len(ax.patches) >= 1 + m.scenario.n_obstacles
+
+
+# --- every evaluated configuration is a candidate (review F1) --------------------------------
+def _all_evaluated_S(m, sc, res, region, samples, seed, k):
+    """S at every configuration the check evaluated, recomputed by the model (not the checker)."""
+    mk = m.with_k(k)
+    probes = region.sample_clustered(sc, max(64, samples // 8), seed=seed)  # the checker's probes
+    values = [mk.S(q) for q in probes] + list(res.samples["S"])
+    values += [c.S for c in res.worst_cases] + [a["S_there"] for a in res.agents]
+    return np.array(values), np.array([mk.S(q) for q in probes])
+
+
+@pytest.mark.parametrize("continuation", [(0.25, 0.5), ()])
+def test_worst_value_is_the_minimum_over_every_evaluated_configuration(get_model, continuation):
+    # Triangle at its own k = 2 with clearance 0.02: a clustered probe has S < 0 (-0.0129) and
+    # IPOPT started there goes on to S ~ -0.47 at a pair clearance of exactly epsilon.  The old
+    # checker kept only IPOPT end points as candidates and dropped IPOPT's end point (2.5e-9
+    # outside the region within IPOPT's tolerance), then reported "holds" with worst S = 2.06e-19.
+    sc = navsym.load_scenario("triangle")
+    m = get_model(sc, "compiled")
+    region = Region(epsilon=0.02)
+    res = check_condition(m, region, k=2.0, samples=1024, seed=0, continuation=continuation,
+                          keep_samples=True)
+    every, probe_S = _all_evaluated_S(m, sc, res, region, 1024, 0, 2.0)
+    assert probe_S.min() < 0  # the evidence the old code threw away
+    assert res.worst_value <= probe_S.min() and res.worst_value <= res.sampled_min
+    assert res.worst_value == pytest.approx(every.min(), rel=1e-12)
+    assert not res.holds and res.worst.kind == "violation"
+    q = res.worst_configuration
+    assert region.contains(sc, q, tol=0.0)  # in the region itself, not within IPOPT's tolerance
+    s_ref = reference_S(sc, q, 2.0)  # independent numpy + finite differences
+    assert s_ref < 0 and s_ref == pytest.approx(res.worst_value, rel=1e-4)
+    assert res.worst.grad_norm > 1e-3
+    for case in res.worst_cases:
+        assert case.source == "ipopt" and case.value <= case.start_value
+
+
+def test_checker_with_no_optimisation_still_counts_the_probes(get_model):
+    sc = navsym.load_scenario("triangle")
+    m = get_model(sc, "compiled")
+    region = Region(epsilon=0.02)
+    res = ConditionChecker(m, region, samples=1024, seed=0).run(2.0, optimise=False)
+    probe_S = np.array([m.S(q) for q in region.sample_clustered(sc, 128, seed=0)])
+    assert res.sampled_min > 0 > probe_S.min()
+    assert res.worst_value == pytest.approx(probe_S.min(), rel=1e-12) and res.worst.source == "probe"
+    assert not res.holds and 1 <= res.n_probe_violating <= int(np.sum(probe_S < 0))
+
+
+class _ClimbingSolver:
+    """Stands in for IPOPT: returns a fixed end point whatever the start (an uphill 'solution')."""
+
+    def __init__(self, end):
+        self.end = np.asarray(end, dtype=float).ravel()
+
+    def __call__(self, **kw):
+        return {"x": self.end.copy()}
+
+    def stats(self):
+        return {"return_status": "Solve_Succeeded", "iter_count": 7}
+
+
+def test_minimise_never_returns_a_point_above_its_start(get_model):
+    sc = navsym.load_scenario("triangle")
+    m = get_model(sc, "compiled")
+    region = Region(epsilon=0.02)
+    checker = ConditionChecker(m, region, samples=256, seed=1)
+    search = checker.search("S")
+    S = checker.evaluate(checker.q, 2.0)["S"]
+    low, high = checker.q[int(np.argmin(S))], checker.q[int(np.argmax(S))]
+    search.solver = _ClimbingSolver(high)
+    sol = search.minimise(low, 2.0)
+    assert sol.kept_start and "above its start" in sol.note
+    assert np.array_equal(sol.configuration, low)
+    assert sol.start_value == pytest.approx(m.with_k(2.0).S(low), rel=1e-12)
+    assert sol.end_value == pytest.approx(m.with_k(2.0).S(high), rel=1e-12) and sol.end_value > sol.start_value
+    # An end point outside the region is no improvement either, whatever its value.
+    outside = high.copy()
+    outside[1] = outside[0] + 1e-3  # agents 1 and 2 closer than epsilon
+    search.solver = _ClimbingSolver(outside)
+    sol = search.minimise(low, 2.0)
+    assert sol.kept_start and "outside the region" in sol.note and np.array_equal(sol.configuration, low)
+    # Through the checker: every IPOPT case is flagged, none is above its start, the verdict's
+    # worst S is the lowest sample.
+    search.solver = _ClimbingSolver(high)
+    res = checker.run(2.0, n_starts=3, agents=False)
+    ipopt = [c for c in res.worst_cases if c.source == "ipopt"]
+    assert ipopt and all(c.climbed and c.value <= c.start_value for c in ipopt)
+    assert res.n_climbed >= len(ipopt)
+    assert res.worst_value <= S.min()
+
+
+def test_distinct_indices():
+    pts = np.array([[0.0], [1e-4], [1.0], [2.0], [1.0 + 1e-5]])
+    assert distinct_indices([0, 1, 2, 4, 3], pts, 3) == [0, 2, 3]
+    assert distinct_indices([0, 1, 2], pts, 0) == []
+    assert distinct_indices([4, 2, 0], pts, 5, min_dist=1e-6) == [4, 2, 0]
