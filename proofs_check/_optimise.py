@@ -2,12 +2,10 @@
 
 from __future__ import annotations
 
-from collections.abc import Sequence
-
 import casadi as ca
 import numpy as np
 
-from navsym.check import IPOPT_OPTIONS
+from navsym.check import distinct_indices, inner_bounds, ipopt_solver
 
 
 def extreme(
@@ -35,12 +33,11 @@ def extreme(
     best_j = int(order[0])
     best, arg = float(vals[best_j]), samples[best_j].copy()
     sampled = best
-    solver = ca.nlpsol("extreme", "ipopt", {"x": x, "f": sign * expr, "g": g},
-                       {"print_time": False, "show_eval_warnings": False, "calc_lam_p": False, "calc_lam_x": False,
-                 "ipopt": dict(IPOPT_OPTIONS)})
+    solver = ipopt_solver("extreme", {"x": x, "f": sign * expr, "g": g})
+    lbg_in, ubg_in = inner_bounds(lbg, ubg)  # converged end points then lie in the region itself
     n_ipopt = 0
-    for j in _spread(order, samples, n_starts):
-        r = solver(x0=samples[j], lbg=lbg, ubg=ubg, lbx=lbx, ubx=ubx)
+    for j in distinct_indices(order, samples, n_starts):
+        r = solver(x0=samples[j], lbg=lbg_in, ubg=ubg_in, lbx=lbx, ubx=ubx)
         xo = np.array(r["x"], dtype=float).ravel()
         if not inside(xo):
             continue
@@ -50,12 +47,3 @@ def extreme(
             best, arg = v, xo
     return best, arg, {"sampled": sampled, "samples": len(samples), "ipopt_runs": n_ipopt}
 
-
-def _spread(order: np.ndarray, pts: np.ndarray, n: int) -> Sequence[int]:
-    out: list[int] = []
-    for j in order:
-        if all(np.linalg.norm(pts[j] - pts[i]) > 1e-3 for i in out):
-            out.append(int(j))
-            if len(out) == n:
-                break
-    return out

@@ -75,3 +75,17 @@ def test_lemma_iv1_helper_on_a_random_scenario(make_random_scenario, rng, get_mo
     assert len(rows) == int(np.sum(sc.degrees > 0))
     for r in rows:
         assert r["holds"] == (r["value"] >= r["bound"] * (1 - 1e-9))
+
+
+def test_proposition_rows_state_their_clearance(triangle_rows):
+    # (23) is false on the paper's premise (the audit's counterexample sits 4.5e-17 from an
+    # obstacle); a row checked with a clearance must say so, or "holds" reads as a contradiction.
+    sc, _, rows = triangle_rows
+    prop = [r for r in rows if r["equation"] in ("(23)", "(22)-(23)")]
+    assert len(prop) == 1 + sc.n_agents
+    eps = prop[0]["region"]["epsilon"]
+    assert eps > 0
+    for r in prop:
+        assert f"clearance eps = {eps:g}" in r["claim"] and "no clearance" in r["claim"]
+        assert r["region"]["epsilon"] == eps
+
