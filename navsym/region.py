@@ -29,11 +29,11 @@ from typing import Any, Literal
 import casadi as ca
 import numpy as np
 
-from .errors import NavsymError
+from .errors import ParameterError
 from .scenario import Scenario
 
 __all__ = ["Region", "RegionError", "clearance", "default_region", "edge_labels", "goal_gradients",
-           "DEFAULT_EPSILON_DIVISOR"]
+           "tightest_clearance", "DEFAULT_EPSILON_DIVISOR"]
 
 #: The default clearance is the sensing radius d divided by this.
 DEFAULT_EPSILON_DIVISOR = 10
@@ -41,8 +41,8 @@ DEFAULT_EPSILON_DIVISOR = 10
 SampleMethod = Literal["sobol", "random"]
 
 
-class RegionError(NavsymError, ValueError):
-    """A region is malformed or cannot be sampled."""
+class RegionError(ParameterError):
+    """A region is malformed or cannot be sampled (a ParameterError: the CLI exits 2)."""
 
 
 @dataclasses.dataclass(frozen=True)
@@ -249,6 +249,7 @@ class Region:
             raise RegionError(f"n_samples must be a positive integer, got {n_samples!r}")
         if method not in ("sobol", "random"):
             raise RegionError(f"sampling method must be 'sobol' or 'random', got {method!r}")
+        _check_seed(seed)
         if self.epsilon >= scenario.R:
             raise RegionError(f"epsilon = {self.epsilon:g} leaves no room in a workspace of R = {scenario.R:g}")
         N, n = scenario.n_agents, scenario.dim
@@ -288,6 +289,7 @@ class Region:
         """
         if isinstance(n_samples, bool) or int(n_samples) != n_samples or n_samples < 1:
             raise RegionError(f"n_samples must be a positive integer, got {n_samples!r}")
+        _check_seed(seed)
         N, n = scenario.n_agents, scenario.dim
         rng = np.random.default_rng(seed)
         lo = max(self.epsilon, scenario.d / 100)
@@ -322,6 +324,13 @@ class Region:
         s = np.sqrt(np.maximum(0.0, 1.0 - c * c))
         a = 2.0 * np.pi * U[..., 2]
         return np.stack([r * s * np.cos(a), r * s * np.sin(a), r * c], axis=-1)
+
+
+def _check_seed(seed: Any) -> None:
+    if seed is None:
+        return
+    if isinstance(seed, bool) or not isinstance(seed, (int, np.integer)) or seed < 0:
+        raise ParameterError(f"seed must be a non-negative integer or None, got {seed!r}")
 
 
 def _ball(rng: np.random.Generator, m: int, n: int, radius: float) -> np.ndarray:
@@ -376,6 +385,28 @@ def _quiet(f, m: int) -> np.ndarray:
     with warnings.catch_warnings():  # Sobol balance warnings for non-powers of two
         warnings.simplefilter("ignore")
         return f(m)
+
+
+def tightest_clearance(scenario: Scenario, q: np.ndarray) -> tuple[float, str]:
+    """The smallest clearance of one configuration (N, n) and what attains it, in display names.
+
+    Returns
+    -------
+    (float, str)
+        The clearance (as :func:`clearance`) and e.g. ``"agent 2 and obstacle p1"``,
+        ``"agents 1 and 3"`` or ``"agent 1 and the boundary"`` (agents "1".."N",
+        obstacles "p1".."ps", the paper's numbering).
+    """
+    Q = _as_batch(scenario, q)[0]
+    names, obs = scenario.agent_names, scenario.obstacle_names
+    best = [(scenario.R - float(np.linalg.norm(Q[i])), f"agent {names[i]} and the boundary")
+            for i in range(scenario.n_agents)]
+    for i in range(scenario.n_agents):
+        best += [(float(np.linalg.norm(Q[i] - Q[j])), f"agents {names[i]} and {names[j]}")
+                 for j in range(i + 1, scenario.n_agents)]
+        best += [(float(np.linalg.norm(Q[i] - p)), f"agent {names[i]} and obstacle {obs[t]}")
+                 for t, p in enumerate(scenario.obstacles)]
+    return min(best, key=lambda b: b[0])
 
 
 def clearance(scenario: Scenario, q: np.ndarray) -> np.ndarray:

@@ -7,7 +7,16 @@ import numpy as np
 import pytest
 
 import navsym
-from navsym.region import Region, RegionError, clearance, default_region, edge_labels, goal_gradients
+from navsym.errors import ParameterError
+from navsym.region import (
+    Region,
+    RegionError,
+    clearance,
+    default_region,
+    edge_labels,
+    goal_gradients,
+    tightest_clearance,
+)
 
 
 @pytest.fixture(scope="module")
@@ -137,3 +146,29 @@ def test_clustered_probes_lie_in_the_region_and_are_clustered(diamond):
                                                                                                   keepdims=True),
                                                         axis=2).max(axis=1))
     assert np.array_equal(P, region.sample_clustered(diamond, 300, seed=4))
+
+
+@pytest.mark.parametrize("seed", [-1, 1.5, True, "3"])
+def test_bad_seeds_are_parameter_errors(diamond, seed):
+    # A negative seed used to reach numpy's SeedSequence and end in a traceback.
+    for draw in (lambda: Region(epsilon=0.02).sample(diamond, 4, seed=seed),
+                 lambda: Region(epsilon=0.02).sample_clustered(diamond, 4, seed=seed)):
+        with pytest.raises(ParameterError, match="seed"):
+            draw()
+
+
+def test_region_errors_are_parameter_errors(diamond):
+    with pytest.raises(ParameterError):  # the CLI prints one line and exits 2
+        Region(epsilon=0.02).sample(diamond, -5)
+
+
+def test_tightest_clearance_names_agents_and_obstacles_as_the_paper_does():
+    sc = navsym.Scenario(positions=[[0.0, 0.0], [0.5, 0.0], [-0.5, 0.0]], edges=[(0, 1, (0.5, 0.0))],
+                         obstacles=[[0.0, 0.5], [0.5, 0.3]], R=1.0, d=0.2, k=2.0, name="three")
+    q = np.array([[0.0, 0.0], [0.5, 0.02], [-0.5, 0.0]])
+    assert tightest_clearance(sc, q) == (pytest.approx(0.28), "agent 2 and obstacle p2")
+    q[2] = [-0.97, 0.0]
+    assert tightest_clearance(sc, q) == (pytest.approx(0.03), "agent 3 and the boundary")
+    q[1] = [0.01, 0.0]
+    assert tightest_clearance(sc, q) == (pytest.approx(0.01), "agents 1 and 2")
+    assert tightest_clearance(sc, q)[0] == pytest.approx(float(clearance(sc, q)[0]))
