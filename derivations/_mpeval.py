@@ -32,7 +32,12 @@ def _prox(r, d, lam):
 
 
 def evaluate(positions: Sequence, edges: Sequence, obstacles: Sequence, R, d, k, dps: int = 60) -> dict:
-    """P_i for every agent and S = sum P_i (edges: (i, j, offset))."""
+    """P_i for every agent and S = sum P_i (edges: (i, j, offset)), with the pieces of Prop. IV.3.
+
+    Returns a dict with P, S, beta, beta_i, gamma_d and, per agent, gamma_di, x (grad_i gamma_di),
+    a (a_i), b (b_i), grad_beta_i (grad_i beta_i), grad_beta (grad_i beta = bar_beta_i grad_i beta_i)
+    and bar_beta (bar_beta_i = beta / beta_i).
+    """
     with mp.workdps(dps):
         q = [_v(p) for p in positions]
         obs = [_v(p) for p in obstacles]
@@ -80,7 +85,7 @@ def evaluate(positions: Sequence, edges: Sequence, obstacles: Sequence, R, d, k,
                 r = _norm([q[i][a] - q[j][a] for a in range(n)])
                 if r < d:
                     beta *= _prox(r, d, None)[0]
-        P = []
+        P, pieces = [], {key: [] for key in ("gamma_di", "x", "a", "b", "grad_beta_i", "grad_beta", "bar_beta")}
         for i in range(N):
             gdi = sum(lab(a, b, c) for a, b, c in edges if i in (a, b))
             x = [mp.mpf(0)] * n
@@ -95,4 +100,7 @@ def evaluate(positions: Sequence, edges: Sequence, obstacles: Sequence, R, d, k,
             B = [gdi * env[i] ** (1 / k - 1) * g for g in gi]             # b_i
             inner = sum((x[t] - A[t] / k) * (x[t] - B[t] / k) for t in range(n))
             P.append(mp.e ** (-(beta ** (1 / k) + env[i] ** (1 / k))) * inner)
-        return {"P": P, "S": sum(P), "beta": beta, "beta_i": env, "gamma_d": gd}
+            for key, val in (("gamma_di", gdi), ("x", x), ("a", A), ("b", B), ("grad_beta_i", gi),
+                             ("grad_beta", [bbar * g for g in gi]), ("bar_beta", bbar)):
+                pieces[key].append(val)
+        return {"P": P, "S": sum(P), "beta": beta, "beta_i": env, "gamma_d": gd, **pieces}

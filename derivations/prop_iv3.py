@@ -11,7 +11,10 @@ Derived:
 * the condition k > (1/2)[1 + (|a_i| + |b_i|)^2/|x_i|^2] is sufficient; a sharper one follows from
   a_i = mu_i b_i: P_i e^(...) >= (|x_i| - |b_i|/k)(|x_i| - |a_i|/k), so k > max(|a_i|, |b_i|)/|x_i| suffices;
 * |a_i| <= gamma_d |grad_i beta| and |b_i| <= gamma_di |grad_i beta_i| drop beta^(1/k-1) >= 1 (k > 1),
-  unbounded near contact: false; |grad_i beta_i| <= |grad_i beta| is reversed: false;
+  unbounded near contact: false; |grad_i beta_i| <= |grad_i beta| is reversed: false (a computed
+  configuration of the built-in triangle violates all three);
+* the proof's own substitutions give k > 1/2 + N^2 Gamma^2 (s+1)^2 G^2 R^2 / (2 n_i^2 delta^4)
+  (Gamma = max gamma_di, G = (18)); (23) as printed has R^4 and G instead of Gamma^2 R^2 and G^2;
 * (23) (first power of the squared bound (18), no bound on max gamma_di, R^4, (s + 1)) is false: a
   7-agent chain with one obstacle at k equal to (23) has S < 0, i.e. phi increases.
 """
@@ -40,6 +43,51 @@ B_EXPR = sp.Rational(1, 2) * (dot(x, x) + dot(a, a) + dot(b, b) + 2 * (k - 1) / 
 N_, R_, s_, d_, n_i, delta = sp.symbols("N R s d n_i delta", positive=True)
 PAPER_23 = sp.Rational(1, 2) + 2 * N_**2 * R_**4 * (s_ + 1) ** 2 * (8 * (1 + d_**4) / (3 * sp.sqrt(3) * d_**7)) / (
     n_i**2 * delta**4)
+
+
+# what the proof's own chain gives: Gamma = max gamma_di, G = (18)'s printed value
+Gamma, G_, ax, bx, gb, xn = sp.symbols("Gamma G a_norm b_norm grad_beta_norm x_norm", positive=True)
+PAPER_CONDITION = sp.Rational(1, 2) * (1 + (ax + bx) ** 2 / xn**2)       # k > this, from (22)
+PAPER_INTERMEDIATE = sp.Rational(1, 2) + N_**2 * Gamma**2 * gb**2 / (2 * xn**2)  # printed line before (23)
+
+
+def chain_bound() -> dict[str, sp.Expr]:
+    """Assemble (23) from the proof's own steps, exactly as they are stated.
+
+    |a_i|, |b_i| <= (N/2) Gamma |grad_i beta| (printed), |grad_i beta| <= (s + 1) G (21),
+    |x_i| >= n_i delta^2 / R (14): each bound is substituted at its worst value.
+    """
+    step1 = PAPER_CONDITION.subs({ax: N_ / 2 * Gamma * gb, bx: N_ / 2 * Gamma * gb})
+    derived = step1.subs({gb: (s_ + 1) * G_, xn: n_i * delta**2 / R_})
+    printed = PAPER_23.subs(8 * (1 + d_**4) / (3 * sp.sqrt(3) * d_**7), G_)
+    return {
+        "intermediate": sp.simplify(step1), "intermediate matches print": is_zero(step1 - PAPER_INTERMEDIATE),
+        "derived (23)": sp.factor(derived - sp.Rational(1, 2)) + sp.Rational(1, 2), "printed (23)": printed,
+        "printed/derived excess": sp.simplify((printed - sp.Rational(1, 2)) / (derived - sp.Rational(1, 2))),
+        "derived with Gamma = 2R, G^2 -> G minus printed":
+            sp.simplify(derived.subs(Gamma, 2 * R_).subs(G_**2, G_) - printed),
+    }
+
+
+def ab_bound_counterexample() -> dict:
+    """Built-in triangle at k = 2: the printed bounds on |a_i|, |b_i| fail at a concrete configuration.
+
+    Agent 1 (index 0) is 0.1 from agent 2, and agent 2 is 0.1 from agent 3 (so bar_beta_1 < 1).
+    Evaluated with the mpmath implementation (30 digits); tests cross-check with CasADi.
+    """
+    offsets = [(0, 1, (0.2, 0.34641016151377546)), (0, 2, (-0.2, 0.34641016151377546))]
+    q = [(0.0, 0.3), (0.0, 0.2), (0.1, 0.2)]
+    ev = _mpeval.evaluate(q, offsets, [], 1.0, "0.2", 2.0, dps=30)
+    nrm = lambda v: float(mp.sqrt(sum(t * t for t in v)))
+    gd, gdi = float(ev["gamma_d"]), float(ev["gamma_di"][0])
+    N, gam_max = 3, max(float(v) for v in ev["gamma_di"])
+    gbeta, gbeta_i = nrm(ev["grad_beta"][0]), nrm(ev["grad_beta_i"][0])
+    return {"scenario": "triangle", "k": 2.0, "q": q, "agent": "1", "beta": float(ev["beta"]),
+            "beta_1": float(ev["beta_i"][0]), "bar_beta_1": float(ev["bar_beta"][0]), "gamma_d": gd,
+            "gamma_d1": gdi, "|a_1|": nrm(ev["a"][0]), "gamma_d |grad_1 beta|": gd * gbeta,
+            "|b_1|": nrm(ev["b"][0]), "gamma_d1 |grad_1 beta_1|": gdi * gbeta_i,
+            "(N/2) max gamma_di |grad_1 beta|": N / 2 * gam_max * gbeta,
+            "|grad_1 beta|": gbeta, "|grad_1 beta_1|": gbeta_i}
 
 
 def inner_product_identity() -> bool:
@@ -154,7 +202,8 @@ def verdicts() -> tuple[Verdict, ...]:
     num = {"x": [1, 0, 0], "a": [1, 0, 0], "b": [1, 0, 0], "k": 1,
            "(x - a/k).(x - b/k)": TRUE_PRODUCT.subs({**dict(zip(x, xv)), **dict(zip(a, xv)), **dict(zip(b, xv)), k: 1}),
            "paper expansion": PAPER_EXPANSION.subs({**dict(zip(x, xv)), **dict(zip(a, xv)), **dict(zip(b, xv)), k: 1})}
-    beta_ex, k_ex = sp.Rational(1, 100), 2
+    ab = ab_bound_counterexample()
+    chain = chain_bound()
     M = __name__
     return (
         Verdict("inner product <grad_i phi, grad_i phi_i>", "Prop. IV.3", "holds" if ip else "false",
@@ -194,23 +243,46 @@ def verdicts() -> tuple[Verdict, ...]:
                             "factorization X^2 - (1+mu) X V + mu V^2 = (X - V)(X - mu V) is a sympy identity.",
                 module=M),
         Verdict("bounds on |a_i| and |b_i|", "Prop. IV.3",
-                "false" if (beta_ex ** sp.Rational(1 - k_ex, k_ex) > 1 and par) else "unclear",
+                "false" if (ab["|a_1|"] > ab["gamma_d |grad_1 beta|"] and ab["|b_1|"] > ab["gamma_d1 |grad_1 beta_1|"]
+                            and ab["|grad_1 beta|"] < ab["|grad_1 beta_1|"] and par) else "unclear",
                 "|a_i| <= gamma_d |grad_i beta| <= (N/2) max gamma_di |grad_i beta|, "
                 "|b_i| <= gamma_di |grad_i beta_i| <= (N/2) max gamma_di |grad_i beta|",
                 "|a_i| = gamma_d beta^(1/k-1) |grad_i beta|, |b_i| = gamma_di beta_i^(1/k-1) |grad_i beta_i|:"
                 " the factor "
                 "beta^(1/k-1) >= 1 for k > 1 is unbounded near contact; and |grad_i beta| = bar_beta_i |grad_i beta_i| "
                 "<= |grad_i beta_i| (the second chain is reversed). gamma_d <= (N/2) max gamma_di holds",
-                counterexample={"beta": float(beta_ex), "k": k_ex,
-                                "beta^(1/k-1)": float(beta_ex ** sp.Rational(1 - k_ex, k_ex)),
-                                "bar_beta_i": 0.5, "|grad_i beta| / |grad_i beta_i|": 0.5},
-                explanation="At beta = 1/100, k = 2 the dropped factor is 10; it grows like 1/r^(2 - 2/k) at contact.",
+                counterexample=ab,
+                explanation=(f"Built-in triangle, k = 2, q = {ab['q']} (agent 1 at 0.1 from agent 2, agent 2 at 0.1"
+                             f" from agent 3), mpmath: |a_1| = {ab['|a_1|']:.6g} > gamma_d |grad_1 beta| = "
+                             f"{ab['gamma_d |grad_1 beta|']:.6g}; |b_1| = {ab['|b_1|']:.6g} > gamma_d1 |grad_1 beta_1|"
+                             f" = {ab['gamma_d1 |grad_1 beta_1|']:.6g}; |grad_1 beta| = {ab['|grad_1 beta|']:.6g} <"
+                             f" |grad_1 beta_1| = {ab['|grad_1 beta_1|']:.6g} (bar_beta_1 = {ab['bar_beta_1']:.4g}); "
+                             f"both exceed (N/2) max gamma_di |grad_1 beta| = "
+                             f"{ab['(N/2) max gamma_di |grad_1 beta|']:.6g}. The dropped factor beta^(1/k-1) grows"
+                             " like 1/r^(2 - 2/k) at contact."),
                 module=M),
+        Verdict("assembly of (23) from the proof's chain", "(23)",
+                "false" if (chain["intermediate matches print"] and not is_zero(chain["printed/derived excess"] - 1)
+                            and chain["derived with Gamma = 2R, G^2 -> G minus printed"] == 0) else "unclear",
+                "k > 1/2 + N^2 max{gamma_di}^2 |grad_i beta|^2 / (2 |x_i|^2) and, using (21) and (14), (23)",
+                f"the chain's own substitutions give k > {chain['derived (23)']} (Gamma = max gamma_di, G = (18)); "
+                "(23) instead has R^4 for Gamma^2 R^2 (as if Gamma = 2R, a length for a squared length), G for G^2,"
+                " and Gamma is never bounded",
+                counterexample={"printed/derived": chain["printed/derived excess"],
+                                "derived at Gamma = 2R, G^2 -> G, minus printed": 0},
+                explanation=("sympy: substituting |a_i|, |b_i| <= (N/2) Gamma |grad_i beta| into k > (1/2)[1 + "
+                             "(|a_i| + |b_i|)^2/|x_i|^2] reproduces the printed intermediate line exactly; then "
+                             "|grad_i beta| <= (s+1) G and |x_i| >= n_i delta^2/R give the derived bound; the printed "
+                             f"(23) is {chain['printed/derived excess']} times its k-excess over 1/2, and equals it "
+                             "exactly after Gamma -> 2R and G^2 -> G."),
+                module=M, evidence={k_: v for k_, v in chain.items()}),
         Verdict("the bound (23) and Proposition IV.3", "(23)", "false" if (ce["S"] < 0 and ce3["S"] < 0) else "unclear",
                 "k > 1/2 + 2 N^2 R^4 (s+1)^2 {8 (1+d^4)/(3 sqrt(3) d^7)} / (n_i^2 delta^4) implies dphi/dt < 0",
-                "no k makes dphi/dt < 0 on {labels > delta^2} without a clearance assumption (for every k > 2 a "
-                "configuration with S < 0 exists); see the corrected sufficient condition (clearance epsilon, "
-                "gradient floor) in derivations/corrected_bound.py",
+                f"no k makes dphi/dt < 0 on {{labels > delta^2}} without a clearance assumption (for every k > 2 a "
+                f"configuration with S < 0 exists; at k = (23) the counterexample has agent 1 only "
+                f"{ce['distance to obstacle']:.2g} from the obstacle: the paper's premise has no clearance, and with "
+                f"a clearance the corrected condition applies); see the corrected sufficient condition (clearance "
+                f"epsilon, gradient floor) in derivations/corrected_bound.py",
                 counterexample={k_: ce[k_] for k_ in ("positions", "obstacles", "R", "d", "k", "delta", "labels",
                                                      "distance to obstacle", "P", "S")},
                 explanation=(f"A 7-agent chain (edges l -> l+1, offset (-0.25, 0)), one obstacle, d = 0.2, R"

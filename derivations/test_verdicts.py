@@ -35,7 +35,7 @@ EXPECTED = {
     "lemma_iv1": ["false", "false", "holds_with_correction", "false"],
     "lemma_iv2": ["holds", "holds", "holds", "false", "false"],
     "eq19_21_product": ["holds", "holds_with_correction", "holds_with_correction"],
-    "prop_iv3": ["holds", "false", "holds", "holds_with_correction", "holds", "holds", "false", "false"],
+    "prop_iv3": ["holds", "false", "holds", "holds_with_correction", "holds", "holds", "false", "false", "false"],
     "safety": ["false", "false", "false", "holds_with_correction"],
     "corrected_bound": ["holds"],
 }
@@ -109,6 +109,33 @@ def test_prop_iv3_pieces():
     assert prop_iv3.k_half_role() == sp.Interval(sp.Rational(1, 2), sp.oo)
     assert prop_iv3.a_parallel_b() and prop_iv3.sharp_factorization()
     assert prop_iv3.paper_condition_sufficient(samples=300) == 0
+
+
+def test_ab_bounds_fail_at_a_computed_triangle_configuration():
+    ab = prop_iv3.ab_bound_counterexample()
+    assert ab["|a_1|"] == pytest.approx(1.60564462628, rel=1e-10)
+    assert ab["|a_1|"] > 2.6 * ab["gamma_d |grad_1 beta|"]            # 1.606 vs 0.608
+    assert ab["|b_1|"] > 1.7 * ab["gamma_d1 |grad_1 beta_1|"]         # 2.429 vs 1.390
+    assert ab["|grad_1 beta|"] < 0.45 * ab["|grad_1 beta_1|"]         # 3.545 vs 8.109: the chain is reversed
+    assert min(ab["|a_1|"], ab["|b_1|"]) > ab["(N/2) max gamma_di |grad_1 beta|"]
+    # |a_1| = mu |b_1| exactly (a_i parallel to b_i), mu = (gamma_d/gamma_d1) bar_beta_1^(1/k)
+    mu = ab["gamma_d"] / ab["gamma_d1"] * math.sqrt(ab["bar_beta_1"])
+    assert ab["|a_1|"] == pytest.approx(mu * ab["|b_1|"], rel=1e-12)
+
+
+def test_23_assembled_from_the_chain():
+    c = prop_iv3.chain_bound()
+    N, R, s, n, dl, G, Gam = (prop_iv3.N_, prop_iv3.R_, prop_iv3.s_, prop_iv3.n_i, prop_iv3.delta, prop_iv3.G_,
+                              prop_iv3.Gamma)
+    assert c["intermediate matches print"]
+    ref = sp.Rational(1, 2) + N**2 * Gam**2 * (s + 1) ** 2 * G**2 * R**2 / (2 * n**2 * dl**4)   # the reviewer's
+    assert sp.simplify(c["derived (23)"] - ref) == 0
+    assert sp.simplify(c["printed/derived excess"] - 4 * R**2 / (G * Gam**2)) == 0
+    assert c["derived with Gamma = 2R, G^2 -> G minus printed"] == 0
+    # the printed (23) is not the chain's bound: triangle numbers, Gamma = 0.245 (two labels 0.1225), d = 0.2
+    vals = {N: 3, R: 1, s: 0, n: 2, dl: sp.Rational(1, 10), Gam: sp.Rational(49, 200),
+            G: 8 * (1 + sp.Rational(1, 5) ** 4) / (3 * sp.sqrt(3) * sp.Rational(1, 5) ** 7)}
+    assert float(c["printed (23)"].subs(vals)) != pytest.approx(float(c["derived (23)"].subs(vals)), rel=1e-3)
 
 
 def test_chain_counterexample_at_paper_k():

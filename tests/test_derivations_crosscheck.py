@@ -105,3 +105,26 @@ def test_pointwise_corrected_condition_implies_positive_P(get_model, make_random
             certified += int(ok.sum())
             negative += int((P < 0).sum())
     assert certified > 50 and negative > 0  # the test is neither vacuous nor blind
+
+
+def test_ab_bound_counterexample_in_casadi(get_model):
+    import casadi as ca
+
+    ab = prop_iv3.ab_bound_counterexample()
+    m = get_model("triangle", "interpreted")
+    assert m.scenario.k == ab["k"]
+    qs = ca.SX.sym("q", 6)
+    p = ca.DM(m.params)
+    beta = m.symbolic["beta"](qs, p)
+    beta_1 = m.symbolic["beta_i"](qs, p)[0]
+    grads = ca.Function("g", [qs], [ca.gradient(beta, qs)[0:2], ca.gradient(beta_1, qs)[0:2]])
+    q = np.ravel(ab["q"])
+    gb, gbi = (np.linalg.norm(np.array(v).ravel()) for v in grads(q))
+    qa = np.array(ab["q"])
+    k = m.scenario.k
+    a1 = m.gamma_d(qa) * m.beta(qa) ** (1 / k - 1) * gb
+    b1 = m.gamma_di(qa, 0) * m.beta_i(qa, 0) ** (1 / k - 1) * gbi
+    assert gb == pytest.approx(ab["|grad_1 beta|"], rel=1e-12)
+    assert gbi == pytest.approx(ab["|grad_1 beta_1|"], rel=1e-12)
+    assert a1 == pytest.approx(ab["|a_1|"], rel=1e-12) and b1 == pytest.approx(ab["|b_1|"], rel=1e-12)
+    assert a1 > m.gamma_d(qa) * gb and b1 > m.gamma_di(qa, 0) * gbi and gb < gbi
