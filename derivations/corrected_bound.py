@@ -6,12 +6,22 @@ lambda <= (1 + d^4)/d^4.
 
 Chain (each step an identity or inequality derived here or in prop_iv3 / eq12_grad_phi):
 
-1. a_i = mu_i b_i, mu_i = (gamma_d/gamma_di) bar_beta_i^(1/k)                     (prop_iv3)
-2. P_i e^(beta^(1/k) + beta_i^(1/k)) >= (|x_i| - |b_i|/k)(|x_i| - |a_i|/k)        (prop_iv3)
-3. max(|a_i|, |b_i|) <= gamma_d beta_i^(1/k-1) |grad_i beta_i|                   (bar_beta_i <= 1, gamma_di <= gamma_d)
-4. beta_i^(1/k-1) bar_beta_tau = beta_tau^(1/k-1) bar_beta_tau^(1/k) for beta_i = beta_tau bar_beta_tau,
+1. a_i = mu_i b_i, mu_i = (gamma_d/gamma_di) bar_beta_i^(1/k) >= 0                (prop_iv3, sympy)
+2. P_i e^(beta^(1/k) + beta_i^(1/k)) = <x - mu v, x - v> (v = b_i/k)
+      = (|x| - |v|)(|x| - mu |v|) + (1 + mu)(|x||v| - x.v) >= (|x| - |b_i|/k)(|x| - |a_i|/k)
+   (sympy identity; Cauchy-Schwarz from the Lagrange identity |x|^2|v|^2 - (x.v)^2 = |x cross v|^2)
+3. the product is > 0 when k |x_i| > max(|a_i|, |b_i|)                       (sympy, cases mu <= 1, mu >= 1)
+4. max(|a_i|, |b_i|) <= gamma_d beta_i^(1/k-1) |grad_i beta_i|   (gamma_d - gamma_di a sum of squares;
+   bar_beta_i^(1/k) <= 1: exp(-w/k) decreases from 1 for w = -log bar_beta_i >= 0)
+5. beta_i^(1/k-1) bar_beta_tau = beta_tau^(1/k-1) bar_beta_tau^(1/k) for beta_i = beta_tau bar_beta_tau,
    hence beta_i^(1/k-1) |grad_i beta_i| <= sum_tau h_k(r_tau), h_k = beta^(1/k-1) |beta'|
-5. so k g_i > gamma_max m H_k(epsilon), H_k(epsilon) = sup_{epsilon <= r < d} h_k(r), implies P_i > 0.
+6. sum_tau h_k(r_tau) <= m H_k(epsilon) on the clearance region; gamma_d <= gamma_max (triangle inequality)
+7. H_k increases with k (d/dk beta^(1/k-1) >= 0 for beta <= 1), so {k : k g_i > gamma_max m H_k(epsilon)}
+   is an interval and k g_i > gamma_max m H_k(epsilon) implies P_i > 0.
+
+Steps 1-5 and 7 are sympy identities / sign facts; 2, 4, 5, 6 are also checked numerically
+(:func:`numeric_chain`: the ratio of each inequality's two sides, maximised by Nelder-Mead from
+the worst of random configurations, with the independent mpmath evaluation of _mpeval).
 """
 
 from __future__ import annotations
@@ -19,9 +29,11 @@ from __future__ import annotations
 from functools import cache
 
 import mpmath as mp
+import numpy as np
 import sympy as sp
 
-from ._sym import LAMBDA_PAPER, d, inside, is_zero, k, r
+from . import _mpeval, prop_iv3
+from ._sym import LAMBDA_PAPER, d, dot, inside, is_zero, k, r, sqnorm, vec
 from .verdict import Verdict
 
 BETA = inside(r**2, d, LAMBDA_PAPER)
@@ -78,14 +90,117 @@ def corrected_k(gmax: float, terms: int, floor: float, epsilon: float, dv: float
     return kv
 
 
+def cauchy_schwarz_step() -> dict[str, bool]:
+    """Step 2: the identity, the Lagrange identity, and mu >= 0 (a product of positive factors)."""
+    x, v = vec("x", 3), vec("v", 3)
+    X, V, mu = sp.symbols("X V mu", positive=True)
+    lhs = dot(x - mu * v, x - v)
+    rhs = (X - V) * (X - mu * V) + (1 + mu) * (X * V - dot(x, v))
+    diff = sp.expand(lhs - rhs).subs({sp.expand(sqnorm(x)): X**2, sp.expand(sqnorm(v)): V**2})
+    cross = x.cross(v)
+    lagrange = is_zero(sqnorm(x) * sqnorm(v) - dot(x, v) ** 2 - sqnorm(cross))
+    gd, gdi, bbar = sp.symbols("gamma_d gamma_di bar_beta", positive=True)
+    return {"identity": is_zero(sp.expand(diff.subs(X**2, sqnorm(x)).subs(V**2, sqnorm(v)))),
+            "lagrange": lagrange, "mu >= 0": bool((gd / gdi * bbar ** (1 / k)).is_positive),
+            "a = mu b": prop_iv3.a_parallel_b()}
+
+
+def positivity_step() -> bool:
+    """Step 3: (X - V)(X - mu V) > 0 for X > max(V, mu V), both cases, by sympy's sign rules."""
+    V, t, w = sp.symbols("V t w", positive=True)
+    small = (lambda mu: ((V + t) - V) * ((V + t) - mu * V))(1 / (1 + w))         # mu <= 1, X = V + t
+    big = (lambda mu: ((mu * V + t) - V) * ((mu * V + t) - mu * V))(1 + w)       # mu >= 1, X = mu V + t
+    return bool(sp.factor(small).is_positive) and bool(sp.factor(big).is_positive)
+
+
+def bounded_factor_steps() -> dict[str, bool]:
+    """Steps 4, 5, 7: gamma_di <= gamma_d, bar^(1/k) <= 1, the step-5 identity, H_k increasing in k."""
+    from . import eq11_gamma
+
+    w = sp.Symbol("w", nonnegative=True)                    # w = -log(bar_beta) or -log(beta), beta in (0, 1]
+    dec = sp.diff(sp.exp(-w / k), w)
+    f_k = sp.exp(-w * (1 / k - 1))                          # beta^(1/k-1)
+    rest = [eq11_gamma.GAMMA_D - eq11_gamma.GAMMA_DI[i] for i in range(eq11_gamma.N)]
+    sums = [sum((eq11_gamma.label(e) for e in eq11_gamma.EDGES if i not in e), sp.Integer(0))
+            for i in range(eq11_gamma.N)]
+    return {"gamma_d - gamma_di = sum of the other labels": all(is_zero(a - b) for a, b in zip(rest, sums)),
+            "bar^(1/k) <= 1": sp.exp(-w / k).subs(w, 0) == 1 and bool(dec.is_nonpositive),
+            "step 5 identity": step4_identity(),
+            "H_k increasing in k": bool(sp.simplify(sp.diff(f_k, k)).is_nonnegative)}
+
+
+def numeric_chain(seed: int = 3, samples: int = 60, dps: int = 20) -> dict[str, float]:
+    """Largest ratio (left side / right side) of steps 2, 4, 5, 6 found on a 3-agent scenario.
+
+    Agents 0-1-2 with edges (0, 1), (0, 2), one obstacle at the origin, R = 1, d = 0.3,
+    clearance epsilon = 0.02, k in {1.5, 3, 10}.  For each step and k: the worst of ``samples``
+    random configurations (agent 0 near the obstacle and the others), refined by Nelder-Mead.
+    Step 2's ratio is <P_i e^(...), the product bound> in the form
+    (product bound - P_i e^(...)) / (|x|^2 + |a||b|/k^2) + 1, so <= 1 means the step holds.
+    """
+    from scipy.optimize import minimize
+
+    dv, R, eps = 0.3, 1.0, 0.02
+    edges = [(0, 1, [0.25, 0.1]), (0, 2, [-0.2, 0.15])]
+    obs = [[0.0, 0.0]]
+    nrm = lambda u: float(mp.sqrt(sum(t * t for t in u)))
+    rng = np.random.default_rng(seed)
+    gmax = sum((2 * (R - eps) + float(np.hypot(*c))) ** 2 for _, _, c in edges)
+    out: dict[str, float] = {}
+
+    def clear(q: np.ndarray) -> float:
+        dists = [R - np.linalg.norm(p) for p in q] + [np.linalg.norm(p - obs[0]) for p in q]
+        dists += [np.linalg.norm(q[a] - q[b]) for a in range(3) for b in range(a + 1, 3)]
+        return min(dists)
+
+    def ratios(flat: np.ndarray, kv: float) -> dict[str, float]:
+        q = flat.reshape(3, 2)
+        if clear(q) < eps:
+            return {key: 0.0 for key in ("2", "4", "5", "6")}
+        ev = _mpeval.evaluate(q.tolist(), edges, obs, R, dv, kv, dps=dps)
+        x, a, b = nrm(ev["x"][0]), nrm(ev["a"][0]), nrm(ev["b"][0])
+        bi, gbi = float(ev["beta_i"][0]), nrm(ev["grad_beta_i"][0])
+        scaled = float(ev["P"][0] * mp.e ** (ev["beta"] ** (1 / mp.mpf(kv)) + ev["beta_i"][0] ** (1 / mp.mpf(kv))))
+        prod = (x - b / kv) * (x - a / kv)
+        rs = [R - np.linalg.norm(q[0]), np.linalg.norm(q[0])] + [np.linalg.norm(q[0] - q[j]) for j in (1, 2)]
+        hs = [float(_h(rv, dv, kv)) if rv < dv else 0.0 for rv in rs]
+        lead = bi ** (1 / kv - 1) * gbi
+        return {"2": 1.0 + (prod - scaled) / (x * x + a * b / kv**2),
+                "4": max(a, b) / (float(ev["gamma_d"]) * lead) if lead > 0 else 0.0,
+                "5": lead / sum(hs) if sum(hs) > 0 else 0.0,
+                "6": max(max(hs) / hmax[kv], float(ev["gamma_d"]) / gmax)}
+
+    hmax: dict[float, float] = {}
+    for kv in (1.5, 3.0, 10.0):
+        hmax[kv] = H_max(kv, eps, dv)
+        starts = []
+        for _ in range(samples):
+            q0 = rng.normal(size=2) * 0.1
+            q = np.array([q0, q0 + rng.normal(size=2) * 0.15, q0 + rng.normal(size=2) * 0.15])
+            starts.append(q.ravel())
+        vals = [ratios(s_, kv) for s_ in starts]
+        for key in ("2", "4", "5", "6"):
+            best = int(np.argmax([v[key] for v in vals]))
+            res = minimize(lambda f: -ratios(f, kv)[key], starts[best], method="Nelder-Mead",
+                           options={"maxfev": 150, "xatol": 1e-10, "fatol": 1e-14})
+            worst = max(vals[best][key], -float(res.fun))
+            out[f"step {key}"] = max(out.get(f"step {key}", 0.0), worst)
+    return out
+
+
 @cache
 def verdicts() -> tuple[Verdict, ...]:
-    ok4 = step4_identity()
-    # H_k increases with k (beta <= 1): the condition's set of k is an interval
+    cs = cauchy_schwarz_step()
+    pos = positivity_step()
+    fac = bounded_factor_steps()
+    num = numeric_chain()
+    numeric_ok = all(v <= 1.0 + 1e-9 for v in num.values())
+    # H_k increases with k (beta <= 1): the condition's set of k is an interval (also by mpmath maxima)
     mono = all(H_max(k1, 0.02, 0.2) <= H_max(k2, 0.02, 0.2) for k1, k2 in ((0.8, 1.5), (1.5, 3.0), (3.0, 30.0)))
+    symbolic_ok = all(cs.values()) and pos and all(fac.values()) and mono
     return (Verdict(
         claim="corrected sufficient condition on k", equation="(23) corrected",
-        status="holds" if (ok4 and mono) else "unclear",
+        status="holds" if (symbolic_ok and numeric_ok) else "unclear",
         paper="k > 1/2 + 2 N^2 R^4 (s+1)^2 {8 (1+d^4)/(3 sqrt(3) d^7)} / (n_i^2 delta^4)",
         correct=("on {clearance >= epsilon, |grad_i gamma_di| >= g_i}: P_i > 0 whenever k g_i > gamma_max m"
                  " H_k(epsilon), "
@@ -95,8 +210,15 @@ def verdicts() -> tuple[Verdict, ...]:
                  "at i join one neighbour (offsets c_t seen from i, rho = min_t |c_t - mean c| < delta; 2 delta for"
                  " one edge), none otherwise (edges (i, l) and (l, i) together, or two or more neighbours). "
                  "The least such k is the largest fixed point of k = gamma_max m H_k(epsilon)/g_i (navsym.bounds)"),
-        explanation=("Steps 1-2 in prop_iv3, step 3 from bar_beta_i <= 1 and gamma_di <= gamma_d, step 4 a"
-                     " sympy identity; "
-                     "H_k is increasing in k (checked), so the admissible k form an interval."),
-        module=__name__, evidence={"h_k": str(H), "condition": str(CONDITION)},
+        explanation=("Each step of the chain earned: sympy identities for a_i = mu_i b_i (mu_i >= 0), "
+                     "<x - mu v, x - v> = (|x| - |v|)(|x| - mu|v|) + (1 + mu)(|x||v| - x.v) with Cauchy-Schwarz from "
+                     "the Lagrange identity, positivity of the product above max(|a_i|, |b_i|)/k (both cases), "
+                     "gamma_d - gamma_di a sum of squares, bar_beta^(1/k) <= 1, the product-rule identity, "
+                     "d/dk beta^(1/k-1) >= 0. Numerically (mpmath, worst of random configurations refined by "
+                     "Nelder-Mead, k = 1.5, 3, 10) the largest ratio left/right of steps 2, 4, 5, 6 is "
+                     + ", ".join(f"{v:.12g}" for v in num.values()) + " (<= 1: no step violated; step 2 is tight,"
+                     " attained when x_i is parallel to b_i)."),
+        module=__name__, evidence={"h_k": str(H), "condition": str(CONDITION), "Cauchy-Schwarz step": cs,
+                                   "positivity step": pos, "bounded factors": fac,
+                                   "numeric worst ratios": num, "H_k increasing (mpmath)": mono},
     ),)

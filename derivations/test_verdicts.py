@@ -152,6 +152,33 @@ def test_safety_limits():
     assert safety.diamond_collision_minimum()["gamma_d"] == 0
 
 
+def test_corrected_bound_chain_is_earned():
+    assert all(corrected_bound.cauchy_schwarz_step().values())
+    assert corrected_bound.positivity_step()
+    assert all(corrected_bound.bounded_factor_steps().values())
+    num = corrected_bound.numeric_chain()
+    assert set(num) == {"step 2", "step 4", "step 5", "step 6"}
+    for key, v in num.items():
+        assert v <= 1 + 1e-9, key            # no inequality of the chain violated at the worst points found
+        assert v > 0.99, key                 # and the search reaches the tight cases (not vacuous)
+
+
+def test_numeric_chain_detects_a_false_step(monkeypatch):
+    # with H_max halved, step 6 (sum h <= m H_k) is violated at the worst point
+    real = corrected_bound.H_max
+    monkeypatch.setattr(corrected_bound, "H_max", lambda *a, **kw: real(*a, **kw) / 2)
+    assert corrected_bound.numeric_chain(samples=20)["step 6"] > 1.5
+
+
+def test_corrected_verdict_needs_every_step(monkeypatch):
+    corrected_bound.verdicts.cache_clear()
+    monkeypatch.setattr(corrected_bound, "positivity_step", lambda: False)
+    try:
+        assert corrected_bound.verdicts()[0].status == "unclear"
+    finally:
+        corrected_bound.verdicts.cache_clear()
+
+
 def test_corrected_bound_pieces():
     assert corrected_bound.step4_identity()
     assert corrected_bound.H_max(math.inf, 0.05, 0.2) == pytest.approx(38.717166887, rel=1e-9)
