@@ -22,7 +22,7 @@ def far_factor() -> sp.Expr:
 
 
 def example_products() -> dict[str, sp.Expr]:
-    """Exact rational example: agent 0 senses agent 1 and obstacle 0, not agent 2 nor obstacle 1."""
+    """Exact rational example: agent 0 senses agent 1 and obstacle p1, not agent 2 nor obstacle p2."""
     dv = sp.Rational(1, 5)
     q = [sp.Matrix([0, 0]), sp.Matrix([sp.Rational(1, 10), 0]), sp.Matrix([sp.Rational(1, 2), 0])]
     obs = [sp.Matrix([0, sp.Rational(3, 20)]), sp.Matrix([0, sp.Rational(-7, 10)])]

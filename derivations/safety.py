@@ -6,8 +6,9 @@ Derived (beta ~ 2 r^2 / (d^2 (1 + d^4)) at contact, r the distance):
   A formation translated so that one agent sits on an obstacle has gamma_d = 0, hence phi = 0,
   the global minimum: every sublevel set of phi contains collisions;
 * the repulsive term (gamma/k) beta^(1/k-1) |grad beta| behaves like r^(2/k - 1): it tends to 0 for
-  k < 2, to gamma sqrt(2) / (d sqrt(1 + d^4)) for k = 2, to infinity for k > 2; so grad phi is not
-  continuous at contact for k >= 2, and for k <= 2 a bounded (k = 2) or vanishing (k < 2) repulsion
+  k < 2, to gamma sqrt(2) / (d sqrt(1 + d^4)) for k = 2, to infinity for k > 2; so grad phi does not
+  extend continuously to contact for k >= 2 (the paper's continuity sentence is about r = d, where it
+  holds; contact is outside the free space), and for k <= 2 a bounded (k = 2) or vanishing (k < 2) repulsion
   lets the attraction drive an agent into an obstacle: collision avoidance is not guaranteed for the
   paper's own k = 2 and k = 1.2;
 * as k -> oo, beta^(1/k) -> 1 for beta > 0: phi -> gamma_d / e and the repulsion -> 0 pointwise;
@@ -41,17 +42,17 @@ def contact_values() -> dict[str, sp.Expr]:
 
 
 def diamond_collision_minimum() -> dict:
-    """The diamond formation translated so that agent 1 sits on obstacle 0: gamma_d = 0, phi = 0."""
+    """The diamond formation translated so that agent 1 sits on obstacle p1: gamma_d = 0, phi = 0."""
     targets = {"1": (0, 0), "2": (-sp.Rational(1, 4), -sp.Rational(1, 4)), "3": (sp.Rational(1, 4), -sp.Rational(1, 4)),
                "4": (0, -sp.Rational(1, 2))}
     # offsets from the built-in diamond: 1->2 (1/4, 1/4), 1->3 (-1/4, 1/4), 2->4 (-1/4, 1/4), 3->4 (1/4, 1/4)
     edges = [("1", "2", (sp.Rational(1, 4), sp.Rational(1, 4))), ("1", "3", (-sp.Rational(1, 4), sp.Rational(1, 4))),
              ("2", "4", (-sp.Rational(1, 4), sp.Rational(1, 4))), ("3", "4", (sp.Rational(1, 4), sp.Rational(1, 4)))]
-    shift = (-sp.Rational(1, 5), sp.Rational(1, 5))  # obstacle 0 of the diamond scenario
+    shift = (-sp.Rational(1, 5), sp.Rational(1, 5))  # obstacle p1 of the diamond scenario
     q = {a: (p[0] + shift[0], p[1] + shift[1]) for a, p in targets.items()}
     gd = sum((q[i][0] - q[j][0] - c[0]) ** 2 + (q[i][1] - q[j][1] - c[1]) ** 2 for i, j, c in edges)
     return {"scenario": "diamond", "q": [[float(v) for v in q[a]] for a in "1234"], "gamma_d": gd,
-            "beta": 0, "phi": gd * sp.exp(-sp.Integer(0)), "agent 1 on obstacle": [float(v) for v in shift]}
+            "beta": 0, "phi": gd * sp.exp(-sp.Integer(0)), "agent 1 on obstacle p1": [float(v) for v in shift]}
 
 
 def radial_speed(kv: sp.Expr, gamma: sp.Expr, dv: sp.Expr, rv: sp.Expr) -> sp.Expr:
@@ -87,16 +88,21 @@ def verdicts() -> tuple[Verdict, ...]:
                 counterexample=dia,
                 explanation=f"sympy: phi(beta = 0) = {cv['phi at contact']}, phi(beta = 1) = {cv['phi far']}."
                             f" Exact: the "
-                            "diamond translated onto obstacle 0 has gamma_d = 0, so phi = 0 at a collision.",
+                            "diamond translated onto obstacle p1 has gamma_d = 0, so phi = 0 at a collision.",
                 module=M, evidence=cv),
-        Verdict("repulsive term at contact; continuity of grad phi", "(5), (10)",
-                "false" if (lims["6/5"] == 0 and lim2 == 0 and lims["3"] == sp.oo) else "unclear",
-                "grad phi remains continuous everywhere",
-                "(gamma/k) beta^(1/k-1) |grad beta| ~ r^(2/k-1): -> 0 for k < 2, -> gamma sqrt(2)/(d sqrt(1+d^4)) for "
-                "k = 2 (direction-dependent limit: discontinuous), -> oo for k > 2",
+        Verdict("grad phi at contact (r -> 0): the repulsive term", "(5), (10)",
+                "holds_with_correction" if (lims["6/5"] == 0 and lim2 == 0 and lims["3"] == sp.oo) else "unclear",
+                "grad phi remains continuous everywhere (said of r = d, where it holds: see 'smoothness of beta_it at"
+                " r = d'); read literally 'everywhere' also covers the contact points",
+                "continuous on the free space (r > 0) and at r = d; at contact it extends continuously only for k < 2,"
+                " and then the repulsion (gamma/k) beta^(1/k-1) |grad beta| ~ r^(2/k-1) -> 0; for k = 2 it tends to "
+                "gamma sqrt(2)/(d sqrt(1+d^4)) (direction-dependent limit: discontinuous), for k > 2 to oo",
                 counterexample={"lim beta^(1/k-1) beta' (k = 6/5)": lims["6/5"], "(k = 2)": lims["2"],
                                 "(k = 3)": lims["3"]},
-                explanation="sympy limits r -> 0+ of beta^(1/k-1) dbeta/dr for k = 6/5, 2, 3.", module=M),
+                explanation=("sympy limits r -> 0+ of beta^(1/k-1) dbeta/dr for k = 6/5, 2, 3. Contact points lie "
+                             "outside the free space, so the paper's sentence (about r = d) stands; the limits say "
+                             "what the repulsion does there (consequences: the next row)."),
+                module=M),
         Verdict("collision avoidance is guaranteed", "abstract, Sec. VI",
                 "false" if all(v < 0 for v in speeds.values()) and speed3 > 0 else "unclear",
                 "collision avoidance, both among agents and with obstacles, is guaranteed",

@@ -36,7 +36,7 @@ EXPECTED = {
     "lemma_iv2": ["holds", "holds", "holds", "false", "false"],
     "eq19_21_product": ["holds", "holds_with_correction", "holds_with_correction"],
     "prop_iv3": ["holds", "false", "holds", "holds_with_correction", "holds", "holds", "false", "false", "false"],
-    "safety": ["false", "false", "false", "holds_with_correction"],
+    "safety": ["false", "holds_with_correction", "false", "holds_with_correction"],
     "corrected_bound": ["holds"],
 }
 MODULES = {m.__name__.split(".")[-1]: m for m in (
