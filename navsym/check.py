@@ -962,8 +962,8 @@ def check_condition(
 # the picture of a configuration
 # ---------------------------------------------------------------------------------------------
 def plot_configuration(model: NavModel, q: np.ndarray, ax=None, title: str | None = None):
-    """Draw a configuration: agents, formation edges, obstacles with their sensing discs,
-    the workspace, and per agent the arrows -grad_i phi (centralized descent) and
+    """Draw a configuration: agents (named "1".."N"), formation edges, obstacles ("p1".."ps")
+    with their sensing discs, the workspace, and per agent the arrows -grad_i phi (centralized descent) and
     -grad_i phi_i (the controller's direction), each scaled to a common length.
 
     Planar scenarios are drawn as they are; 3-D ones are projected onto (x, y).
@@ -980,9 +980,11 @@ def plot_configuration(model: NavModel, q: np.ndarray, ax=None, title: str | Non
     sc = model.scenario
     Q = np.asarray(q, dtype=float).reshape(sc.n_agents, sc.dim)
     ax.add_patch(Circle((0, 0), sc.R, fill=False, color="0.3", lw=1))
-    for p in sc.obstacles:
+    for name, p in zip(sc.obstacle_names, sc.obstacles):
         ax.add_patch(Circle((p[0], p[1]), sc.d, color="tab:red", alpha=0.08, lw=0))
         ax.plot(p[0], p[1], "x", color="tab:red", ms=7, mew=2)
+        ax.annotate(name, (p[0], p[1]), textcoords="offset points", xytext=(5, -11), fontsize=9,
+                    color="tab:red")
     for i, j, _ in sc.edges:
         ax.plot([Q[i, 0], Q[j, 0]], [Q[i, 1], Q[j, 1]], "-", color="0.5", lw=1.2)
     try:

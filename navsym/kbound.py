@@ -33,12 +33,14 @@ from typing import Any
 import numpy as np
 
 from . import bounds
-from .check import CheckResult, ConditionChecker, Progress
+from .check import CheckResult, ConditionChecker, Progress, check_int, check_number
 from .check import jsonable as _jsonable
+from .errors import ParameterError
 from .model import NavModel
-from .region import Region, clearance, default_region
+from .region import Region, default_region, tightest_clearance
 
-__all__ = ["DEFAULT_K_GRID", "KBoundResult", "EmpiricalK", "empirical_k", "k_bounds", "default_delta"]
+__all__ = ["DEFAULT_K_GRID", "KBoundResult", "EmpiricalK", "check_k_grid", "empirical_k", "k_bounds",
+           "default_delta"]
 
 #: The grid of k tried by default (then refined by bisection).
 DEFAULT_K_GRID = (0.75, 1.0, 1.5, 2.0, 3.0, 4.0, 6.0, 8.0, 12.0, 16.0, 24.0, 32.0, 64.0, 128.0, 256.0)
@@ -63,7 +65,8 @@ class EmpiricalK:
         when violations persist up to the largest k tried.
     grid : list of dict
         Per grid k: holds, worst S, its kind and source, violating samples,
-        the smallest P_i, the clearance of the worst configuration.
+        the smallest P_i, the clearance of the worst configuration and what attains it
+        (``clearance_between``, e.g. "agent 2 and obstacle p1").
     bisection : list of dict
         The same for every bisection step.
     largest_failing_k : float or None
@@ -76,6 +79,10 @@ class EmpiricalK:
         The worst configuration at each failing k (k, S, clearance, configuration).
     region : Region
     settings : dict
+    seconds : float
+    at_k : dict or None
+        The worst configuration found at the empirical k itself (k, S, configuration, kind,
+        clearance): how close the search came to defeating it.  None when ``k`` is None.
     """
 
     k: float | None
@@ -89,6 +96,7 @@ class EmpiricalK:
     region: Region
     settings: dict[str, Any]
     seconds: float
+    at_k: dict[str, Any] | None = None
 
     def to_dict(self) -> dict[str, Any]:
         d = dataclasses.asdict(self)
@@ -145,12 +153,13 @@ class KBoundResult:
 
 def _row(res: CheckResult, sc) -> dict[str, Any]:
     min_p = min(a["min_P"] for a in res.agents) if res.agents else math.nan
+    gap, between = tightest_clearance(sc, res.worst_configuration)
     return {
         "k": res.k, "holds": res.holds, "worst_S": res.worst_value, "worst_kind": res.worst.kind,
         "worst_source": res.worst.source, "worst_normalised": res.worst.normalised,
         "n_violating": res.n_violating, "violating_fraction": res.violating_fraction,
         "min_P": min_p, "P_negative": any(a["P_negative"] for a in res.agents),
-        "clearance": float(clearance(sc, res.worst_configuration)[0]),
+        "clearance": gap, "clearance_between": between,
         "configuration": np.asarray(res.worst_configuration).tolist(),
     }
 
@@ -198,12 +207,18 @@ def empirical_k(
     Returns
     -------
     EmpiricalK
+
+    Raises
+    ------
+    ParameterError
+        For an empty or non-positive ``k_grid``, negative ``n_starts`` or ``bisection_steps``,
+        and (from the checker) ``samples < 1`` or ``seed < 0``.
     """
     t0 = time.perf_counter()
     sc = model.scenario
-    grid = sorted(float(k) for k in k_grid)
-    if not grid or grid[0] <= 0:
-        raise ValueError(f"k_grid needs positive values, got {list(k_grid)!r}")
+    grid = check_k_grid(k_grid)
+    n_starts = check_int("n_starts", n_starts, minimum=0)
+    bisection_steps = check_int("bisection_steps", bisection_steps, minimum=0)
     if checker is None:
         checker = ConditionChecker(model, region, samples=samples, method=method, seed=seed)
     region = checker.region
@@ -292,18 +307,36 @@ def empirical_k(
         k_emp = min(k for k in holding if k > k_fail)
         defeating = tested[k_fail]
     rows_all = list(tested.values())
-    trail = [{key: r[key] for key in ("k", "worst_S", "clearance", "configuration", "worst_kind")}
+    trail = [{key: r[key] for key in ("k", "worst_S", "clearance", "clearance_between", "configuration",
+                                      "worst_kind")}
              for r in sorted(rows_all, key=lambda r: r["k"]) if not r["holds"]]
     settings = {**results[0].settings, "k_grid": grid, "bisection_steps": bisection_steps,
                 "n_starts": n_starts, "agents_optimised": agents}
+
+    def summary(row: dict[str, Any] | None) -> dict[str, Any] | None:
+        if row is None:
+            return None
+        return {"k": row["k"], "S": row["worst_S"], "configuration": row["configuration"],
+                "kind": row["worst_kind"], "clearance": row["clearance"],
+                "clearance_between": row["clearance_between"]}
+
     return EmpiricalK(
         k=k_emp, grid=rows, bisection=[tested[r["k"]] for r in bis], largest_failing_k=k_fail,
-        defeating=None if defeating is None else {
-            "k": defeating["k"], "S": defeating["worst_S"], "configuration": defeating["configuration"],
-            "kind": defeating["worst_kind"], "clearance": defeating["clearance"]},
+        defeating=summary(defeating),
         monotone=monotone, warnings=warnings, trail=trail, region=region, settings=settings,
-        seconds=time.perf_counter() - t0,
+        seconds=time.perf_counter() - t0, at_k=None if k_emp is None else summary(tested[k_emp]),
     )
+
+
+def check_k_grid(k_grid: Sequence[float]) -> list[float]:
+    """The grid sorted, duplicates removed; ParameterError unless non-empty, finite and > 0."""
+    try:
+        values = [float(k) for k in k_grid]
+    except (TypeError, ValueError):
+        raise ParameterError(f"k_grid must be a sequence of numbers, got {k_grid!r}") from None
+    if not values or not all(math.isfinite(k) and k > 0 for k in values):
+        raise ParameterError(f"k_grid needs finite positive values, got {values!r}")
+    return sorted(set(values))
 
 
 def corrected_bound_for(scenario, region: Region, delta: float) -> tuple[float | None, dict[str, Any]]:
@@ -318,8 +351,9 @@ def corrected_bound_for(scenario, region: Region, delta: float) -> tuple[float |
     info = {**det.to_dict(), "floor": floor, "floor_value": value}
     if not math.isfinite(det.k):
         bad = [scenario.agent_names[i] for i, v in enumerate(det.per_agent) if v == math.inf]
+        who = f"agent {bad[0]} has" if len(bad) == 1 else f"agents {', '.join(bad)} have"
         info["reason"] = (
-            f"no k can be certified: agents {', '.join(bad)} have degree >= 2, where an edge-label floor "
+            f"no k can be certified: {who} degree >= 2, where an edge-label floor "
             "gives no floor on |grad_i gamma_di| (Lemma IV.1 fails); give a gradient floor")
         return None, info
     return float(det.k), info
@@ -367,6 +401,12 @@ def k_bounds(
     -------
     KBoundResult
 
+    Raises
+    ------
+    ParameterError
+        For an out-of-range argument (see :func:`empirical_k`; delta <= 0; an epsilon
+        outside [0, R)), before any computation.
+
     Example
     -------
     >>> from navsym import load_scenario, build_model
@@ -377,6 +417,18 @@ def k_bounds(
     """
     t0 = time.perf_counter()
     sc = model.scenario
+    k_grid = check_k_grid(k_grid)
+    check_int("samples", samples, minimum=1)
+    check_int("seed", seed, minimum=0)
+    check_int("n_starts", n_starts, minimum=0)
+    check_int("bisection_steps", bisection_steps, minimum=0)
+    if delta is not None:
+        delta = check_number("delta", delta, minimum=0.0, strict=True)
+    if epsilons is not None:
+        epsilons = [check_number("epsilon (epsilon table)", e, minimum=0.0) for e in epsilons]
+        too_big = [e for e in epsilons if e >= sc.R]
+        if too_big:
+            raise ParameterError(f"epsilons must be < R = {sc.R:g}, got {too_big}")
     if region is None:
         delta = default_delta(sc) if delta is None else delta
         region = default_region(sc, delta=delta)

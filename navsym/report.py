@@ -22,13 +22,17 @@ import numpy as np
 from .check import CheckResult, check_condition, jsonable, plot_configuration
 from .kbound import KBoundResult, default_delta, k_bounds
 from .model import NavModel, build_model
-from .region import default_region
+from .region import default_region, tightest_clearance
 from .scenario import Scenario
 
-__all__ = ["REPORT_FILES", "VerifySettings", "run_verify", "write_report", "kbound_figures"]
+__all__ = ["KBOUND_FIGURES", "REPORT_FILES", "VerifySettings", "run_verify", "write_report", "kbound_figures"]
 
 REPORT_FILES = ("report.md", "report.html", "verify.json", "fig_trajectory.png", "fig_simulation.png",
-                "fig_worst_configuration.png", "fig_kbound_epsilon.png", "fig_kbound_trail.png")
+                "fig_worst_configuration.png", "fig_kbound_epsilon.png", "fig_kbound_trail.png",
+                "fig_kbound_worst.png")
+
+#: The figures :func:`kbound_figures` writes, by key, after its prefix.
+KBOUND_FIGURES = {"epsilon": "epsilon.png", "trail": "trail.png", "worst": "worst.png"}
 
 Step = Callable[[str, float], None]
 
@@ -47,7 +51,13 @@ class VerifySettings(dict):
 
 
 def kbound_figures(model: NavModel, res: KBoundResult, out: Path, prefix: str = "kbound_") -> dict[str, Path]:
-    """Figures of a k-bound result: empirical / corrected k against epsilon, the violating trail."""
+    """Figures of a k-bound result, named ``prefix`` + :data:`KBOUND_FIGURES`.
+
+    ``epsilon``: empirical / corrected k against epsilon; ``trail``: the violations as k
+    grows and the defeating configuration; ``worst``: the worst configurations found (agents,
+    obstacles, -grad_i phi and -grad_i phi_i as arrows) at the largest failing k and at the
+    empirical k.
+    """
     import matplotlib.pyplot as plt
 
     files = {}
@@ -67,7 +77,7 @@ def kbound_figures(model: NavModel, res: KBoundResult, out: Path, prefix: str = 
     ax.set_ylabel("k")
     ax.set_title(f"{sc.name}: k against the clearance (delta = {res.delta:g})", fontsize=10)
     ax.legend(fontsize=8)
-    files["epsilon"] = out / f"{prefix}epsilon.png"
+    files["epsilon"] = out / f"{prefix}{KBOUND_FIGURES['epsilon']}"
     fig.savefig(files["epsilon"], dpi=120, bbox_inches="tight")
     plt.close(fig)
 
@@ -91,8 +101,24 @@ def kbound_figures(model: NavModel, res: KBoundResult, out: Path, prefix: str = 
     else:
         axs[1].axis("off")
     fig.tight_layout()
-    files["trail"] = out / f"{prefix}trail.png"
+    files["trail"] = out / f"{prefix}{KBOUND_FIGURES['trail']}"
     fig.savefig(files["trail"], dpi=120, bbox_inches="tight")
+    plt.close(fig)
+
+    panels = [(d, "defeating configuration at the largest failing k"),
+              (res.empirical.at_k, "worst configuration found at the empirical k")]
+    panels = [(p, what) for p, what in panels if p is not None]
+    fig, axs = plt.subplots(1, max(len(panels), 1), figsize=(5.5 * max(len(panels), 1), 5), squeeze=False)
+    for ax, (p, what) in zip(axs[0], panels):
+        plot_configuration(model.with_k(p["k"]), np.array(p["configuration"]), ax=ax,
+                           title=f"{what}\nk = {p['k']:.4g}: S = {p['S']:.3g} ({p['kind']}); clearance "
+                                 f"{p['clearance']:.3g} ({p['clearance_between']})")
+    if not panels:
+        axs[0, 0].text(0.5, 0.5, "no configuration to show", ha="center", transform=axs[0, 0].transAxes)
+        axs[0, 0].axis("off")
+    fig.tight_layout()
+    files["worst"] = out / f"{prefix}{KBOUND_FIGURES['worst']}"
+    fig.savefig(files["worst"], dpi=120, bbox_inches="tight")
     plt.close(fig)
     return files
 
@@ -166,7 +192,7 @@ def run_verify(scenario: Scenario, out: Path, settings: VerifySettings | None = 
     times["kbound"] = time.perf_counter() - t
     data["kbound"] = kb.to_dict()
     kf = kbound_figures(model, kb, out, prefix="fig_kbound_")
-    figs["kbound_epsilon"], figs["kbound_trail"] = kf["epsilon"], kf["trail"]
+    figs.update({f"kbound_{key}": path for key, path in kf.items()})
 
     t = time.perf_counter()
     step("checking S > 0 (sampling + IPOPT)", 0.8)
@@ -218,6 +244,11 @@ def _table(header: list[str], rows: list[list[Any]]) -> list[str]:
     return lines
 
 
+def _clear(sc: Scenario, q) -> str:
+    gap, between = tightest_clearance(sc, q)
+    return f"{gap:.4g}, {between}"
+
+
 def _config(q) -> str:
     return " ".join("(" + ", ".join(f"{x:.4f}" for x in row) + ")" for row in q)
 
@@ -247,15 +278,18 @@ def _markdown(data: dict[str, Any], figs: dict[str, Path], sc: Scenario, chk: Ch
           f"Region: {chk.region.describe(sc)}.", "",
           f"Verdict at k = {chk.k:g}: **{'holds' if chk.holds else 'violated'}**. Worst S = {chk.worst_value:.6g} "
           f"({chk.worst.kind}, found by {chk.worst.source}; |grad phi| = {chk.worst.grad_norm:.3g}, "
-          f"S / sum_i |grad_i phi||grad_i phi_i| = {chk.worst.normalised:.3g}) at {_config(chk.worst_configuration)}.",
+          f"S / sum_i |grad_i phi||grad_i phi_i| = {chk.worst.normalised:.3g}) at {_config(chk.worst_configuration)}"
+          f" (clearance {_clear(sc, chk.worst_configuration)}).",
           f"{chk.n_samples} samples ({chk.settings['method']}, seed {chk.settings['seed']}): {chk.n_violating} violate "
-          f"({100 * chk.violating_fraction:.3g} %); sampled minimum {chk.sampled_min:.6g}; IPOPT from "
+          f"({100 * chk.violating_fraction:.3g} %); sampled minimum {chk.sampled_min:.6g}; {chk.n_probes} clustered "
+          f"probes, {chk.n_probe_violating} violating; IPOPT from "
           f"{chk.settings['n_starts']} starts for S and from the worst samples of each P_i, after a continuation "
           f"in k through {', '.join(f'{x:.3g}' for x in chk.settings.get('continuation', []))}; "
           f"{chk.settings['extra_starts']} further candidates came from the simulated states with S < 0 "
-          "and from the k search.", ""]
-    L += _table(["#", "S", "kind", "|grad phi|", "S/scale", "start S", "IPOPT status"],
-                [[n + 1, c.S, c.kind, c.grad_norm, c.normalised, c.start_value, c.status]
+          "and from the k search. Every evaluated configuration is a candidate; "
+          f"{chk.n_climbed} IPOPT runs ended no better than their start, which was kept.", ""]
+    L += _table(["#", "S", "kind", "|grad phi|", "S/scale", "start S", "IPOPT status", "note"],
+                [[n + 1, c.S, c.kind, c.grad_norm, c.normalised, c.start_value, c.status, c.note]
                  for n, c in enumerate(chk.worst_cases[:6])])
     L += ["", "Per agent, the smallest P_i found (the proof argues every P_i > 0):", ""]
     L += _table(["agent", "min P_i", "P_i < 0", "S there", "from"],
@@ -280,13 +314,13 @@ def _markdown(data: dict[str, Any], figs: dict[str, Path], sc: Scenario, chk: Ch
     if emp.defeating:
         d = emp.defeating
         L += ["", f"Largest failing k = {d['k']:.5g}: S = {d['S']:.4g} ({d['kind']}) at clearance "
-                  f"{d['clearance']:.4g}, configuration {_config(d['configuration'])}."]
+                  f"{d['clearance']:.4g} ({d['clearance_between']}), configuration {_config(d['configuration'])}."]
     for w in emp.warnings:
         L += ["", f"**Warning:** {w}."]
     L += ["", "k tried (grid, bisection, rechecks with every violating configuration found):", ""]
-    L += _table(["k", "S > 0", "worst S", "kind", "from", "clearance of worst", "violating samples"],
+    L += _table(["k", "S > 0", "worst S", "kind", "from", "clearance of worst", "between", "violating samples"],
                 [[r["k"], "holds" if r["holds"] else "violated", r["worst_S"], r["worst_kind"], r["worst_source"],
-                  r["clearance"], r["n_violating"]]
+                  r["clearance"], r["clearance_between"], r["n_violating"]]
                  for r in sorted({id(r): r for r in emp.grid + emp.bisection}.values(), key=lambda r: r["k"])])
     if kb.epsilon_table:
         L += ["", "Dependence on the clearance epsilon:", ""]
@@ -294,7 +328,8 @@ def _markdown(data: dict[str, Any], figs: dict[str, Path], sc: Scenario, chk: Ch
                     [[r["epsilon"], r["empirical_k"], r["largest_failing_k"], r["corrected_bound"], r["monotone"]]
                      for r in kb.epsilon_table])
     L += ["", f"![k against epsilon]({figs['kbound_epsilon'].name})", "",
-          f"![violations as k grows]({figs['kbound_trail'].name})", ""]
+          f"![violations as k grows]({figs['kbound_trail'].name})", "",
+          f"![worst configurations of the k search]({figs['kbound_worst'].name})", ""]
     L += ["## 4. Lemma checks (optimised values against the printed bounds)", ""]
     L += _table(["equation", "claim", "optimised value", "bound", "holds", "attained at"],
                 [[r["equation"], r["claim"], r["value"], r["bound"], r["holds"],

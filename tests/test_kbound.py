@@ -94,11 +94,17 @@ def test_corrected_bound_is_respected_by_the_checker(get_model):
     res = check_condition(m, region, k=corrected, samples=512, n_starts=3)
     assert res.holds
     assert all(not a["P_negative"] for a in res.agents)  # the bound is for every P_i
-    emp = empirical_k(m, region, k_grid=(1.0, 8.0, 64.0), samples=256, n_starts=2, bisection_steps=2)
+    # With the corrected k itself (and 2x it) on the grid, the search must hold there: the
+    # empirical k can then only come out <= corrected (a failure at k >= corrected would put it above).
+    emp = empirical_k(m, region, k_grid=(1.0, 8.0, 64.0, corrected, 2 * corrected), samples=256, n_starts=2,
+                      bisection_steps=2)
+    rows = {r["k"]: r for r in emp.grid}
+    assert rows[corrected]["holds"] and rows[2 * corrected]["holds"]
+    assert emp.largest_failing_k is None or emp.largest_failing_k < corrected
     assert emp.k is not None and emp.k <= corrected
     # Without a gradient floor and with an agent of degree 2, nothing can be certified.
     none, why = corrected_bound_for(sc, Region(epsilon=0.05), delta=0.05)
-    assert none is None and "degree" in why["reason"]
+    assert none is None and "agent 1 has degree >= 2" in why["reason"]
 
 
 def test_kbound_cli_json(capsys, cache_dir, monkeypatch):
@@ -124,5 +130,56 @@ def test_kbound_cli_table(capsys, cache_dir, monkeypatch, tmp_path):
     text = capsys.readouterr().out
     assert "paper (23) as printed" in text and "corrected" in text and "empirical" in text
     assert "dependence on the clearance epsilon" in text
-    for f in ("kbound.json", "kbound_epsilon.png", "kbound_trail.png"):
+    for f in ("kbound.json", "kbound_epsilon.png", "kbound_trail.png", "kbound_worst.png"):
         assert (tmp_path / "kb" / f).exists()
+    assert "kbound_worst.png" in text
+    # The figure files are the clobber-protected ones: a second run refuses.
+    assert main(["kbound", "triangle", "--k-grid", "1", "--samples", "64", "--starts", "0", "--bisection", "0",
+                 "--epsilons", "none", "--out", str(tmp_path / "kb")]) == 2
+
+
+def test_kbound_worst_figure_draws_agents_obstacles_and_gradients(get_model, tmp_path):
+    import matplotlib.image as mpimg
+
+    from navsym.report import kbound_figures
+
+    sc = navsym.load_scenario("diamond")
+    m = get_model(sc)
+    res = k_bounds(m, Region(epsilon=0.02, delta=0.05), epsilons=(), k_grid=(0.5, 4096.0), samples=128,
+                   n_starts=1, bisection_steps=0)
+    emp = res.empirical
+    assert emp.defeating is not None and emp.at_k is not None and emp.at_k["k"] == emp.k == 4096.0
+    assert emp.at_k["S"] == pytest.approx(m.with_k(emp.k).S(np.array(emp.at_k["configuration"])), rel=1e-10)
+    files = kbound_figures(m, res, tmp_path)
+    assert set(files) == {"epsilon", "trail", "worst"} and files["worst"].name == "kbound_worst.png"
+    assert mpimg.imread(files["worst"]).shape[1] > mpimg.imread(files["epsilon"]).shape[1]  # two panels
+
+
+@pytest.mark.parametrize("kwargs, word", [
+    ({"k_grid": (-1.0, 2.0)}, "k_grid"), ({"k_grid": (0.0, 1.0)}, "k_grid"), ({"k_grid": ()}, "k_grid"),
+    ({"bisection_steps": -3}, "bisection_steps"), ({"n_starts": -3}, "n_starts"), ({"samples": 0}, "samples"),
+    ({"seed": -1}, "seed"), ({"delta": 0.0}, "delta"), ({"epsilons": (0.01, 5.0)}, "epsilon"),
+])
+def test_out_of_range_arguments_are_parameter_errors(get_model, kwargs, word):
+    m = get_model("triangle")
+    with pytest.raises(navsym.ParameterError, match=word):
+        k_bounds(m, **{"k_grid": (1.0,), "samples": 64, "n_starts": 0, "bisection_steps": 0, "epsilons": (),
+                       **kwargs})
+
+
+@pytest.mark.parametrize("argv", [
+    ["--k-grid", "-1", "2"], ["--k-grid", "0", "1"], ["--bisection", "-3"], ["--starts", "-3"],
+    ["--samples", "0"], ["--seed", "-1"], ["--epsilons", "5"], ["--epsilons", "0.1", "x"],
+])
+def test_kbound_cli_bad_arguments_exit_2_with_one_line(argv, capsys, tmp_path):
+    assert main(["kbound", "triangle", *argv, "--out", str(tmp_path / "o")]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and err.startswith("navsym: error: ")
+    assert not (tmp_path / "o").exists()  # nothing written before the arguments are checked
+
+
+def test_kbound_cli_epsilons_none_skips_the_table(capsys, cache_dir, monkeypatch):
+    monkeypatch.setenv("NAVSYM_CACHE_DIR", cache_dir)
+    assert main(["kbound", "triangle", "--json", "--k-grid", "64", "--samples", "64", "--starts", "0",
+                 "--bisection", "0", "--epsilons", "none"]) == 0
+    assert json.loads(capsys.readouterr().out)["epsilon_table"] == []

@@ -10,9 +10,9 @@ from contextlib import contextmanager
 from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn
 from rich.table import Table
 
-from ..check import check_condition
+from ..check import check_condition, check_int
 from ..model import build_model
-from ..region import Region, default_region
+from ..region import Region, RegionError, default_region, tightest_clearance
 from . import _common
 
 CHECK_FILES = ("check.json", "worst_configuration.png")
@@ -53,12 +53,17 @@ def region_from_args(args: argparse.Namespace, scenario, delta_default: float | 
 
 @contextmanager
 def progress_bar(description: str, enabled: bool = True) -> Iterator[Callable[[str, float], None]]:
-    """A rich progress bar on stderr; yields ``update(message, fraction)``."""
-    if not enabled:
+    """A rich progress bar on stderr; yields ``update(message, fraction)``.
+
+    Only on a terminal: piped or captured, rich would still print an empty line when the
+    bar stops, and an error message must stay the one line on stderr.
+    """
+    err = _common.console(stderr=True)
+    if not enabled or not err.is_terminal:
         yield lambda msg, f: None
         return
     bar = Progress(TextColumn("{task.description}"), BarColumn(), TextColumn("{task.percentage:>3.0f}%"),
-                   TimeElapsedColumn(), console=_common.console(stderr=True), transient=True)
+                   TimeElapsedColumn(), console=err, transient=True)
     with bar:
         task = bar.add_task(description, total=1.0)
 
@@ -71,6 +76,12 @@ def progress_bar(description: str, enabled: bool = True) -> Iterator[Callable[[s
 def run(args: argparse.Namespace) -> int:
     sc = _common.scenario_from_args(args)
     region = region_from_args(args, sc)
+    # Bad arguments fail before anything is built or written (check_condition checks them too).
+    check_int("--samples", args.samples, minimum=1)
+    check_int("--seed", args.seed, minimum=0)
+    check_int("--starts", args.starts, minimum=0)
+    if region.epsilon >= sc.R:
+        raise RegionError(f"--epsilon {region.epsilon:g} leaves no room in a workspace of R = {sc.R:g}")
     out_dir = _common.prepare_out_dir(args.out, CHECK_FILES, args.force) if args.out else None
     with _common.status("building the model", enabled=not args.json):
         model = build_model(sc, backend="interpreted" if args.interpreted else "compiled")
@@ -105,15 +116,20 @@ def print_check(res, sc) -> None:
     out.print(f"[{colour}]S(q) > 0 {res.verdict.upper()}[/{colour}]: worst S = {res.worst_value:.6g} "
               f"({res.worst.kind}, from {res.worst.source}; |grad phi| = {res.worst.grad_norm:.3g}, "
               f"S / sum|grad_i phi||grad_i phi_i| = {res.worst.normalised:.3g})")
+    gap, between = tightest_clearance(sc, res.worst_configuration)
+    out.print(f"worst configuration {_config(res.worst_configuration)}: clearance {gap:.4g} ({between})")
     out.print(f"samples: {res.n_samples} ({res.settings['method']}, seed {res.settings['seed']}); violating "
               f"{res.n_violating} ({100 * res.violating_fraction:.3g} %); near-critical negatives "
-              f"{res.n_critical}; sampled minimum {res.sampled_min:.6g}; {res.seconds:.2f} s")
+              f"{res.n_critical}; sampled minimum {res.sampled_min:.6g}; clustered probes {res.n_probes}, "
+              f"violating {res.n_probe_violating}; IPOPT runs ending no better than their start (start kept) "
+              f"{res.n_climbed}; {res.seconds:.2f} s")
     t = Table(title="worst configurations found by IPOPT (minimising S)")
     for col in ("#", "S", "kind", "|grad phi|", "S/scale", "from start S", "status", "configuration"):
         t.add_column(col)
     for n, c in enumerate(res.worst_cases[:6]):
         t.add_row(str(n + 1), f"{c.S:.6g}", c.kind, f"{c.grad_norm:.3g}", f"{c.normalised:.3g}",
-                  f"{c.start_value:.4g}", c.status, _config(c.configuration))
+                  f"{c.start_value:.4g}", c.status + (" (start kept)" if c.climbed else ""),
+                  _config(c.configuration))
     out.print(t)
     a = Table(title="per agent: the smallest P_i = <grad_i phi, grad_i phi_i> found")
     for col in ("agent", "min P_i", "P_i < 0", "S there", "from", "configuration"):

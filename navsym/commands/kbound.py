@@ -7,12 +7,15 @@ import json
 
 from rich.table import Table
 
-from ..kbound import DEFAULT_K_GRID, default_delta, k_bounds
+from ..check import check_int, check_number
+from ..errors import ParameterError
+from ..kbound import DEFAULT_K_GRID, check_k_grid, default_delta, k_bounds
 from ..model import build_model
+from ..report import KBOUND_FIGURES
 from . import _common
 from .check import add_region_arguments, progress_bar, region_from_args
 
-KBOUND_FILES = ("kbound.json", "kbound_epsilon.png", "kbound_defeating.png")
+KBOUND_FILES = ("kbound.json", *(f"kbound_{name}" for name in KBOUND_FIGURES.values()))
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -25,24 +28,48 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--k-grid", type=float, nargs="+", default=list(DEFAULT_K_GRID), metavar="K",
                    help="k values tried before bisection")
     p.add_argument("--bisection", type=int, default=6, help="bisection steps (default 6)")
-    p.add_argument("--epsilons", type=float, nargs="*", default=None, metavar="E",
-                   help="clearances for the epsilon table (default d/20 d/10 d/4 d/2; none to skip)")
-    p.add_argument("--out", default=None, help="write kbound.json and the figures here")
+    p.add_argument("--epsilons", nargs="*", default=None, metavar="E",
+                   help="clearances for the epsilon table (default d/20 d/10 d/4 d/2); "
+                        "'--epsilons none' or '--epsilons' with no value skips the table")
+    p.add_argument("--out", default=None,
+                   help="write kbound.json and the figures (k against epsilon, the violating trail, the "
+                        "worst configurations with their gradients) here")
     p.add_argument("--force", action="store_true", help="overwrite files in --out")
     p.add_argument("--json", action="store_true", help="print one JSON object on stdout and nothing else")
     p.add_argument("--interpreted", action="store_true", help="CasADi's SX VM instead of compiled C")
     p.set_defaults(func=run)
 
 
+def parse_epsilons(values: list[str] | None) -> list[float] | None:
+    """--epsilons: None (the default table), [] for none / no value, else the numbers."""
+    if values is None:
+        return None
+    if [v.lower() for v in values] in ([], ["none"]):
+        return []
+    try:
+        return [check_number("--epsilons", float(v), minimum=0.0) for v in values]
+    except ValueError:
+        raise ParameterError(f"--epsilons takes numbers >= 0 or 'none', got {' '.join(values)!r}") from None
+
+
 def run(args: argparse.Namespace) -> int:
     sc = _common.scenario_from_args(args)
     delta = args.delta if args.delta is not None else default_delta(sc)
     region = region_from_args(args, sc, delta_default=delta)
+    # Bad arguments fail before anything is built or written (k_bounds checks them too).
+    epsilons = parse_epsilons(args.epsilons)
+    if epsilons and max(epsilons) >= sc.R:
+        raise ParameterError(f"--epsilons must be < R = {sc.R:g}, got {max(epsilons):g}")
+    k_grid = check_k_grid(args.k_grid)
+    check_int("--samples", args.samples, minimum=1)
+    check_int("--seed", args.seed, minimum=0)
+    check_int("--starts", args.starts, minimum=0)
+    check_int("--bisection", args.bisection, minimum=0)
     out_dir = _common.prepare_out_dir(args.out, KBOUND_FILES, args.force) if args.out else None
     with _common.status("building the model", enabled=not args.json):
         model = build_model(sc, backend="interpreted" if args.interpreted else "compiled")
     with progress_bar(f"kbound {sc.name}") as update:
-        res = k_bounds(model, region, delta=delta, epsilons=args.epsilons, k_grid=args.k_grid,
+        res = k_bounds(model, region, delta=delta, epsilons=epsilons, k_grid=k_grid,
                        samples=args.samples, seed=args.seed, n_starts=args.starts,
                        bisection_steps=args.bisection, progress=update)
     data = res.to_dict()
@@ -56,7 +83,7 @@ def run(args: argparse.Namespace) -> int:
         return 0
     print_kbound(res, sc)
     if out_dir is not None:
-        _common.console().print(f"wrote {out_dir / 'kbound.json'} and figures")
+        _common.console().print(f"wrote {', '.join(str(out_dir / f) for f in KBOUND_FILES)}")
     return 0
 
 
@@ -86,16 +113,17 @@ def print_kbound(res, sc) -> None:
     if emp.defeating is not None:
         d = emp.defeating
         out.print(f"largest failing k = {d['k']:.4g}: S = {d['S']:.4g} ({d['kind']}) at clearance "
-                  f"{d['clearance']:.4g}, configuration "
+                  f"{d['clearance']:.4g} ({d['clearance_between']}), configuration "
                   + " ".join("(" + ", ".join(f"{x:.4f}" for x in row) + ")" for row in d["configuration"]))
     for w in emp.warnings:
         out.print(f"[yellow]warning:[/yellow] {w}")
     g = Table(title="k tried (grid, bisection, recheck)")
-    for col in ("k", "S > 0", "worst S", "kind", "from", "clearance of worst", "violating samples"):
+    for col in ("k", "S > 0", "worst S", "kind", "from", "clearance of worst", "between", "violating samples"):
         g.add_column(col, justify="right")
     for row in sorted(emp.grid + [b for b in emp.bisection if b not in emp.grid], key=lambda x: x["k"]):
         g.add_row(f"{row['k']:.4g}", "holds" if row["holds"] else "[red]violated[/red]", f"{row['worst_S']:.4g}",
-                  row["worst_kind"], row["worst_source"], f"{row['clearance']:.4g}", str(row["n_violating"]))
+                  row["worst_kind"], row["worst_source"], f"{row['clearance']:.4g}", row["clearance_between"],
+                  str(row["n_violating"]))
     out.print(g)
     if res.epsilon_table:
         e = Table(title="dependence on the clearance epsilon")
