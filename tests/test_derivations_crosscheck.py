@@ -128,3 +128,106 @@ def test_ab_bound_counterexample_in_casadi(get_model):
     assert gbi == pytest.approx(ab["|grad_1 beta_1|"], rel=1e-12)
     assert a1 == pytest.approx(ab["|a_1|"], rel=1e-12) and b1 == pytest.approx(ab["|b_1|"], rel=1e-12)
     assert a1 > m.gamma_d(qa) * gb and b1 > m.gamma_di(qa, 0) * gbi and gb < gbi
+
+
+# -- Issue 4: the sympy expressions themselves, lambdified, against the CasADi model -------------------------
+
+def _sympy_functions(sc: navsym.Scenario):
+    """The paper's functions as sympy expressions of the flat q, lambdified with numpy.
+
+    beta_it in the printed form (4) (exponent (sign(d - r) + 1)/2), b_ij by (6), the boundary factor
+    with r = R - |q_i|; gradients of the factors by (15) (whose norm is (16)), grad_i beta_i by (19),
+    grad_i beta = bar_beta_i grad_i beta_i (21), grad_i phi_i by (10), grad_i phi by (12), P_i their
+    inner product.  Nothing here comes from navsym.potentials.
+    """
+    import sympy as sp
+
+    from derivations._sym import LAMBDA_PAPER, paper_form
+    from derivations._sym import d as d_sym
+
+    N, n = sc.n_agents, sc.dim
+    qs = sp.symbols(f"q0:{N * n}", real=True)
+    Q = [sp.Matrix(qs[i * n:(i + 1) * n]) for i in range(N)]
+    d, R, k = sp.Float(sc.d, 30), sp.Float(sc.R, 30), sp.Float(sc.k, 30)
+    lam = LAMBDA_PAPER.subs(d_sym, d)
+    norm = lambda v: sp.sqrt((v.T * v)[0, 0])
+
+    def factor(r, dr_dq):
+        """(value, gradient) of one proximity factor at distance r with r's gradient dr_dq (15)."""
+        z = r**2 - d**2
+        val = paper_form(r, d, lam)
+        grad = sp.Piecewise((1, r < d), (0, True)) * (-2 * lam * z / (1 + z**2) ** 2) * 2 * r * dr_dq
+        return val, grad, sp.Piecewise((-4 * lam * z * sp.sqrt(z + d**2) / (1 + z**2) ** 2, r < d), (0, True))
+
+    env = {i: [] for i in range(N)}       # factors of beta_i: (value, gradient w.r.t. q_i, (16) norm)
+    for i in range(N):
+        rb = R - norm(Q[i])
+        env[i].append(factor(rb, -Q[i] / norm(Q[i])))
+        for p in sc.obstacles:
+            diff = Q[i] - sp.Matrix([sp.Float(float(v), 30) for v in p])
+            env[i].append(factor(norm(diff), diff / norm(diff)))
+        for j in range(N):
+            if j != i:
+                diff = Q[i] - Q[j]
+                env[i].append(factor(norm(diff), diff / norm(diff)))
+    beta_i = [sp.Mul(*(f[0] for f in env[i])) for i in range(N)]
+    grad_beta_i = []
+    for i in range(N):   # (19): sum_t bar_beta_it grad beta_it
+        g = sp.zeros(n, 1)
+        for t, (_, gt, _) in enumerate(env[i]):
+            g += sp.Mul(*(f[0] for u, f in enumerate(env[i]) if u != t)) * gt
+        grad_beta_i.append(g)
+    beta = sp.Integer(1)
+    for i in range(N):
+        beta *= sp.Mul(*(f[0] for f in env[i][: 1 + sc.n_obstacles]))
+        for j in range(i + 1, N):
+            beta *= env[i][1 + sc.n_obstacles + (j - 1 if j > i else j)][0]
+    labels = [((Q[i] - Q[j] - sp.Matrix(list(map(float, c)))).T * (Q[i] - Q[j] - sp.Matrix(list(map(float, c)))))[0, 0]
+              for i, j, c in sc.edges]
+    gamma_d = sum(labels)
+    gamma_di = [sum(lab for lab, (a, b, _) in zip(labels, sc.edges) if i in (a, b)) for i in range(N)]
+    x = [sp.Matrix([sp.diff(gamma_di[i], v) for v in Q[i]]) for i in range(N)]
+    phi = gamma_d * sp.exp(-beta ** (1 / k))
+    phi_i = [gamma_di[i] * sp.exp(-beta_i[i] ** (1 / k)) for i in range(N)]
+    gphi_i = [sp.exp(-beta_i[i] ** (1 / k)) * (x[i] - gamma_di[i] / k * beta_i[i] ** (1 / k - 1) * grad_beta_i[i])
+              for i in range(N)]                                                          # (10)
+    gphi = [sp.exp(-beta ** (1 / k)) * (x[i] - gamma_d / k * beta ** (1 / k - 1) * (beta / beta_i[i])
+                                        * grad_beta_i[i]) for i in range(N)]               # (12), (21)
+    P = [(gphi[i].T * gphi_i[i])[0, 0] for i in range(N)]
+    grad_norm_16 = [[f[2] for f in env[i]] for i in range(N)]
+    grad_norm_15 = [[norm(f[1]) for f in env[i]] for i in range(N)]
+    exprs = {"gamma_d": gamma_d, "beta": beta, "phi": phi, "gamma_di": gamma_di, "beta_i": beta_i, "phi_i": phi_i,
+             "grad_phi_i": [c for g in gphi_i for c in g], "grad_phi": [c for g in gphi for c in g], "P": P,
+             "(16)": [c for row in grad_norm_16 for c in row], "(15) norm": [c for row in grad_norm_15 for c in row]}
+    return {key: sp.lambdify([qs], e, "numpy") for key, e in exprs.items()}
+
+
+def test_sympy_expressions_agree_with_casadi_to_round_off(get_model, rng):
+    sc = navsym.Scenario(positions=[[0.2, 0.1], [-0.1, 0.25], [0.05, -0.2]],
+                         edges=[(0, 1, (0.3, -0.1)), (2, 0, (-0.1, -0.35)), (1, 2, (-0.15, 0.4))],
+                         obstacles=[[0.3, 0.3], [-0.2, -0.1]], R=1.0, d=0.4, k=1.7, K=1.0,
+                         allow_inconsistent_offsets=True)
+    f = _sympy_functions(sc)
+    m = get_model(sc, "interpreted")
+    active = 0
+    for _ in range(12):
+        q = sc.positions + rng.normal(scale=0.12, size=sc.positions.shape)
+        if np.any(np.linalg.norm(q, axis=1) >= sc.R - 1e-3):
+            continue
+        flat = q.ravel()
+        beta_i = np.asarray(f["beta_i"](flat), dtype=float)
+        active += int(np.sum(beta_i < 1))
+        for key in ("gamma_d", "beta", "phi"):
+            assert m.call(key, q)[0] == pytest.approx(float(f[key](flat)), rel=1e-12, abs=1e-300), key
+        for key in ("gamma_di", "beta_i", "phi_i"):
+            np.testing.assert_allclose(m.call(key, q), np.asarray(f[key](flat), dtype=float), rtol=1e-12, err_msg=key)
+        for key in ("grad_phi_i", "grad_phi"):
+            ref = np.asarray(f[key](flat), dtype=float)
+            np.testing.assert_allclose(m.call(key, q), ref, rtol=1e-12, atol=1e-12 * np.abs(ref).max(), err_msg=key)
+        ref_P = np.asarray(f["P"](flat), dtype=float)
+        scale = np.linalg.norm(m.grad_phi(q), axis=1) * np.linalg.norm(m.call("grad_phi_i", q).reshape(3, 2), axis=1)
+        np.testing.assert_allclose(m.P(q), ref_P, rtol=1e-12, atol=1e-13 * scale.max())
+        # (16) is the norm of (15)'s gradient
+        np.testing.assert_allclose(np.asarray(f["(16)"](flat), dtype=float),
+                                   np.asarray(f["(15) norm"](flat), dtype=float), rtol=1e-12, atol=1e-300)
+    assert active >= 10   # proximity factors were active: the comparison covers the repulsive terms
