@@ -14,8 +14,14 @@ def test_verify_writes_every_report_file(tmp_path, capsys, cache_dir, monkeypatc
     monkeypatch.setenv("NAVSYM_CACHE_DIR", cache_dir)
     out = tmp_path / "v"
     assert main(["verify", "--out", str(out), "--quick"]) == 0
-    printed = capsys.readouterr().out.strip().splitlines()[-1]
+    lines = capsys.readouterr().out.strip().splitlines()
+    printed = lines[-1]
     assert printed.endswith("report.html")
+    # The summary is one line (never wrapped by the console), no dangling separator.
+    summary = lines[-2]
+    assert summary.startswith("triangle: simulation ") and summary.endswith(" s") and len(lines) == 2
+    for piece in ("phi monotone", "S > 0", "k: paper", "lemma checks holding"):
+        assert summary.count(piece) == 1
     for f in REPORT_FILES:
         assert (out / f).exists() and (out / f).stat().st_size > 0, f
     html = (out / "report.html").read_text()
@@ -59,3 +65,32 @@ def test_check_cli_table_and_bad_input(capsys, cache_dir, monkeypatch):
 @pytest.mark.parametrize("argv", [["check", "nosuch"], ["kbound", "nosuch"], ["verify", "nosuch"]])
 def test_unknown_scenario_exits_2(argv, capsys):
     assert main(argv) == 2
+
+
+@pytest.mark.parametrize("argv", [
+    ["check", "triangle", "--samples", "0"], ["check", "triangle", "--samples", "-5"],
+    ["check", "triangle", "--epsilon", "5"], ["check", "triangle", "--seed", "-1"],
+    ["check", "triangle", "--starts", "-2"], ["verify", "triangle", "--samples", "0"],
+    ["verify", "triangle", "--seed", "-1"],
+])
+def test_bad_arguments_exit_2_with_exactly_one_line(argv, capsys, tmp_path):
+    # No traceback, no stray empty line from a progress bar, nothing written.
+    assert main([*argv, "--out", str(tmp_path / "o")]) == 2
+    captured = capsys.readouterr()
+    assert captured.err.startswith("navsym: error: ") and captured.err.count("\n") == 1
+    assert captured.out == ""
+    assert not (tmp_path / "o").exists()
+
+
+def test_check_api_refuses_out_of_range_arguments(get_model):
+    from navsym import ParameterError
+    from navsym.check import check_condition
+    from navsym.region import Region
+
+    m = get_model("triangle")
+    for kw in ({"samples": 0}, {"seed": -1}, {"n_starts": -1}, {"k": 0.0}, {"k": float("nan")},
+               {"continuation": (0.5, -1.0)}, {"rtol": -1.0}):
+        with pytest.raises(ParameterError):
+            check_condition(m, Region(epsilon=0.02), **kw)
+    with pytest.raises(ParameterError, match="leaves no room"):
+        check_condition(m, Region(epsilon=5.0))

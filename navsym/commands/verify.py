@@ -5,6 +5,7 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
+from ..check import check_int
 from ..report import REPORT_FILES, VerifySettings, run_verify
 from . import _common
 from .check import progress_bar
@@ -26,6 +27,8 @@ def register(sub: argparse._SubParsersAction) -> None:
 
 def run(args: argparse.Namespace) -> int:
     sc = _common.scenario_from_args(args)
+    check_int("--samples", args.samples, minimum=1)  # before anything is built or written
+    check_int("--seed", args.seed, minimum=0)
     out = _common.prepare_out_dir(args.out or f"verify-{sc.name}", REPORT_FILES, args.force)
     if args.quick:
         settings = VerifySettings(samples=min(args.samples, 512), seed=args.seed, n_starts=3, kbound_samples=256,
@@ -36,15 +39,22 @@ def run(args: argparse.Namespace) -> int:
 
     with progress_bar(f"verify {sc.name}") as update:
         data = run_verify(sc, Path(out), settings, step=update, lemma_checks=proofs_check.run_all)
-    con = _common.console()
-    chk, kb = data["check"], data["kbound"]
-    con.print(f"[bold]{sc.name}[/bold]: simulation {data['simulation']['stop_reason']}, "
-              f"phi monotone: {'yes' if data['simulation']['phi_monotone'] else 'no'}; "
-              f"S > 0 {'holds' if chk['holds'] else 'VIOLATED'} on the default region (worst S = "
-              f"{chk['worst_value']:.4g}); k: paper {kb['paper_bound']:.4g}, corrected "
-              f"{'none' if kb['corrected_bound'] is None else format(kb['corrected_bound'], '.4g')}, empirical "
-              f"{'none' if kb['empirical_k'] is None else format(kb['empirical_k'], '.4g')}; lemma checks holding: "
-              f"{sum(r['holds'] for r in data['lemmas'])}/{len(data['lemmas'])}; "
-              f"{sum(data['seconds'].values()):.1f} s")
+    print(summary_line(sc.name, data))
     print(Path(data["report"]["html"]).resolve())
     return 0
+
+
+def summary_line(name: str, data: dict) -> str:
+    """The one-line summary of a verify run (plain text: never wrapped by the console)."""
+    chk, kb, sim = data["check"], data["kbound"], data["simulation"]
+
+    def k(v) -> str:
+        return "none" if v is None else format(v, ".4g")
+
+    parts = [f"simulation {sim['stop_reason']}, phi monotone: {'yes' if sim['phi_monotone'] else 'no'}",
+             f"S > 0 {'holds' if chk['holds'] else 'VIOLATED'} on the default region (worst S = "
+             f"{chk['worst_value']:.4g})",
+             f"k: paper {k(kb['paper_bound'])}, corrected {k(kb['corrected_bound'])}, empirical {k(kb['empirical_k'])}",
+             f"lemma checks holding: {sum(r['holds'] for r in data['lemmas'])}/{len(data['lemmas'])}",
+             f"{sum(data['seconds'].values()):.1f} s"]
+    return f"{name}: " + "; ".join(parts)
