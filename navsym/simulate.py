@@ -7,7 +7,7 @@ virtual machine, whichever the model holds; the dynamics exist once):
   (scipy's norm: RMS of ``err / (atol + rtol max(|q|, |q_new|))``; FSAL).
   One attempted step is one call of a CasADi MX function that evaluates the
   six new stages by calling ``model.functions["u"]``, the error norm and the
-  stop indicators, through ``Function.buffer()`` (see :mod:`navsym.model`).
+  stop indicators along the step's dense output, through ``Function.buffer()`` (see :mod:`navsym.model`).
   It was chosen by measurement: on ``diamond`` (t in [0, 20], rtol 1e-6) it
   takes ~3 ms against ~9 ms for scipy ``solve_ivp`` fed through
   ``model.call('u', q)`` (``benchmarks/bench_simulate.py`` prints both), and
@@ -21,12 +21,22 @@ virtual machine, whichever the model holds; the dynamics exist once):
 Stop events, checked after every accepted step; the first one ends the run:
 
 * ``contact``: an agent-agent or agent-obstacle distance below ``contact_tol``
-  (or the controller undefined, which happens only at exact contact).  The
-  step into contact is shortened by bisection so that the last recorded state
-  lies just outside the tolerance; the pair is named in ``Trajectory.contact``.
+  (or the controller undefined, which happens only at exact contact) anywhere
+  along a step, not only at its ends.  The path of a step is the integrator's own
+  continuous solution: the Dormand-Prince dense output (a quartic in the step
+  fraction) or, for RK4, the cubic Hermite interpolant with u at both ends.  Each
+  path is sampled at 5 points and a rigorous lower bound of its distances between
+  them is computed (chord distance minus Delta^2/8 max|e''|, see
+  :func:`_curve_indicator_function`); an undecided path is bisected until the bound
+  or a sample decides.  So a step is accepted only if its whole path provably stays
+  outside the tolerance.  (This is a statement about the interpolant; the exact
+  solution differs from it by the integration error, ~rtol for the adaptive method.)
+  The step into contact is shortened by bisection so that the last recorded step
+  stays outside the tolerance; the pair is named in ``Trajectory.contact``, with a
+  distance below ``contact_tol`` attained on the rejected path.
   A collision is reported, never integrated through.
 * ``left_workspace``: an agent within ``contact_tol`` of the boundary sphere
-  ``||q|| = R`` or beyond it (located the same way).
+  ``||q|| = R`` or beyond it, along the path (located the same way).
 * ``converged`` (only if ``stop_when_converged``): every edge error
   ``||q_i - q_j - c_ij||`` below ``formation_tol`` and every ``|u_i|`` below
   ``speed_tol``.
@@ -46,6 +56,7 @@ from typing import Literal
 import casadi as ca
 import numpy as np
 
+from .build import compile_functions
 from .errors import ParameterError, SingularityError
 from .model import NavModel
 from .scenario import Scenario
@@ -72,37 +83,87 @@ _A = (
 )
 _E = (71 / 57600, 0.0, -71 / 16695, 71 / 1920, -17253 / 339200, 22 / 525, -1 / 40)
 _SAFETY, _MIN_FACTOR, _MAX_FACTOR = 0.9, 0.2, 10.0
+# Dense output of the pair (Shampine's quartic): over a step of length h from q with stages
+# k_1..k_7, q(t + theta h) = q + h sum_j theta^j sum_s k_s _P[s][j - 1], theta in [0, 1]; at
+# theta = 1 the rows sum to the 5th-order weights b (the last row of _A).
+_P = (
+    (1.0, -8048581381 / 2820520608, 8663915743 / 2820520608, -12715105075 / 11282082432),
+    (0.0, 0.0, 0.0, 0.0),
+    (0.0, 131558114200 / 32700410799, -68118460800 / 10900136933, 87487479700 / 32700410799),
+    (0.0, -1754552775 / 470086768, 14199869525 / 1410260304, -10690763975 / 1880347072),
+    (0.0, 127303824393 / 49829197408, -318862633887 / 49829197408, 701980252875 / 199316789632),
+    (0.0, -282668133 / 205662961, 2019193451 / 616988883, -1453857185 / 822651844),
+    (0.0, 40617522 / 29380423, -110615467 / 29380423, 69997945 / 29380423),
+)
+_DEG = 4
+"""Degree of the step interpolants whose distances are certified (RK4's cubic Hermite is padded)."""
+_SEGMENTS = 4
+"""The interpolant is sampled at theta = j / _SEGMENTS; the chords between samples are checked."""
+_MAX_SPLITS = 40
+"""Bisections of an undecided step interpolant before its (round-off level) margin is ignored."""
 
 ProgressCallback = Callable[[float, float], None]
 
 
-def _indicator_function(model: NavModel) -> ca.Function:
-    """g(q_old, q_new, tol): the stop indicators of a step from q_old to q_new; g < 0 means an event.
+def _curve_indicator_function(model: NavModel) -> ca.Function:
+    """g(C, tol): certified and sampled stop indicators along a polynomial path; g < 0 means an event.
 
-    For each agent pair and each agent-obstacle pair: the smallest distance along the straight
-    segment from the old to the new relative position, minus tol (so two agents that swap places
-    within one step are caught, not only ones that end a step close).  For each agent: R minus
-    ||q_i|| at the new state, minus tol (the ball is convex, so the end points decide).  Order:
-    pairs (i < j) row by row, then agent-obstacle (i, t) row by row, then the agents' boundary terms.
-    Called with q_old = q_new it gives the distances of one state.
+    The path is q(theta) = sum_k C_k theta^k, theta in [0, 1], k = 0.._DEG (C is the flat
+    concatenation of the C_k, each of length N n): a step's interpolant, or a constant (C_0 = q,
+    the rest 0) for one state.  For each agent pair and agent-obstacle pair the relative position
+    e(theta) is a polynomial with coefficients e_k; for each agent its boundary term uses q_i(theta).
+
+    Outputs, in the order pairs (i < j) row by row, agent-obstacle (i, t) row by row, boundary:
+
+    * ``sample``: the smallest distance at theta = j / _SEGMENTS (j = 0.._SEGMENTS) minus tol, and
+      R - max_j ||q_i(theta_j)|| - tol: distances actually attained on the path.
+    * ``cert``: a lower bound of the distance over the *whole* path minus tol.  Between two samples
+      the path deviates from its chord by at most Delta^2 / 8 max ||e''|| (Delta = 1 / _SEGMENTS;
+      the linear-interpolation remainder, valid for vector functions), and ||e''(theta)|| <= B =
+      sum_k k (k - 1) ||e_k|| on [0, 1].  So the distance is at least min over chords of the
+      chord's distance (a closed form) minus Delta^2 B / 8; for the boundary, ||q_i(theta)|| is at
+      most the larger end norm of its chord (the ball is convex) plus the same margin.
+
+    ``cert >= 0`` proves that the path stays outside the tolerance; ``sample < 0`` proves it does not.
     """
     sc = model.scenario
     N, n = sc.n_agents, sc.dim
-    q0 = ca.SX.sym("q_old", N * n)
-    q1 = ca.SX.sym("q_new", N * n)
+    nx = N * n
+    C = ca.SX.sym("C", (_DEG + 1) * nx)
     tol = ca.SX.sym("tol")
-    a = [q0[i * n:(i + 1) * n] for i in range(N)]
-    b = [q1[i * n:(i + 1) * n] for i in range(N)]
+    thetas = [j / _SEGMENTS for j in range(_SEGMENTS + 1)]
+    margin_factor = 1.0 / (8.0 * _SEGMENTS ** 2)
+
+    def coefficients(i: int) -> list:
+        return [C[k * nx + i * n:k * nx + (i + 1) * n] for k in range(_DEG + 1)]
+
+    def points(cs: list) -> list:
+        return [cs[0] + sum((th ** k) * cs[k] for k in range(1, _DEG + 1)) for th in thetas]
+
+    def bend(cs: list) -> ca.SX:
+        return sum(k * (k - 1) * ca.norm_2(cs[k]) for k in range(2, _DEG + 1))
 
     def segment_min(e0, e1):
         de = e1 - e0
         s = ca.fmin(1.0, ca.fmax(0.0, -ca.dot(e0, de) / ca.fmax(ca.dot(de, de), 1e-300)))
         return ca.norm_2(e0 + s * de)
 
-    g = [segment_min(a[i] - a[j], b[i] - b[j]) for i in range(N) for j in range(i + 1, N)]
-    g += [segment_min(a[i] - ca.DM(p), b[i] - ca.DM(p)) for i in range(N) for p in sc.obstacles]
-    g += [sc.R - ca.norm_2(b[i]) for i in range(N)]
-    return ca.Function("indicators", [q0, q1, tol], [ca.vertcat(*g) - tol], ["q_old", "q_new", "tol"], ["g"])
+    def distance(cs: list) -> tuple:
+        P = points(cs)
+        chords = ca.mmin(ca.vertcat(*[segment_min(P[j], P[j + 1]) for j in range(_SEGMENTS)]))
+        return chords - margin_factor * bend(cs), ca.mmin(ca.vertcat(*[ca.norm_2(x) for x in P]))
+
+    def boundary(cs: list) -> tuple:
+        far = ca.mmax(ca.vertcat(*[ca.norm_2(x) for x in points(cs)]))
+        return sc.R - far - margin_factor * bend(cs), sc.R - far
+
+    agents = [coefficients(i) for i in range(N)]
+    terms = [distance([a - b for a, b in zip(agents[i], agents[j])]) for i in range(N) for j in range(i + 1, N)]
+    terms += [distance([agents[i][0] - ca.DM(p)] + agents[i][1:]) for i in range(N) for p in sc.obstacles]
+    terms += [boundary(agents[i]) for i in range(N)]
+    cert = ca.vertcat(*[c for c, _ in terms]) - tol
+    sample = ca.vertcat(*[x for _, x in terms]) - tol
+    return ca.Function("curve_indicators", [C, tol], [cert, sample], ["C", "tol"], ["cert", "sample"])
 
 
 def _convergence_function(model: NavModel) -> ca.Function:
@@ -122,12 +183,14 @@ def _convergence_function(model: NavModel) -> ca.Function:
 _N_CFG = 6
 
 
-def _step_function(model: NavModel, indicators: ca.Function, convergence: ca.Function) -> ca.Function:
+def _step_function(model: NavModel, curve: ca.Function, convergence: ca.Function) -> ca.Function:
     """One attempted Dormand-Prince step as an MX function calling the model's ``u``.
 
     Inputs q, k1 = u(q), h, p = [k, K], cfg (see ``_N_CFG``); outputs q_new,
-    k7 = u(q_new) (FSAL), the error norm (accept when <= 1), min g(q_new), the
-    convergence measure at q_new and the step cap max_displacement / max speed at q_new.
+    k7 = u(q_new) (FSAL), the error norm (accept when <= 1), the smallest certified
+    indicator of the step's dense output (see :func:`_curve_indicator_function`), the
+    sampled indicators, the dense output's coefficients C, the convergence measure at q_new
+    and the step cap max_displacement / max speed at q_new.
     """
     f = model.functions["u"]
     N, n = model.n_agents, model.dim
@@ -151,14 +214,16 @@ def _step_function(model: NavModel, indicators: ca.Function, convergence: ca.Fun
             err = err + (h * e) * ks[j]
     scale = cfg[1] + cfg[0] * ca.fmax(ca.fabs(q), ca.fabs(q_new))
     err_norm = ca.sqrt(ca.sumsqr(err / scale) / nx)
-    g_min = ca.mmin(indicators(q, q_new, cfg[2]))
+    dense = [q] + [h * sum(_P[s][j] * ks[s] for s in range(7) if _P[s][j] != 0.0) for j in range(_DEG)]
+    C = ca.vertcat(*dense)
+    cert, sample = curve(C, cfg[2])
     conv = convergence(ca.vertcat(q_new, ks[6]), cfg[3:5])
     k_new = ks[6]
     speed = ca.sqrt(ca.mmax(ca.vertcat(*[ca.sumsqr(k_new[i * n:(i + 1) * n]) for i in range(N)])))
     h_cap = cfg[5] / speed
     return ca.Function(
-        "dopri54_step", [q, k1, h, p, cfg], [q_new, k_new, err_norm, g_min, conv, h_cap],
-        ["q", "k1", "h", "p", "cfg"], ["q_new", "k_new", "err", "g_min", "conv", "h_cap"],
+        "dopri54_step", [q, k1, h, p, cfg], [q_new, k_new, err_norm, ca.mmin(cert), sample, C, conv, h_cap],
+        ["q", "k1", "h", "p", "cfg"], ["q_new", "k_new", "err", "cert_min", "sample", "C", "conv", "h_cap"],
     )
 
 
@@ -166,13 +231,19 @@ _FUNCTIONS: weakref.WeakKeyDictionary = weakref.WeakKeyDictionary()
 
 
 def _functions(model: NavModel) -> dict[str, ca.Function]:
-    """The simulator's CasADi functions of ``model``, built once per model (a few ms)."""
+    """The simulator's CasADi functions of ``model``, built once per model (a few ms; for the compiled
+    backend the path indicators are compiled C too, cached by content like the model)."""
     cached = _FUNCTIONS.get(model)
     if cached is None or cached["u"] is not model.functions["u"]:
-        ind = _indicator_function(model)
+        curve = _curve_indicator_function(model)
+        if model.backend == "compiled" and model.build_info is not None:
+            # Checked at every attempted step: compiled next to the model (same cache root).
+            compiled, _ = compile_functions([curve], cache=model.build_info.path.parent.parent,
+                                            name="navsym_curve_indicators")
+            curve = compiled[curve.name()]
         conv = _convergence_function(model)
-        cached = {"u": model.functions["u"], "indicators": ind, "convergence": conv,
-                  "step": _step_function(model, ind, conv), "record": _recorder(model)}
+        cached = {"u": model.functions["u"], "curve": curve, "convergence": conv,
+                  "step": _step_function(model, curve, conv), "record": _recorder(model)}
         _FUNCTIONS[model] = cached
     return cached
 
@@ -180,7 +251,7 @@ def _functions(model: NavModel) -> dict[str, ca.Function]:
 class _Stepper:
     """The step function bound to numpy buffers (one trigger per attempted step)."""
 
-    def __init__(self, f: ca.Function, nx: int, params: np.ndarray, cfg: np.ndarray):
+    def __init__(self, f: ca.Function, nx: int, n_ind: int, params: np.ndarray, cfg: np.ndarray):
         self.q = np.zeros(nx)
         self.k1 = np.zeros(nx)
         self.h = np.zeros(1)
@@ -189,34 +260,93 @@ class _Stepper:
         self.q_new = np.zeros(nx)
         self.k_new = np.zeros(nx)
         self.err = np.zeros(1)
-        self.g_min = np.zeros(1)
+        self.cert_min = np.zeros(1)
+        self.sample = np.zeros(n_ind)
+        self.C = np.zeros((_DEG + 1) * nx)
         self.conv = np.zeros(1)
         self.h_cap = np.zeros(1)
         self._buf, self.trigger = f.buffer()
         for i, a in enumerate((self.q, self.k1, self.h, self.p, self.cfg)):
             self._buf.set_arg(i, memoryview(a))
-        for i, a in enumerate((self.q_new, self.k_new, self.err, self.g_min, self.conv, self.h_cap)):
+        for i, a in enumerate((self.q_new, self.k_new, self.err, self.cert_min, self.sample, self.C, self.conv,
+                               self.h_cap)):
             self._buf.set_res(i, memoryview(a))
 
 
 class _Indicators:
-    """The indicator function bound to buffers: ``g = ind(q_old, q_new)`` (q_new defaults to q_old)."""
+    """The curve indicators bound to buffers, with the decision procedure for one path.
+
+    ``state(q)`` gives the sampled indicators of one state; ``path(C)`` decides whether the
+    polynomial path with coefficients C (shape (_DEG + 1, N n)) stays outside the tolerance.
+    """
 
     def __init__(self, f: ca.Function, nx: int, tol: float):
-        self.q_old = np.zeros(nx)
-        self.q_new = np.zeros(nx)
+        self.nx = nx
+        self.C = np.zeros((_DEG + 1, nx))
         self._tol = np.array([tol], dtype=float)
-        self.out = np.zeros(f.nnz_out(0))
+        self.cert = np.zeros(f.nnz_out(0))
+        self.sample = np.zeros(f.nnz_out(1))
         self._buf, self._trigger = f.buffer()
-        for i, a in enumerate((self.q_old, self.q_new, self._tol)):
-            self._buf.set_arg(i, memoryview(a))
-        self._buf.set_res(0, memoryview(self.out))
+        self._buf.set_arg(0, memoryview(self.C.reshape(-1)))
+        self._buf.set_arg(1, memoryview(self._tol))
+        self._buf.set_res(0, memoryview(self.cert))
+        self._buf.set_res(1, memoryview(self.sample))
+        self.n_splits = 0
 
-    def __call__(self, q_old: np.ndarray, q_new: np.ndarray | None = None) -> np.ndarray:
-        self.q_old[:] = np.reshape(q_old, -1)
-        self.q_new[:] = self.q_old if q_new is None else np.reshape(q_new, -1)
+    def state(self, q: np.ndarray) -> np.ndarray:
+        """Sampled indicators (distances minus tol) of one state."""
+        self.C[:] = 0.0
+        self.C[0] = np.reshape(q, -1)
         self._trigger()
-        return self.out
+        return self.sample.copy()
+
+    def path(self, C: np.ndarray) -> np.ndarray | None:
+        """None if the path is certified outside the tolerance, else sampled indicators with an entry < 0
+        (for a non-finite path: the start state's indicators).
+
+        The interval is bisected (the polynomial re-expanded on each half, the margin shrinking
+        4-fold per split) while neither the certificate nor a sample decides, up to
+        ``_MAX_SPLITS`` levels, beyond which the undecided margin is round-off and ignored.
+        """
+        if not np.all(np.isfinite(C)):
+            # u undefined inside the step (exact contact): an event; the start state's closest pair names it.
+            return self.state(np.reshape(C, (_DEG + 1, self.nx))[0])
+        stack = [(np.array(C, dtype=float).reshape(_DEG + 1, self.nx), 0)]
+        while stack:
+            coeffs, depth = stack.pop()
+            self.C[:] = coeffs
+            self._trigger()
+            if self.cert.min() >= 0.0:
+                continue
+            if self.sample.min() < 0.0:
+                return self.sample.copy()
+            if depth >= _MAX_SPLITS:
+                continue
+            self.n_splits += 1
+            stack.append((_reparametrize(coeffs, 0.5, 1.0), depth + 1))
+            stack.append((_reparametrize(coeffs, 0.0, 0.5), depth + 1))
+        return None
+
+
+def _reparametrize(C: np.ndarray, a: float, b: float) -> np.ndarray:
+    """Coefficients of s -> q(a + (b - a) s), s in [0, 1], for q(theta) = sum_k C[k] theta^k."""
+    deg = C.shape[0] - 1
+    w = b - a
+    out = np.zeros_like(C)
+    for k in range(deg + 1):
+        for j in range(k + 1):
+            out[j] += math.comb(k, j) * a ** (k - j) * w ** j * C[k]
+    return out
+
+
+def _hermite(q0: np.ndarray, v0: np.ndarray, q1: np.ndarray, v1: np.ndarray, h: float) -> np.ndarray:
+    """Coefficients (padded to degree _DEG) of the cubic Hermite path with q, q' = v at both ends of a step h."""
+    C = np.zeros((_DEG + 1, q0.size))
+    C[0] = q0
+    C[1] = h * v0
+    C[2] = 3.0 * (q1 - q0) - h * (2.0 * v0 + v1)
+    C[3] = 2.0 * (q0 - q1) + h * (v0 + v1)
+    return C
 
 
 class _Convergence:
@@ -423,8 +553,8 @@ def simulate(
 
     funcs = _functions(model)
     nx = N * n
-    indicators = _Indicators(funcs["indicators"], nx, contact_tol)
-    g0 = indicators(q_start).copy()
+    indicators = _Indicators(funcs["curve"], nx, contact_tol)
+    g0 = indicators.state(q_start)
     if np.any(g0 < 0):
         raise ParameterError(
             "q0 is already within the contact tolerance: " + _describe_event(sc, g0, contact_tol)
@@ -460,7 +590,7 @@ def simulate(
 def _run_adaptive(model, step_fn, cfg, q0, t_final, stop_when_converged, indicators, max_step,
                   max_steps, progress) -> dict:
     nx = q0.size
-    step = _Stepper(step_fn, nx, model.params, cfg)
+    step = _Stepper(step_fn, nx, indicators.sample.size, model.params, cfg)
     rtol, atol = cfg[0], cfg[1]
     k1 = model.call("u", q0)
     h = min(_initial_step(k1, q0, rtol, atol, lambda q: model.call("u", q)), max_step)
@@ -475,7 +605,7 @@ def _run_adaptive(model, step_fn, cfg, q0, t_final, stop_when_converged, indicat
     sq, sk1, sh = step.q, step.k1, step.h
     sq[:] = q0
     sk1[:] = k1
-    q_new, k_new, err, g_min, conv, cap = step.q_new, step.k_new, step.err, step.g_min, step.conv, step.h_cap
+    q_new, k_new, err, cert_min, conv, cap = step.q_new, step.k_new, step.err, step.cert_min, step.conv, step.h_cap
     trigger = step.trigger
     end_tol = 1e-13 * max(1.0, t_final)
     last_report = time.perf_counter()
@@ -507,8 +637,8 @@ def _run_adaptive(model, step_fn, cfg, q0, t_final, stop_when_converged, indicat
                 message = f"step size underflow at t = {t:.6g} (h = {h:.3g})"
                 break
             continue
-        if g_min[0] < 0.0:
-            h_ok, evals = _locate_event(step, h)
+        if cert_min[0] < 0.0 and (g_bad := indicators.path(step.C)) is not None:
+            h_ok, evals = _locate_event(step, h, indicators)
             n_evals += evals
             if h_ok > 0.0:
                 sh[0] = h_ok
@@ -518,7 +648,7 @@ def _run_adaptive(model, step_fn, cfg, q0, t_final, stop_when_converged, indicat
                 times.append(t)
                 states.append(q_new.copy())
                 n_steps += 1
-            g_event = _event_indicators(step, h, indicators)
+            g_event = g_bad
             reason = "event"
             break
         n_steps += 1
@@ -546,10 +676,10 @@ def _run_adaptive(model, step_fn, cfg, q0, t_final, stop_when_converged, indicat
                 n_steps=n_steps, n_rejected=n_rejected, n_evals=n_evals, g_event=g_event)
 
 
-def _locate_event(step: _Stepper, h_bad: float) -> tuple[float, int]:
-    """Largest step h in [0, h_bad) whose end state has every indicator >= 0 (bisection).
+def _locate_event(step: _Stepper, h_bad: float, indicators: _Indicators) -> tuple[float, int]:
+    """Largest step h in [0, h_bad) whose whole dense output is certified outside the tolerance (bisection).
 
-    The step's start state is in ``step.q``; ``h_bad`` ends past the event.
+    The step's start state is in ``step.q``; the dense output of ``h_bad`` reaches the event.
     """
     lo, hi = 0.0, h_bad
     evals = 0
@@ -558,23 +688,11 @@ def _locate_event(step: _Stepper, h_bad: float) -> tuple[float, int]:
         step.h[0] = mid
         step.trigger()
         evals += 6
-        if step.g_min[0] >= 0.0 and step.err[0] <= 1.0:
+        if step.err[0] <= 1.0 and (step.cert_min[0] >= 0.0 or indicators.path(step.C) is None):
             lo = mid
         else:
             hi = mid
     return lo, evals
-
-
-def _event_indicators(step: _Stepper, h: float, indicators: _Indicators) -> np.ndarray:
-    """The indicators just past the event: the step of length h from step.q (the first event end)."""
-    step.h[0] = h
-    step.trigger()
-    if np.all(np.isfinite(step.q_new)):
-        g = indicators(step.q, step.q_new).copy()
-        if np.all(np.isfinite(g)) and g.min() < 0:
-            return g
-    # u undefined past the event (exact contact): the closest pair at the last good state decides.
-    return indicators(step.q).copy()
 
 
 def _event_reason(sc: Scenario, g_event: np.ndarray) -> str:
@@ -586,18 +704,27 @@ def _event_reason(sc: Scenario, g_event: np.ndarray) -> str:
 # -- RK4 -------------------------------------------------------------------------------------------
 
 def _run_rk4(model, q0, t_final, dt, n_total, stop_when_converged, indicators, convergence, progress) -> dict:
-    """Exactly n_total = round(t_final / dt) classical RK4 steps (fewer only if an event stops the run)."""
-    call_u = model.call
-    half, sixth = 0.5 * dt, dt / 6.0
+    """Exactly n_total = round(t_final / dt) classical RK4 steps (fewer only if an event stops the run).
 
-    def rk4(qq: np.ndarray, k1: np.ndarray, h: float) -> np.ndarray:
+    Each step's path is the cubic Hermite interpolant through its end states with the slopes
+    u at both ends; contact is decided on that path (see :meth:`_Indicators.path`).
+    """
+    call_u = model.call
+
+    def rk4(qq: np.ndarray, k1: np.ndarray, h: float) -> tuple[np.ndarray, np.ndarray]:
         b = call_u("u", qq + (0.5 * h) * k1)
         c = call_u("u", qq + (0.5 * h) * b)
         e = call_u("u", qq + h * c)
-        return qq + (h / 6.0) * (k1 + 2.0 * b + 2.0 * c + e)
+        q_end = qq + (h / 6.0) * (k1 + 2.0 * b + 2.0 * c + e)
+        return q_end, call_u("u", q_end)
 
-    def outside(qq: np.ndarray, q_from: np.ndarray) -> bool:
-        return bool(np.all(np.isfinite(qq))) and float(indicators(q_from, qq).min()) >= 0.0
+    def event(qq: np.ndarray, k1: np.ndarray, h: float) -> np.ndarray | None:
+        """None if the step of length h from qq stays outside the tolerance, else indicators past it."""
+        try:
+            q_end, k_end = rk4(qq, k1, h)
+        except SingularityError:
+            return indicators.state(qq)
+        return indicators.path(_hermite(qq, k1, q_end, k_end, h))
 
     times = np.arange(n_total + 1) * dt
     states = np.empty((n_total + 1, q0.size))
@@ -609,38 +736,24 @@ def _run_rk4(model, q0, t_final, dt, n_total, stop_when_converged, indicators, c
     last_report = time.perf_counter()
     for s in range(n_total):
         try:
-            k2 = call_u("u", q + half * k1)
-            k3 = call_u("u", q + half * k2)
-            k4 = call_u("u", q + dt * k3)
-            q_next = q + sixth * (k1 + 2.0 * k2 + 2.0 * k3 + k4)
-            ok = outside(q_next, q)
-            k_next = call_u("u", q_next) if ok else None
+            q_next, k_next = rk4(q, k1, dt)
+            g_bad = indicators.path(_hermite(q, k1, q_next, k_next, dt))
         except SingularityError:
-            ok = False
+            g_bad = indicators.state(q)
         n_evals += 4
-        if not ok:
-            # Shorten the last step by bisection so the recorded state stays outside the tolerance.
+        if g_bad is not None:
+            # Shorten the last step by bisection so the recorded path stays outside the tolerance.
             lo, hi = 0.0, dt
             while hi - lo > 1e-12 * dt:
                 mid = 0.5 * (lo + hi)
-                try:
-                    good = outside(rk4(q, k1, mid), q)
-                except SingularityError:
-                    good = False
-                n_evals += 3
-                lo, hi = (mid, hi) if good else (lo, mid)
+                n_evals += 4
+                lo, hi = (mid, hi) if event(q, k1, mid) is None else (lo, mid)
             done = s
             if lo > 0.0:
-                states[s + 1] = rk4(q, k1, lo)
+                states[s + 1] = rk4(q, k1, lo)[0]
                 times[s + 1] = times[s] + lo
                 done = s + 1
-            try:
-                q_bad = rk4(q, k1, hi)
-                g_event = indicators(q, q_bad).copy() if np.all(np.isfinite(q_bad)) else None
-            except SingularityError:
-                g_event = None
-            if g_event is None or not g_event.min() < 0:
-                g_event = indicators(states[done]).copy()
+            g_event = g_bad
             reason = "event"
             break
         q, k1 = q_next, k_next
@@ -660,7 +773,6 @@ def _run_rk4(model, q0, t_final, dt, n_total, stop_when_converged, indicators, c
         reason = _event_reason(model.scenario, g_event)
     return dict(times=times[:done + 1].copy(), positions=positions, reason=reason, n_steps=done,
                 n_rejected=0, n_evals=n_evals, g_event=g_event)
-
 
 
 # -- reporting the event ---------------------------------------------------------------------------
