@@ -34,7 +34,72 @@ def _short(obj: Any, limit: int = 400) -> str:
     return s if len(s) <= limit else s[: limit - 3] + "..."
 
 
-def to_markdown(records: list[dict], bound_section: str = "", evidence: list[dict] | None = None) -> str:
+_PREMISE_ROW = "the bound (23) and Proposition IV.3"
+
+
+def evidence_groups(evidence: list[dict]) -> list[tuple[str, list[dict], str | None]]:
+    """Group proofs_check rows by scenario: (name, rows, name of an earlier scenario with identical rows)."""
+    order: list[str] = []
+    rows: dict[str, list[dict]] = {}
+    for e in evidence:
+        name = str(e.get("scenario", "?"))
+        if name not in rows:
+            order.append(name)
+            rows[name] = []
+        rows[name].append(e)
+    key = lambda rs: [(r.get("claim"), r.get("equation"), repr(r.get("value")), repr(r.get("bound")), r.get("holds"))
+                      for r in rs]
+    out = []
+    for n, name in enumerate(order):
+        same = next((o for o in order[:n] if key(rows[o]) == key(rows[name])), None)
+        out.append((name, rows[name], same))
+    return out
+
+
+def premise_distance(records: list[dict]) -> float | None:
+    """The agent-obstacle distance of the (23) counterexample, from the audit records."""
+    for r in records:
+        if r["claim"] == _PREMISE_ROW and r.get("counterexample"):
+            return r["counterexample"].get("distance to obstacle")
+    return None
+
+
+def evidence_line(e: dict, distance: float | None = None) -> str:
+    """One proofs_check row: holds flag, claim, value vs bound, and the region's clearance where it matters."""
+    holds = e.get("holds")
+    flag = "holds" if holds is True else ("FAILS" if holds is False else "no verdict")
+    text = f"[{flag}] {e.get('claim')} {e.get('equation', '')}: value {e.get('value')} vs bound {e.get('bound')}"
+    if "(23)" in str(e.get("equation", "")):
+        eps = (e.get("region") or {}).get("epsilon")
+        where = ("" if distance is None
+                 else f": its counterexample at (23)'s k has an agent {distance:.2g} from an obstacle")
+        text += (f" -- on the region with clearance epsilon = {eps}; the paper's premise has no clearance (see the"
+                 f" row '{_PREMISE_ROW}'{where})")
+    return text
+
+
+def _note(notes: dict[str, dict[str, str]] | None, name: str, same: str) -> str:
+    return (notes or {}).get(name, {}).get(same, "the same numbers")
+
+
+def _evidence_markdown(evidence: list[dict], notes: dict[str, dict[str, str]] | None,
+                       distance: float | None) -> list[str]:
+    lines = ["## Numeric evidence (proofs_check)", ""]
+    if not evidence:
+        return lines + ["proofs_check is not installed: no numeric evidence joined.", ""]
+    for name, rows, same in evidence_groups(evidence):
+        n_ok = sum(1 for r in rows if r.get("holds") is True)
+        lines += [f"### scenario {name}: {n_ok}/{len(rows)} checks hold", ""]
+        if same is not None:
+            lines += [f"Identical to scenario {same} ({_note(notes, name, same)}): not repeated.", ""]
+            continue
+        lines += [f"- {evidence_line(e, distance)}" for e in rows] + [""]
+    return lines
+
+
+def to_markdown(records: list[dict], bound_section: str = "", evidence: list[dict] | None = None,
+                notes: dict[str, dict[str, str]] | None = None) -> str:
+    """The audit as Markdown: the verdict table, the corrected bound, the proofs_check evidence by scenario."""
     lines = ["# Audit of the paper's claims", "",
              "| # | equation | claim | verdict | paper | correct | counterexample |",
              "|---|---|---|---|---|---|---|"]
@@ -49,17 +114,13 @@ def to_markdown(records: list[dict], bound_section: str = "", evidence: list[dic
     if bound_section:
         lines += [bound_section, ""]
     if evidence is not None:
-        lines += ["## Numeric evidence (proofs_check)", ""]
-        if not evidence:
-            lines.append("proofs_check is not installed: no numeric evidence joined.")
-        for e in evidence:
-            lines.append(f"- {e.get('claim')} {e.get('equation', '')}: value {e.get('value')} vs bound"
-                         f" {e.get('bound')}")
-        lines.append("")
+        lines += _evidence_markdown(evidence, notes, premise_distance(records))
     return "\n".join(lines)
 
 
-def to_html(records: list[dict], bound_section: str = "", evidence: list[dict] | None = None) -> str:
+def to_html(records: list[dict], bound_section: str = "", evidence: list[dict] | None = None,
+            notes: dict[str, dict[str, str]] | None = None) -> str:
+    """The audit as one HTML page (same content as :func:`to_markdown`)."""
     esc = lambda s: html.escape(str(s))
     rows = "\n".join(
         f"<tr class='{esc(r['verdict'])}'><td>{esc(r['equation'])}</td><td>{esc(r['claim'])}</td>"
@@ -67,9 +128,17 @@ def to_html(records: list[dict], bound_section: str = "", evidence: list[dict] |
         f"<td>{esc(_short(r['counterexample']))}</td></tr>" for r in records)
     ev = ""
     if evidence is not None:
-        items = "".join(f"<li>{esc(e.get('claim'))}: {esc(e.get('value'))} vs {esc(e.get('bound'))}</li>"
-                        for e in evidence)
-        ev = f"<h2>Numeric evidence (proofs_check)</h2><ul>{items or '<li>proofs_check not installed</li>'}</ul>"
+        parts, dist = [], premise_distance(records)
+        for name, group, same in evidence_groups(evidence):
+            n_ok = sum(1 for r in group if r.get("holds") is True)
+            head = f"<h3>scenario {esc(name)}: {n_ok}/{len(group)} checks hold</h3>"
+            if same is not None:
+                parts.append(head + f"<p>Identical to scenario {esc(same)} "
+                                    f"({esc(_note(notes, name, same))}): not repeated.</p>")
+            else:
+                items = "".join(f"<li>{esc(evidence_line(e, dist))}</li>" for e in group)
+                parts.append(f"{head}<ul>{items}</ul>")
+        ev = "<h2>Numeric evidence (proofs_check)</h2>" + ("".join(parts) or "<p>proofs_check not installed</p>")
     return ("<!DOCTYPE html><html><head><meta charset='utf-8'><title>navsym audit</title><style>"
             "td{vertical-align:top;border:1px solid #ccc;padding:4px} .false{background:#fdd} "
             ".holds_with_correction{background:#ffd} .holds{background:#dfd}</style></head><body>"

@@ -69,3 +69,37 @@ def test_evidence_hook_present(monkeypatch):
     ev = audit.load_evidence(["triangle"])
     assert ev == [{"scenario": "triangle", "claim": "c", "equation": "(18)", "value": 1.0, "bound": 2.0,
                    "configuration": []}]
+
+
+def _fake_run_all(sc):
+    rows = [{"claim": "Lemma IV.2: max |grad beta_it| <= (18)", "equation": "(18)", "value": 7.7, "bound": 1.2,
+             "holds": False, "configuration": []},
+            {"claim": "Proposition IV.3 with k = (23) as printed: S > 0", "equation": "(23)", "value": 3.0e-3,
+             "bound": 0.0, "holds": True, "configuration": [], "region": {"epsilon": 0.02}}]
+    if sc.name == "diamond":
+        rows[0] = {**rows[0], "value": 9.9}
+    return rows
+
+
+def test_evidence_labelled_by_scenario_with_holds_flags(monkeypatch, capsys):
+    import types
+
+    fake = types.ModuleType("proofs_check")
+    fake.run_all = _fake_run_all
+    monkeypatch.setitem(sys.modules, "proofs_check", fake)
+    assert main(["audit"]) == 0
+    text = capsys.readouterr().out
+    ev = text[text.index("## Numeric evidence (proofs_check)"):]
+    for name in ("diamond", "triangle", "triangle_k1.2"):
+        assert f"### scenario {name}: 1/2 checks hold" in ev
+    assert ev.count("[FAILS] Lemma IV.2") == 2 and ev.count("[holds] Proposition IV.3") == 2  # k1.2 not repeated
+    assert "Identical to scenario triangle (it differs from triangle only in k (1.2 vs 2)" in ev
+    # the (23) row from proofs_check carries its clearance and the pointer to the audit's premise row
+    line = next(ln for ln in ev.splitlines() if "[holds] Proposition IV.3" in ln)
+    assert "clearance epsilon = 0.02" in line and "premise has no clearance" in line and "4.5e-17" in line
+
+
+def test_bad_epsilon_is_a_parameter_error(capsys):
+    assert main(["audit", "--epsilon", "0"]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "--epsilon" in err[0]

@@ -12,8 +12,10 @@ import importlib
 import json
 from pathlib import Path
 
+import numpy as np
+
 from ..bounds import corrected_k_details, paper_k_bound
-from ..errors import NavsymError
+from ..errors import NavsymError, ParameterError
 from ..scenario import builtin_scenarios, load_scenario
 from . import _common
 
@@ -48,6 +50,40 @@ def load_evidence(scenario_names: list[str]) -> list[dict] | None:
     return out
 
 
+_FIELDS = ("positions", "edges", "obstacles", "R", "d", "k", "K", "lam")
+
+
+def _differences(a, b) -> list[str]:
+    out = []
+    for f in _FIELDS:
+        x, y = getattr(a, f), getattr(b, f)
+        if f == "edges":
+            same = len(x) == len(y) and all(i == k and j == l and np.array_equal(c, e)
+                                            for (i, j, c), (k, l, e) in zip(x, y))
+        else:
+            same = np.shape(x) == np.shape(y) and np.array_equal(x, y)
+        if not same:
+            out.append(f)
+    return out
+
+
+def scenario_notes(scenario_names: list[str]) -> dict[str, dict[str, str]]:
+    """notes[name][other]: how scenario ``name`` differs from an earlier ``other`` (labels duplicate evidence)."""
+    scs = {name: load_scenario(name) for name in scenario_names}
+    notes: dict[str, dict[str, str]] = {}
+    for n, name in enumerate(scenario_names):
+        notes[name] = {}
+        for other in scenario_names[:n]:
+            diff = _differences(scs[name], scs[other])
+            if diff == ["k"]:
+                text = (f"it differs from {other} only in k ({scs[name].k:g} vs {scs[other].k:g}); the lemma checks "
+                        "do not involve k and the proposition check uses k = (23)")
+            else:
+                text = f"it differs from {other} in {', '.join(diff) or 'nothing'}"
+            notes[name][other] = text
+    return notes
+
+
 def bound_rows(epsilon: float, floor: float) -> list[dict]:
     rows = []
     for name in builtin_scenarios():
@@ -74,7 +110,7 @@ def bound_text(rows: list[dict], epsilon: float, floor: float) -> str:
 
 def run(args: argparse.Namespace) -> int:
     if not args.epsilon > 0 or not args.floor > 0:
-        raise AuditOutputError("--epsilon and --floor must be > 0")
+        raise ParameterError(f"--epsilon and --floor must be > 0, got {args.epsilon!r} and {args.floor!r}")
     if args.out and Path(args.out).exists() and not args.force:
         raise AuditOutputError(f"{args.out!r} exists; choose another --out or pass --force")
     from derivations import report
@@ -87,7 +123,8 @@ def run(args: argparse.Namespace) -> int:
         text = json.dumps(records, indent=1, default=str, allow_nan=False)
     else:
         section = bound_text(rows, args.epsilon, args.floor)
-        text = (report.to_markdown if args.format == "md" else report.to_html)(records, section, evidence)
+        notes = scenario_notes(builtin_scenarios())
+        text = (report.to_markdown if args.format == "md" else report.to_html)(records, section, evidence, notes)
     if args.out:
         Path(args.out).write_text(text + "\n", encoding="utf-8")
         _common.console(stderr=True).print(f"wrote {args.out} ({len(records)} claims)")
