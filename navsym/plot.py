@@ -62,7 +62,7 @@ def plot_trajectories(tr: Trajectory, ax: Axes | None = None, *, sensing: str = 
     -------
     Axes
         Artists are labelled (``get_gid()``): "path-<agent>", "edge-<i>-<j>", "distance-<i>-<j>",
-        "obstacles", "sensing-<agent>", "boundary".
+        "obstacles", "obstacle-<p1..ps>" (the obstacles' name labels), "sensing-<agent>", "boundary".
 
     Example
     -------
@@ -106,6 +106,9 @@ def plot_trajectories(tr: Trajectory, ax: Axes | None = None, *, sensing: str = 
     if sc.n_obstacles:
         (obs,) = ax.plot(sc.obstacles[:, 0], sc.obstacles[:, 1], "ks", ms=5, label="obstacles", zorder=5)
         obs.set_gid("obstacles")
+        for p, name in zip(sc.obstacles, sc.obstacle_names):
+            ax.annotate(name, p, xytext=(4, -10), textcoords="offset points", fontsize=8,
+                        color="0.2").set_gid(f"obstacle-{name}")
     pts = np.vstack([X.reshape(-1, 2), sc.obstacles]) if sc.n_obstacles else X.reshape(-1, 2)
     lo, hi = pts.min(axis=0) - sc.d, pts.max(axis=0) + sc.d
     extent = float(np.max(np.abs(np.vstack([lo, hi]))))

@@ -788,15 +788,18 @@ def _contact_info(sc, g: np.ndarray | None, contact_tol: float) -> dict | None:
     names = sc.agent_names
     if i < n_pair:
         a, b = _pair_from_index(N, i)
-        return {"kind": "agent-agent", "agents": [a, b], "obstacle": None, "distance": distance,
+        return {"kind": "agent-agent", "agents": [a, b], "obstacle": None, "obstacle_name": None,
+                "distance": distance,
                 "label": f"agents {names[a]} and {names[b]}"}
     i -= n_pair
     if i < N * s:
         a, t = divmod(i, s)
-        return {"kind": "agent-obstacle", "agents": [a], "obstacle": t, "distance": distance,
-                "label": f"agent {names[a]} and obstacle {t}"}
+        name = sc.obstacle_names[t]
+        return {"kind": "agent-obstacle", "agents": [a], "obstacle": t, "obstacle_name": name,
+                "distance": distance, "label": f"agent {names[a]} and obstacle {name}"}
     a = i - N * s
-    return {"kind": "agent-boundary", "agents": [a], "obstacle": None, "distance": distance,
+    return {"kind": "agent-boundary", "agents": [a], "obstacle": None, "obstacle_name": None,
+            "distance": distance,
             "label": f"agent {names[a]} and the workspace boundary"}
 
 

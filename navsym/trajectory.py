@@ -94,8 +94,9 @@ class Trajectory:
         "converged", "contact", "left_workspace", "time_limit" or "integration_failed".
     contact : dict or None
         For contact / left_workspace: ``kind`` ("agent-agent", "agent-obstacle", "agent-boundary"),
-        ``agents`` (0-based), ``obstacle`` (index or None), ``distance`` (at the event, just below
-        ``contact_tol``) and ``label`` (e.g. "agents 2 and 3").
+        ``agents`` (0-based), ``obstacle`` (0-based index or None), ``obstacle_name`` ("p1".."ps" or
+        None), ``distance`` (on the path into the event, below ``contact_tol``) and ``label``
+        (e.g. "agents 2 and 3", "agent 4 and obstacle p5").
     scenario : Scenario
         The scenario the run came from (with the k used).
     info : dict
@@ -223,7 +224,8 @@ class Trajectory:
             "min_agent_distance": None if pair is None else
             {"distance": dmin, "agents": [names[pair[0]], names[pair[1]]], "t": tp},
             "min_obstacle_distance": None if opair is None else
-            {"distance": omin, "agent": names[opair[0]], "obstacle": opair[1], "t": to},
+            {"distance": omin, "agent": names[opair[0]], "obstacle": opair[1],
+             "obstacle_name": sc.obstacle_names[opair[1]], "t": to},
             "min_boundary_distance": self.min_boundary_distance(),
             "contact_tol": self.contact_tol,
             "final_max_edge_error": float(self.edge_errors[-1].max()) if self.edge_errors.size else 0.0,
@@ -254,8 +256,8 @@ class Trajectory:
                          f"{m['agents'][1]} at t = {m['t']:.4g}); d = {s['d']:g}, contact_tol = {s['contact_tol']:g}")
         if s["min_obstacle_distance"]:
             m = s["min_obstacle_distance"]
-            lines.append(f"min agent-obstacle distance: {m['distance']:.6g} (agent {m['agent']}, obstacle "
-                         f"{m['obstacle']} at t = {m['t']:.4g})")
+            lines.append(f"min agent-obstacle distance: {m['distance']:.6g} (agent {m['agent']} and obstacle "
+                         f"{m['obstacle_name']} at t = {m['t']:.4g})")
         lines.append(f"min distance to the workspace boundary: {s['min_boundary_distance']:.6g}")
         if s["phi_monotone"]:
             lines.append(f"phi monotone non-increasing along the run: yes ({s['phi_start']:.6g} -> {s['phi_end']:.3g})")
@@ -309,7 +311,8 @@ class Trajectory:
     def to_csv(self, path: str | Path) -> Path:
         """One row per recorded time: t, positions, phi, gamma_d, beta, S, phi_i, distances.
 
-        Column names use the paper's agent names, e.g. ``x_1, y_1, phi_1, d_1_2, d_1_obs0, edge_1_2``.
+        Column names use the paper's agent and obstacle names (agents "1".."N", obstacles "p1".."ps"),
+        e.g. ``x_1, y_1, phi_1, d_1_2, d_1_p1, edge_1_2``.
         """
         sc = self.scenario
         names = sc.agent_names
@@ -324,7 +327,7 @@ class Trajectory:
         cols += [(f"edge_{names[i]}_{names[j]}", self.edge_errors[:, e]) for e, (i, j, _) in enumerate(sc.edges)]
         cols += [(f"d_{names[i]}_{names[j]}", self.pair_distances[:, p]) for p, (i, j) in enumerate(self.pairs)]
         for i, nm in enumerate(names):
-            cols += [(f"d_{nm}_obs{t}", self.obstacle_distances[:, i, t]) for t in range(sc.n_obstacles)]
+            cols += [(f"d_{nm}_{on}", self.obstacle_distances[:, i, t]) for t, on in enumerate(sc.obstacle_names)]
         cols += [(f"boundary_{nm}", self.boundary_distances[:, i]) for i, nm in enumerate(names)]
         p = Path(path)
         table = np.column_stack([c for _, c in cols])

@@ -32,7 +32,9 @@ def test_trajectories_artists(diamond):
     assert len(obs.get_xdata()) == sc.n_obstacles
     assert len(_gids(ax, "sensing-")) == sc.n_agents
     labels = sorted(t.get_text() for t in ax.texts)
-    assert labels == sorted([*sc.agent_names, *(n + "'" for n in sc.agent_names)])
+    assert labels == sorted([*sc.agent_names, *(n + "'" for n in sc.agent_names), *sc.obstacle_names])
+    named = {t.get_gid(): tuple(t.xy) for t in ax.texts if (t.get_gid() or "").startswith("obstacle-")}
+    assert named == {f"obstacle-p{t + 1}": tuple(p) for t, p in enumerate(sc.obstacles)}
     ax.figure.canvas.draw()
 
 

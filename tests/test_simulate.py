@@ -254,6 +254,12 @@ def test_obstacle_contact_names_agent_and_obstacle(get_model):
     tr = simulate(get_model(sc, "interpreted"), t_final=10.0)
     assert tr.stop_reason == "contact"
     assert tr.contact["kind"] == "agent-obstacle" and tr.contact["obstacle"] == 1
+    # Displayed with the paper's p_t (1-based): the second obstacle is p2, not "obstacle 1".
+    assert tr.contact["obstacle_name"] == "p2" and tr.contact["label"].endswith("and obstacle p2")
+    assert "and obstacle p2, distance" in tr.summary_text()
+    m = tr.summary()["min_obstacle_distance"]
+    assert (m["obstacle"], m["obstacle_name"]) == (1, "p2")
+    assert f"and obstacle {m['obstacle_name']} at t" in tr.summary_text()
 
 
 def test_contact_tol_is_a_parameter(get_model):
@@ -384,6 +390,16 @@ def test_csv_export(runs, tmp_path):
     np.testing.assert_array_equal(data[:, col["y_2"]], tr.positions[:, 1, 1])
     np.testing.assert_array_equal(data[:, col["phi"]], tr.phi)
     np.testing.assert_array_equal(data[:, col["d_2_3"]], tr.pair_distances[:, 2])
+
+
+def test_csv_names_obstacles_p1_to_ps(runs, tmp_path):
+    tr = runs["diamond"]
+    header = tr.to_csv(tmp_path / "d.csv").read_text().splitlines()[0].split(",")
+    data = np.loadtxt(tmp_path / "d.csv", delimiter=",", skiprows=1)
+    s = tr.scenario.n_obstacles
+    assert [h for h in header if h.startswith("d_4_p")] == [f"d_4_p{t}" for t in range(1, s + 1)]
+    assert not any("obs" in h for h in header)
+    np.testing.assert_array_equal(data[:, header.index(f"d_4_p{s}")], tr.obstacle_distances[:, 3, s - 1])
 
 
 def test_geometry_shapes():
