@@ -67,3 +67,29 @@ def test_firmware_loop_on_emulated_cortex_m4f(get_model, tmp_path):
     assert steps == 500
     err = float(np.max(np.abs(q_arm - q_py)))
     assert err <= 1e-9, f"ARM loop vs navsym.simulate differ by {err:.3e}"
+
+
+@needs_host
+def test_changed_scenario_regenerates_the_controller(get_model, tmp_path):
+    # One build directory, a scenario file edited between two builds (k 2 -> 3): the second run
+    # must use the new controller (the Makefile used to keep the stale generated code), and a
+    # rebuild with nothing changed must leave the generated files untouched.
+    build = tmp_path / "build"
+    path = tmp_path / "mine.toml"
+    dt, t_final = 0.02, 4.0
+    base = navsym.load_scenario("triangle")
+    finals = []
+    for k in (2.0, 3.0):
+        sc = base.replace(k=k)
+        path.write_text(sc.to_toml())
+        out = _make("run", build, SCENARIO=str(path), DT=str(dt), T_FINAL=str(t_final))
+        _, q_c = _final_positions(out, sc.n_agents)
+        q_py = navsym.simulate(get_model(navsym.load_scenario(path)), method="rk4", dt=dt, t_final=t_final,
+                               stop_when_converged=False).positions[-1]
+        assert float(np.max(np.abs(q_c - q_py))) <= 1e-9, k
+        finals.append(q_c)
+    assert float(np.max(np.abs(finals[0] - finals[1]))) > 1e-6  # k matters: the check has teeth
+    gen = build / "navctrl.c"
+    before = gen.stat().st_mtime_ns, gen.read_bytes()
+    _make("run", build, SCENARIO=str(path), DT=str(dt), T_FINAL=str(t_final))
+    assert (gen.stat().st_mtime_ns, gen.read_bytes()) == before

@@ -29,9 +29,15 @@ GEN = $(BUILD)/navctrl.c $(BUILD)/navctrl.h $(BUILD)/navctrl_scenario.h
 .PHONY: all run arm qemu clean FORCE
 all: $(BUILD)/loop
 
-$(BUILD)/navctrl.c: Makefile
-	mkdir -p $(BUILD)
-	$(NAVSYM) codegen $(SCENARIO) --out $(BUILD) --precision $(PRECISION) --force
+# The generated code depends on the scenario (a built-in name or a TOML file) and on navsym
+# itself, which make cannot see: regenerate on every build into $(BUILD)/.gen and copy a file
+# over only if its contents changed (so an unchanged controller is not recompiled, and a
+# changed scenario never leaves stale code behind).
+GEN_FILES = navctrl.c navctrl.h navctrl_scenario.h
+$(BUILD)/navctrl.c: FORCE
+	mkdir -p $(BUILD)/.gen
+	$(NAVSYM) codegen $(SCENARIO) --out $(BUILD)/.gen --precision $(PRECISION) --force --json > $(BUILD)/.gen/summary.json
+	for f in $(GEN_FILES); do cmp -s $(BUILD)/.gen/$$f $(BUILD)/$$f || cp $(BUILD)/.gen/$$f $(BUILD)/$$f; done
 
 $(BUILD)/navctrl.h $(BUILD)/navctrl_scenario.h: $(BUILD)/navctrl.c
 
