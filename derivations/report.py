@@ -73,8 +73,9 @@ def evidence_line(e: dict, distance: float | None = None) -> str:
         eps = (e.get("region") or {}).get("epsilon")
         where = ("" if distance is None
                  else f": its counterexample at (23)'s k has an agent {distance:.2g} from an obstacle")
-        text += (f" -- on the region with clearance epsilon = {eps}; the paper's premise has no clearance (see the"
-                 f" row '{_PREMISE_ROW}'{where})")
+        if "clearance" not in str(e.get("claim", "")):
+            text += f" -- on the region with clearance epsilon = {eps}; the paper's premise has no clearance"
+        text += f" (audit row '{_PREMISE_ROW}'{where})"
     return text
 
 

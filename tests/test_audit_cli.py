@@ -97,6 +97,7 @@ def test_evidence_labelled_by_scenario_with_holds_flags(monkeypatch, capsys):
     # the (23) row from proofs_check carries its clearance and the pointer to the audit's premise row
     line = next(ln for ln in ev.splitlines() if "[holds] Proposition IV.3" in ln)
     assert "clearance epsilon = 0.02" in line and "premise has no clearance" in line and "4.5e-17" in line
+    assert "the bound (23) and Proposition IV.3" in line
 
 
 def test_bad_epsilon_is_a_parameter_error(capsys):
