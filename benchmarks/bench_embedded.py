@@ -5,11 +5,12 @@ Prints, for the three built-in scenarios, measured in this one run:
 1. ns per controller call in a tight C loop (gcc -O2 and -O3, inputs cycling over 256
    recorded agent situations so nothing is constant-folded), and per full closed-loop
    evaluation (one call per agent);
-2. bounds from CasADi's operation counts and the machine's measured cost per operation
-   (scalar throughput, 8 independent chains, same compiler flags, best of 3): "serial"
-   (every operation after the other) and "lower" (ALU work and divide/sqrt work overlap
-   perfectly: the busier unit), loads, stores and constants free; and the ratio of (1)
-   to the lower bound;
+2. a lower bound from CasADi's instruction list and the machine's measured cost per
+   operation (scalar throughput, 8 independent chains, best of 3): each instruction at
+   its cheapest possible realisation (selects, comparisons, negations free; SIMD packing
+   of arithmetic; see ``lower_bound``), the busiest resource deciding; the ratio of (1)
+   to it; and, for comparison, the earlier scalar-cost estimate (which code can beat:
+   it is no bound);
 3. the speed-up of the C loop over evaluating the model's u from Python (the buffered
    ``model.call`` path and a plain ``casadi.Function`` call);
 4. code size (arm-none-eabi-size text/data/bss) and stack (-fstack-usage) of the
@@ -27,6 +28,7 @@ import tempfile
 import time
 from pathlib import Path
 
+import casadi as ca
 import numpy as np
 
 import navsym
@@ -94,17 +96,61 @@ def op_costs(work: Path, opt: str, runs: int = 3) -> dict[str, float]:
             "sqrt": best["sqrt"], "exp": best["exp"], "pow": best["pow"], "log": best["exp"]}
 
 
-def bounds(counts: dict[str, int], cost: dict[str, float]) -> tuple[float, float]:
-    """(lower, serial) ns per call from operation counts and costs per operation.
+def vector_width(opt: str) -> int:
+    """Doubles per SIMD register the compiler may use with the benchmark's flags (no -march)."""
+    macros = subprocess.run([CC, opt, "-dM", "-E", "-"], input="", capture_output=True, text=True).stdout
+    return 4 if "__AVX__" in macros else 2 if "__SSE2__" in macros else 1
 
-    serial: every operation after the other (sum of count x cost).  lower: the floating-
-    point ALU work (simple operations and the libm calls exp/pow/log, themselves ALU code)
-    and the divide/sqrt unit work can overlap perfectly; the call cannot be faster than the
-    busier of the two.  Loads, stores and constants are free in both.
+
+# CasADi instruction -> resource class for the lower bound; classes absent here cost nothing.
+_ALU_OPS = (ca.OP_ADD, ca.OP_SUB, ca.OP_MUL, ca.OP_SQ, ca.OP_TWICE, ca.OP_FMIN, ca.OP_FMAX,
+            ca.OP_CONSTPOW)
+_DIVIDER_OPS = (ca.OP_DIV, ca.OP_INV, ca.OP_SQRT)
+_LIBM_OPS = {ca.OP_EXP: "exp", ca.OP_LOG: "log", ca.OP_POW: "pow"}
+
+
+def lower_bound(f, cost: dict[str, float], width: int) -> tuple[float, dict[str, float]]:
+    """A lower bound (ns per call) on the controller's time, from its instructions and measured costs.
+
+    Each instruction is charged the least any correct compilation could spend on it, per resource:
+
+    * free: inputs, outputs, constants, copies, negation, fabs, comparisons, logic and
+      if_else_zero (they can fold into neighbours, become bit masks or predicted branches);
+    * floating-point ALU (add, sub, mul, square, twice, fmin, fmax, and x^c, whose cheapest
+      case c = 2 is one multiply): the measured scalar throughput cost divided by the SIMD
+      width (the compiler may pack independent operations);
+    * divider (div, 1/x, sqrt): likewise, measured cost / SIMD width;
+    * libm (exp, log, pow with a variable exponent): the measured scalar call throughput
+      (without -ffast-math gcc has no vector libm to call).
+
+    The resources may run concurrently, so the bound is the busiest one, not the sum.  It is a
+    bound given the measured costs (best of several runs at full throughput): no schedule can
+    issue more operations per ns than the benchmark loops did.
+
+    Returns
+    -------
+    (bound, work per resource)
+    """
+    work = {"alu": 0.0, "divider": 0.0, "libm": 0.0}
+    for k in range(f.n_instructions()):
+        op = f.instruction_id(k)
+        if op in _ALU_OPS:
+            work["alu"] += cost["add_sub_mul"] / width
+        elif op in _DIVIDER_OPS:
+            work["divider"] += cost["sqrt" if op == ca.OP_SQRT else "div"] / width
+        elif op in _LIBM_OPS:
+            work["libm"] += cost[_LIBM_OPS[op]]
+    return max(work.values()), work
+
+
+def estimate(counts: dict[str, int], cost: dict[str, float]) -> float:
+    """A cost *estimate* (not a bound): every instruction at its scalar cost, ALU work and divider
+    work overlapped (the busier one).  It charges comparisons, selects and negations as adds and
+    every x^c as a pow call, and ignores SIMD, so real code can beat it (triangle_k1.2 did: 0.95).
     """
     alu = sum(counts[k] * cost[k] for k in ("add_sub_mul", "compare_select", "exp", "pow", "log"))
     divider = sum(counts[k] * cost[k] for k in ("div", "sqrt"))
-    return max(alu, divider), alu + divider
+    return max(alu, divider)
 
 
 def bench_source(gc, inputs) -> str:
@@ -176,8 +222,8 @@ def main() -> None:
     rng = np.random.default_rng(3)
     work = Path(tempfile.mkdtemp(prefix="navsym-bench-embedded-"))
     print(f"compiler: {subprocess.run([CC, '--version'], capture_output=True, text=True).stdout.splitlines()[0]}")
-    head = (f"{'scenario':14s} {'ops':>5s} {'lower ns':>8s} {'serial ns':>9s} {'C -O2 ns':>9s} "
-            f"{'C -O3 ns':>9s} {'ratio':>6s} {'N calls ns':>10s} {'py call ns':>10s} "
+    head = (f"{'scenario':14s} {'ops':>5s} {'bound ns':>8s} {'estim ns':>8s} {'C -O2 ns':>9s} "
+            f"{'C -O3 ns':>9s} {'/bound':>6s} {'/estim':>6s} {'N calls ns':>10s} {'py call ns':>10s} "
             f"{'py plain ns':>11s} {'speed-up':>8s} {'vs plain':>8s}")
     print(head)
     cost_lines = []
@@ -200,17 +246,25 @@ def main() -> None:
                 c = op_costs(work, opt, runs=1)
                 costs[opt] = {k: min(v, costs.get(opt, {}).get(k, np.inf)) for k, v in c.items()}
         best_opt = min(ns, key=ns.get)
-        lower, serial = bounds(counts, costs[best_opt])
+        width = vector_width(best_opt)
+        # The bound uses the cheapest costs measured under either flag set (a bound must not
+        # depend on which flags happened to win).
+        cheapest = {k: min(costs["-O2"][k], costs["-O3"][k]) for k in costs["-O2"]}
+        bound, work_by = lower_bound(gc.function, cheapest, width)
+        est = estimate(counts, costs[best_opt])
         py_call, py_plain = time_python(model, qs)
         loop = sc.n_agents * ns[best_opt]
-        cost_lines.append(f"  {name:14s} ({best_opt}): " + ", ".join(
-            f"{k} {v:.3g}" for k, v in costs[best_opt].items() if k != "log"))
-        print(f"{name:14s} {counts['total']:5d} {lower:8.1f} {serial:9.1f} {ns['-O2']:9.1f} "
-              f"{ns['-O3']:9.1f} {ns[best_opt] / lower:6.2f} {loop:10.1f} {py_call:10.0f} "
-              f"{py_plain:11.0f} {py_call / loop:8.1f} {py_plain / loop:8.1f}")
-    print("\nops: CasADi instructions of one controller call (loads/stores/constants included, free in the bounds);")
-    print("lower: max(ALU work, divide/sqrt work) from counts x measured costs; serial: their sum;")
-    print("ratio: best C time / lower (target <= 1.5); N calls: one call per agent = the whole closed-loop u;")
+        cost_lines.append(f"  {name:14s} ({best_opt}, SIMD width {width}): " + ", ".join(
+            f"{k} {v:.3g}" for k, v in costs[best_opt].items() if k != "log")
+            + "; bound work: " + ", ".join(f"{k} {v:.1f}" for k, v in work_by.items()))
+        print(f"{name:14s} {counts['total']:5d} {bound:8.1f} {est:8.1f} {ns['-O2']:9.1f} "
+              f"{ns['-O3']:9.1f} {ns[best_opt] / bound:6.2f} {ns[best_opt] / est:6.2f} {loop:10.1f} "
+              f"{py_call:10.0f} {py_plain:11.0f} {py_call / loop:8.1f} {py_plain / loop:8.1f}")
+    print("\nops: CasADi instructions of one controller call (loads/stores/constants included);")
+    print("bound: a lower bound (see lower_bound): the busiest resource (ALU / divider / libm) with each")
+    print("  instruction at its cheapest realisation (selects, compares, negations free; SIMD packing);")
+    print("estim: the earlier estimate, every instruction at scalar cost (not a bound: code can beat it);")
+    print("/bound: best C time / bound (target <= 1.5); N calls: one call per agent = the whole closed-loop u;")
     print("speed-up: the model's u(q) from Python (buffered model.call / plain casadi call) / N calls.")
     print("measured ns per scalar operation (throughput, best of 3, timed alongside each scenario):")
     print("\n".join(cost_lines))
