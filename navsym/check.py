@@ -14,9 +14,12 @@ for k large enough.  :func:`check_condition` puts that to the test on a
    the caller passes (e.g. found at another k), IPOPT (``casadi.nlpsol``, exact
    first and second derivatives, the region as constraints, k a parameter)
    minimises S and each P_i, multi-start;
-3. **verdict** -- every candidate is re-evaluated by the compiled model and
-   classified: ``violation`` (S < 0 beyond round-off while grad phi is not
-   small: phi increases there), ``critical`` (S < 0 beyond round-off at a
+3. **verdict** -- every evaluated configuration is a candidate (the worst
+   samples and clustered probes, carried configurations, every IPOPT outcome;
+   an IPOPT run that ends outside the region or above its start contributes
+   its start, flagged), re-evaluated by the compiled model and classified:
+   ``violation`` (S < 0 beyond round-off while grad phi is not small: phi
+   increases there), ``critical`` (S < 0 beyond round-off at a
    near-critical point of phi, |grad phi| < grad_tol), or ``positive``.
    The condition *holds* when no violation is found.
 
