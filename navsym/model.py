@@ -112,13 +112,14 @@ class _BufferedCall:
     per function per model.
     """
 
-    __slots__ = ("q", "q2", "p", "out", "trigger", "_buf")
+    __slots__ = ("q", "q2", "p", "out", "out2", "trigger", "_buf")
 
     def __init__(self, f: ca.Function, p: np.ndarray, shape: tuple[int, int]):
         self.q = np.zeros(f.nnz_in(0))
         self.q2 = self.q.reshape(shape)
         self.p = np.array(p, dtype=float)
         self.out = np.zeros(f.nnz_out(0))
+        self.out2 = self.out.reshape(shape) if self.out.size == shape[0] * shape[1] else self.out
         self._buf, self.trigger = f.buffer()
         self._buf.set_arg(0, memoryview(self.q))
         self._buf.set_arg(1, memoryview(self.p))
@@ -197,6 +198,10 @@ class NavModel:
         SingularityError
             If the result is not finite (exact contact, see the module docstring).
         """
+        return self._eval(name, q).out.copy()
+
+    def _eval(self, name: str, q: np.ndarray) -> _BufferedCall:
+        """Evaluate ``name`` at q into its bound buffer (checked for NaN); return the buffer."""
         c = self._calls.get(name)
         if c is None:
             c = self._bind(name)
@@ -211,7 +216,7 @@ class NavModel:
         # check runs only when the sum is not finite (which overflow alone can cause).
         if not _isfinite(sum(out.tolist())) and not np.isfinite(out).all():
             raise SingularityError(self._singularity_message(name, q))
-        return out.copy()
+        return c
 
     def _bind(self, name: str) -> _BufferedCall:
         if name not in self.functions:
@@ -249,7 +254,7 @@ class NavModel:
 
     def phi(self, q: np.ndarray) -> float:
         """phi(q) = gamma_d exp(-beta^(1/k)) (2); q of shape (N, n)."""
-        return float(self.call("phi", q)[0])
+        return float(self._eval("phi", q).out[0])
 
     def gamma_d(self, q: np.ndarray) -> float:
         """gamma_d(q) (3); q of shape (N, n)."""
@@ -261,7 +266,7 @@ class NavModel:
 
     def grad_phi(self, q: np.ndarray) -> np.ndarray:
         """grad phi(q), shape (N, n)."""
-        return self.call("grad_phi", q).reshape(self._shape)
+        return self._eval("grad_phi", q).out2.copy()
 
     def _agent(self, i: int) -> int:
         if isinstance(i, bool) or not isinstance(i, (int, np.integer)) or not 0 <= i < self.n_agents:
@@ -288,7 +293,7 @@ class NavModel:
 
     def u(self, q: np.ndarray) -> np.ndarray:
         """The stacked controller u = -K [grad_i phi_i]_i, shape (N, n)."""
-        return self.call("u", q).reshape(self._shape)
+        return self._eval("u", q).out2.copy()
 
     def P(self, q: np.ndarray) -> np.ndarray:
         """P_i = <grad_i phi, grad_i phi_i> for every agent, shape (N,)."""
@@ -296,7 +301,7 @@ class NavModel:
 
     def S(self, q: np.ndarray) -> float:
         """S = sum_i P_i; phi' = -K S along the closed loop."""
-        return float(self.call("S", q)[0])
+        return float(self._eval("S", q).out[0])
 
     def jac_u(self, q: np.ndarray) -> np.ndarray:
         """du/dq, shape (N*n, N*n) (rows and columns in row-major agent order)."""
