@@ -17,10 +17,15 @@ beta_i         N         [beta_i]_i                                           (9
 phi_i          N         [gamma_di exp(-beta_i^(1/k))]_i                      (7)
 grad_phi_i     N*n       [grad_i phi_i]_i, each w.r.t. q_i only (CasADi AD)   (10)
 u              N*n       -K [grad_i phi_i]_i                                  (1)
-P              N         [<grad_i phi, grad_i phi_i>]_i
-S              1         sum_i P_i  (phi' = -K S along the closed loop)
+P              N         [<grad_i phi, grad_i phi_i>]_i, from (12) and (10)  (*)
+S              1         sum_i P_i  (phi' = -K S along the closed loop)  (*)
 jac_u          N*n x N*n Jacobian du/dq (decentralization map, implicit integrators)
 =============  ========  ============================================================
+
+(*) P and S are built by :func:`navsym.potentials.local_gradients`: the chain rule
+through gamma exp(-beta^(1/k)) written out with grad_i beta = bar_beta_i grad_i beta_i,
+the inner gradients by AD (about 1670 instead of 2420 SX instructions for S of
+``diamond``).  They equal <grad_phi[i], grad_phi_i[i]> of the two AD outputs to round-off.
 
 Singularity.  beta vanishes exactly at contact (an agent on an obstacle, on
 another agent, or on the boundary).  There phi = gamma_d is finite, but for
@@ -90,7 +95,10 @@ def symbolic_functions(sc: Scenario) -> dict[str, ca.Function]:
     grad_i = [ca.gradient(phii[i], qs[i]) for i in range(N)]
     grad_phi_i = ca.vertcat(*grad_i)
     u = -K * grad_phi_i
-    P = ca.vertcat(*[ca.dot(grad_phi[i * n:(i + 1) * n], grad_i[i]) for i in range(N)])
+    # P_i from (12) and (10) with grad_i beta = bar_beta_i grad_i beta_i (fewer instructions than
+    # the dot product of the two AD gradients above; equal to it to round-off, tested).
+    gl, gli = pot.local_gradients(qs, sc, k)
+    P = ca.vertcat(*[ca.dot(gl[i], gli[i]) for i in range(N)])
     S = ca.sum1(P)
     outs = {
         "gamma_d": g, "beta": b, "phi": phi, "grad_phi": grad_phi,

@@ -26,7 +26,7 @@ from .scenario import Scenario
 
 __all__ = [
     "proximity", "proximity_inside", "edge_label", "gamma_d", "gamma_di", "beta_it", "beta_boundary",
-    "b_ij", "beta", "beta_i", "nav", "agent_columns",
+    "b_ij", "beta", "beta_i", "nav", "agent_columns", "local_gradients",
 ]
 
 
@@ -133,3 +133,50 @@ def beta_i(qs: Sequence[ca.SX], sc: Scenario, i: int) -> ca.SX:
 def nav(gamma: ca.SX, beta_: ca.SX, k: ca.SX) -> ca.SX:
     """gamma * exp(-beta^(1/k)): the form of both phi (2) and phi_i (7)."""
     return gamma * ca.exp(-(beta_ ** (1.0 / k)))
+
+
+def local_gradients(qs: Sequence[ca.SX], sc: Scenario, k: ca.SX) -> tuple[list[ca.SX], list[ca.SX]]:
+    """grad_i phi and grad_i phi_i of every agent i, each an (n, 1) SX column, as in (12) and (10).
+
+    Written with beta = beta_i bar_beta_i, where bar_beta_i is the product of every factor
+    of beta that does not involve q_i (so grad_i beta = bar_beta_i grad_i beta_i)::
+
+        grad_i phi   = e^(-beta^(1/k))   [x_i - (gamma_d  / k) beta^(1/k - 1)   bar_beta_i grad_i beta_i]
+        grad_i phi_i = e^(-beta_i^(1/k)) [x_i - (gamma_di / k) beta_i^(1/k - 1) grad_i beta_i]
+
+    with x_i = grad_i gamma_di (= grad_i gamma_d, (11)).  Only the chain rule through
+    gamma exp(-beta^(1/k)) is written out; x_i and grad_i beta_i come from CasADi's AD, which
+    then differentiates the N local products beta_i instead of beta and every phi_i as a
+    whole (for ``diamond`` S costs about 1670 instead of 2420 SX instructions).  The
+    model's P and S are built from this; its tests compare it with the AD gradients.
+
+    Contact.  bar_beta_i is a product, never beta / beta_i, and beta^(1/k) is computed as
+    beta * beta^(1/k - 1), so at exact contact (beta = 0) the result is finite for k <= 1
+    (0^(1/k - 1) is 0, or 1 for k = 1) and NaN for k > 1 (0 * inf), like the AD gradients.
+    """
+    N = sc.n_agents
+    env = [_agent_env(qs, sc, i) for i in range(N)]
+    pair = {(i, j): b_ij(qs[i], qs[j], sc) for i in range(N) for j in range(i + 1, N)}
+    gamma = gamma_d(qs, sc)
+    e1 = 1.0 / k - 1.0
+    grad_phi, grad_phi_i = [], []
+    for i in range(N):
+        b_i = env[i]
+        for j in range(N):
+            if j != i:
+                b_i = b_i * pair[(min(i, j), max(i, j))]
+        bar = ca.SX(1)
+        for j in range(N):
+            if j != i:
+                bar = bar * env[j]
+        for (a, b), v in pair.items():
+            if i not in (a, b):
+                bar = bar * v
+        b = b_i * bar
+        g_i = gamma_di(qs, sc, i)
+        x = ca.gradient(g_i, qs[i])
+        grad_bi = ca.gradient(b_i, qs[i])
+        t, t_i = b ** e1, b_i ** e1  # beta^(1/k - 1), beta_i^(1/k - 1): one pow each
+        grad_phi.append(ca.exp(-(b * t)) * (x - gamma / k * t * bar * grad_bi))
+        grad_phi_i.append(ca.exp(-(b_i * t_i)) * (x - g_i / k * t_i * grad_bi))
+    return grad_phi, grad_phi_i

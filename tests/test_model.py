@@ -205,3 +205,52 @@ def test_outside_the_workspace_is_a_boundary_contact_and_nan_input_is_named():
     q[2, 1] = np.nan
     with pytest.raises(SingularityError, match="agent\\(s\\) 3 are not finite"):
         m.u(q)
+
+
+def _ad_inner_products(m, q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """<grad_phi[i], grad_phi_i[i]> and |grad_phi[i]| |grad_phi_i[i]| in numpy from the AD outputs."""
+    a = m.call("grad_phi", q).reshape(m.n_agents, m.dim)
+    b = m.call("grad_phi_i", q).reshape(m.n_agents, m.dim)
+    return np.einsum("ik,ik->i", a, b), np.linalg.norm(a, axis=1) * np.linalg.norm(b, axis=1)
+
+
+def test_P_equals_the_inner_product_of_the_AD_gradients(get_model, make_random_scenario, rng, backend):
+    # P and S are built from (12) and (10) with grad_i beta = bar_beta_i grad_i beta_i; grad_phi and
+    # grad_phi_i are CasADi's AD of phi and phi_i. Relative to |grad_i phi| |grad_i phi_i|.
+    scs = [navsym.load_scenario("diamond")] + [
+        make_random_scenario(rng, n_agents=N, dim=dim, n_obstacles=2, d=0.4) for N, dim in
+        ((2, 2), (5, 2), (3, 3), (6, 3))]
+    worst, active = 0.0, 0
+    for sc in scs:
+        m0 = get_model(sc, backend)
+        for k in (0.7, 1.0, sc.k, 5.0):
+            m = m0.with_k(k)
+            for _ in range(6):
+                q = random_configuration(sc, rng)
+                active += int(m.beta(q) < 1.0)
+                ref, scale = _ad_inner_products(m, q)
+                P = m.P(q)
+                err = float(np.max(np.abs(P - ref) / np.maximum(scale, 1e-300)))
+                worst = max(worst, err)
+                assert err <= 1e-12, f"{sc.name} k={k}: max |P - <grad phi, grad phi_i>| / scale = {err:.3g}"
+                assert m.S(q) == pytest.approx(ref.sum(), rel=1e-12, abs=1e-12 * scale.sum())
+    assert active >= 50  # the proximity terms (and so bar_beta_i) were really exercised
+    assert worst > 0.0  # two different formulations: exact agreement everywhere would be suspicious
+
+
+def test_P_and_S_are_finite_at_contact_for_k_at_most_1(get_model, backend):
+    # At contact beta = 0; for k <= 1 the gradients (so P and S) have a finite limit, for k > 1 not.
+    sc = Scenario(positions=[[0.0, 0.0], [0.1, 0.0]], edges=[(0, 1, (0.3, 0.0))], obstacles=[[0.0, 0.3]],
+                  R=1.0, d=0.2, k=2.0)
+    m = get_model(sc, backend)
+    for contact in (np.array([[0.0, 0.0], [0.0, 0.0]]), np.array([[0.0, 0.3], [0.5, 0.0]])):
+        assert m.beta(contact) == 0.0
+        for k in (0.5, 0.8, 1.0):
+            mk = m.with_k(k)
+            ref, scale = _ad_inner_products(mk, contact)
+            P = mk.P(contact)  # raises SingularityError if not finite
+            np.testing.assert_allclose(P, ref, rtol=1e-12, atol=1e-12 * scale.max())
+            assert mk.S(contact) == pytest.approx(ref.sum(), rel=1e-12, abs=1e-12 * scale.sum())
+        for k in (1.5, 2.0):
+            with pytest.raises(SingularityError):
+                m.with_k(k).S(contact)
