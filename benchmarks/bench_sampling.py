@@ -1,10 +1,12 @@
 """Benchmark: S(q) for 10^6 sampled configurations of `diamond`, compiled map vs numpy.
 
 Prints the time of navsym's BatchEvaluator (one compiled CasADi map over fixed chunks,
-called through Function.buffer() on zero-copy views; the structured formulation of S, and
-the same map over the model's own symbolic S) and of a hand-vectorised numpy S written here
-independently from the paper's formulas (2)-(12), measured in the same run, their ratios,
-and the largest disagreements.
+called through Function.buffer() on zero-copy views, over the model's symbolic S), of the
+same map over the old AD form of S (sum_i <grad_i phi, grad_i phi_i> with both gradients by
+CasADi's AD of phi and phi_i, built here from the model's grad_phi and grad_phi_i) and of a
+hand-vectorised numpy S written here independently from the paper's formulas (2)-(12),
+measured in the same run, their ratios, the SX instruction counts per sample and the
+largest disagreements.
 
 Targets (issue 5): <= 0.6 s per 10^6 samples on one core, >= 3x faster than numpy.
 
@@ -16,9 +18,11 @@ from __future__ import annotations
 import argparse
 import time
 
+import casadi as ca
 import numpy as np
 
 import navsym
+from navsym.build import compile_functions
 from navsym.check import BatchEvaluator
 from navsym.region import Region
 
@@ -95,6 +99,31 @@ def numpy_S(sc: navsym.Scenario, Q: np.ndarray, k: float) -> np.ndarray:
     return np.einsum("mik,mik->m", gphi, gphii)
 
 
+def ad_form_S(model: navsym.NavModel, chunk: int) -> tuple[ca.Function, ca.Function]:
+    """The old AD form of S, per sample and as a compiled map over ``chunk`` columns."""
+    N, n = model.n_agents, model.dim
+    q, p = ca.SX.sym("q", N * n), ca.SX.sym("p", 2)
+    a, b = model.symbolic["grad_phi"](q, p), model.symbolic["grad_phi_i"](q, p)
+    S = ca.dot(a, b)  # = sum_i <grad_i phi, grad_i phi_i>
+    point = ca.Function("bench_S_ad", [q, p], [S], ["q", "p"], ["S"], {"cse": True})
+    name = f"bench_S_ad_map_{chunk}"
+    mapped = point.map(name, "serial", chunk, [1], [])
+    funcs, _ = compile_functions([mapped], name=name)
+    return point, funcs[name]
+
+
+def run_map(f: ca.Function, Q: np.ndarray, p: np.ndarray, out: np.ndarray) -> None:
+    """Evaluate the map ``f`` (chunk columns) over the rows of Q into out (len(Q) a multiple of chunk)."""
+    buf, trig = f.buffer()
+    pp = np.array(p, dtype=float)
+    buf.set_arg(1, memoryview(pp))
+    C = f.size2_in(0)  # the map's columns
+    for a in range(0, len(Q), C):
+        buf.set_arg(0, memoryview(Q[a:a + C]))
+        buf.set_res(0, memoryview(out[a:a + C]))
+        trig()
+
+
 def best_of(f, repeat: int) -> float:
     best = np.inf
     for _ in range(repeat):
@@ -114,13 +143,13 @@ def main() -> None:
     model = navsym.build_model(sc)
     Q = Region(epsilon=sc.d / 10).sample(sc, args.samples, seed=0)
     k = sc.k
-    ev = BatchEvaluator(model, outputs="S")  # the structured formulation (the default)
-    ev_model = BatchEvaluator(model, outputs="S", formulation="model")
+    ev = BatchEvaluator(model, outputs="S")  # the model's symbolic S
+    ad_point, ad_map = ad_form_S(model, ev.chunk)
     out = np.empty((len(Q), 1))
     ev(Q[:10], k=k)  # warm
-    ev_model(Q[:10], k=k)
-    t_model = best_of(lambda: ev_model(Q, k=k, out=out), args.repeat)
-    S_model = out[:, 0].copy()
+    M_ad = len(Q) - len(Q) % ev.chunk  # whole chunks only (the BatchEvaluator pads the rest)
+    t_ad = best_of(lambda: run_map(ad_map, Q[:M_ad], model.params, out), args.repeat)
+    S_ad = out[:M_ad, 0].copy()
     t_cas = best_of(lambda: ev(Q, k=k, out=out), args.repeat)
     S_cas = out[:, 0].copy()
     block = 1 << 16  # numpy in blocks, so its temporaries stay in cache (its best case)
@@ -131,19 +160,21 @@ def main() -> None:
     t_np = best_of(run_numpy, args.repeat)
     S_np = run_numpy()
     err = np.max(np.abs(S_np - S_cas) / (1.0 + np.abs(S_cas)))
-    err_model = np.max(np.abs(S_model - S_cas) / (1.0 + np.abs(S_cas)))
+    err_ad = np.max(np.abs(S_ad - S_cas[:M_ad]) / (1.0 + np.abs(S_cas[:M_ad])))
     per_million = 1e6 / len(Q)
+    n_s, n_ad = model.symbolic["S"].n_instructions(), ad_point.n_instructions()
     print(f"scenario {sc.name}: {len(Q)} samples of S (region epsilon = d/10), best of {args.repeat}, one core")
-    print(f"  navsym BatchEvaluator, structured S (compiled map, chunk {ev.chunk}, buffer, zero-copy): "
+    print(f"  navsym BatchEvaluator, the model's S (compiled map, chunk {ev.chunk}, buffer, zero-copy): "
           f"{t_cas:.3f} s = {t_cas * per_million:.3f} s per 10^6  (target <= 0.6 s)")
-    print(f"  the same map over the model's own symbolic S:                                 "
-          f"{t_model:.3f} s = {t_model * per_million:.3f} s per 10^6")
-    print(f"  hand-vectorised numpy (blocks of {block}):                                      "
+    print(f"  the same map over the old AD form of S ({M_ad} samples, whole chunks):            "
+          f"{t_ad:.3f} s = {t_ad * len(Q) / M_ad * per_million:.3f} s per 10^6")
+    print(f"  hand-vectorised numpy (blocks of {block}):                                          "
           f"{t_np:.3f} s = {t_np * per_million:.3f} s per 10^6")
-    print(f"  ratio numpy / navsym: {t_np / t_cas:.2f}x  (target >= 3x); model S / structured S: "
-          f"{t_model / t_cas:.2f}x")
-    print(f"  max |S_numpy - S_navsym| / (1 + |S|): {err:.2e}; model vs structured: {err_model:.2e}")
-    if not (err < 1e-8 and err_model < 1e-10):
+    print(f"  ratio numpy / navsym: {t_np / t_cas:.2f}x  (target >= 3x); old AD form / navsym: "
+          f"{t_ad * len(Q) / M_ad / t_cas:.2f}x")
+    print(f"  SX instructions per sample: the model's S {n_s}, the old AD form {n_ad}")
+    print(f"  max |S_numpy - S_navsym| / (1 + |S|): {err:.2e}; old AD form vs navsym: {err_ad:.2e}")
+    if not (err < 1e-8 and err_ad < 1e-10):
         raise SystemExit("the implementations disagree")
 
 

@@ -40,6 +40,7 @@ from typing import Any, Literal
 import casadi as ca
 import numpy as np
 
+from . import potentials as pot
 from .build import compile_functions
 from .errors import NavsymError, ParameterError
 from .model import NavModel
@@ -47,7 +48,7 @@ from .region import Region, SampleMethod, default_region
 
 __all__ = [
     "BatchEvaluator", "CheckResult", "ConditionChecker", "LocalSolve", "WorstCase", "WorstCaseSearch",
-    "check_condition", "classify", "distinct_indices", "inner_bounds", "ipopt_solver", "structured_gradients",
+    "check_condition", "classify", "distinct_indices", "inner_bounds", "ipopt_solver",
 ]
 
 #: Default chunk (columns of one compiled map call).
@@ -86,16 +87,11 @@ class BatchEvaluator:
     cached) and called through ``Function.buffer()`` on zero-copy views of
     the caller's arrays: no per-sample Python call, no numpy-to-DM conversion.
 
-    Two formulations give the same numbers (to round-off; tested):
-
-    * ``"model"`` -- the model's own symbolic grad_phi, grad_phi_i (CasADi AD of
-      phi and of each phi_i);
-    * ``"structured"`` (default) -- :func:`structured_gradients`: the same
-      gradients assembled as in (10) and (12) from the foundation's builders,
-      using beta = beta_i * bar_beta_i with bar_beta_i free of q_i, so that AD
-      only differentiates the N local products beta_i.  For ``diamond`` that is
-      1650 instead of 2394 SX instructions per sample.  At exact contact (beta = 0)
-      it is NaN for every k.
+    P, S and gamma_d are the model's symbolic functions; the scales and |grad phi|
+    come from the blocks grad_i phi, grad_i phi_i of
+    :func:`navsym.potentials.local_gradients`, the builder of the model's P, so
+    CasADi's CSE shares every operation with P (for ``diamond`` 1724 SX
+    instructions per sample for ``"all"``, 1667 for ``"S"``).
 
     Parameters
     ----------
@@ -104,7 +100,6 @@ class BatchEvaluator:
     chunk : int
         Columns per call (2^14 by default).
     outputs : {"all", "S"}
-    formulation : {"structured", "model"}
 
     Example
     -------
@@ -115,13 +110,9 @@ class BatchEvaluator:
     (1, 10)
     """
 
-    def __init__(self, model: NavModel, chunk: int = DEFAULT_CHUNK, outputs: Literal["all", "S"] = "all",
-                 formulation: Literal["structured", "model"] = "structured"):
+    def __init__(self, model: NavModel, chunk: int = DEFAULT_CHUNK, outputs: Literal["all", "S"] = "all"):
         if outputs not in ("all", "S"):
             raise ParameterError(f"outputs must be 'all' or 'S', got {outputs!r}")
-        if formulation not in ("structured", "model"):
-            raise ParameterError(f"formulation must be 'structured' or 'model', got {formulation!r}")
-        self.formulation = formulation
         if int(chunk) != chunk or chunk < 1:
             raise ParameterError(f"chunk must be a positive integer, got {chunk!r}")
         self.model = model
@@ -130,7 +121,7 @@ class BatchEvaluator:
         sc = model.scenario
         self.n_in = sc.n_agents * sc.dim
         self.width = 2 * sc.n_agents + 4 if outputs == "all" else 1
-        key = (*_model_key(model), self.chunk, outputs, formulation)
+        key = (*_model_key(model), self.chunk, outputs)
         fn = _EVALUATORS.get(key)
         if fn is None:
             fn = _EVALUATORS[key] = self._build(model, outputs)
@@ -146,22 +137,16 @@ class BatchEvaluator:
         N, n = sc.n_agents, sc.dim
         q = ca.SX.sym("q", N * n)
         p = ca.SX.sym("p", 2)
-        if self.formulation == "model":
-            sym = model.symbolic
-            gphi = sym["grad_phi"](q, p)
-            gphii = sym["grad_phi_i"](q, p)
-            gamma = sym["gamma_d"](q, p)
-        else:
-            gphi, gphii, gamma = structured_gradients(sc, q, p)
-        blocks = [(gphi[i * n:(i + 1) * n], gphii[i * n:(i + 1) * n]) for i in range(N)]
-        P = ca.vertcat(*[ca.dot(a, b) for a, b in blocks])
+        sym = model.symbolic
         if outputs == "S":
-            out = ca.sum1(P)
+            out = sym["S"](q, p)
         else:
-            scales = ca.vertcat(*[ca.norm_2(a) * ca.norm_2(b) for a, b in blocks])
-            out = ca.vertcat(P, scales, ca.sum1(P), ca.norm_2(gphi), gamma, ca.sum1(scales))
+            gphi, gphii = pot.local_gradients(pot.agent_columns(q, N, n), sc, p[0])
+            scales = ca.vertcat(*[ca.norm_2(a) * ca.norm_2(b) for a, b in zip(gphi, gphii)])
+            out = ca.vertcat(sym["P"](q, p), scales, sym["S"](q, p), ca.norm_2(ca.vertcat(*gphi)),
+                             sym["gamma_d"](q, p), ca.sum1(scales))
         base = ca.Function(f"navsym_point_{outputs}", [q, p], [out], ["q", "p"], ["v"], {"cse": True})
-        name = f"navsym_batch_{outputs}_{self.formulation}_{self.chunk}"
+        name = f"navsym_batch_{outputs}_{self.chunk}"
         mapped = base.map(name, "serial", self.chunk, [1], [])
         if model.backend != "compiled":
             return mapped
@@ -202,57 +187,6 @@ class BatchEvaluator:
         return {"P": values[:, :N], "P_scale": values[:, N:2 * N], "S": values[:, 2 * N],
                 "grad_norm": values[:, 2 * N + 1], "gamma_d": values[:, 2 * N + 2],
                 "scale": values[:, 2 * N + 3]}
-
-
-def structured_gradients(sc, q: ca.SX, p: ca.SX) -> tuple[ca.SX, ca.SX, ca.SX]:
-    """grad_i phi and grad_i phi_i for every agent (stacked, N*n each) and gamma_d, as SX.
-
-    Built from :mod:`navsym.potentials` with (12) and (10):
-
-        grad_i phi   = e^(-beta^(1/k))   [x_i - (gamma_d / k)  beta^(1/k - 1)   bar_beta_i grad_i beta_i]
-        grad_i phi_i = e^(-beta_i^(1/k)) [x_i - (gamma_di / k) beta_i^(1/k - 1) grad_i beta_i]
-
-    with x_i = grad_i gamma_di (= grad_i gamma_d, (11)), beta = beta_i bar_beta_i and
-    bar_beta_i the product of every factor without q_i; x_i and grad_i beta_i come from
-    CasADi's AD.  At exact contact (beta = 0) the result is NaN for every k (the model's is
-    NaN there for k > 1 and finite for k <= 1).
-    """
-    from . import potentials as pot
-
-    N, n = sc.n_agents, sc.dim
-    k = p[0]
-    qs = pot.agent_columns(q, N, n)
-    env = []
-    for i in range(N):
-        e = pot.beta_boundary(qs[i], sc)
-        for obstacle in sc.obstacles:
-            e = e * pot.beta_it(qs[i], obstacle, sc)
-        env.append(e)
-    pair = {(i, j): pot.b_ij(qs[i], qs[j], sc) for i in range(N) for j in range(i + 1, N)}
-    gamma = pot.gamma_d(qs, sc)
-    gphi, gphii = [], []
-    for i in range(N):
-        b_i = env[i]
-        for j in range(N):
-            if j != i:
-                b_i = b_i * pair[(min(i, j), max(i, j))]
-        bar = ca.SX(1)
-        for j in range(N):
-            if j != i:
-                bar = bar * env[j]
-        for (a, b), v in pair.items():
-            if i not in (a, b):
-                bar = bar * v
-        beta = b_i * bar
-        g_i = pot.gamma_di(qs, sc, i)
-        x = ca.gradient(g_i, qs[i])
-        grad_bi = ca.gradient(b_i, qs[i])
-        # beta^(1/k - 1) as beta^(1/k) / beta: one pow less per term (pow dominates the cost);
-        # it differs from the model only at exact contact (beta = 0), where it gives NaN.
-        pb, pbi = beta ** (1.0 / k), b_i ** (1.0 / k)
-        gphi.append(ca.exp(-pb) * (x - gamma / k * (pb / beta) * bar * grad_bi))
-        gphii.append(ca.exp(-pbi) * (x - g_i / k * (pbi / b_i) * grad_bi))
-    return ca.vertcat(*gphi), ca.vertcat(*gphii), gamma
 
 
 # ---------------------------------------------------------------------------------------------
@@ -389,12 +323,8 @@ class WorstCaseSearch:
         cached = _SOLVERS.get(key)
         if cached is None:
             p = ca.SX.sym("p", 2)
-            # The structured gradients (see BatchEvaluator): the same S and P_i, fewer operations
-            # for IPOPT's exact Hessian to differentiate.
-            gphi, gphii, _ = structured_gradients(sc, x, p)
-            n = sc.dim
-            P = [ca.dot(gphi[i * n:(i + 1) * n], gphii[i * n:(i + 1) * n]) for i in range(sc.n_agents)]
-            f = sum(P[1:], P[0]) if objective == "S" else P[int(objective)]
+            sym = model.symbolic
+            f = sym["S"](x, p) if objective == "S" else sym["P"](x, p)[int(objective)]
             cached = _SOLVERS[key] = (ipopt_solver(f"navsym_worst_{objective}", {"x": x, "p": p, "f": f, "g": g}),
                                       ca.Function(f"navsym_objective_{objective}", [x, p], [f]))
         self.solver, self.objective_function = cached

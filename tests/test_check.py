@@ -94,15 +94,25 @@ def test_batches_match_the_model_on_both_backends(get_model, backend):
 
 
 @pytest.mark.parametrize("dim", [2, 3])
-def test_structured_formulation_equals_the_models(make_random_scenario, rng, get_model, backend, dim):
+def test_batches_equal_the_AD_gradients_of_random_scenarios(make_random_scenario, rng, get_model, backend, dim):
+    # The batch's P, S, scales and |grad phi| against numpy from the model's AD grad_phi, grad_phi_i.
     sc = make_random_scenario(rng, n_agents=int(rng.integers(1, 6)), dim=dim, n_obstacles=2, d=0.4)
     m = get_model(sc, backend)
+    N, n = sc.n_agents, sc.dim
     Q = Region(epsilon=0.01).sample(sc, 40, seed=1)
     chunk = 16 if backend == "interpreted" else DEFAULT_CHUNK  # 40 = 2 chunks + a partial one
     for k in (0.7, 2.0, 5.0):
-        a = BatchEvaluator(m, chunk=chunk)(Q, k=k)
-        b = BatchEvaluator(m, chunk=chunk, formulation="model")(Q, k=k)
-        np.testing.assert_allclose(a, b, rtol=1e-11, atol=1e-13 * (1 + np.abs(b).max()))
+        ev = BatchEvaluator(m, chunk=chunk)
+        f = ev.fields(ev(Q, k=k))
+        mk = m.with_k(k)
+        a = np.array([mk.call("grad_phi", q) for q in Q]).reshape(-1, N, n)
+        b = np.array([mk.call("grad_phi_i", q) for q in Q]).reshape(-1, N, n)
+        scale = np.linalg.norm(a, axis=2) * np.linalg.norm(b, axis=2)
+        tol = 1e-12 * scale.sum(axis=1, keepdims=True)
+        assert np.all(np.abs(f["P"] - np.einsum("mik,mik->mi", a, b)) <= tol)
+        assert np.all(np.abs(f["S"] - np.einsum("mik,mik->m", a, b)) <= tol[:, 0])
+        np.testing.assert_allclose(f["P_scale"], scale, rtol=1e-12, atol=1e-300)
+        np.testing.assert_allclose(f["grad_norm"], np.linalg.norm(a.reshape(len(Q), -1), axis=1), rtol=1e-12)
 
 
 def test_model_S_agrees_with_the_independent_reference(get_model):
