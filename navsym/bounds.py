@@ -276,10 +276,11 @@ def corrected_k_details(
 ) -> CorrectedBound:
     """The corrected sufficient bound with its ingredients; see :func:`corrected_k_bound`."""
     sc = scenario
-    if not epsilon > 0.0:
-        raise ParameterError(f"epsilon must be > 0, got {epsilon!r}")
-    if not delta_or_floor > 0.0:
-        raise ParameterError(f"delta_or_floor must be > 0, got {delta_or_floor!r}")
+    if not 0.0 < epsilon < scenario.R:
+        raise ParameterError(f"epsilon must be in (0, R = {scenario.R:g}), got {epsilon!r} (no configuration has "
+                             "a larger clearance to the boundary)")
+    if not (delta_or_floor > 0.0 and math.isfinite(delta_or_floor)):
+        raise ParameterError(f"delta_or_floor must be a positive finite number, got {delta_or_floor!r}")
     if floor not in ("edge", "gradient"):
         raise ParameterError(f"floor must be 'edge' or 'gradient', got {floor!r}")
     if gamma_max is not None and not float(gamma_max) > 0.0:

@@ -15,6 +15,7 @@ import sys
 from collections.abc import Sequence
 
 from . import commands
+from .commands import _common
 from .errors import NavsymError, ScenarioError
 
 EXIT_BAD_INPUT = 2
@@ -47,6 +48,15 @@ def _version() -> str:
 def main(argv: Sequence[str] | None = None) -> int:
     parser = build_parser()
     args = parser.parse_args(argv)
+    _common._CREATED.clear()
+    code = _run(args)
+    if code != 0:  # a failed command leaves no empty output directories behind
+        _common.remove_empty_created()
+    _common._CREATED.clear()
+    return code
+
+
+def _run(args: argparse.Namespace) -> int:
     try:
         return int(args.func(args) or 0)
     except ScenarioError as exc:

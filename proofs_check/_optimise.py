@@ -29,7 +29,12 @@ def extreme(
     f = ca.Function("f", [x], [expr])
     vals = np.array(f.map(len(samples))(samples.T)).ravel()
     sign = -1.0 if maximise else 1.0
-    order = np.argsort(sign * np.where(np.isfinite(vals), vals, -sign * np.inf))
+    finite = np.isfinite(vals)
+    if not finite.any():
+        raise ValueError("the quantity is undefined at every sample")
+    # Undefined samples (exact contact) sort last: they are neither extremes nor IPOPT starts.
+    order = np.argsort(np.where(finite, sign * vals, np.inf))
+    order = order[: int(finite.sum())]
     best_j = int(order[0])
     best, arg = float(vals[best_j]), samples[best_j].copy()
     sampled = best
@@ -45,5 +50,6 @@ def extreme(
         n_ipopt += 1
         if np.isfinite(v) and sign * v < sign * best:
             best, arg = v, xo
-    return best, arg, {"sampled": sampled, "samples": len(samples), "ipopt_runs": n_ipopt}
+    return best, arg, {"sampled": sampled, "samples": len(samples), "undefined_samples": int((~finite).sum()),
+                       "ipopt_runs": n_ipopt}
 

@@ -189,3 +189,14 @@ def test_parameter_errors_are_navsym_errors():
     for call in calls:
         with pytest.raises(ParameterError):
             call()
+
+
+def test_corrected_bound_rejects_epsilon_beyond_the_workspace_and_infinite_floors():
+    from navsym import ParameterError, load_scenario
+    from navsym.bounds import corrected_k_details
+
+    sc = load_scenario("triangle")
+    for eps, g in ((1.0, 0.1), (2.0, 0.1), (100.0, 0.1), (0.05, float("inf")), (0.05, float("nan"))):
+        with pytest.raises(ParameterError):
+            corrected_k_details(sc, eps, g, floor="gradient")
+    assert corrected_k_details(sc, 0.05, 0.1, floor="gradient").k > 1.0

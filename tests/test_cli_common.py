@@ -31,3 +31,22 @@ def test_unusable_out_is_one_line_exit_2(args, tmp_path, capsys):
     assert main([*args, str(afile / "sub")]) == 2
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and "cannot create --out" in err[0]
+
+
+@pytest.mark.parametrize("args", [["kbound", "triangle", "--epsilon", "5"], ["check", "triangle", "--delta", "100"]])
+def test_a_failed_command_leaves_no_empty_out_dir(args, tmp_path, capsys):
+    out = tmp_path / "new" / "sub"
+    assert main([*args, "--out", str(out)]) == 2
+    assert len(capsys.readouterr().err.strip().splitlines()) == 1
+    assert not (tmp_path / "new").exists()
+    kept = tmp_path / "kept"
+    kept.mkdir()
+    assert main([*args, "--out", str(kept)]) == 2
+    assert kept.is_dir()  # a directory that existed before is never removed
+
+
+def test_audit_rejects_bad_bound_parameters_and_out_before_computing(tmp_path, capsys):
+    assert main(["audit", "--epsilon", "100"]) == 2
+    assert "epsilon must be in (0, R" in capsys.readouterr().err
+    assert main(["audit", "--out", str(tmp_path / "missing" / "r.md")]) == 2
+    assert "is not a directory" in capsys.readouterr().err

@@ -89,3 +89,18 @@ def test_proposition_rows_state_their_clearance(triangle_rows):
         assert f"clearance eps = {eps:g}" in r["claim"] and "no clearance" in r["claim"]
         assert r["region"]["epsilon"] == eps
 
+
+
+def test_extreme_ignores_undefined_samples():
+    # A quantity undefined (NaN) on part of the samples: the extreme comes from the rest, refined by IPOPT.
+    import casadi as ca
+
+    from proofs_check._optimise import extreme
+
+    x = ca.SX.sym("x", 1)
+    expr = ca.if_else(x[0] < 0.05, np.nan, (x[0] - 0.5) ** 2)
+    samples = np.linspace(0.0, 1.0, 41).reshape(-1, 1)
+    value, arg, info = extreme(x, expr, samples, ca.SX.zeros(0, 1), [], [], [0.0], [1.0],
+                               inside=lambda xo: 0.0 <= xo[0] <= 1.0, maximise=False)
+    assert np.isfinite(value) and value < 1e-12 and abs(arg[0] - 0.5) < 1e-6
+    assert info["undefined_samples"] == 2

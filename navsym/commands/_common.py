@@ -56,13 +56,30 @@ def prepare_out_dir(path: str | Path, files: Iterable[str], force: bool = False)
         raise OutputExistsError(
             f"{str(out)!r} already holds {', '.join(sorted(clash))}; choose another --out or pass --force"
         )
+    missing = [p for p in (out, *out.parents) if not p.exists()]
     try:
         out.mkdir(parents=True, exist_ok=True)
+        _CREATED.extend(missing)
     except OSError as exc:
         raise OutputExistsError(f"cannot create --out {str(out)!r}: {exc.strerror or exc}") from None
     if not os.access(out, os.W_OK):
         raise OutputExistsError(f"cannot write to --out {str(out)!r}: permission denied")
     return out
+
+
+# Directories prepare_out_dir created during this command: removed again if the command fails
+# before writing anything into them (see remove_empty_created), so bad input leaves no trace.
+_CREATED: list[Path] = []
+
+
+def remove_empty_created() -> None:
+    """Remove the directories this command created and left empty (deepest first)."""
+    while _CREATED:
+        p = _CREATED.pop(0)
+        try:
+            p.rmdir()  # only succeeds when empty
+        except OSError:
+            pass
 
 
 def print_json(obj: Any) -> None:

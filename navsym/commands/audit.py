@@ -113,11 +113,13 @@ def run(args: argparse.Namespace) -> int:
         raise ParameterError(f"--epsilon and --floor must be > 0, got {args.epsilon!r} and {args.floor!r}")
     if args.out and Path(args.out).exists() and not args.force:
         raise AuditOutputError(f"{args.out!r} exists; choose another --out or pass --force")
+    if args.out and not Path(args.out).resolve().parent.is_dir():
+        raise AuditOutputError(f"cannot write --out {args.out!r}: {str(Path(args.out).parent)!r} is not a directory")
     from derivations import report
 
+    rows = bound_rows(args.epsilon, args.floor)  # first: bad --epsilon/--floor fail before the long part
     with _common.status("deriving every claim with sympy", enabled=args.out is not None):
         records = report.to_records()
-    rows = bound_rows(args.epsilon, args.floor)
     evidence = load_evidence(builtin_scenarios())
     if args.format == "json":
         text = json.dumps(records, indent=1, default=str, allow_nan=False)
