@@ -778,9 +778,22 @@ def _run_rk4(model, q0, t_final, dt, n_total, stop_when_converged, indicators, c
 # -- reporting the event ---------------------------------------------------------------------------
 
 def _contact_info(sc, g: np.ndarray | None, contact_tol: float) -> dict | None:
-    """Which pair (or agent and boundary) triggered the stop: the smallest indicator."""
+    """Which pair (or agent and boundary) triggered the stop: the smallest indicator.
+
+    All indicators >= 0 means the event was u undefined inside the step (exact contact, see
+    :meth:`_Indicators.path`): then the pair is the closest one at the step's start and the
+    label says so instead of claiming a distance below the tolerance.
+    """
     if g is None:
         return None
+    info = _closest(sc, g, contact_tol)
+    info["u_undefined"] = bool(np.min(g) >= 0.0)
+    if info["u_undefined"]:
+        info["label"] += " (u undefined inside the step: exact contact; distance at the step's start)"
+    return info
+
+
+def _closest(sc, g: np.ndarray, contact_tol: float) -> dict:
     N, s = sc.n_agents, sc.n_obstacles
     i = int(np.argmin(g))
     distance = float(g[i]) + contact_tol
@@ -814,4 +827,5 @@ def _pair_from_index(N: int, k: int) -> tuple[int, int]:
 
 def _describe_event(sc, g: np.ndarray, contact_tol: float) -> str:
     info = _contact_info(sc, g, contact_tol)
-    return f"{info['label']} at distance {info['distance']:.3g} < contact_tol = {contact_tol:g}"
+    rel = ">=" if info["u_undefined"] else "<"
+    return f"{info['label']} at distance {info['distance']:.3g} {rel} contact_tol = {contact_tol:g}"

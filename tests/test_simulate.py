@@ -409,3 +409,17 @@ def test_geometry_shapes():
     assert g["edge_errors"].shape == (2, 4) and g["pair_distances"].shape == (2, 6)
     assert g["obstacle_distances"].shape == (2, 4, 7) and g["boundary_distances"].shape == (2, 4)
     np.testing.assert_allclose(g["edge_errors"][1], 0.0, atol=1e-12)
+
+
+def test_contact_label_when_u_is_undefined_inside_a_step():
+    from navsym.simulate import _contact_info
+
+    sc = navsym.load_scenario("diamond")
+    n_pair = sc.n_agents * (sc.n_agents - 1) // 2
+    g = np.full(n_pair + sc.n_agents * sc.n_obstacles + sc.n_agents, 0.5)
+    g[0] = 0.01  # agents 1 and 2 closest, but outside the tolerance
+    info = _contact_info(sc, g, 1e-3)
+    assert info["u_undefined"] and "u undefined" in info["label"] and info["agents"] == [0, 1]
+    g[0] = -1e-4  # a genuine contact
+    info = _contact_info(sc, g, 1e-3)
+    assert not info["u_undefined"] and info["label"] == "agents 1 and 2"
