@@ -158,7 +158,8 @@ def test_optimised_cases_stay_in_the_region_and_match_the_model(get_model):
     region = Region(epsilon=0.02, delta=0.05)
     res = check_condition(m, region, k=1.0, samples=512, n_starts=4, seed=2)
     for case in res.worst_cases:
-        assert case.value <= case.start_value  # a local minimiser never hands back a worse point
+        # the reported value is the model's S at the reported configuration (not a stale IPOPT value)
+        assert case.value == pytest.approx(m.with_k(1.0).S(case.configuration), rel=1e-10, abs=1e-14)
         assert region.contains(sc, case.configuration, tol=1e-9)
     for a in res.agents:
         assert region.contains(sc, a["configuration"], tol=1e-9)

@@ -161,5 +161,6 @@ def test_adaptive_run_stops_at_a_dip_inside_a_step(get_model):
     # The dip is real: an accurate run of the same flow goes below the tolerance too.
     fine = simulate(m, contact_tol=1e-9, t_final=40.0, rtol=1e-10, atol=1e-12, max_displacement=0.01)
     assert fine.pair_distances.min() < tol
-    # The recorded run ends before the dip: every recorded state, and its dense output, stays outside.
+    # The recorded run ends before the dip: every recorded state stays outside (the stop itself was
+    # decided on the dense output of the step into the dip, asserted above by stop_reason == 'contact').
     assert tr.pair_distances.min() >= tol
