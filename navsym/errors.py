@@ -11,12 +11,23 @@ class NavsymError(Exception):
     """Base class of every error navsym raises on purpose."""
 
 
+# Bad input must produce ONE line on the CLI, whatever the input holds (names with newlines,
+# huge values echoed back): control characters are escaped and the text is cut.
+_MAX_MESSAGE = 2000
+
+
+def _one_line(text: str) -> str:
+    out = "".join(ch if ch >= " " and ch != "\x7f" else f"\\x{ord(ch):02x}" for ch in text)
+    out = out.replace("\u2028", "\\u2028").replace("\u2029", "\\u2029").replace("\x85", "\\x85")
+    return out if len(out) <= _MAX_MESSAGE else out[:_MAX_MESSAGE] + f"...({len(out)} chars)"
+
+
 class ScenarioError(NavsymError, ValueError):
     """A scenario is malformed; the message names the field and the bad value."""
 
     def __init__(self, field: str, message: str):
         self.field = field
-        super().__init__(f"scenario field '{field}': {message}")
+        super().__init__(_one_line(f"scenario field '{field}': {message}"))
 
 
 class ParameterError(NavsymError, ValueError):
@@ -54,3 +65,28 @@ class SingularityError(NavsymError, ArithmeticError):
     phi_i's gradient contains beta_i^(1/k - 1) grad beta_i, which is 0 * inf at
     exact contact for k > 1.  navsym refuses to return the NaN.
     """
+
+
+class NumericalRangeError(NavsymError, ArithmeticError, ValueError):
+    """A quantity over- or underflowed double precision (no contact is involved).
+
+    Raised by the numpy methods of :class:`~navsym.model.NavModel` when a result is not
+    finite (or beta is 0) at a configuration where nothing touches: the scenario's numbers
+    put some intermediate value (named in ``quantity``: beta, gamma_d, beta^(1/k - 1),
+    K * grad_i phi_i, ...) outside the range of a double.  The CLI exits 2 on it (the input
+    is outside the range navsym can evaluate), never reporting it as a contact.
+
+    Attributes
+    ----------
+    quantity : str
+        The quantity that over- or underflowed.
+
+    Example
+    -------
+    >>> str(NumericalRangeError("beta", "underflowed to 0"))
+    'beta underflowed to 0'
+    """
+
+    def __init__(self, quantity: str, message: str):
+        self.quantity = quantity
+        super().__init__(_one_line(f"{quantity} {message}"))

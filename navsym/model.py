@@ -51,6 +51,7 @@ from __future__ import annotations
 
 import math
 import os
+import warnings
 from collections.abc import Iterable
 from typing import Literal
 
@@ -59,8 +60,9 @@ import numpy as np
 
 from . import potentials as pot
 from .build import BuildInfo, compile_functions
-from .errors import NavsymError, SingularityError
+from .errors import NavsymError, NumericalRangeError, SingularityError
 from .scenario import Scenario
+from .textsafe import one_line
 
 __all__ = ["NavModel", "build_model", "FUNCTION_NAMES", "COMPILED_BY_DEFAULT"]
 
@@ -74,6 +76,8 @@ COMPILED_BY_DEFAULT = tuple(n for n in FUNCTION_NAMES if n != "jac_u")
 
 Backend = Literal["compiled", "interpreted"]
 _F64 = np.dtype(np.float64)
+# Outputs that contain beta^(1/k - 1) grad beta: undefined at contact for k > 1.
+_GRADIENT_OUTPUTS = frozenset({"grad_phi", "grad_phi_i", "u", "P", "S", "jac_u"})
 _isfinite = math.isfinite
 
 
@@ -223,7 +227,7 @@ class NavModel:
         # A finite sum means every entry is finite (NaN and inf propagate); the exact
         # check runs only when the sum is not finite (which overflow alone can cause).
         if not _isfinite(sum(out.tolist())) and not np.isfinite(out).all():
-            raise SingularityError(self._singularity_message(name, q))
+            raise self._nonfinite_error(name, q)
         return c
 
     def _bind(self, name: str) -> _BufferedCall:
@@ -233,32 +237,105 @@ class NavModel:
                                               self._shape)
         return c
 
-    def _singularity_message(self, name: str, q: np.ndarray) -> str:
-        Q = self.flat(q).reshape(self.n_agents, self.dim)
-        if not np.isfinite(Q).all():
-            bad = sorted({int(i) for i in np.argwhere(~np.isfinite(Q))[:, 0]})
-            return (f"{name}: the positions of agent(s) "
-                    f"{', '.join(self.scenario.agent_names[i] for i in bad)} are not finite")
+    def _closest_contact(self, Q: np.ndarray) -> tuple[float, str]:
+        """The smallest clearance at Q and between what: (distance, description).
+
+        Agent-agent and agent-obstacle distances are exactly 0 only for equal coordinates (a
+        difference of distinct doubles is never 0), so 0 means a true contact.  The boundary
+        clearance is R - sqrt(sum q^2) computed as the model computes it, so 0 means the model
+        sees the agent on the boundary; negative means outside.
+        """
         sc = self.scenario
-        names = sc.agent_names
-        worst = (np.inf, "")
+        names = [one_line(nm, 40) for nm in sc.agent_names]
+        worst = (math.inf, "")
         for i in range(sc.n_agents):
             for j in range(i + 1, sc.n_agents):
-                r = float(np.linalg.norm(Q[i] - Q[j]))
+                r = 0.0 if np.array_equal(Q[i], Q[j]) else float(np.linalg.norm(Q[i] - Q[j]))
                 worst = min(worst, (r, f"agents {names[i]} and {names[j]}"))
             for t, pt in enumerate(sc.obstacles):
-                r = float(np.linalg.norm(Q[i] - pt))
+                r = 0.0 if np.array_equal(Q[i], pt) else float(np.linalg.norm(Q[i] - pt))
                 worst = min(worst, (r, f"agent {names[i]} and obstacle {sc.obstacle_names[t]}"))
-            r = sc.R - float(np.linalg.norm(Q[i]))
-            worst = min(worst, (r, f"agent {names[i]} and the workspace boundary"))
+            sq = 0.0
+            for x in Q[i].tolist():
+                sq += x * x
+            norm = math.sqrt(sq) if math.isfinite(sq) else float(np.linalg.norm(Q[i]))
+            worst = min(worst, (sc.R - norm, f"agent {names[i]} and the workspace boundary"))
+        return worst
+
+    def _singularity_message(self, name: str, q: np.ndarray) -> str:
+        """The message of the SingularityError raised at a true contact (see _nonfinite_error)."""
+        with np.errstate(all="ignore"):
+            Q = self.flat(q).reshape(self.n_agents, self.dim)
+            if not np.isfinite(Q).all():
+                bad = sorted({int(i) for i in np.argwhere(~np.isfinite(Q))[:, 0]})
+                return (f"{name}: the positions of agent(s) "
+                        f"{', '.join(one_line(self.scenario.agent_names[i], 40) for i in bad)} are not finite")
+            sc = self.scenario
+            worst = self._closest_contact(Q)
         if worst[0] < 0:
             return (f"{name} is not finite at this configuration: {worst[1].split(' and ')[0]} is outside the "
                     f"workspace (||q|| = {sc.R - worst[0]:.6g} > R = {sc.R:g}), where beta_i0 = 0 (contact)")
         return (
             f"{name} is not finite at this configuration: beta = 0 (contact of {worst[1]}, "
-            f"distance {worst[0]:.3g}); for k = {sc.k} > 1 the gradient of beta^(1/k) is "
+            f"distance {worst[0]:.3g}); for k = {sc.k:g} > 1 the gradient of beta^(1/k) is "
             "undefined there"
         )
+
+    def _nonfinite_error(self, name: str, q: np.ndarray) -> NavsymError:
+        """Why ``name`` is not finite at q: a true contact (SingularityError) or a range problem.
+
+        A contact explains a non-finite result only for a gradient-type output and k > 1 (phi,
+        gamma and beta are finite at contact; for k <= 1 so are the gradients).  Anything else
+        is an over- or underflow: the quantity at fault is found by evaluating the model's
+        building blocks at q and returned as NumericalRangeError naming it, never as a contact.
+        """
+        sc = self.scenario
+        with np.errstate(all="ignore"), warnings.catch_warnings():
+            warnings.simplefilter("ignore")
+            Q = self.flat(q).reshape(self.n_agents, self.dim)
+            if not np.isfinite(Q).all():
+                return SingularityError(self._singularity_message(name, q))
+            dist, between = self._closest_contact(Q)
+            if dist <= 0.0 and sc.k > 1.0 and name in _GRADIENT_OUTPUTS:
+                return SingularityError(self._singularity_message(name, q))
+            where = f"at a configuration without contact (smallest clearance {dist:.3g}, {between})"
+            flat = Q.reshape(-1)
+
+            def value(fn: str) -> np.ndarray:
+                return np.asarray(self.symbolic[fn](flat, self.params).full(), dtype=float).ravel()
+
+            for fn in ("gamma_d", "gamma_di"):
+                v = value(fn)
+                if not np.isfinite(v).all():
+                    return NumericalRangeError(fn, f"overflowed double precision {where}")
+            b_i = value("beta_i")
+            b = float(value("beta")[0])
+            if dist > 0.0 and (b == 0.0 or (b_i == 0.0).any()):
+                which = "beta" if b == 0.0 else f"beta_i of agent {one_line(sc.agent_names[int(np.argmin(b_i))], 40)}"
+                return NumericalRangeError(
+                    which, f"underflowed to 0 {where}: the product of the proximity factors is below the "
+                    "smallest double (~4.9e-324), and for k > 1 the gradient of beta^(1/k) would divide by it; "
+                    f"the scenario's lengths (R = {sc.R:g}, d = {sc.d:g}) make the factors tiny")
+            if sc.k > 1.0 and name in _GRADIENT_OUTPUTS:
+                e1 = 1.0 / sc.k - 1.0
+                pw = np.power(b_i[b_i > 0], e1)
+                if not np.isfinite(pw).all():
+                    return NumericalRangeError(
+                        "beta_i^(1/k - 1)", f"overflowed double precision {where} (min beta_i = "
+                        f"{float(b_i[b_i > 0].min()):.3g}, k = {sc.k:g})")
+            if name in ("u", "jac_u"):
+                g = value("grad_phi_i")
+                if np.isfinite(g).all():
+                    return NumericalRangeError(
+                        "K * grad_i phi_i", f"overflowed double precision {where}: K = {sc.K:g}, "
+                        f"max |grad_i phi_i| = {float(np.abs(g).max()):.3g}")
+            if dist <= 0.0:
+                return NumericalRangeError(
+                    name, f"is not finite at this configuration ({between} touch, distance {dist:.3g}) "
+                    f"although k = {sc.k:g} <= 1 or {name} is finite at contact: an intermediate value over- or "
+                    "underflowed double precision")
+            return NumericalRangeError(
+                name, f"is not finite {where}: an intermediate value over- or underflowed double precision")
 
     def phi(self, q: np.ndarray) -> float:
         """phi(q) = gamma_d exp(-beta^(1/k)) (2); q of shape (N, n)."""

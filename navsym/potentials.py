@@ -90,10 +90,17 @@ def beta_boundary(qi: ca.SX, sc: Scenario) -> ca.SX:
     boundary is never mistaken for one far from it; on or beyond the boundary
     (r <= 0) beta_i0 = 0, a contact, instead of the formula's mirror image
     (which would grow again outside and push the agent further out).
+
+    Contact with the boundary is a singularity exactly like contact between agents: the
+    zero is written as ``inside * (r > 0)``, a product, not as an ``if_else`` branch.  An
+    ``if_else`` would mask the adjoint of beta^(1/k) (inf at beta = 0 for k > 1) with an exact
+    zero, and grad phi and u would come out finite at ||q_i|| = R; the product keeps the
+    0 * inf = NaN that the numpy methods turn into SingularityError (and for k <= 1 the
+    gradient stays finite, as at agent contact).
     """
     r = sc.R - ca.sqrt(ca.dot(qi, qi))
     inside = proximity_inside(r * r, sc.d, sc.lam, sc.lam_is_default)
-    return ca.if_else(r < sc.d, ca.if_else(r > 0, inside, 0.0), 1.0)
+    return ca.if_else(r < sc.d, inside * (r > 0), 1.0)
 
 
 def b_ij(qi: ca.SX, qj: ca.SX, sc: Scenario) -> ca.SX:

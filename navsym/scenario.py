@@ -28,14 +28,52 @@ TOML format (agent indices in Python are 0-based; in TOML edges name agents)::
     from = "1"
     to = "2"
     offset = [0.1, 0.17]         # the label is ||q_from - q_to - offset||^2
+
+Hostile input.  A scenario file is untrusted.  It is read as bytes (at most
+:data:`MAX_FILE_BYTES`; FIFOs, devices and directories are refused without
+opening them for a blocking read), decoded as UTF-8 (an error names the file and
+the byte offset) and parsed as TOML (syntax errors name the file).  Every field's
+type is checked before use: numbers must be TOML integers or floats (booleans and
+strings are refused, never converted), finite, and inside the range below; names
+and notes are strings (any characters, printed and serialised escaped, see
+:mod:`navsym.textsafe`).
+
+Dynamic range (why: phi = gamma_d exp(-beta^(1/k)) must stay representable in
+double precision, whose normal range is about 1e-308 .. 1e308):
+
+* lengths: R and d in [1e-30, 1e30] (:data:`LENGTH_RANGE`); every coordinate and
+  offset component at most 1e30 in magnitude.  The proximity function forms the
+  fourth powers z^2 = (r^2 - d^2)^2 and d^4 (in lambda = (1 + d^4)/d^4, eq. 5):
+  d^4 overflows for d > ~1.2e77 and underflows to 0 for d < ~1.5e-81 (lambda then
+  divides by zero), d^2 in w = r^2/d^2 underflows for d < ~1.5e-154.  With lengths
+  within 1e+-30 these fourth powers stay within 1e+-120 (and lambda <= 1 + 1e120),
+  leaving a margin of 10^188 for the products over agents and obstacles that make
+  beta.  What can still fall outside (beta of many tiny factors underflowing, an
+  overflowing gradient) is detected by the model and raised as
+  :class:`~navsym.errors.NumericalRangeError` naming the quantity, never as a contact.
+* k in [1e-6, 1e15] (:data:`K_RANGE`): 1/k and 1/k - 1 are exponents; below 1e-6,
+  beta^(1/k) underflows to 0 for every beta < 1 - 7e-4 (phi stops seeing obstacles)
+  and a subnormal k makes 1/k infinite; above 1e15, 1/k - 1 rounds to -1 within
+  10^-15 (k is indistinguishable from infinity in double precision).
+* K in [1e-100, 1e100] (:data:`GAIN_RANGE`): u = -K grad_i phi_i must not overflow
+  for gradients up to ~1e200, nor vanish below the smallest double.
+* lam in (0, (1 + d^4)/d^4] (larger values make beta_it negative).
+* sizes: at most :data:`MAX_AGENTS` agents and :data:`MAX_OBSTACLES` obstacles (the model's
+  size grows like N^2 (s + N); beyond these a build takes longer than anyone waits).
+
+Tolerances are relative to the scenario's own length scale: a formation at scale
+1e-20 whose relative geometry is fine loads, exactly like the same formation at scale 1.
 """
 
 from __future__ import annotations
 
 import difflib
+import errno
 import hashlib
 import json
 import math
+import os
+import stat
 import tomllib
 from collections.abc import Iterable, Sequence
 from importlib import resources
@@ -45,8 +83,22 @@ from typing import Any
 import numpy as np
 
 from .errors import ScenarioError
+from .textsafe import one_line
 
-__all__ = ["Scenario", "load_scenario", "builtin_scenarios", "default_lambda"]
+__all__ = [
+    "Scenario", "load_scenario", "builtin_scenarios", "default_lambda",
+    "MAX_FILE_BYTES", "MAX_AGENTS", "MAX_OBSTACLES", "LENGTH_RANGE", "K_RANGE", "GAIN_RANGE",
+]
+
+#: Largest scenario file read (bytes); a bigger file is refused before it is parsed.
+MAX_FILE_BYTES = 1 << 20
+#: Most agents and obstacles a scenario may have (see the module docstring).
+MAX_AGENTS = 256
+MAX_OBSTACLES = 4096
+#: Allowed ranges of R and d, of k and of K (see the module docstring for why).
+LENGTH_RANGE = (1e-30, 1e30)
+K_RANGE = (1e-6, 1e15)
+GAIN_RANGE = (1e-100, 1e100)
 
 _TOP_REQUIRED = ("name", "dim", "R", "d", "k", "K", "agents")
 _TOP_OPTIONAL = ("lam", "notes", "obstacles", "edges", "allow_inconsistent_offsets")
@@ -63,7 +115,7 @@ def default_lambda(d: float) -> float:
 
 
 def _suggest(key: str, valid: Iterable[str]) -> str:
-    close = difflib.get_close_matches(key, list(valid), n=1, cutoff=0.5)
+    close = difflib.get_close_matches(key[:100], list(valid), n=1, cutoff=0.5)
     return f"; did you mean '{close[0]}'?" if close else f"; valid keys: {', '.join(valid)}"
 
 
@@ -71,37 +123,116 @@ def _check_keys(table: dict, required: Sequence[str], optional: Sequence[str], w
     valid = tuple(required) + tuple(optional)
     for key in table:
         if key not in valid:
-            field = f"{where}.{key}" if where else key
-            raise ScenarioError(field, f"unknown key '{key}'{_suggest(key, valid)}")
+            shown = one_line(key, 40)
+            field = f"{where}.{shown}" if where else shown
+            raise ScenarioError(field, f"unknown key '{shown}'{_suggest(key, valid)}")
     for key in required:
         if key not in table:
             field = f"{where}.{key}" if where else key
             raise ScenarioError(field, "missing required key")
 
 
-def _positive(field: str, value: Any) -> float:
-    if isinstance(value, bool) or not isinstance(value, (int, float, np.integer, np.floating)):
-        raise ScenarioError(field, f"expected a positive number, got {value!r}")
-    v = float(value)
+def _show(value: Any, limit: int = 60) -> str:
+    """repr of an untrusted value for a message: one line, cut (a huge input is not echoed)."""
+    if isinstance(value, (list, tuple, dict)) and len(value) > 8:
+        r = f"<{type(value).__name__} of {len(value)} items>"
+    else:
+        try:
+            r = repr(value)
+        except (RecursionError, ValueError):  # a huge int repr, a deeply nested list
+            r = f"<{type(value).__name__}>"
+    return one_line(r, limit)
+
+
+def _nm(name: str) -> str:
+    """An agent or scenario name inside a message."""
+    return one_line(name, 40)
+
+
+_REAL = (int, float, np.integer, np.floating)
+
+
+def _real(field: str, value: Any, what: str = "a number") -> float:
+    """A real number: int or float (not bool, not str), converted exactly-or-refused, finite."""
+    if isinstance(value, (bool, np.bool_)) or not isinstance(value, _REAL):
+        raise ScenarioError(field, f"expected {what}, got {_show(value)} ({type(value).__name__})")
+    try:
+        v = float(value)
+    except OverflowError:
+        raise ScenarioError(field, f"the integer {_show(value)} is too large for a double (max ~1.8e308)") from None
     if not math.isfinite(v):
         raise ScenarioError(field, f"must be finite, got {v!r}")
-    if v <= 0.0:
-        raise ScenarioError(field, f"must be > 0, got {v!r}")
     return v
 
 
-def _array(field: str, value: Any, shape_desc: str, ndim: int) -> np.ndarray:
-    try:
-        arr = np.array(value, dtype=float)
-    except (TypeError, ValueError):
-        raise ScenarioError(field, f"expected {shape_desc} of numbers, got {value!r}") from None
-    if arr.ndim != ndim:
-        raise ScenarioError(field, f"expected {shape_desc}, got an array of shape {arr.shape}")
+def _positive(field: str, value: Any, lo: float | None = None, hi: float | None = None, why: str = "") -> float:
+    v = _real(field, value, "a positive number")
+    if v <= 0.0:
+        raise ScenarioError(field, f"must be > 0, got {v!r}")
+    if (lo is not None and v < lo) or (hi is not None and v > hi):
+        raise ScenarioError(field, f"{v!r} is outside the supported range [{lo:g}, {hi:g}]{why}")
+    return v
+
+
+def _array(field: str, value: Any, shape_desc: str, ndim: int, bound: float = LENGTH_RANGE[1]) -> np.ndarray:
+    """A strictly typed (.., n) float array of real numbers with magnitude <= ``bound``.
+
+    Lists and tuples are walked element by element (never converted by numpy, which would
+    turn booleans and numeric strings into numbers); numpy arrays must have a real dtype.
+    """
+    if isinstance(value, np.ndarray):
+        if value.dtype.kind not in "iuf":
+            raise ScenarioError(field, f"expected {shape_desc} of numbers, got an array of dtype {value.dtype}")
+        if value.ndim != ndim:
+            raise ScenarioError(field, f"expected {shape_desc}, got an array of shape {value.shape}")
+        arr = value.astype(float)
+    else:
+        rows = _nested(field, value, shape_desc, ndim, [])
+        try:
+            arr = np.array(rows, dtype=float)
+        except ValueError:
+            raise ScenarioError(field, f"expected {shape_desc}: the rows have different lengths") from None
+        if arr.ndim != ndim:
+            raise ScenarioError(field, f"expected {shape_desc}, got an array of shape {arr.shape}")
     bad = np.argwhere(~np.isfinite(arr))
     if bad.size:
         idx = tuple(int(x) for x in bad[0])
         raise ScenarioError(field, f"non-finite number {arr[idx]!r} at index {list(idx)}")
+    big = np.argwhere(np.abs(arr) > bound)
+    if big.size:
+        idx = tuple(int(x) for x in big[0])
+        raise ScenarioError(field, f"{arr[idx]!r} at index {list(idx)} exceeds the supported magnitude {bound:g} "
+                                   "(see the dynamic range in navsym.scenario)")
     return arr
+
+
+def _nested(field: str, value: Any, shape_desc: str, depth: int, index: list[int]) -> list:
+    """Check a list-of-lists of real numbers exactly ``depth`` deep (iteratively bounded: depth <= 2)."""
+    if not isinstance(value, (list, tuple)):
+        where = f" at index {index}" if index else ""
+        wrong = " (wrong shape: a number where a list belongs)" if isinstance(value, _REAL) else ""
+        raise ScenarioError(field, f"expected {shape_desc} of numbers, got {_show(value)}{where}{wrong}")
+    out = []
+    for n, item in enumerate(value):
+        if depth > 1:
+            out.append(_nested(field, item, shape_desc, depth - 1, [*index, n]))
+        else:
+            if isinstance(item, (list, tuple)):
+                raise ScenarioError(field, f"expected {shape_desc}, got a nested list at index {[*index, n]} "
+                                           "(wrong shape)")
+            out.append(_real(f"{field}", item, f"a number at index {[*index, n]}"))
+    return out
+
+
+def _text(field: str, value: Any, nonempty: bool) -> str:
+    if not isinstance(value, str) or (nonempty and not value):
+        raise ScenarioError(field, f"expected a {'non-empty ' if nonempty else ''}string, got {_show(value)}")
+    try:
+        value.encode("utf-8")
+    except UnicodeEncodeError as exc:  # lone surrogates: not text that a file can hold
+        raise ScenarioError(field, f"not valid Unicode text (code point U+{ord(value[exc.start]):04X} at "
+                                   f"character {exc.start})") from None
+    return value
 
 
 def _readonly(a: np.ndarray) -> np.ndarray:
@@ -172,25 +303,36 @@ class Scenario:
         allow_inconsistent_offsets: bool = False,
     ):
         set_ = object.__setattr__
-        if not isinstance(name, str) or not name:
-            raise ScenarioError("name", f"expected a non-empty string, got {name!r}")
-        if not isinstance(notes, str):
-            raise ScenarioError("notes", f"expected a string, got {notes!r}")
+        name = _text("name", name, nonempty=True)
+        notes = _text("notes", notes, nonempty=False)
+        if isinstance(positions, (list, tuple)) and len(positions) > MAX_AGENTS:
+            raise ScenarioError("agents", f"{len(positions)} agents: at most {MAX_AGENTS} are supported")
         pos = _array("positions", positions, "an (N, n) array", 2)
         n_agents, dim = pos.shape
         if n_agents < 1:
             raise ScenarioError("positions", "at least one agent is needed")
+        if n_agents > MAX_AGENTS:
+            raise ScenarioError("agents", f"{n_agents} agents: at most {MAX_AGENTS} are supported")
         if dim not in (2, 3):
             raise ScenarioError("dim", f"dimension must be 2 or 3, got {dim}")
-        if obstacles is None or (hasattr(obstacles, "__len__") and len(obstacles) == 0):
+        if obstacles is None or (isinstance(obstacles, (list, tuple, np.ndarray)) and len(obstacles) == 0):
             obs = np.zeros((0, dim))
+        elif not isinstance(obstacles, (list, tuple, np.ndarray)):
+            raise ScenarioError("obstacles", f"expected a list of points, got {_show(obstacles)}")
         else:
+            if len(obstacles) > MAX_OBSTACLES:
+                raise ScenarioError("obstacles", f"{len(obstacles)} obstacles: at most {MAX_OBSTACLES} are supported")
             obs = _array("obstacles", obstacles, "an (s, n) array", 2)
             if obs.shape[1] != dim:
                 raise ScenarioError(
                     "obstacles", f"each obstacle needs {dim} coordinates, got shape {obs.shape}"
                 )
-        Rv, dv, kv, Kv = (_positive(f, v) for f, v in (("R", R), ("d", d), ("k", k), ("K", K)))
+        lo, hi = LENGTH_RANGE
+        length_why = ": d^4 and lambda = (1 + d^4)/d^4 must stay far inside the double range"
+        Rv = _positive("R", R, lo, hi, length_why)
+        dv = _positive("d", d, lo, hi, length_why)
+        kv = _positive("k", k, *K_RANGE, ": 1/k is an exponent of beta; see navsym.scenario")
+        Kv = _positive("K", K, *GAIN_RANGE, ": u = -K grad_i phi_i must stay representable")
         lam_max = default_lambda(dv)
         if lam is not None:
             lv = _positive("lam", lam)
@@ -203,55 +345,64 @@ class Scenario:
         if agent_names is None:
             names = tuple(str(i + 1) for i in range(n_agents))
         else:
+            if isinstance(agent_names, str) or not isinstance(agent_names, (list, tuple)):
+                raise ScenarioError("agents.name", f"expected a sequence of names, got {_show(agent_names)}")
             names = tuple(agent_names)
             if len(names) != n_agents:
                 raise ScenarioError(
-                    "agents.name", f"{len(names)} names for {n_agents} agents: {list(names)}"
+                    "agents.name", f"{len(names)} names for {n_agents} agents: {_show(list(names))}"
                 )
             for i, nm in enumerate(names):
-                if not isinstance(nm, str) or not nm:
-                    raise ScenarioError(f"agents[{i}].name", f"expected a non-empty string, got {nm!r}")
-            dup = [nm for nm in names if names.count(nm) > 1]
-            if dup:
-                raise ScenarioError("agents.name", f"duplicate agent name {dup[0]!r}")
+                _text(f"agents[{i}].name", nm, nonempty=True)
+            if len(set(names)) != len(names):
+                seen_names: set[str] = set()
+                dup = next(nm for nm in names if nm in seen_names or seen_names.add(nm))
+                raise ScenarioError("agents.name", f"duplicate agent name {_show(dup)}")
         edge_list = self._validate_edges(edges, n_agents, dim, names)
         if not isinstance(allow_inconsistent_offsets, bool):
             raise ScenarioError(
-                "allow_inconsistent_offsets", f"expected true or false, got {allow_inconsistent_offsets!r}"
+                "allow_inconsistent_offsets", f"expected true or false, got {_show(allow_inconsistent_offsets)}"
             )
 
-        # Geometry: everything strictly inside the workspace, no coincident points.
-        norms = np.linalg.norm(pos, axis=1)
+        # Geometry: everything strictly inside the workspace, no coincident points.  ||q|| is
+        # computed as the model computes it (sqrt of the sum of squares: a point the model
+        # would see on the boundary is refused); the coordinates are <= 1e30, so no overflow.
+        norms = np.sqrt(np.sum(pos * pos, axis=1))
         for i in range(n_agents):
             if norms[i] >= Rv:
                 raise ScenarioError(
                     f"agents[{i}].position",
-                    f"agent {names[i]} at {_fmt(pos[i])} is outside the workspace "
+                    f"agent {_nm(names[i])} at {_fmt(pos[i])} is outside the workspace "
                     f"(|q| = {norms[i]:.6g} >= R = {Rv:.6g})",
                 )
         for t, p in enumerate(obs):
-            if np.linalg.norm(p) >= Rv:
+            if math.sqrt(float(np.dot(p, p))) >= Rv:
                 raise ScenarioError(
                     f"obstacles[{t}]",
                     f"obstacle at {_fmt(p)} is outside the workspace (|p| = "
                     f"{np.linalg.norm(p):.6g} >= R = {Rv:.6g})",
                 )
-        for i in range(n_agents):
-            for j in range(i + 1, n_agents):
-                if np.linalg.norm(pos[i] - pos[j]) == 0.0:
-                    raise ScenarioError(
-                        f"agents[{j}].position",
-                        f"agents {names[i]} and {names[j]} start at the same point {_fmt(pos[i])}",
-                    )
-            for t, p in enumerate(obs):
-                if np.linalg.norm(pos[i] - p) == 0.0:
-                    raise ScenarioError(
-                        f"agents[{i}].position",
-                        f"agent {names[i]} starts on obstacle {t} at {_fmt(p)}",
-                    )
+        # Exact coincidence only (q_i - q_j is 0 only for equal floats): vectorised, N <= 256.
+        same = np.all(pos[:, None, :] == pos[None, :, :], axis=2)
+        np.fill_diagonal(same, False)
+        if same.any():
+            i, j = (int(x) for x in np.argwhere(np.triu(same))[0])
+            raise ScenarioError(
+                f"agents[{j}].position",
+                f"agents {_nm(names[i])} and {_nm(names[j])} start at the same point {_fmt(pos[i])}",
+            )
+        if len(obs):
+            on = np.all(pos[:, None, :] == obs[None, :, :], axis=2)
+            if on.any():
+                i, t = (int(x) for x in np.argwhere(on)[0])
+                raise ScenarioError(
+                    f"agents[{i}].position",
+                    f"agent {_nm(names[i])} starts on obstacle {t} at {_fmt(obs[t])}",
+                )
 
         residual = _offset_residual(edge_list, n_agents, dim)
-        scale = 1.0 + sum(float(np.dot(c, c)) for _, _, c in edge_list)
+        # Relative to the offsets' own size (a formation at scale 1e-20 is judged like one at 1).
+        scale = sum(float(np.dot(c, c)) for _, _, c in edge_list)
         if residual > _CONSISTENCY_RTOL * scale and not allow_inconsistent_offsets:
             raise ScenarioError(
                 "edges",
@@ -280,32 +431,33 @@ class Scenario:
     def _validate_edges(edges: Any, n_agents: int, dim: int, names: Sequence[str]):
         if edges is None:
             edges = ()
-        try:
-            items = list(edges)
-        except TypeError:
-            raise ScenarioError("edges", f"expected a sequence of (i, j, offset), got {edges!r}") from None
+        if isinstance(edges, (str, bytes, dict)) or not isinstance(edges, (list, tuple)):
+            raise ScenarioError("edges", f"expected a sequence of (i, j, offset), got {_show(edges)}")
+        items = list(edges)
+        if len(items) > n_agents * (n_agents - 1):
+            raise ScenarioError("edges", f"{len(items)} edges for {n_agents} agents: more than N (N - 1), "
+                                         "so some edge is a duplicate or a self-loop")
         out = []
         seen: dict[tuple[int, int], int] = {}
         for e, item in enumerate(items):
-            try:
-                i, j, offset = item
-            except (TypeError, ValueError):
-                raise ScenarioError(f"edges[{e}]", f"expected (i, j, offset), got {item!r}") from None
+            if not isinstance(item, (list, tuple)) or len(item) != 3:
+                raise ScenarioError(f"edges[{e}]", f"expected (i, j, offset), got {_show(item)}")
+            i, j, offset = item
             for end, v in (("from", i), ("to", j)):
-                if isinstance(v, bool) or not isinstance(v, (int, np.integer)):
-                    raise ScenarioError(f"edges[{e}].{end}", f"expected an agent index, got {v!r}")
+                if isinstance(v, (bool, np.bool_)) or not isinstance(v, (int, np.integer)):
+                    raise ScenarioError(f"edges[{e}].{end}", f"expected an agent index, got {_show(v)}")
                 if not 0 <= int(v) < n_agents:
                     raise ScenarioError(
                         f"edges[{e}].{end}",
-                        f"unknown agent {v!r}: there are {n_agents} agents (indices 0..{n_agents - 1})",
+                        f"unknown agent {_show(v)}: there are {n_agents} agents (indices 0..{n_agents - 1})",
                     )
             i, j = int(i), int(j)
             if i == j:
-                raise ScenarioError(f"edges[{e}]", f"self-loop on agent {names[i]}")
+                raise ScenarioError(f"edges[{e}]", f"self-loop on agent {_nm(names[i])}")
             if (i, j) in seen:
                 raise ScenarioError(
                     f"edges[{e}]",
-                    f"duplicate edge {names[i]} -> {names[j]} (already edges[{seen[(i, j)]}])",
+                    f"duplicate edge {_nm(names[i])} -> {_nm(names[j])} (already edges[{seen[(i, j)]}])",
                 )
             seen[(i, j)] = e
             c = _array(f"edges[{e}].offset", offset, f"an offset of length {dim}", 1)
@@ -478,14 +630,16 @@ class Scenario:
         _check_keys(data, _TOP_REQUIRED, _TOP_OPTIONAL, "")
         dim = data["dim"]
         if isinstance(dim, bool) or not isinstance(dim, int) or dim not in (2, 3):
-            raise ScenarioError("dim", f"dimension must be 2 or 3, got {dim!r}")
+            raise ScenarioError("dim", f"dimension must be 2 or 3, got {_show(dim)}")
         agents = data["agents"]
         if not isinstance(agents, list) or not agents:
-            raise ScenarioError("agents", f"expected a non-empty list of agent tables, got {agents!r}")
+            raise ScenarioError("agents", f"expected a non-empty list of agent tables, got {_show(agents)}")
+        if len(agents) > MAX_AGENTS:
+            raise ScenarioError("agents", f"{len(agents)} agents: at most {MAX_AGENTS} are supported")
         names, positions = [], []
         for i, a in enumerate(agents):
             if not isinstance(a, dict):
-                raise ScenarioError(f"agents[{i}]", f"expected a table, got {a!r}")
+                raise ScenarioError(f"agents[{i}]", f"expected a table, got {_show(a)}")
             _check_keys(a, ("position",), ("name",), f"agents[{i}]")
             names.append(a.get("name", str(i + 1)))
             p = _array(f"agents[{i}].position", a["position"], f"a position of length {dim}", 1)
@@ -496,33 +650,38 @@ class Scenario:
             positions.append(p)
         index = {}
         for i, nm in enumerate(names):
-            if not isinstance(nm, str) or not nm:
-                raise ScenarioError(f"agents[{i}].name", f"expected a non-empty string, got {nm!r}")
+            _text(f"agents[{i}].name", nm, nonempty=True)
             if nm in index:
-                raise ScenarioError(f"agents[{i}].name", f"duplicate agent name {nm!r}")
+                raise ScenarioError(f"agents[{i}].name", f"duplicate agent name {_show(nm)}")
             index[nm] = i
         edges = []
         raw_edges = data.get("edges", [])
         if not isinstance(raw_edges, list):
-            raise ScenarioError("edges", f"expected a list of edge tables, got {raw_edges!r}")
+            raise ScenarioError("edges", f"expected a list of edge tables, got {_show(raw_edges)}")
         for e, item in enumerate(raw_edges):
             if not isinstance(item, dict):
-                raise ScenarioError(f"edges[{e}]", f"expected a table, got {item!r}")
+                raise ScenarioError(f"edges[{e}]", f"expected a table, got {_show(item)}")
             _check_keys(item, _EDGE_KEYS, (), f"edges[{e}]")
             ends = []
             for end in ("from", "to"):
                 v = item[end]
-                if v not in index:
-                    close = difflib.get_close_matches(str(v), list(index), n=1)
-                    hint = f"; did you mean {close[0]!r}?" if close else ""
+                if not isinstance(v, str) or v not in index:
+                    close = difflib.get_close_matches(v, list(index), n=1) if isinstance(v, str) else []
+                    hint = f"; did you mean {_show(close[0])}?" if close else ""
+                    listed = ", ".join(_show(nm, 20) for nm in list(index)[:8]) + (", ..." if len(index) > 8 else "")
+                    kind = "" if isinstance(v, str) else f" (a {type(v).__name__}; agents are named by strings)"
                     raise ScenarioError(
                         f"edges[{e}].{end}",
-                        f"unknown agent {v!r} (agents: {', '.join(map(repr, index))}){hint}",
+                        f"unknown agent {_show(v)}{kind} (agents: {listed}){hint}",
                     )
                 ends.append(index[v])
             edges.append((ends[0], ends[1], item["offset"]))
         obstacles = data.get("obstacles", [])
+        if not isinstance(obstacles, list):
+            raise ScenarioError("obstacles", f"expected a list of points (e.g. [[0.1, 0.0]]), got {_show(obstacles)}")
         if obstacles:
+            if len(obstacles) > MAX_OBSTACLES:
+                raise ScenarioError("obstacles", f"{len(obstacles)} obstacles: at most {MAX_OBSTACLES} are supported")
             obstacles = _array("obstacles", obstacles, "an (s, n) array", 2)
             if obstacles.shape[1] != dim:
                 raise ScenarioError(
@@ -536,23 +695,89 @@ class Scenario:
         )
 
     @classmethod
-    def from_toml(cls, text: str) -> Scenario:
-        """Parse TOML text (see the module docstring for the layout)."""
+    def from_toml(cls, text: str, source: str | None = None) -> Scenario:
+        """Parse TOML text (see the module docstring for the layout).
+
+        ``source`` (a file name) is named in syntax errors.
+        """
+        where = f"{one_line(source, 200)}: " if source else ""
+        if not isinstance(text, str):
+            raise ScenarioError("toml", f"{where}expected TOML text (str), got {type(text).__name__}")
+        if len(text) > MAX_FILE_BYTES:
+            raise ScenarioError("toml", f"{where}{len(text)} characters: larger than the limit of "
+                                        f"{MAX_FILE_BYTES} bytes for a scenario")
         try:
             data = tomllib.loads(text)
         except tomllib.TOMLDecodeError as exc:
-            raise ScenarioError("toml", f"not valid TOML: {exc}") from None
+            raise ScenarioError("toml", f"{where}not valid TOML: {exc}") from None
+        except RecursionError:
+            raise ScenarioError("toml", f"{where}not a scenario: arrays or tables nested too deeply") from None
+        except ValueError as exc:  # e.g. an integer of more than 4300 digits
+            raise ScenarioError("toml", f"{where}not valid TOML: {exc}") from None
         return cls.from_dict(data)
 
     @classmethod
     def from_file(cls, path: str | Path) -> Scenario:
-        """Read a TOML scenario file."""
+        """Read a TOML scenario file (a regular file of at most :data:`MAX_FILE_BYTES`, UTF-8).
+
+        Raises
+        ------
+        ScenarioError
+            (field ``path``) if the file is missing, unreadable, not a regular file (a FIFO, a
+            device such as /dev/zero or a directory: refused without blocking), too large or
+            not UTF-8 (the message names the byte offset); (field ``toml``) on a syntax error,
+            naming the file; else the field at fault.
+        """
         p = Path(path)
+        shown = one_line(str(p), 200)
+        data = _read_limited(p, shown)
         try:
-            text = p.read_text(encoding="utf-8")
-        except OSError as exc:
-            raise ScenarioError("path", f"cannot read {str(p)!r}: {exc.strerror}") from None
-        return cls.from_toml(text)
+            text = data.decode("utf-8")
+        except UnicodeDecodeError as exc:
+            raise ScenarioError("path", f"{shown} is not valid UTF-8: byte 0x{data[exc.start]:02x} at offset "
+                                        f"{exc.start} ({exc.reason})") from None
+        return cls.from_toml(text, source=str(p))
+
+
+def _read_limited(p: Path, shown: str) -> bytes:
+    """The bytes of regular file ``p`` (at most MAX_FILE_BYTES), refusing anything else without blocking."""
+    # O_NONBLOCK: opening a FIFO for reading returns at once instead of waiting for a writer;
+    # fstat on the open descriptor then refuses it (no race between a check and the open).
+    flags = os.O_RDONLY | getattr(os, "O_NONBLOCK", 0) | getattr(os, "O_NOCTTY", 0)
+    try:
+        fd = os.open(p, flags)
+    except OSError as exc:
+        if exc.errno == errno.ENOENT:
+            raise ScenarioError("path", f"no scenario file {shown}") from None
+        raise ScenarioError("path", f"cannot read {shown}: {exc.strerror or exc}") from None
+    try:
+        st = os.fstat(fd)
+        if not stat.S_ISREG(st.st_mode):
+            kind = ("a directory" if stat.S_ISDIR(st.st_mode) else "a FIFO" if stat.S_ISFIFO(st.st_mode)
+                    else "a device" if stat.S_ISCHR(st.st_mode) or stat.S_ISBLK(st.st_mode)
+                    else "a socket" if stat.S_ISSOCK(st.st_mode) else "not a regular file")
+            raise ScenarioError("path", f"{shown} is {kind}, not a regular scenario file")
+        if st.st_size > MAX_FILE_BYTES:
+            raise ScenarioError("path", f"{shown} has {st.st_size} bytes: larger than the limit of "
+                                        f"{MAX_FILE_BYTES} bytes for a scenario")
+        chunks, total = [], 0
+        while True:  # read to the limit even if the size lied (a /proc file reports 0)
+            try:
+                chunk = os.read(fd, min(1 << 16, MAX_FILE_BYTES + 1 - total))
+            except BlockingIOError:  # pragma: no cover - a regular file never blocks
+                break
+            except OSError as exc:
+                raise ScenarioError("path", f"cannot read {shown}: {exc.strerror or exc}") from None
+            if not chunk:
+                break
+            chunks.append(chunk)
+            total += len(chunk)
+            if total > MAX_FILE_BYTES:
+                raise ScenarioError("path", f"{shown} is larger than the limit of {MAX_FILE_BYTES} bytes "
+                                            "for a scenario")
+        return b"".join(chunks)
+    finally:
+        os.close(fd)
 
 
 def _components(n: int, pairs: Iterable[tuple[int, int]]) -> list[set[int]]:
@@ -582,24 +807,31 @@ def _check_formation_geometry(edges, n_agents: int, dim: int, R: float, names: S
     for e, (i, j, c) in enumerate(edges):
         A[e, i], A[e, j], C[e] = 1.0, -1.0, c
     Q = np.linalg.lstsq(A, C, rcond=None)[0]
+    # "Same point" is judged relative to the formation's own length scale (the largest offset):
+    # least squares is accurate to ~1e-15 of it, so 1e-12 of it separates round-off from a
+    # real collision at any scale (an absolute 1e-12 rejected every formation at scale 1e-20).
+    scale = float(np.abs(C).max())
     for comp in _components(n_agents, [(i, j) for i, j, _ in edges]):
         idx = sorted(comp)
-        scale = max(1.0, float(np.abs(C).max()))
-        diameter = 0.0
-        for a_pos, a in enumerate(idx):
-            for b in idx[a_pos + 1:]:
-                dist = float(np.linalg.norm(Q[a] - Q[b]))
-                if dist <= 1e-12 * scale:
-                    raise ScenarioError(
-                        "edges",
-                        f"the offsets put agents {names[a]} and {names[b]} at the same point in the formation "
-                        "(a collision: no collision-free configuration satisfies them)",
-                    )
-                diameter = max(diameter, dist)
-        if diameter >= 2 * R:
+        if len(idx) < 2:
+            continue
+        P = Q[idx]
+        dist = np.sqrt(np.sum((P[:, None, :] - P[None, :, :]) ** 2, axis=2))
+        iu = np.triu_indices(len(idx), 1)
+        close = np.argwhere(dist[iu] <= 1e-12 * scale)
+        if close.size:
+            a, b = idx[int(iu[0][close[0][0]])], idx[int(iu[1][close[0][0]])]
             raise ScenarioError(
                 "edges",
-                f"the formation of agents {', '.join(names[a] for a in idx)} has diameter {diameter:.6g} >= 2R = "
+                f"the offsets put agents {_nm(names[a])} and {_nm(names[b])} at the same point in the formation "
+                "(a collision: no collision-free configuration satisfies them)",
+            )
+        diameter = float(dist.max())
+        if diameter >= 2 * R:
+            members = ", ".join(_nm(names[a]) for a in idx[:8]) + (", ..." if len(idx) > 8 else "")
+            raise ScenarioError(
+                "edges",
+                f"the formation of agents {members} has diameter {diameter:.6g} >= 2R = "
                 f"{2 * R:.6g}: it does not fit in the workspace",
             )
 
@@ -625,12 +857,29 @@ def _toml_vec(v: Sequence[float]) -> str:
     return "[" + ", ".join(_toml_float(x) for x in v) + "]"
 
 
+_TOML_ESCAPES = {'"': '\\"', "\\": "\\\\", "\b": "\\b", "\t": "\\t", "\n": "\\n", "\f": "\\f",
+                 "\r": "\\r"}
+
+
 def _toml_str(s: str) -> str:
+    """A TOML string that tomllib reads back as exactly ``s`` (any str without lone surrogates).
+
+    Multi-line text without control characters becomes a readable multi-line literal; everything
+    else a basic string with every character TOML forbids raw (U+0000..U+001F, U+007F) escaped.
+    """
     if "\n" in s and "'''" not in s and not s.endswith("'") and all(
-        ch in "\n\t" or ord(ch) >= 32 for ch in s
+        ch in "\n\t" or (32 <= ord(ch) != 127) for ch in s
     ):
         return "'''\n" + s + "'''"
-    return json.dumps(s, ensure_ascii=False)
+    out = []
+    for ch in s:
+        if ch in _TOML_ESCAPES:
+            out.append(_TOML_ESCAPES[ch])
+        elif ord(ch) < 32 or ord(ch) == 127:
+            out.append(f"\\u{ord(ch):04X}")
+        else:
+            out.append(ch)
+    return '"' + "".join(out) + '"'
 
 
 def builtin_scenarios() -> list[str]:
@@ -657,18 +906,24 @@ def load_scenario(name_or_path: str | Path) -> Scenario:
     >>> load_scenario("triangle").n_agents
     3
     """
-    text = str(name_or_path)
+    if not isinstance(name_or_path, (str, os.PathLike)):
+        raise ScenarioError("name", f"expected a built-in name or a path, got {_show(name_or_path)}")
+    text = os.fspath(name_or_path)
+    if not isinstance(text, str) or not text or "\0" in text:
+        raise ScenarioError("name", f"not a scenario name or path: {_show(text)}")
     p = Path(text)
-    if isinstance(name_or_path, Path) or p.suffix == ".toml" or p.exists():
-        if not p.exists():
-            raise ScenarioError("path", f"no scenario file {text!r}")
-        return Scenario.from_file(p)
     names = builtin_scenarios()
+    # A path: a Path object, a .toml name, anything with a separator, or an existing file
+    # (a directory that happens to share a built-in's name does not hide the built-in).
+    is_path = (isinstance(name_or_path, os.PathLike) or p.suffix == ".toml" or os.sep in text
+               or (os.altsep is not None and os.altsep in text) or (p.exists() and not (p.is_dir() and text in names)))
+    if is_path:
+        return Scenario.from_file(p)
     if text not in names:
-        close = difflib.get_close_matches(text, names, n=1, cutoff=0.4)
+        close = difflib.get_close_matches(text[:100], names, n=1, cutoff=0.4)
         hint = f"; did you mean '{close[0]}'?" if close else ""
         raise ScenarioError(
-            "name", f"no built-in scenario {text!r} (built-ins: {', '.join(names)}){hint}"
+            "name", f"no built-in scenario {_show(text)} (built-ins: {', '.join(names)}){hint}"
         )
     res = resources.files("navsym") / "scenarios" / f"{text}.toml"
     return Scenario.from_toml(res.read_text(encoding="utf-8"))
