@@ -8,9 +8,9 @@ claim, equation, value, bound, configuration), both lazily.
 from __future__ import annotations
 
 import argparse
+import contextlib
 import importlib
 import json
-from pathlib import Path
 
 import numpy as np
 
@@ -111,10 +111,20 @@ def bound_text(rows: list[dict], epsilon: float, floor: float) -> str:
 def run(args: argparse.Namespace) -> int:
     if not args.epsilon > 0 or not args.floor > 0:
         raise ParameterError(f"--epsilon and --floor must be > 0, got {args.epsilon!r} and {args.floor!r}")
-    if args.out and Path(args.out).exists() and not args.force:
-        raise AuditOutputError(f"{args.out!r} exists; choose another --out or pass --force")
-    if args.out and not Path(args.out).resolve().parent.is_dir():
-        raise AuditOutputError(f"cannot write --out {args.out!r}: {str(Path(args.out).parent)!r} is not a directory")
+    # Refused before the long part (an existing, unwritable or misplaced --out); written atomically.
+    out_ctx = _common.output_file(args.out, args.force) if args.out else contextlib.nullcontext()
+    with out_ctx as tmp:
+        text, n_claims = _audit_text(args)
+        if tmp is not None:
+            tmp.write_text(text + "\n", encoding="utf-8")
+    if args.out:
+        _common.console(stderr=True).print(f"wrote {args.out} ({n_claims} claims)", markup=False)
+    else:
+        print(text)
+    return 0
+
+
+def _audit_text(args: argparse.Namespace) -> tuple[str, int]:
     from derivations import report
 
     rows = bound_rows(args.epsilon, args.floor)  # first: bad --epsilon/--floor fail before the long part
@@ -127,9 +137,4 @@ def run(args: argparse.Namespace) -> int:
         section = bound_text(rows, args.epsilon, args.floor)
         notes = scenario_notes(builtin_scenarios())
         text = (report.to_markdown if args.format == "md" else report.to_html)(records, section, evidence, notes)
-    if args.out:
-        Path(args.out).write_text(text + "\n", encoding="utf-8")
-        _common.console(stderr=True).print(f"wrote {args.out} ({len(records)} claims)")
-    else:
-        print(text)
-    return 0
+    return text, len(records)

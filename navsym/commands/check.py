@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import contextlib
 import json
 from collections.abc import Callable, Iterator
 from contextlib import contextmanager
@@ -13,6 +14,7 @@ from rich.table import Table
 from ..check import check_condition, check_int
 from ..model import build_model
 from ..region import Region, RegionError, default_region, tightest_clearance
+from ..textsafe import escape_markup, literal
 from . import _common
 
 CHECK_FILES = ("check.json", "worst_configuration.png")
@@ -82,10 +84,25 @@ def run(args: argparse.Namespace) -> int:
     check_int("--starts", args.starts, minimum=0)
     if region.epsilon >= sc.R:
         raise RegionError(f"--epsilon {region.epsilon:g} leaves no room in a workspace of R = {sc.R:g}")
-    out_dir = _common.prepare_out_dir(args.out, CHECK_FILES, args.force) if args.out else None
+    out_ctx = _common.output_dir(args.out, CHECK_FILES, args.force) if args.out else contextlib.nullcontext()
+    with out_ctx as staged:
+        out_dir = None if staged is None else staged.path
+        res, data = _run_and_write(args, sc, region, out_dir)
+    out_dir = None if staged is None else staged.final
+    if args.json:
+        _common.print_json(data)
+        return 0
+    print_check(res, sc)
+    if out_dir is not None:
+        _common.console().print(f"wrote {out_dir / 'check.json'} and {out_dir / 'worst_configuration.png'}",
+                                markup=False)
+    return 0
+
+
+def _run_and_write(args: argparse.Namespace, sc, region: Region, out_dir):
     with _common.status("building the model", enabled=not args.json):
         model = build_model(sc, backend="interpreted" if args.interpreted else "compiled")
-    with progress_bar(f"check {sc.name}") as update:
+    with progress_bar(f"check {escape_markup(sc.name)}") as update:
         res = check_condition(model, region, samples=args.samples, seed=args.seed, method=args.method,
                               optimise=not args.no_optimise, n_starts=args.starts, progress=update)
     data = res.to_dict()
@@ -99,25 +116,19 @@ def run(args: argparse.Namespace) -> int:
         ax = res.plot(model)
         ax.figure.savefig(out_dir / "worst_configuration.png", dpi=130, bbox_inches="tight")
         plt.close(ax.figure)
-    if args.json:
-        _common.print_json(data)
-        return 0
-    print_check(res, sc)
-    if out_dir is not None:
-        _common.console().print(f"wrote {out_dir / 'check.json'} and {out_dir / 'worst_configuration.png'}")
-    return 0
+    return res, data
 
 
 def print_check(res, sc) -> None:
     out = _common.console()
     colour = "green" if res.holds else "red"
-    out.print(f"[bold]{sc.name}[/bold], k = {res.k:g}, K = {res.K:g}")
+    out.print(f"[bold]{escape_markup(sc.name)}[/bold], k = {res.k:g}, K = {res.K:g}")
     out.print(f"region: {res.region.describe(sc)}")
     out.print(f"[{colour}]S(q) > 0 {res.verdict.upper()}[/{colour}]: worst S = {res.worst_value:.6g} "
               f"({res.worst.kind}, from {res.worst.source}; |grad phi| = {res.worst.grad_norm:.3g}, "
               f"S / sum|grad_i phi||grad_i phi_i| = {res.worst.normalised:.3g})")
     gap, between = tightest_clearance(sc, res.worst_configuration)
-    out.print(f"worst configuration {_config(res.worst_configuration)}: clearance {gap:.4g} ({between})")
+    out.print(f"worst configuration {_config(res.worst_configuration)}: clearance {gap:.4g} ({escape_markup(between)})")
     out.print(f"samples: {res.n_samples} ({res.settings['method']}, seed {res.settings['seed']}); violating "
               f"{res.n_violating} ({100 * res.violating_fraction:.3g} %); near-critical negatives "
               f"{res.n_critical}; sampled minimum {res.sampled_min:.6g}; clustered probes {res.n_probes}, "
@@ -135,7 +146,7 @@ def print_check(res, sc) -> None:
     for col in ("agent", "min P_i", "P_i < 0", "S there", "from", "configuration"):
         a.add_column(col)
     for row in res.agents:
-        a.add_row(row["agent"], f"{row['min_P']:.6g}", "yes" if row["P_negative"] else "no",
+        a.add_row(literal(row["agent"], limit=40), f"{row['min_P']:.6g}", "yes" if row["P_negative"] else "no",
                   f"{row['S_there']:.4g}", row["source"], _config(row["configuration"]))
     out.print(a)
 

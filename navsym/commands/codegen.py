@@ -6,6 +6,7 @@ import argparse
 
 from ..embedded import generate_controller, operation_counts
 from ..errors import NavsymError
+from ..textsafe import escape_markup
 from . import _common
 
 
@@ -48,8 +49,10 @@ def run(args: argparse.Namespace) -> int:
         )
     except NavsymError as exc:
         raise CodegenOptionError(str(exc)) from None
-    out = _common.prepare_out_dir(args.out, gc.files, force=args.force)
-    paths = gc.write(out)
+    with _common.output_dir(args.out, gc.files, force=args.force) as staged:
+        gc.write(staged.path)
+    out = staged.final
+    paths = [out / name for name in gc.files]
     counts = operation_counts(gc.function)
     summary = {
         "scenario": sc.name, "files": [str(p) for p in paths], "precision": gc.precision,
@@ -62,8 +65,8 @@ def run(args: argparse.Namespace) -> int:
         _common.print_json(summary)
         return 0
     con = _common.console()
-    con.print(f"wrote {', '.join(p.name for p in paths)} to {out}")
-    con.print(f"controller {gc.prefix}_u for scenario {sc.name}: {gc.precision}, n = {gc.dim}, "
+    con.print(f"wrote {', '.join(p.name for p in paths)} to {out}", markup=False)
+    con.print(f"controller {gc.prefix}_u for scenario {escape_markup(sc.name)}: {gc.precision}, n = {gc.dim}, "
               f"slots: {gc.max_neighbours} neighbours, {gc.max_sensed_agents} agents, "
               f"{gc.max_sensed_obstacles} obstacles; {counts['total']} operations "
               f"({counts['div']} div, {counts['sqrt']} sqrt, {counts['exp']} exp, {counts['pow']} pow)")

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import contextlib
 import json
 
 from rich.table import Table
@@ -12,6 +13,7 @@ from ..errors import ParameterError
 from ..kbound import DEFAULT_K_GRID, check_k_grid, default_delta, k_bounds
 from ..model import build_model
 from ..report import KBOUND_FIGURES
+from ..textsafe import escape_markup, literal
 from . import _common
 from .check import add_region_arguments, progress_bar, region_from_args
 
@@ -65,19 +67,21 @@ def run(args: argparse.Namespace) -> int:
     check_int("--seed", args.seed, minimum=0)
     check_int("--starts", args.starts, minimum=0)
     check_int("--bisection", args.bisection, minimum=0)
-    out_dir = _common.prepare_out_dir(args.out, KBOUND_FILES, args.force) if args.out else None
-    with _common.status("building the model", enabled=not args.json):
-        model = build_model(sc, backend="interpreted" if args.interpreted else "compiled")
-    with progress_bar(f"kbound {sc.name}") as update:
-        res = k_bounds(model, region, delta=delta, epsilons=epsilons, k_grid=k_grid,
-                       samples=args.samples, seed=args.seed, n_starts=args.starts,
-                       bisection_steps=args.bisection, progress=update)
-    data = res.to_dict()
-    if out_dir is not None:
-        (out_dir / "kbound.json").write_text(json.dumps(data, indent=1, allow_nan=False) + "\n")
-        from ..report import kbound_figures
+    out_ctx = _common.output_dir(args.out, KBOUND_FILES, args.force) if args.out else contextlib.nullcontext()
+    with out_ctx as staged:
+        with _common.status("building the model", enabled=not args.json):
+            model = build_model(sc, backend="interpreted" if args.interpreted else "compiled")
+        with progress_bar(f"kbound {escape_markup(sc.name)}") as update:
+            res = k_bounds(model, region, delta=delta, epsilons=epsilons, k_grid=k_grid,
+                           samples=args.samples, seed=args.seed, n_starts=args.starts,
+                           bisection_steps=args.bisection, progress=update)
+        data = res.to_dict()
+        if staged is not None:
+            (staged.path / "kbound.json").write_text(json.dumps(data, indent=1, allow_nan=False) + "\n")
+            from ..report import kbound_figures
 
-        kbound_figures(model, res, out_dir)
+            kbound_figures(model, res, staged.path)
+    out_dir = None if staged is None else staged.final
     if args.json:
         _common.print_json(data)
         return 0
@@ -96,7 +100,8 @@ def fmt_k(v) -> str:
 def print_kbound(res, sc) -> None:
     out = _common.console()
     emp = res.empirical
-    out.print(f"[bold]{sc.name}[/bold]: N = {sc.n_agents}, R = {sc.R:g}, s = {sc.n_obstacles}, d = {sc.d:g}, "
+    out.print(f"[bold]{escape_markup(sc.name)}[/bold]: N = {sc.n_agents}, R = {sc.R:g}, s = {sc.n_obstacles}, "
+              f"d = {sc.d:g}, "
               f"degrees n_i = {list(map(int, sc.degrees))}, delta = {res.delta:g}")
     out.print(f"region: {res.region.describe(sc)}")
     t = Table(title="how large must k be?")
@@ -113,7 +118,7 @@ def print_kbound(res, sc) -> None:
     if emp.defeating is not None:
         d = emp.defeating
         out.print(f"largest failing k = {d['k']:.4g}: S = {d['S']:.4g} ({d['kind']}) at clearance "
-                  f"{d['clearance']:.4g} ({d['clearance_between']}), configuration "
+                  f"{d['clearance']:.4g} ({escape_markup(d['clearance_between'])}), configuration "
                   + " ".join("(" + ", ".join(f"{x:.4f}" for x in row) + ")" for row in d["configuration"]))
     for w in emp.warnings:
         out.print(f"[yellow]warning:[/yellow] {w}")
@@ -122,7 +127,7 @@ def print_kbound(res, sc) -> None:
         g.add_column(col, justify="right")
     for row in sorted(emp.grid + [b for b in emp.bisection if b not in emp.grid], key=lambda x: x["k"]):
         g.add_row(f"{row['k']:.4g}", "holds" if row["holds"] else "[red]violated[/red]", f"{row['worst_S']:.4g}",
-                  row["worst_kind"], row["worst_source"], f"{row['clearance']:.4g}", row["clearance_between"],
+                  row["worst_kind"], row["worst_source"], f"{row['clearance']:.4g}", literal(row["clearance_between"]),
                   str(row["n_violating"]))
     out.print(g)
     if res.epsilon_table:

@@ -6,8 +6,10 @@ import argparse
 
 import numpy as np
 from rich.table import Table
+from rich.text import Text
 
 from ..model import build_model
+from ..textsafe import escape_markup, literal
 from . import _common
 
 
@@ -27,8 +29,8 @@ def run(args: argparse.Namespace) -> int:
         return 0
     with _common.status("building the model"):
         model = build_model(sc, backend="interpreted" if args.interpreted else "compiled")
-    names = sc.agent_names
-    out.print(f"[bold]scenario {sc.name}[/bold]: N = {sc.n_agents} agents in R^{sc.dim}, "
+    names = [literal(nm, limit=40) for nm in sc.agent_names]  # untrusted: printed verbatim, never as markup
+    out.print(f"[bold]scenario {escape_markup(sc.name)}[/bold]: N = {sc.n_agents} agents in R^{sc.dim}, "
               f"s = {sc.n_obstacles} obstacles, R = {sc.R:g}, d = {sc.d:g}, k = {sc.k:g}, "
               f"K = {sc.K:g}, lambda = {sc.lam:.10g}" + (" (default (1+d^4)/d^4)" if sc.lam_override is None else ""))
     if model.build_info is not None:
@@ -36,7 +38,7 @@ def run(args: argparse.Namespace) -> int:
     else:
         out.print("model: interpreted (CasADi SX virtual machine)")
     if sc.notes.strip():
-        out.print("[dim]" + sc.notes.strip() + "[/dim]", markup=True)
+        out.print(literal(sc.notes.strip(), style="dim"))
 
     q = sc.positions
     grad = model.grad_phi(q)
@@ -50,17 +52,18 @@ def run(args: argparse.Namespace) -> int:
     for i in range(sc.n_agents):
         t.add_row(
             names[i], _vec(q[i]), str(sc.degrees[i]),
-            ", ".join(names[j] for j in sc.neighbours(i)) or "-",
+            Text(", ").join(names[j] for j in sc.neighbours(i)) or "-",
             f"{model.phi_i(q, i):.6g}", f"{np.linalg.norm(grad[i]):.6g}", f"{np.linalg.norm(u[i]):.6g}",
-            ", ".join(names[j] for j in sorted(deps[i])),
-            ("ok " if deps[i] <= allowed[i] else "VIOLATION ") + ", ".join(names[j] for j in sorted(allowed[i])),
+            Text(", ").join(names[j] for j in sorted(deps[i])),
+            Text("ok " if deps[i] <= allowed[i] else "VIOLATION ")
+            + Text(", ").join(names[j] for j in sorted(allowed[i])),
         )
     out.print(t)
     e = Table(title="formation graph (label ||q_i - q_j - c_ij||^2)")
     for col in ("edge", "offset c_ij", "label at start"):
         e.add_column(col)
     for i, j, c in sc.edges:
-        e.add_row(f"{names[i]} -> {names[j]}", _vec(c), f"{float(np.sum((q[i] - q[j] - c) ** 2)):.6g}")
+        e.add_row(Text.assemble(names[i], " -> ", names[j]), _vec(c), f"{float(np.sum((q[i] - q[j] - c) ** 2)):.6g}")
     out.print(e)
     if sc.n_obstacles:
         out.print("obstacles: " + ", ".join(_vec(p) for p in sc.obstacles))

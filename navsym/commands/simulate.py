@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import contextlib
 import json
 import shutil
 import time
@@ -86,24 +87,20 @@ def run(args: argparse.Namespace) -> int:
     check_arguments(args.t_final, **options)
     with _common.status("building the model", enabled=not args.json):
         model = build_model(sc, backend="interpreted" if args.interpreted else "compiled")
-    out_dir = None
-    created = False
-    if args.out is not None:
-        created = not Path(args.out).exists()
-        out_dir = _common.prepare_out_dir(args.out, _out_files(args.animate), force=args.force)
+    # Written into a staging directory, moved into place at the end (two runs never mix files).
+    out_ctx = (_common.output_dir(args.out, _out_files(args.animate), force=args.force)
+               if args.out is not None else contextlib.nullcontext())
     progress = _Progress(enabled=not args.json)
-    try:
-        tr = simulate(model, t_final=args.t_final, stop_when_converged=not args.no_stop, progress=progress,
-                      **options)
-        summary = tr.summary()
-        text = tr.summary_text()
-        notes = _write_outputs(tr, out_dir, text, summary, args.animate) if out_dir is not None else []
-    except BaseException:
-        if created and out_dir is not None and out_dir.is_dir() and not any(out_dir.iterdir()):
-            out_dir.rmdir()
-        raise
-    finally:
-        progress.close()
+    with out_ctx as staged:
+        try:
+            tr = simulate(model, t_final=args.t_final, stop_when_converged=not args.no_stop, progress=progress,
+                          **options)
+            summary = tr.summary()
+            text = tr.summary_text()
+            notes = _write_outputs(tr, staged.path, text, summary, args.animate) if staged is not None else []
+        finally:
+            progress.close()
+    out_dir = None if staged is None else staged.final
     if args.json:
         if out_dir is not None:
             summary = {**summary, "out": str(out_dir)}

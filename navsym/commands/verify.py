@@ -7,6 +7,7 @@ from pathlib import Path
 
 from ..check import check_int
 from ..report import REPORT_FILES, VerifySettings, run_verify
+from ..textsafe import escape_markup, one_line, slug
 from . import _common
 from .check import progress_bar
 
@@ -29,7 +30,7 @@ def run(args: argparse.Namespace) -> int:
     sc = _common.scenario_from_args(args)
     check_int("--samples", args.samples, minimum=1)  # before anything is built or written
     check_int("--seed", args.seed, minimum=0)
-    out = _common.prepare_out_dir(args.out or f"verify-{sc.name}", REPORT_FILES, args.force)
+    out_ctx = _common.output_dir(args.out or f"verify-{slug(sc.name)}", REPORT_FILES, args.force)
     if args.quick:
         settings = VerifySettings(samples=min(args.samples, 512), seed=args.seed, n_starts=3, kbound_samples=256,
                                   kbound_starts=2, bisection_steps=2, epsilons=(), lemma_samples=256)
@@ -37,10 +38,10 @@ def run(args: argparse.Namespace) -> int:
         settings = VerifySettings(samples=args.samples, seed=args.seed)
     import proofs_check
 
-    with progress_bar(f"verify {sc.name}") as update:
-        data = run_verify(sc, Path(out), settings, step=update, lemma_checks=proofs_check.run_all)
-    print(summary_line(sc.name, data))
-    print(Path(data["report"]["html"]).resolve())
+    with out_ctx as staged, progress_bar(f"verify {escape_markup(sc.name)}") as update:
+        data = run_verify(sc, staged.path, settings, step=update, lemma_checks=proofs_check.run_all)
+    print(summary_line(one_line(sc.name), data))
+    print((staged.final / Path(data["report"]["html"]).name).resolve())
     return 0
 
 
