@@ -9,6 +9,14 @@ atomically, so two processes building the same content at once both succeed
 records the SHA-256 of its shared library; an entry whose library no longer
 matches (truncated, corrupted) is detected on load and rebuilt.
 
+Interrupted builds.  A build in progress holds an exclusive ``flock`` on its
+``.build-*`` directory (the kernel releases it when the process dies, however it
+dies).  Every build first removes the ``.build-*`` and ``.trash-*`` directories
+that no live process holds and that are older than a minute: what a killed build
+(SIGKILL, power loss, Ctrl-C during the compiler) leaves behind is cleaned by
+the next one, and a half-built directory is never an entry (entries appear only
+by an atomic rename of a complete build).
+
 Environment
 -----------
 NAVSYM_CACHE_DIR : cache root (default ``$XDG_CACHE_HOME/navsym`` or ``~/.cache/navsym``).
@@ -37,7 +45,12 @@ import casadi as ca
 
 from .errors import BuildError
 
-__all__ = ["BuildInfo", "cache_dir", "compile_functions", "generate_source"]
+try:
+    import fcntl
+except ImportError:  # pragma: no cover - not POSIX
+    fcntl = None
+
+__all__ = ["BuildInfo", "cache_dir", "clean_stale", "compile_functions", "generate_source"]
 
 log = logging.getLogger("navsym.build")
 
@@ -148,6 +161,69 @@ def _compile(source: str, workdir: Path, cc: str, flags: list[str]) -> None:
         )
 
 
+_STALE_SECONDS = 60.0
+
+
+def _try_lock(path: Path) -> int | None:
+    """fd holding an exclusive non-blocking flock on directory ``path``, or None if held elsewhere."""
+    if fcntl is None:  # pragma: no cover - not POSIX
+        return -1
+    try:
+        fd = os.open(path, os.O_RDONLY)
+    except OSError:
+        return None
+    try:
+        fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+    except OSError:
+        os.close(fd)
+        return None
+    return fd
+
+
+def _release(fd: int | None) -> None:
+    if fd is not None and fd >= 0:
+        os.close(fd)
+
+
+def clean_stale(root: str | os.PathLike, min_age: float = _STALE_SECONDS) -> list[Path]:
+    """Remove temporary build folders (``.build-*``, ``.trash-*``) in ``root`` that no live build holds.
+
+    A folder counts as stale when it is older than ``min_age`` seconds and its flock can be
+    taken (the build that made it has died).  Returns the removed paths.
+
+    Example
+    -------
+    >>> import tempfile
+    >>> clean_stale(tempfile.mkdtemp())
+    []
+    """
+    removed = []
+    now = time.time()
+    try:
+        entries = list(os.scandir(root))
+    except OSError:
+        return removed
+    for e in entries:
+        if not e.name.startswith((".build-", ".trash-")):
+            continue
+        try:
+            if not e.is_dir(follow_symlinks=False) or now - e.stat(follow_symlinks=False).st_mtime < min_age:
+                continue
+        except OSError:
+            continue
+        fd = _try_lock(Path(e.path))
+        if fd is None:
+            continue
+        try:
+            shutil.rmtree(e.path, ignore_errors=True)
+        finally:
+            _release(fd)
+        if not os.path.exists(e.path):
+            removed.append(Path(e.path))
+            log.info("removed stale build folder %s", e.path)
+    return removed
+
+
 def _discard(path: Path) -> None:
     trash = path.with_name(f".trash-{path.name}-{os.getpid()}-{time.monotonic_ns()}")
     try:
@@ -176,7 +252,9 @@ def compile_library(
             return entry / _LIB, key, True
         log.warning("cache entry %s is corrupted; rebuilding", entry)
         _discard(entry)
+    clean_stale(root)
     work = Path(tempfile.mkdtemp(prefix=".build-", dir=root))
+    held = _try_lock(work)  # live: clean_stale of other processes leaves it alone
     try:
         _compile(source, work, cc, flags)
         meta = {"key": key, "cc": _compiler_id(cc), "flags": flags, "casadi": ca.__version__,
@@ -190,6 +268,7 @@ def compile_library(
                 _discard(entry)
                 os.rename(work, entry)
     finally:
+        _release(held)
         if work.exists():
             shutil.rmtree(work, ignore_errors=True)
     return entry / _LIB, key, False

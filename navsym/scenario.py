@@ -75,6 +75,7 @@ import math
 import os
 import stat
 import tomllib
+import unicodedata
 from collections.abc import Iterable, Sequence
 from importlib import resources
 from pathlib import Path
@@ -141,7 +142,8 @@ def _show(value: Any, limit: int = 60) -> str:
             r = repr(value)
         except (RecursionError, ValueError):  # a huge int repr, a deeply nested list
             r = f"<{type(value).__name__}>"
-    return one_line(r, limit)
+    # repr already escapes control and non-printable characters; only cut it.
+    return r if len(r) <= limit else r[:limit] + f"...({len(r)} chars)"
 
 
 def _nm(name: str) -> str:
@@ -197,11 +199,11 @@ def _array(field: str, value: Any, shape_desc: str, ndim: int, bound: float = LE
     bad = np.argwhere(~np.isfinite(arr))
     if bad.size:
         idx = tuple(int(x) for x in bad[0])
-        raise ScenarioError(field, f"non-finite number {arr[idx]!r} at index {list(idx)}")
+        raise ScenarioError(field, f"non-finite number {float(arr[idx])!r} at index {list(idx)}")
     big = np.argwhere(np.abs(arr) > bound)
     if big.size:
         idx = tuple(int(x) for x in big[0])
-        raise ScenarioError(field, f"{arr[idx]!r} at index {list(idx)} exceeds the supported magnitude {bound:g} "
+        raise ScenarioError(field, f"{float(arr[idx])!r} at index {list(idx)} exceeds the supported magnitude {bound:g} "
                                    "(see the dynamic range in navsym.scenario)")
     return arr
 
@@ -861,6 +863,12 @@ _TOML_ESCAPES = {'"': '\\"', "\\": "\\\\", "\b": "\\b", "\t": "\\t", "\n": "\\n"
                  "\r": "\\r"}
 
 
+def _needs_escape(ch: str) -> bool:
+    # TOML forbids raw U+0000..U+001F and U+007F; C1 controls, format characters (bidi
+    # overrides) and line separators are legal but would act on a terminal printing the TOML.
+    return unicodedata.category(ch) in ("Cc", "Cf", "Zl", "Zp", "Co", "Cn")
+
+
 def _toml_str(s: str) -> str:
     """A TOML string that tomllib reads back as exactly ``s`` (any str without lone surrogates).
 
@@ -868,15 +876,16 @@ def _toml_str(s: str) -> str:
     else a basic string with every character TOML forbids raw (U+0000..U+001F, U+007F) escaped.
     """
     if "\n" in s and "'''" not in s and not s.endswith("'") and all(
-        ch in "\n\t" or (32 <= ord(ch) != 127) for ch in s
+        ch in "\n\t" or not _needs_escape(ch) for ch in s
     ):
         return "'''\n" + s + "'''"
     out = []
     for ch in s:
         if ch in _TOML_ESCAPES:
             out.append(_TOML_ESCAPES[ch])
-        elif ord(ch) < 32 or ord(ch) == 127:
-            out.append(f"\\u{ord(ch):04X}")
+        elif _needs_escape(ch):
+            o = ord(ch)
+            out.append(f"\\u{o:04X}" if o < 0x10000 else f"\\U{o:08X}")
         else:
             out.append(ch)
     return '"' + "".join(out) + '"'
