@@ -18,6 +18,16 @@ matplotlib.use("Agg")
 import navsym  # noqa: E402
 from navsym import Scenario  # noqa: E402
 
+# Hypothesis (tests/test_fuzz.py): derandomized (a fixed seed, no example database) with a bounded
+# example count by default; `--hypothesis-profile=long` (CI) runs 10^4 examples per property.
+from hypothesis import settings as _hyp_settings  # noqa: E402
+
+_hyp_settings.register_profile("default", derandomize=True, database=None, max_examples=40, deadline=None,
+                               print_blob=True)
+_hyp_settings.register_profile("long", derandomize=True, database=None, max_examples=10_000, deadline=None,
+                               print_blob=True)
+_hyp_settings.load_profile("default")
+
 
 @pytest.fixture(scope="session")
 def cache_dir(tmp_path_factory) -> str:

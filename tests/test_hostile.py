@@ -9,6 +9,7 @@ independent mpmath evaluation of MATH.md (derivations._mpeval), not against navs
 from __future__ import annotations
 
 import os
+import re
 import subprocess
 import sys
 import threading
@@ -494,7 +495,9 @@ def _run_simulate(out: Path, k: float, results: dict, key: str) -> None:
 
 
 def _strip_svg_date(b: bytes) -> bytes:
-    return b"\n".join(line for line in b.split(b"\n") if b"<dc:date>" not in line)
+    """An SVG without what matplotlib randomises per process: the date and the clip-path/marker ids."""
+    b = b"\n".join(line for line in b.split(b"\n") if b"<dc:date>" not in line)
+    return re.sub(rb"\b[pm][0-9a-f]{10}\b", b"ID", b)
 
 
 @pytest.mark.slow
