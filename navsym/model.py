@@ -40,8 +40,19 @@ k <= 1 the gradients are finite at contact and are returned.  Near (not at)
 contact everything is finite: the proximity function is evaluated without
 cancellation (see :mod:`navsym.potentials`).
 
+Range.  A result can also be non-finite without any contact: beta is a product of
+many proximity factors and underflows to 0 when they are all tiny (d much larger than
+R, extreme length scales), beta_i^(1/k - 1) or K * grad_i phi_i can overflow.  The
+numpy methods then raise :class:`~navsym.errors.NumericalRangeError` naming the
+quantity (found by evaluating beta, beta_i, gamma_d, gamma_di and grad_i phi_i at q),
+never a SingularityError blaming a contact that is not there.  SingularityError is
+raised only where an exact contact exists (two equal positions, or sqrt(q_i . q_i) >= R
+as the model computes it) and k > 1 for a gradient-type output.  No numpy warning is
+emitted while diagnosing.  (exp(-beta^(1/k)) itself cannot overflow: beta is in [0, 1].)
+
 Domain.  phi is defined on the workspace ||q_i|| < R.  On or beyond the
-boundary beta_i0 = 0 (a contact with the boundary), so phi_i = gamma_di there;
+boundary beta_i0 = 0 (a contact with the boundary, a singularity exactly like agent
+contact: SingularityError from the gradient-type methods for k > 1), so phi_i = gamma_di there;
 the functions are not meant to be used outside (the simulator stops when an
 agent leaves, the checker's regions stay inside), and the numpy methods do not
 spend time checking it on every call.

@@ -18,6 +18,7 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 from .errors import NavsymError
+from .textsafe import mpl_text
 
 if TYPE_CHECKING:  # pragma: no cover
     from matplotlib.axes import Axes
@@ -74,7 +75,7 @@ def plot_trajectories(tr: Trajectory, ax: Axes | None = None, *, sensing: str = 
     sc = tr.scenario
     if sc.dim != 2:
         raise NavsymError(f"plot_trajectories draws planar scenarios; this one has dim = {sc.dim}")
-    names = sc.agent_names
+    names = [mpl_text(nm) for nm in sc.agent_names]  # untrusted: no mathtext
     X = tr.positions
     colors = agent_colors(sc.n_agents)
     final = X[-1]
@@ -123,7 +124,7 @@ def plot_trajectories(tr: Trajectory, ax: Axes | None = None, *, sensing: str = 
     ax.set_aspect("equal")
     ax.set_xlabel("x")
     ax.set_ylabel("y")
-    ax.set_title(title if title is not None else f"{sc.name}: k = {sc.k:g}, d = {sc.d:g} ({tr.stop_reason} "
+    ax.set_title(title if title is not None else f"{mpl_text(sc.name)}: k = {sc.k:g}, d = {sc.d:g} ({tr.stop_reason} "
                  f"at t = {tr.t_end:.3g})")
     ax.legend(loc="best", fontsize="small")
     return ax
@@ -145,7 +146,7 @@ def plot_distances(tr: Trajectory, ax: Axes | None = None, *, obstacles: bool = 
     """
     ax = _axes(ax, figsize=(6.0, 3.8))
     sc = tr.scenario
-    names = sc.agent_names
+    names = [mpl_text(nm) for nm in sc.agent_names]  # untrusted: no mathtext
     edge_pairs = {frozenset((i, j)) for i, j, _ in sc.edges}
     for p, (i, j) in enumerate(tr.pairs):
         style = "-" if frozenset((i, j)) in edge_pairs else ":"
@@ -166,7 +167,7 @@ def plot_distances(tr: Trajectory, ax: Axes | None = None, *, obstacles: bool = 
     ax.set_ylim(bottom=0.0)
     ax.set_xlabel("t")
     ax.set_ylabel("distance")
-    ax.set_title(title if title is not None else f"{sc.name}: inter-agent distances (k = {sc.k:g})")
+    ax.set_title(title if title is not None else f"{mpl_text(sc.name)}: inter-agent distances (k = {sc.k:g})")
     ax.legend(loc="best", fontsize="small", ncol=2)
     return ax
 
@@ -184,7 +185,7 @@ def plot_phi(tr: Trajectory, ax: Axes | None = None, *, log: bool = True, title:
         ax.set_yscale("log")
     ax.set_xlabel("t")
     ax.set_ylabel("phi")
-    ax.set_title(title if title is not None else f"{sc.name}: phi(t), monotone: "
+    ax.set_title(title if title is not None else f"{mpl_text(sc.name)}: phi(t), monotone: "
                  f"{'yes' if tr.phi_monotone else 'no (increases shaded)'}")
     return ax
 
@@ -200,7 +201,7 @@ def plot_S(tr: Trajectory, ax: Axes | None = None, *, title: str | None = None) 
     ax.set_yscale("symlog", linthresh=max(scale * 1e-6, 1e-300))
     ax.set_xlabel("t")
     ax.set_ylabel("S")
-    ax.set_title(title if title is not None else f"{sc.name}: S(t) = -phi'/K")
+    ax.set_title(title if title is not None else f"{mpl_text(sc.name)}: S(t) = -phi'/K")
     return ax
 
 

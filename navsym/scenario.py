@@ -203,8 +203,8 @@ def _array(field: str, value: Any, shape_desc: str, ndim: int, bound: float = LE
     big = np.argwhere(np.abs(arr) > bound)
     if big.size:
         idx = tuple(int(x) for x in big[0])
-        raise ScenarioError(field, f"{float(arr[idx])!r} at index {list(idx)} exceeds the supported magnitude {bound:g} "
-                                   "(see the dynamic range in navsym.scenario)")
+        raise ScenarioError(field, f"{float(arr[idx])!r} at index {list(idx)} exceeds the supported magnitude "
+                                   f"{bound:g} (see the dynamic range in navsym.scenario)")
     return arr
 
 

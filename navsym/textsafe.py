@@ -29,7 +29,7 @@ import unicodedata
 
 from rich.text import Text
 
-__all__ = ["one_line", "literal", "slug", "escape_markup"]
+__all__ = ["one_line", "literal", "slug", "escape_markup", "mpl_text"]
 
 _SLUG_BAD = re.compile(r"[^A-Za-z0-9._-]+")
 _SLUG_MAX = 64
@@ -92,6 +92,17 @@ def escape_markup(text: object) -> str:
     from rich.markup import escape
 
     return escape(one_line(text, 0))
+
+
+def mpl_text(text: object, limit: int = 60) -> str:
+    """:func:`one_line` for a matplotlib label or title: ``$`` escaped, so no mathtext is parsed.
+
+    Example
+    -------
+    >>> mpl_text("$x^$")
+    '\\$x^\\$'
+    """
+    return one_line(text, limit).replace("$", r"\$")
 
 
 def slug(name: object, default: str = "scenario") -> str:

@@ -12,6 +12,7 @@ import os
 import matplotlib
 import numpy as np
 import pytest
+from hypothesis import settings as _hyp_settings
 
 matplotlib.use("Agg")
 
@@ -20,9 +21,9 @@ from navsym import Scenario  # noqa: E402
 
 # Hypothesis (tests/test_fuzz.py): derandomized (a fixed seed, no example database) with a bounded
 # example count by default; `--hypothesis-profile=long` (CI) runs 10^4 examples per property.
-from hypothesis import settings as _hyp_settings  # noqa: E402
-
 _hyp_settings.register_profile("default", derandomize=True, database=None, max_examples=40, deadline=None,
+                               print_blob=True)
+_hyp_settings.register_profile("medium", derandomize=True, database=None, max_examples=500, deadline=None,
                                print_blob=True)
 _hyp_settings.register_profile("long", derandomize=True, database=None, max_examples=10_000, deadline=None,
                                print_blob=True)

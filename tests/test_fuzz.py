@@ -341,6 +341,11 @@ def extreme_scenario(draw) -> Scenario:
         sc = sc.replace(d=min(1e30, max(1e-30, sc.d * draw(st.sampled_from([1e-10, 1e-3, 1.0, 10.0, 1e10])))),
                         k=draw(st.sampled_from([1e-6, 0.5, 1.0, 2.0, 7.0, 1e6, 1e15])),
                         K=draw(st.sampled_from([1e-100, 1e-10, 1.0, 1e10, 1e100])))
+        if draw(st.booleans()):  # hostile names: they reach plots, tables, paths and error messages
+            text = st.one_of(st.sampled_from([t for t in NASTY_TEXT if t] + ["$x^$", "$\\frac{$"]),
+                             st.text(min_size=1, max_size=12))
+            sc = sc.replace(name=draw(text), notes=draw(text),
+                            agent_names=draw(st.lists(text, min_size=sc.n_agents, max_size=sc.n_agents, unique=True)))
     except ScenarioError:
         assume(False)
     return sc

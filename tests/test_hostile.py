@@ -8,6 +8,7 @@ independent mpmath evaluation of MATH.md (derivations._mpeval), not against navs
 
 from __future__ import annotations
 
+import json
 import os
 import re
 import subprocess
@@ -532,7 +533,14 @@ def test_two_concurrent_simulate_runs_one_wins_and_owns_every_file(ks, tmp_path)
             for f in a.files:
                 np.testing.assert_array_equal(a[f], b[f])
             continue
+        if name == "summary.json":  # wall-clock time is the one field that differs between runs
+            got, want = json.loads((out / name).read_text()), json.loads((ref / name).read_text())
+            got.pop("wall_seconds"), want.pop("wall_seconds")
+            assert got == want and got["k"] == k_win
+            continue
         got, want = (out / name).read_bytes(), (ref / name).read_bytes()
+        if name == "summary.txt":
+            got, want = (re.sub(rb" in [0-9.]+ m?s\n", b"\n", x, count=1) for x in (got, want))
         if name.endswith(".svg"):
             got, want = _strip_svg_date(got), _strip_svg_date(want)
         assert got == want, name
