@@ -531,7 +531,11 @@ def test_two_concurrent_simulate_runs_one_wins_and_owns_every_file(ks, tmp_path)
             a, b = np.load(out / name), np.load(ref / name)
             assert set(a.files) == set(b.files)
             for f in a.files:
-                np.testing.assert_array_equal(a[f], b[f])
+                x, y = a[f], b[f]
+                if x.dtype.kind == "U":  # metadata: equal but for the wall-clock time
+                    x, y = (re.sub(r'"wall_seconds": [0-9.e-]+', "", str(v)) for v in (x, y))
+                    assert f'"k": {float(k_win)!r}' in x or f"k = {float(k_win)!r}" in x
+                np.testing.assert_array_equal(x, y)
             continue
         if name == "summary.json":  # wall-clock time is the one field that differs between runs
             got, want = json.loads((out / name).read_text()), json.loads((ref / name).read_text())
