@@ -13,7 +13,7 @@ from typing import Any
 import casadi as ca
 import numpy as np
 
-from .errors import NavsymError
+from .errors import NavsymError, SingularityError
 from .model import NavModel
 from .scenario import Scenario
 
@@ -121,6 +121,14 @@ class Trajectory:
         N = model.n_agents
         rec = (recorder or _recorder(model)).map(T)
         vals = np.asarray(rec(ca.DM(positions.reshape(T, -1).T), ca.DM(model.params))).T
+        # A non-finite record is a contact (kept as NaN) or an over/underflow, which the model's
+        # numpy methods raise as NumericalRangeError naming the quantity (issue 14).
+        for t in np.flatnonzero(~np.isfinite(vals).all(axis=1))[:1]:
+            for name in ("phi", "gamma_d", "beta", "S", "phi_i", "u"):
+                try:
+                    model.call(name, np.asarray(positions[t], dtype=float))
+                except SingularityError:
+                    break
         arrays = dict(times=np.asarray(times, dtype=float), positions=np.asarray(positions, dtype=float),
                       phi=vals[:, 0], gamma_d=vals[:, 1], beta=vals[:, 2], S=vals[:, 3],
                       phi_i=vals[:, 4:4 + N], speeds=vals[:, 4 + N:4 + 2 * N])

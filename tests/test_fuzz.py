@@ -23,6 +23,7 @@ from __future__ import annotations
 import contextlib
 import io
 import math
+import os
 import warnings
 
 import numpy as np
@@ -138,10 +139,10 @@ def _scale(data: dict, s: float) -> None:
     for key in ("R", "d"):
         if isinstance(data.get(key), (int, float)) and not isinstance(data.get(key), bool):
             data[key] = data[key] * s
-    for a in data.get("agents", []):
+    for a in data.get("agents", []) if isinstance(data.get("agents"), list) else []:
         if isinstance(a, dict) and isinstance(a.get("position"), list):
             a["position"] = [x * s if isinstance(x, float) else x for x in a["position"]]
-    for e in data.get("edges", []):
+    for e in data.get("edges", []) if isinstance(data.get("edges"), list) else []:
         if isinstance(e, dict) and isinstance(e.get("offset"), list):
             e["offset"] = [x * s if isinstance(x, float) else x for x in e["offset"]]
     if isinstance(data.get("obstacles"), list):
@@ -175,7 +176,7 @@ def mutated_text(draw) -> bytes:
                 if isinstance(data["agents"][i], dict):
                     old = data["agents"][i].get("name")
                     data["agents"][i]["name"] = text
-                    for e in data.get("edges", []):  # keep the edges pointing at the renamed agent
+                    for e in data.get("edges", []) if isinstance(data.get("edges"), list) else []:
                         if isinstance(e, dict):
                             for end in ("from", "to"):
                                 if e.get(end) == old:
@@ -208,6 +209,13 @@ def mutated_text(draw) -> bytes:
 
 FUZZ = settings(suppress_health_check=[HealthCheck.too_slow, HealthCheck.data_too_large,
                                        HealthCheck.filter_too_much], deadline=None)
+# The properties that build a model or run the CLI cost ~0.1-1 s per example (a simulate run with
+# its figures ~4 s); under the long profile they run at most NAVSYM_FUZZ_EXPENSIVE_MAX examples each
+# (default 1000; the simulate property an eighth of that).  Set it to 10000 on a quiet machine for
+# the full 10^4.  The loading properties always run the profile's full count.
+_CAP = min(settings.default.max_examples, int(os.environ.get("NAVSYM_FUZZ_EXPENSIVE_MAX", "1000")))
+_EXPENSIVE = settings(FUZZ, max_examples=_CAP)
+_SIMULATE = settings(FUZZ, max_examples=max(5, _CAP // 8))
 
 
 # --- property 1: loading -------------------------------------------------------------------------------------
@@ -284,8 +292,22 @@ def configuration(draw, sc: Scenario) -> np.ndarray:
 _FUNCS = ("phi", "gamma_d", "beta", "grad_phi", "u", "P", "S")
 
 
+_MODELS: dict[str, navsym.NavModel] = {}
+
+
+def _model(sc: Scenario) -> navsym.NavModel:
+    """The interpreted model, its CasADi functions shared between scenarios differing only in k, K."""
+    key = sc.replace(k=1.0, K=1.0).content_hash()
+    if key not in _MODELS:
+        if len(_MODELS) > 256:
+            _MODELS.clear()
+        _MODELS[key] = navsym.build_model(sc, backend="interpreted")
+    base = _MODELS[key]
+    return navsym.NavModel(sc, "interpreted", base.functions, base.symbolic)
+
+
 def _model_property(sc: Scenario, Q: np.ndarray) -> None:
-    m = navsym.build_model(sc, backend="interpreted")
+    m = _model(sc)
     contact = _contact(sc, Q)
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always")
@@ -322,7 +344,7 @@ def _model_property(sc: Scenario, Q: np.ndarray) -> None:
             assert m.gamma_d(Q) == pytest.approx(g, rel=1e-10, abs=1e-300)
 
 
-@FUZZ
+@_EXPENSIVE
 @given(raw=mutated_text(), data=st.data())
 def test_any_loaded_scenario_gives_finite_values_or_a_true_error(raw, data, tmp_path_factory):
     sc = _load(raw, tmp_path_factory.mktemp("v"))
@@ -351,7 +373,7 @@ def extreme_scenario(draw) -> Scenario:
     return sc
 
 
-@FUZZ
+@_EXPENSIVE
 @given(sc=extreme_scenario(), data=st.data())
 def test_extreme_valid_scenarios_give_finite_values_or_a_true_error(sc, data):
     _model_property(sc, data.draw(configuration(sc)))
@@ -376,7 +398,7 @@ def _check_cli(code: int, out: str, err: str) -> None:
     assert "Traceback" not in err and "\x1b" not in out and "\x1b" not in err
 
 
-@FUZZ
+@_EXPENSIVE
 @given(raw=mutated_text(), toml=st.booleans())
 def test_cli_show_exits_0_or_2_with_one_line(raw, toml, tmp_path_factory):
     path = tmp_path_factory.mktemp("c") / "fuzz.toml"
@@ -384,7 +406,7 @@ def test_cli_show_exits_0_or_2_with_one_line(raw, toml, tmp_path_factory):
     _check_cli(*_cli(["show", str(path), "--interpreted", *(["--toml"] if toml else [])]))
 
 
-@FUZZ
+@_SIMULATE
 @given(sc=extreme_scenario())
 def test_cli_simulate_on_extreme_scenarios_exits_0_or_2(sc, tmp_path_factory):
     d = tmp_path_factory.mktemp("s")
