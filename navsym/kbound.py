@@ -33,11 +33,13 @@ from typing import Any
 import numpy as np
 
 from . import bounds
-from .check import CheckResult, ConditionChecker, Progress, check_int, check_number
-from .check import jsonable as _jsonable
 from .errors import ParameterError
 from .model import NavModel
 from .region import Region, default_region, tightest_clearance
+from .results import CheckResult
+from .results import jsonable as _jsonable
+from .search import ConditionChecker, Progress
+from .validate import check_int, check_number
 
 __all__ = ["DEFAULT_K_GRID", "KBoundResult", "EmpiricalK", "check_k_grid", "empirical_k", "k_bounds",
            "default_delta"]

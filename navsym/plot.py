@@ -281,3 +281,113 @@ def animate(tr: Trajectory, path: str | Path, *, fps: int = 15, duration: float 
     anim.save(p, writer=writer, dpi=dpi)
     plt.close(fig)
     return p
+
+
+def plot_configuration(model, q: np.ndarray, ax: Axes | None = None, title: str | None = None,
+                       axes: tuple[int, int] = (0, 1)) -> Axes:
+    """One configuration with the two gradients the decrease condition compares.
+
+    Agents (named as in the scenario), formation edges, obstacles with their sensing discs of
+    radius d, the workspace boundary, and at every agent the arrows -grad_i phi (the centralized
+    descent direction) and -grad_i phi_i (the controller's direction), drawn on one common scale
+    that the legend states (arrow length per unit of gradient), so lengths compare across agents
+    and between the two fields.  3-D scenarios are projected onto the coordinate plane ``axes``.
+
+    Parameters
+    ----------
+    model : NavModel
+        With the k of the configuration (``model.with_k(k)``).
+    q : ndarray, shape (N, n)
+    ax : matplotlib Axes, optional
+    title : str, optional
+    axes : (int, int)
+        The coordinates drawn (default x, y).
+
+    Returns
+    -------
+    Axes
+        Artist gids: "agents", "edge-<i>-<j>", "obstacles", "sensing-<p>", "boundary",
+        "grad_phi", "grad_phi_i".
+
+    Example
+    -------
+    >>> ax = plot_configuration(model, model.scenario.positions)   # doctest: +SKIP
+    """
+    import matplotlib.pyplot as plt
+    from matplotlib.lines import Line2D
+    from matplotlib.patches import Circle
+
+    if ax is None:
+        _, ax = plt.subplots(figsize=(5.5, 5.5))
+    sc = model.scenario
+    a0, a1 = axes
+    lab = "xyz"
+    Q = np.asarray(q, dtype=float).reshape(sc.n_agents, sc.dim)
+    b = Circle((0, 0), sc.R, fill=False, color="0.3", lw=1)
+    b.set_gid("boundary")
+    ax.add_patch(b)
+    handles = [Line2D([], [], color="0.3", lw=1, label=f"workspace boundary ||q|| = R = {sc.R:g}")]
+    for name, p in zip(sc.obstacle_names, sc.obstacles):
+        disc = Circle((p[a0], p[a1]), sc.d, color="tab:red", alpha=0.08, lw=0)
+        disc.set_gid(f"sensing-{name}")
+        ax.add_patch(disc)
+        ax.annotate(name, (p[a0], p[a1]), textcoords="offset points", xytext=(5, -11), fontsize=8, color="tab:red")
+    if sc.n_obstacles:
+        (obs,) = ax.plot(sc.obstacles[:, a0], sc.obstacles[:, a1], "x", color="tab:red", ms=7, mew=2)
+        obs.set_gid("obstacles")
+        handles += [Line2D([], [], color="tab:red", marker="x", ls="", mew=2, label="obstacle"),
+                    plt.Rectangle((0, 0), 1, 1, color="tab:red", alpha=0.15,
+                                  label=f"obstacle sensing disc (d = {sc.d:g})")]
+    for i, j, _ in sc.edges:
+        (ln,) = ax.plot([Q[i, a0], Q[j, a0]], [Q[i, a1], Q[j, a1]], "-", color="0.5", lw=1.2)
+        ln.set_gid(f"edge-{sc.agent_names[i]}-{sc.agent_names[j]}")
+    if sc.edges:
+        handles.append(Line2D([], [], color="0.5", lw=1.2, label="formation edge"))
+    try:
+        g = model.grad_phi(Q)
+        gi = np.array([model.grad_phi_i(Q, i) for i in range(sc.n_agents)])
+    except NavsymError:
+        g = gi = np.zeros_like(Q)
+    span = max(float(np.ptp(Q[:, a0])), float(np.ptp(Q[:, a1])), 4 * sc.d)
+    biggest = max(float(np.linalg.norm(g[:, [a0, a1]], axis=1).max()),
+                  float(np.linalg.norm(gi[:, [a0, a1]], axis=1).max()), 1e-300)
+    L = 0.25 * span / biggest  # one scale for both fields: lengths compare
+    for vec, color, label, gid in ((-g, "tab:blue", r"$-\nabla_i\varphi$", "grad_phi"),
+                                   (-gi, "tab:green", r"$-\nabla_i\varphi_i$", "grad_phi_i")):
+        qv = ax.quiver(Q[:, a0], Q[:, a1], vec[:, a0] * L, vec[:, a1] * L, angles="xy", scale_units="xy", scale=1,
+                       color=color, width=0.006)
+        qv.set_gid(gid)
+        handles.append(Line2D([], [], color=color, lw=2, label=label))
+    (pts,) = ax.plot(Q[:, a0], Q[:, a1], "o", color="k", ms=6)
+    pts.set_gid("agents")
+    handles.append(Line2D([], [], color="k", marker="o", ls="", label="agent"))
+    _label_points(ax, Q[:, [a0, a1]], sc.agent_names)
+    pad = 0.2 * span + sc.d
+    ax.set_xlim(Q[:, a0].min() - pad, Q[:, a0].max() + pad)
+    ax.set_ylim(Q[:, a1].min() - pad, Q[:, a1].max() + pad)
+    ax.set_aspect("equal")
+    ax.set_xlabel(f"{lab[a0]} (length units of R)")
+    ax.set_ylabel(f"{lab[a1]} (length units of R)")
+    ax.legend(handles=handles, loc="upper left", bbox_to_anchor=(1.02, 1.0), fontsize=7,
+              title=f"arrows: {0.25 * span:.2g} length = gradient norm {biggest:.2g}", title_fontsize=7)
+    if title:
+        ax.set_title(title, fontsize=9)
+    return ax
+
+
+def _label_points(ax: Axes, P: np.ndarray, names: list[str], base: float = 6.0) -> None:
+    """Name every point, pushing labels of points that nearly coincide apart (no collisions).
+
+    Points closer than a label's size on the plot's scale get offsets fanned out around the
+    circle instead of one shared offset.
+    """
+    span = max(float(np.ptp(P[:, 0])), float(np.ptp(P[:, 1])), 1e-12)
+    close = 0.04 * span
+    placed: list[int] = []
+    for i, name in enumerate(names):
+        crowd = [j for j in placed if np.linalg.norm(P[i] - P[j]) < close]
+        angle = np.pi / 4 + 2 * np.pi * len(crowd) / 6
+        r = base + 4 * len(crowd)
+        ax.annotate(name, P[i], textcoords="offset points", xytext=(r * np.cos(angle), r * np.sin(angle)),
+                    fontsize=9, ha="center", va="center").set_gid(f"label-{name}")
+        placed.append(i)

@@ -19,10 +19,12 @@ from typing import Any
 
 import numpy as np
 
-from .check import CheckResult, check_condition, jsonable, plot_configuration
+from .check import check_condition
 from .kbound import KBoundResult, default_delta, k_bounds
 from .model import NavModel, build_model
+from .plot import plot_configuration
 from .region import default_region, tightest_clearance
+from .results import CheckResult, jsonable
 from .scenario import Scenario
 
 __all__ = ["KBOUND_FIGURES", "REPORT_FILES", "VerifySettings", "run_verify", "write_report", "kbound_figures"]

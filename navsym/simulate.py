@@ -61,6 +61,7 @@ from .errors import ParameterError, SingularityError
 from .model import NavModel
 from .scenario import Scenario
 from .trajectory import Trajectory, _recorder
+from .validate import check_positive as _check_positive
 
 __all__ = ["simulate", "check_arguments", "Trajectory", "DEFAULT_CONTACT_TOL", "DEFAULT_FORMATION_TOL",
            "DEFAULT_SPEED_TOL"]
@@ -367,14 +368,6 @@ class _Convergence:
         self.qu[self._nx:] = u
         self._trigger()
         return float(self.out[0])
-
-
-def _check_positive(name: str, value: float | None, allow_none: bool = False) -> None:
-    if value is None and allow_none:
-        return
-    if value is None or isinstance(value, bool) or not isinstance(value, (int, float, np.floating, np.integer)) \
-            or not math.isfinite(value) or value <= 0:
-        raise ParameterError(f"{name} must be a positive finite number, got {value!r}")
 
 
 def check_arguments(

@@ -225,7 +225,7 @@ def test_plot_worst_configuration(get_model):
 def _all_evaluated_S(m, sc, res, region, samples, seed, k):
     """S at every configuration the check evaluated, recomputed by the model (not the checker)."""
     mk = m.with_k(k)
-    probes = region.sample_clustered(sc, max(64, samples // 8), seed=seed)  # the checker's probes
+    probes = ConditionChecker(m, region, samples=samples, seed=seed).probes  # the checker's probes
     values = [mk.S(q) for q in probes] + list(res.samples["S"])
     values += [c.S for c in res.worst_cases] + [a["S_there"] for a in res.agents]
     return np.array(values), np.array([mk.S(q) for q in probes])
@@ -260,11 +260,15 @@ def test_checker_with_no_optimisation_still_counts_the_probes(get_model):
     sc = navsym.load_scenario("triangle")
     m = get_model(sc, "compiled")
     region = Region(epsilon=0.02)
-    res = ConditionChecker(m, region, samples=1024, seed=0).run(2.0, optimise=False)
-    probe_S = np.array([m.S(q) for q in region.sample_clustered(sc, 128, seed=0)])
+    checker = ConditionChecker(m, region, samples=1024, seed=0)
+    res = checker.run(2.0, optimise=False)
+    # The probes are the start families; their S recomputed one by one by the model.
+    probe_S = np.array([m.S(q) for q in checker.probes])
+    assert all(region.contains(sc, q) for q in checker.probes)
     assert res.sampled_min > 0 > probe_S.min()
     assert res.worst_value == pytest.approx(probe_S.min(), rel=1e-12) and res.worst.source == "probe"
     assert not res.holds and 1 <= res.n_probe_violating <= int(np.sum(probe_S < 0))
+    assert res.evidence == "sampling" and res.n_local_searches == 0
 
 
 class _ClimbingSolver:
