@@ -2,8 +2,10 @@
 
 Each subcommand lives in a module of :mod:`navsym.commands` that defines
 ``register(subparsers)``; the parser is assembled from whatever modules exist.
-Bad input prints one line (``navsym: error: ...``) and exits 2; other navsym
-errors exit 1; no traceback reaches the user.
+Bad input prints one line (``navsym: error: ...``) naming the flag or the file and field, and
+exits 2; other navsym errors exit 1; no traceback and no numpy warning reaches the user.  A
+command's own exit status follows its verdict: 0 holds (or no violation found) / certified,
+1 violated / refuted, 3 undecided.
 """
 
 from __future__ import annotations
@@ -12,7 +14,10 @@ import argparse
 import importlib
 import pkgutil
 import sys
+import warnings
 from collections.abc import Sequence
+
+import numpy as np
 
 from . import commands
 from .commands import _common
@@ -57,6 +62,14 @@ def main(argv: Sequence[str] | None = None) -> int:
 
 
 def _run(args: argparse.Namespace) -> int:
+    # Overflow or 0/0 inside numpy is either handled (NaN rows are classified "undefined") or
+    # reported as a navsym error: RuntimeWarnings never reach stderr around the one-line message.
+    with warnings.catch_warnings(), np.errstate(all="ignore"):
+        warnings.simplefilter("ignore", RuntimeWarning)
+        return _dispatch(args)
+
+
+def _dispatch(args: argparse.Namespace) -> int:
     try:
         return int(args.func(args) or 0)
     except ScenarioError as exc:

@@ -36,13 +36,17 @@ from . import bounds
 from .errors import ParameterError
 from .model import NavModel
 from .region import Region, default_region, tightest_clearance
-from .results import CheckResult
+from .results import CheckResult, fmt
 from .results import jsonable as _jsonable
 from .search import ConditionChecker, Progress
-from .validate import check_int, check_number
+from .validate import LIMITS, check_count, check_int, check_number
 
-__all__ = ["DEFAULT_K_GRID", "KBoundResult", "EmpiricalK", "check_k_grid", "empirical_k", "k_bounds",
-           "default_delta"]
+__all__ = ["DEFAULT_K_GRID", "KBoundResult", "KValue", "EmpiricalK", "EmpiricalKSearch", "check_k_grid",
+           "empirical_k", "k_bounds", "default_delta"]
+
+#: The search budget shared with ``check`` and ``verify`` (same region and budget, same number).
+DEFAULT_SAMPLES = 4096
+DEFAULT_STARTS = 8
 
 #: The grid of k tried by default (then refined by bisection).
 DEFAULT_K_GRID = (0.75, 1.0, 1.5, 2.0, 3.0, 4.0, 6.0, 8.0, 12.0, 16.0, 24.0, 32.0, 64.0, 128.0, 256.0)
@@ -85,6 +89,12 @@ class EmpiricalK:
     at_k : dict or None
         The worst configuration found at the empirical k itself (k, S, configuration, kind,
         clearance): how close the search came to defeating it.  None when ``k`` is None.
+    rows : list of dict
+        Every k searched (grid, bisection, recheck, confirmation), increasing.
+    confirmed : bool
+        The final larger-budget search at ``k`` found no violation either.
+    evidence : str
+        Always "optimised": an empirical k is evidence, not proof.
     """
 
     k: float | None
@@ -99,11 +109,49 @@ class EmpiricalK:
     settings: dict[str, Any]
     seconds: float
     at_k: dict[str, Any] | None = None
+    rows: list[dict[str, Any]] = dataclasses.field(default_factory=list)
+    confirmed: bool = False
+    evidence: str = "optimised"
 
     def to_dict(self) -> dict[str, Any]:
         d = dataclasses.asdict(self)
         d["region"] = self.region.to_dict()
         return _jsonable(d)
+
+    def __str__(self) -> str:
+        if self.k is None:
+            return (f"empirical k: none (violations persist up to k = {fmt(self.largest_failing_k)}; "
+                    f"{self.evidence} evidence)")
+        conf = "confirmed by a larger search" if self.confirmed else "not confirmed by a larger search"
+        fail = f"largest failing k {fmt(self.largest_failing_k)}" if self.largest_failing_k else "no failing k"
+        return f"empirical k = {fmt(self.k)} ({fail}; {conf}; {self.evidence} evidence, not proof)"
+
+    __repr__ = __str__
+
+
+@dataclasses.dataclass(frozen=True)
+class KValue:
+    """One answer to "how large must k be?", with what kind of statement it is.
+
+    Attributes
+    ----------
+    name : str
+        "paper (23) as printed", "corrected bound", "empirical", "certified".
+    value : float or None
+    kind : str
+        "proof" (a proven sufficient k, or a certificate), "refutation" (a k shown too small by a
+        witness), "evidence" (sampling / local optimisation), "formula" (a printed formula whose
+        derivation the audit refutes), "undecided".
+    note : str
+    """
+
+    name: str
+    value: float | None
+    kind: str
+    note: str = ""
+
+    def __str__(self) -> str:
+        return f"{self.name}: {fmt(self.value)} ({self.kind}{'; ' + self.note if self.note else ''})"
 
 
 @dataclasses.dataclass
@@ -140,11 +188,34 @@ class KBoundResult:
     ratios: dict[str, float | None]
     epsilon_table: list[dict[str, Any]]
     seconds: float
+    #: A certified k from ``navsym.certify`` (``certified_k(...)``), filled by the caller that runs
+    #: the certifier: {"k": float or None, "kind": "proof" | "refutation" | "undecided", "detail": str}.
+    certified: dict[str, Any] | None = None
+
+    def values(self) -> list[KValue]:
+        """Every k with its kind, in the order a report shows them."""
+        out = [KValue("paper (23) as printed", self.paper_bound, "formula",
+                      f"delta = {fmt(self.delta)}; the audit refutes its derivation"),
+               KValue("corrected bound", self.corrected_bound, "proof" if self.corrected_bound is not None
+                      else "undecided", self.corrected_details.get("reason", "sufficient under the region's floors")),
+               KValue("empirical", self.empirical_k, "evidence",
+                      "smallest k at which the search found no violation"
+                      + ("; confirmed by a larger search" if self.empirical.confirmed else ""))]
+        if self.certified is not None:
+            out.append(KValue("certified", self.certified.get("k"), self.certified.get("kind", "undecided"),
+                              str(self.certified.get("detail", ""))))
+        return out
+
+    def __str__(self) -> str:
+        return f"{self.scenario}: " + "; ".join(str(v) for v in self.values())
+
+    __repr__ = __str__
 
     def to_dict(self) -> dict[str, Any]:
         """JSON-ready: paper_bound, corrected_bound, empirical_k, region, ratios, ..."""
         return _jsonable({
-            "scenario": self.scenario, "paper_bound": self.paper_bound,
+            "scenario": self.scenario, "values": [dataclasses.asdict(v) for v in self.values()],
+            "certified": self.certified, "paper_bound": self.paper_bound,
             "corrected_bound": self.corrected_bound, "empirical_k": self.empirical_k,
             "ratios": self.ratios, "delta": self.delta, "region": self.region.to_dict(),
             "region_description": self.empirical.settings.get("region_description"),
@@ -157,7 +228,8 @@ def _row(res: CheckResult, sc) -> dict[str, Any]:
     min_p = min(a["min_P"] for a in res.agents) if res.agents else math.nan
     gap, between = tightest_clearance(sc, res.worst_configuration)
     return {
-        "k": res.k, "holds": res.holds, "worst_S": res.worst_value, "worst_kind": res.worst.kind,
+        "k": res.k, "holds": res.holds, "verdict": res.verdict, "worst_S": res.worst_value,
+        "worst_kind": res.worst.kind, "margin": None if res.tightest is None else res.tightest.margin,
         "worst_source": res.worst.source, "worst_normalised": res.worst.normalised,
         "n_violating": res.n_violating, "violating_fraction": res.violating_fraction,
         "min_P": min_p, "P_negative": any(a["P_negative"] for a in res.agents),
@@ -166,26 +238,216 @@ def _row(res: CheckResult, sc) -> dict[str, Any]:
     }
 
 
+class EmpiricalKSearch:
+    """The empirical k as three steps on one :class:`~navsym.search.ConditionChecker`.
+
+    1. :meth:`grid` -- the search at every k of the grid (one sample set and start families for
+       every k; the worst configurations found so far join the IPOPT starts at the next k);
+    2. :meth:`bisect` -- geometric bisection between the largest failing k and the next k that
+       holds, then :meth:`recheck` of every violating configuration found at any k against every
+       k that holds (repeated while it moves the answer);
+    3. :meth:`confirm` -- a final search at the candidate k with a larger budget (``confirm_factor``
+       times the samples and starts, another seed); a violation found there moves the answer up
+       (bisection again above it) before anything is printed.
+
+    :meth:`run` does all three and returns the :class:`EmpiricalK`.
+
+    Example
+    -------
+    >>> from navsym import load_scenario, build_model
+    >>> m = build_model(load_scenario("triangle"), backend="interpreted")
+    >>> s = EmpiricalKSearch(m, Region(epsilon=0.2), k_grid=(0.5, 2.0), samples=64, n_starts=1)
+    >>> s.run().k
+    0.5
+    """
+
+    def __init__(self, model: NavModel, region: Region | None = None, k_grid: Sequence[float] = DEFAULT_K_GRID,
+                 samples: int = DEFAULT_SAMPLES, method: str = "sobol", seed: int = 0, n_starts: int = DEFAULT_STARTS,
+                 bisection_steps: int = 6, agents: bool = False, progress: Progress | None = None,
+                 checker: ConditionChecker | None = None, extra_starts: Sequence[np.ndarray] = (),
+                 confirm_factor: int = 2):
+        self.t0 = time.perf_counter()
+        self.model, self.sc = model, model.scenario
+        self.k_grid = check_k_grid(k_grid)
+        self.samples = check_count("samples", samples, LIMITS["samples"], minimum=1)
+        self.n_starts = check_count("n_starts", n_starts, LIMITS["starts"])
+        self.bisection_steps = check_count("bisection_steps", bisection_steps, LIMITS["bisection"])
+        self.confirm_factor = check_int("confirm_factor", confirm_factor, minimum=1, maximum=16)
+        self.agents, self.progress, self.method, self.seed = agents, progress, method, seed
+        self.checker = checker if checker is not None else ConditionChecker(model, region, samples=samples,
+                                                                            method=method, seed=seed)
+        self.region = self.checker.region
+        #: Every violating configuration found so far, at any k (and the caller's candidates).
+        self.pool: list[np.ndarray] = [np.asarray(q, dtype=float) for q in extra_starts
+                                       if self.region.contains(self.sc, q, tol=1e-9)]
+        self.tested: dict[float, dict[str, Any]] = {}
+        self.results: list[CheckResult] = []
+        self.bisected: list[float] = []
+        self.confirmation: dict[str, Any] | None = None
+        self._steps = len(self.k_grid) + bisection_steps + 2
+
+    # -- bookkeeping ------------------------------------------------------------------------------
+    def _record(self, res: CheckResult, how: str) -> dict[str, Any]:
+        self.results.append(res)
+        row = {**_row(res, self.sc), "how": how}
+        if res.violated and not any(np.allclose(row["configuration"], p) for p in self.pool):
+            self.pool.append(np.asarray(row["configuration"]))
+        self.tested[res.k] = row
+        return row
+
+    def _run(self, k: float, how: str, checker: ConditionChecker | None = None, n_starts: int | None = None
+             ) -> dict[str, Any]:
+        if self.progress:
+            self.progress(f"k = {k:.4g} ({how})", min(len(self.tested) / self._steps, 0.99))
+        ch = self.checker if checker is None else checker
+        res = ch.run(k, n_starts=self.n_starts if n_starts is None else n_starts, agents=self.agents,
+                     extra_starts=self._best_of_pool(k))
+        return self._record(res, how)
+
+    def _best_of_pool(self, k: float, n: int = 6) -> list[np.ndarray]:
+        """The n known violators that come closest to violating at this k (lowest S / scale)."""
+        if len(self.pool) <= n:
+            return list(self.pool)
+        v = self.checker.evaluate(np.array(self.pool), k)
+        score = np.where(np.isfinite(v["S"]), v["S"] / np.maximum(v["scale"], 1e-300), np.inf)
+        return [self.pool[j] for j in np.argsort(score)[:n]]
+
+    def failing(self) -> list[float]:
+        return sorted(k for k, r in self.tested.items() if not r["holds"])
+
+    def holding(self) -> list[float]:
+        return sorted(k for k, r in self.tested.items() if r["holds"])
+
+    def candidate(self) -> float | None:
+        """The smallest k that holds above every failing k (None if the largest k tried fails)."""
+        fail = self.failing()
+        if not fail:
+            return min(self.tested)
+        above = [k for k in self.holding() if k > fail[-1]]
+        return min(above) if above else None
+
+    # -- the three steps --------------------------------------------------------------------------
+    def grid(self) -> None:
+        """Search at every k of the grid."""
+        for k in self.k_grid:
+            self._run(k, "grid")
+
+    def recheck(self) -> bool:
+        """Evaluate every known violator at every k that holds; True if a verdict changed."""
+        changed = False
+        for k in self.holding():
+            if self.pool:
+                res = self.checker.run(k, optimise=False, agents=False, extra_starts=self.pool)
+                if res.violated:
+                    self._record(res, "recheck")
+                    changed = True
+        return changed
+
+    def bisect(self) -> None:
+        """Bisection between the largest failing k and the next holding k, with rechecks."""
+        for _ in range(4):
+            self.recheck()
+            fail = self.failing()
+            if not fail or self.candidate() is None:
+                return
+            k_fail, k_hold = fail[-1], self.candidate()
+            for _step in range(self.bisection_steps):
+                mid = math.sqrt(k_fail * k_hold)
+                row = self._run(mid, "bisection")
+                self.bisected.append(mid)
+                if row["holds"]:
+                    k_hold = mid
+                else:
+                    k_fail = mid
+            if not self.recheck():
+                return
+
+    def confirm(self, rounds: int = 3) -> None:
+        """Re-check the candidate k with a larger budget; a violation there moves it up."""
+        if self.confirm_factor <= 1:
+            return
+        big = ConditionChecker(self.model, self.region, samples=min(self.samples * self.confirm_factor,
+                                                                     LIMITS["samples"].maximum),
+                               method=self.method, seed=self.seed + 1)
+        for _ in range(rounds):
+            k = self.candidate()
+            if k is None:
+                return
+            row = self._run(k, "confirmation", checker=big, n_starts=self.n_starts * self.confirm_factor)
+            self.confirmation = {"k": k, "holds": row["holds"], "samples": len(big.q),
+                                 "n_starts": self.n_starts * self.confirm_factor, "seed": self.seed + 1}
+            if row["holds"]:
+                return
+            self.bisect()
+
+    def run(self) -> EmpiricalK:
+        """Grid, bisection, confirmation; the result."""
+        self.grid()
+        self.bisect()
+        self.confirm()
+        return self.result()
+
+    def result(self) -> EmpiricalK:
+        tested, grid = self.tested, self.k_grid
+        failing, holding = self.failing(), self.holding()
+        warnings: list[str] = []
+        monotone = True
+        k_fail = failing[-1] if failing else None
+        if k_fail is not None:
+            below_ok = [k for k in holding if k < k_fail]
+            if below_ok:
+                monotone = False
+                warnings.append(
+                    f"not monotone in k: no violation found at k = {', '.join(f'{k:.4g}' for k in below_ok)} "
+                    f"but one at the larger k = {k_fail:.4g}")
+        k_emp = self.candidate()
+        if k_fail is None:
+            warnings.append(f"no violation at any k tried; the smallest grid value k = {grid[0]:g} is the answer")
+            defeating = None
+        elif k_emp is None:
+            warnings.append(f"violations persist up to the largest k tried ({max(tested):.4g})")
+            defeating = tested[k_fail]
+        else:
+            defeating = tested[k_fail]
+        rows_all = sorted(tested.values(), key=lambda r: r["k"])
+        trail = [{key: r[key] for key in ("k", "worst_S", "clearance", "clearance_between", "configuration",
+                                          "worst_kind")} for r in rows_all if not r["holds"]]
+        settings = {**self.results[0].settings, "k_grid": grid, "bisection_steps": self.bisection_steps,
+                    "n_starts": self.n_starts, "agents_optimised": self.agents,
+                    "confirm_factor": self.confirm_factor, "confirmation": self.confirmation}
+
+        def summary(row: dict[str, Any] | None) -> dict[str, Any] | None:
+            if row is None:
+                return None
+            return {"k": row["k"], "S": row["worst_S"], "configuration": row["configuration"],
+                    "kind": row["worst_kind"], "clearance": row["clearance"],
+                    "clearance_between": row["clearance_between"], "margin": row.get("margin")}
+
+        return EmpiricalK(
+            k=k_emp, grid=[tested[k] for k in grid], bisection=[tested[k] for k in self.bisected],
+            largest_failing_k=k_fail, defeating=summary(defeating), monotone=monotone, warnings=warnings,
+            trail=trail, region=self.region, settings=settings, seconds=time.perf_counter() - self.t0,
+            at_k=None if k_emp is None else summary(tested[k_emp]), rows=rows_all,
+            confirmed=bool(self.confirmation and self.confirmation["holds"]),
+        )
+
+
 def empirical_k(
     model: NavModel,
     region: Region | None = None,
     k_grid: Sequence[float] = DEFAULT_K_GRID,
-    samples: int = 2048,
+    samples: int = DEFAULT_SAMPLES,
     method: str = "sobol",
     seed: int = 0,
-    n_starts: int = 6,
+    n_starts: int = DEFAULT_STARTS,
     bisection_steps: int = 6,
     agents: bool = False,
     progress: Progress | None = None,
     checker: ConditionChecker | None = None,
     extra_starts: Sequence[np.ndarray] = (),
+    confirm_factor: int = 2,
 ) -> EmpiricalK:
-    """The smallest k for which neither sampling nor IPOPT finds S < 0 on the region.
-
-    Every k of ``k_grid`` is checked on one sample set (k is a runtime
-    parameter: nothing is rebuilt); the worst configurations found at the
-    previous k join the IPOPT starts of the next.  Between the largest failing
-    grid k and the next grid k, geometric bisection refines the answer.
+    """The smallest k for which the search finds no S < 0 on the region (:class:`EmpiricalKSearch`).
 
     Parameters
     ----------
@@ -203,8 +465,10 @@ def empirical_k(
     checker : ConditionChecker, optional
         Reuse a checker (its region and samples).
     extra_starts : sequence of (N, n) arrays
-        Known configurations (e.g. violators found on a subset of the region); those in
-        the region join the pool of candidates re-evaluated at every k.
+        Known configurations; those in the region join the pool re-evaluated at every k.
+    confirm_factor : int
+        The final confirmation at the candidate k uses this many times the samples and starts
+        (1 skips it).
 
     Returns
     -------
@@ -213,121 +477,11 @@ def empirical_k(
     Raises
     ------
     ParameterError
-        For an empty or non-positive ``k_grid``, negative ``n_starts`` or ``bisection_steps``,
-        and (from the checker) ``samples < 1`` or ``seed < 0``.
+        For an empty or non-positive ``k_grid``, out-of-range counts, ``seed < 0``.
     """
-    t0 = time.perf_counter()
-    sc = model.scenario
-    grid = check_k_grid(k_grid)
-    n_starts = check_int("n_starts", n_starts, minimum=0)
-    bisection_steps = check_int("bisection_steps", bisection_steps, minimum=0)
-    if checker is None:
-        checker = ConditionChecker(model, region, samples=samples, method=method, seed=seed)
-    region = checker.region
-    # Every violating configuration found so far, at any k (and the caller's candidates).
-    pool: list[np.ndarray] = [np.asarray(q, dtype=float) for q in extra_starts
-                              if region.contains(sc, q, tol=1e-9)]
-    tested: dict[float, dict[str, Any]] = {}
-    results: list[CheckResult] = []
-    n_total = len(grid) + bisection_steps
-
-    def record(res: CheckResult, how: str) -> dict[str, Any]:
-        results.append(res)
-        row = {**_row(res, sc), "how": how}
-        if not res.holds and not any(np.allclose(row["configuration"], p) for p in pool):
-            pool.append(np.asarray(row["configuration"]))
-        tested[res.k] = row
-        return row
-
-    def run(k: float, how: str) -> dict[str, Any]:
-        if progress:
-            progress(f"k = {k:.4g} ({how})", min(len(tested) / n_total, 0.99))
-        return record(checker.run(k, n_starts=n_starts, agents=agents, extra_starts=best_of_pool(k)), how)
-
-    def best_of_pool(k: float, n: int = 6) -> list[np.ndarray]:
-        """The n known violators that come closest to violating at this k (lowest S / scale)."""
-        if len(pool) <= n:
-            return list(pool)
-        v = checker.evaluate(np.array(pool), k)
-        score = np.where(np.isfinite(v["S"]), v["S"] / np.maximum(v["scale"], 1e-300), np.inf)
-        return [pool[j] for j in np.argsort(score)[:n]]
-
-    def recheck() -> bool:
-        """Evaluate every known violator at every k that holds; True if a verdict changed."""
-        changed = False
-        for k, row in sorted(tested.items()):
-            if row["holds"] and pool:
-                res = checker.run(k, optimise=False, agents=False, extra_starts=pool)
-                if not res.holds:
-                    record(res, "recheck")
-                    changed = True
-        return changed
-
-    for k in grid:
-        run(k, "grid")
-    bis: list[dict[str, Any]] = []
-    for _ in range(4):  # bisection, then recheck with every violator found; repeat if it moved
-        recheck()
-        failing = [k for k, r in tested.items() if not r["holds"]]
-        if not failing or max(failing) >= grid[-1]:
-            break
-        k_fail = max(failing)
-        above = [k for k in tested if k > k_fail]
-        k_hold = min(above)
-        for _step in range(bisection_steps):
-            mid = math.sqrt(k_fail * k_hold)
-            row = run(mid, "bisection")
-            bis.append(row)
-            if row["holds"]:
-                k_hold = mid
-            else:
-                k_fail = mid
-        if not recheck():
-            break
-    rows = [tested[k] for k in grid]
-    failing = sorted(k for k, r in tested.items() if not r["holds"])
-    holding = sorted(k for k, r in tested.items() if r["holds"])
-    warnings: list[str] = []
-    monotone = True
-    k_fail = max(failing) if failing else None
-    if k_fail is not None:
-        below_ok = [k for k in holding if k < k_fail]
-        if below_ok:
-            monotone = False
-            warnings.append(
-                f"not monotone in k: S > 0 held at k = {', '.join(f'{k:.4g}' for k in below_ok)} "
-                f"but failed at the larger k = {k_fail:.4g}")
-    if k_fail is None:
-        k_emp: float | None = grid[0]
-        warnings.append(f"no violation at any k tried; the smallest grid value k = {grid[0]:g} holds")
-        defeating = None
-    elif k_fail >= grid[-1]:
-        k_emp = None
-        warnings.append(f"violations persist up to the largest k tried ({grid[-1]:g})")
-        defeating = tested[k_fail]
-    else:
-        k_emp = min(k for k in holding if k > k_fail)
-        defeating = tested[k_fail]
-    rows_all = list(tested.values())
-    trail = [{key: r[key] for key in ("k", "worst_S", "clearance", "clearance_between", "configuration",
-                                      "worst_kind")}
-             for r in sorted(rows_all, key=lambda r: r["k"]) if not r["holds"]]
-    settings = {**results[0].settings, "k_grid": grid, "bisection_steps": bisection_steps,
-                "n_starts": n_starts, "agents_optimised": agents}
-
-    def summary(row: dict[str, Any] | None) -> dict[str, Any] | None:
-        if row is None:
-            return None
-        return {"k": row["k"], "S": row["worst_S"], "configuration": row["configuration"],
-                "kind": row["worst_kind"], "clearance": row["clearance"],
-                "clearance_between": row["clearance_between"]}
-
-    return EmpiricalK(
-        k=k_emp, grid=rows, bisection=[tested[r["k"]] for r in bis], largest_failing_k=k_fail,
-        defeating=summary(defeating),
-        monotone=monotone, warnings=warnings, trail=trail, region=region, settings=settings,
-        seconds=time.perf_counter() - t0, at_k=None if k_emp is None else summary(tested[k_emp]),
-    )
+    return EmpiricalKSearch(model, region, k_grid=k_grid, samples=samples, method=method, seed=seed,
+                            n_starts=n_starts, bisection_steps=bisection_steps, agents=agents, progress=progress,
+                            checker=checker, extra_starts=extra_starts, confirm_factor=confirm_factor).run()
 
 
 def check_k_grid(k_grid: Sequence[float]) -> list[float]:
@@ -373,12 +527,13 @@ def k_bounds(
     delta: float | None = None,
     epsilons: Sequence[float] | None = None,
     k_grid: Sequence[float] = DEFAULT_K_GRID,
-    samples: int = 2048,
+    samples: int = DEFAULT_SAMPLES,
     seed: int = 0,
-    n_starts: int = 6,
+    n_starts: int = DEFAULT_STARTS,
     bisection_steps: int = 6,
     progress: Callable[[str, float], None] | None = None,
     extra_starts: Sequence[np.ndarray] = (),
+    confirm_factor: int = 2,
 ) -> KBoundResult:
     """The paper's (23), the corrected bound and the empirical k, with their ratios.
 
@@ -386,15 +541,17 @@ def k_bounds(
     ----------
     model : NavModel
     region : Region, optional
-        Default: clearance d / 10 and every edge label >= delta^2.
+        Default :func:`navsym.region.default_region` (clearance d / 10, no floors), the region
+        ``check`` searches by default: the same region and budget give the same number.
     delta : float, optional
-        The label floor of (23) (default the region's, else d / 4).
+        The label floor delta at which (23) is evaluated (default the region's, else d / 4).
+        It is a floor of the region only if the region says so.
     epsilons : sequence of float, optional
         Clearances for the epsilon table (default d x (0.05, 0.1, 0.25, 0.5)).
         Each row recomputes the empirical and the corrected k on the region
         with that epsilon.  Pass ``()`` to skip.
-    k_grid, samples, seed, n_starts, bisection_steps
-        As in :func:`empirical_k`.
+    k_grid, samples, seed, n_starts, bisection_steps, confirm_factor
+        As in :func:`empirical_k` (the epsilon table's rows skip the confirmation).
     progress : callable(str, float), optional
     extra_starts : sequence of (N, n) arrays
         Known candidate configurations for the main region (see :func:`empirical_k`).
@@ -420,10 +577,10 @@ def k_bounds(
     t0 = time.perf_counter()
     sc = model.scenario
     k_grid = check_k_grid(k_grid)
-    check_int("samples", samples, minimum=1)
+    check_count("samples", samples, LIMITS["samples"], minimum=1)
     check_int("seed", seed, minimum=0)
-    check_int("n_starts", n_starts, minimum=0)
-    check_int("bisection_steps", bisection_steps, minimum=0)
+    check_count("n_starts", n_starts, LIMITS["starts"])
+    check_count("bisection_steps", bisection_steps, LIMITS["bisection"])
     if delta is not None:
         delta = check_number("delta", delta, minimum=0.0, strict=True)
     if epsilons is not None:
@@ -432,12 +589,15 @@ def k_bounds(
         if too_big:
             raise ParameterError(f"epsilons must be < R = {sc.R:g}, got {too_big}")
     if region is None:
-        delta = default_delta(sc) if delta is None else delta
-        region = default_region(sc, delta=delta)
-    elif delta is None:
+        region = default_region(sc)
+    if delta is None:
         delta = region.delta if region.delta is not None else default_delta(sc)
     paper = float(bounds.paper_k_bound(sc, delta))
-    corrected, details = corrected_bound_for(sc, region, delta)
+    if region.delta is None and region.grad_floor is None:
+        corrected, details = None, {"reason": "the corrected bound needs a floor on the edge labels (delta) "
+                                              "or on the goal gradients (grad floor); the region has neither"}
+    else:
+        corrected, details = corrected_bound_for(sc, region, region.delta if region.delta is not None else delta)
 
     def sub(lo: float, hi: float):
         if progress is None:
@@ -447,7 +607,8 @@ def k_bounds(
     eps_list = [sc.d / 20, sc.d / 10, sc.d / 4, sc.d / 2] if epsilons is None else list(epsilons)
     share = 1.0 / (1 + len(eps_list))
     emp = empirical_k(model, region, k_grid=k_grid, samples=samples, seed=seed, n_starts=n_starts,
-                      bisection_steps=bisection_steps, progress=sub(0.0, share), extra_starts=extra_starts)
+                      bisection_steps=bisection_steps, progress=sub(0.0, share), extra_starts=extra_starts,
+                      confirm_factor=confirm_factor)
     table = []
     for j, eps in enumerate(eps_list):
         if math.isclose(eps, region.epsilon):
@@ -455,7 +616,7 @@ def k_bounds(
         else:
             e_emp = empirical_k(model, region.replace(epsilon=float(eps)), k_grid=k_grid, samples=samples,
                                 seed=seed, n_starts=n_starts, bisection_steps=bisection_steps,
-                                progress=sub(share * (j + 1), share * (j + 2)))
+                                progress=sub(share * (j + 1), share * (j + 2)), confirm_factor=1)
         e_corr, _ = corrected_bound_for(sc, region.replace(epsilon=float(eps)), delta)
         table.append({"epsilon": float(eps), "empirical_k": e_emp.k, "corrected_bound": e_corr,
                       "largest_failing_k": e_emp.largest_failing_k, "monotone": e_emp.monotone,

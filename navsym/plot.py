@@ -24,7 +24,8 @@ if TYPE_CHECKING:  # pragma: no cover
 
     from .trajectory import Trajectory
 
-__all__ = ["plot_trajectories", "plot_distances", "plot_phi", "plot_S", "plot_summary", "animate",
+__all__ = ["plot_trajectories", "plot_projections", "plot_configuration", "plot_distances",
+           "plot_phi", "plot_S", "plot_summary", "animate",
            "save_figure", "agent_colors"]
 
 
@@ -45,8 +46,13 @@ def agent_colors(n: int) -> list:
 
 
 def plot_trajectories(tr: Trajectory, ax: Axes | None = None, *, sensing: str = "final",
-                      show_boundary: bool | None = None, title: str | None = None) -> Axes:
+                      show_boundary: bool | None = None, title: str | None = None,
+                      plane: tuple[int, int] = (0, 1)) -> Axes:
     """Agent paths, primed start points, numbered final points, edges, obstacles, sensing discs.
+
+    3-D runs are drawn as their projection onto the coordinate plane ``plane`` (the sensing
+    spheres and the workspace ball project to the circles drawn); :func:`plot_projections`
+    draws all three.
 
     Parameters
     ----------
@@ -57,6 +63,8 @@ def plot_trajectories(tr: Trajectory, ax: Axes | None = None, *, sensing: str = 
     show_boundary : bool, optional
         Draw the workspace circle ||q|| = R (default: when it is within 1.5x the data extent).
     title : str, optional
+    plane : (int, int)
+        The coordinates drawn (default (0, 1): x and y).
 
     Returns
     -------
@@ -72,44 +80,58 @@ def plot_trajectories(tr: Trajectory, ax: Axes | None = None, *, sensing: str = 
 
     ax = _axes(ax)
     sc = tr.scenario
-    if sc.dim != 2:
-        raise NavsymError(f"plot_trajectories draws planar scenarios; this one has dim = {sc.dim}")
+    a0, a1 = plane
+    if not (0 <= a0 < sc.dim and 0 <= a1 < sc.dim and a0 != a1):
+        raise NavsymError(f"plane must name two different coordinates of a {sc.dim}-D scenario, got {plane}")
     names = sc.agent_names
-    X = tr.positions
+    X = tr.positions[..., [a0, a1]]
+    obstacles = sc.obstacles[:, [a0, a1]] if sc.n_obstacles else np.zeros((0, 2))
     colors = agent_colors(sc.n_agents)
     final = X[-1]
     edge_pairs = {frozenset((i, j)) for i, j, _ in sc.edges}
+    handles = []
+    from matplotlib.lines import Line2D
+
     for i in range(sc.n_agents):
         for j in range(i + 1, sc.n_agents):
             if frozenset((i, j)) in edge_pairs:
                 continue
             (ln,) = ax.plot(final[[i, j], 0], final[[i, j], 1], ls=":", color="0.45", lw=1.0, zorder=1)
             ln.set_gid(f"distance-{names[i]}-{names[j]}")
+            if len(handles) == 0:
+                handles.append(Line2D([], [], ls=":", color="0.45", label="final distance (not an edge)"))
     for i, j, _ in sc.edges:
         arrow = FancyArrowPatch(final[i], final[j], arrowstyle="<|-|>", mutation_scale=10, color="0.15",
                                 lw=1.3, shrinkA=4, shrinkB=4, zorder=2)
         arrow.set_gid(f"edge-{names[i]}-{names[j]}")
         ax.add_patch(arrow)
+    if sc.edges:
+        handles.append(Line2D([], [], color="0.15", lw=1.3, label="formation edge (final)"))
     for i in range(sc.n_agents):
         (ln,) = ax.plot(X[:, i, 0], X[:, i, 1], color=colors[i], lw=1.6, label=f"agent {names[i]}", zorder=3)
         ln.set_gid(f"path-{names[i]}")
+        handles.append(ln)
         ax.plot(*X[0, i], "o", mfc="white", mec=colors[i], ms=6, zorder=4)
         ax.plot(*final[i], "o", color=colors[i], ms=6, zorder=4)
-        ax.annotate(f"{names[i]}'", X[0, i], xytext=(5, 5), textcoords="offset points", color=colors[i])
-        ax.annotate(names[i], final[i], xytext=(5, -11), textcoords="offset points", color=colors[i],
-                    fontweight="bold")
         centre = {"final": final[i], "start": X[0, i]}.get(sensing)
         if centre is not None:
             disc = Circle(centre, sc.d, fill=False, ls="--", lw=0.7, color=colors[i], alpha=0.6)
             disc.set_gid(f"sensing-{names[i]}")
             ax.add_patch(disc)
+    _label_points(ax, X[0], [f"{n}'" for n in names], base=7.0)
+    _label_points(ax, final, names, base=9.0, bold=True)
+    handles += [Line2D([], [], marker="o", mfc="white", mec="0.2", ls="", label="start (1', 2', ...)"),
+                Line2D([], [], marker="o", color="0.2", ls="", label="end (1, 2, ...)")]
+    if sensing in ("final", "start"):
+        handles.append(Line2D([], [], ls="--", lw=0.7, color="0.3", label=f"sensing radius d = {sc.d:g} ({sensing})"))
     if sc.n_obstacles:
-        (obs,) = ax.plot(sc.obstacles[:, 0], sc.obstacles[:, 1], "ks", ms=5, label="obstacles", zorder=5)
+        (obs,) = ax.plot(obstacles[:, 0], obstacles[:, 1], "ks", ms=5, label="obstacles", zorder=5)
         obs.set_gid("obstacles")
-        for p, name in zip(sc.obstacles, sc.obstacle_names):
+        handles.append(obs)
+        for p, name in zip(obstacles, sc.obstacle_names):
             ax.annotate(name, p, xytext=(4, -10), textcoords="offset points", fontsize=8,
                         color="0.2").set_gid(f"obstacle-{name}")
-    pts = np.vstack([X.reshape(-1, 2), sc.obstacles]) if sc.n_obstacles else X.reshape(-1, 2)
+    pts = np.vstack([X.reshape(-1, 2), obstacles]) if sc.n_obstacles else X.reshape(-1, 2)
     lo, hi = pts.min(axis=0) - sc.d, pts.max(axis=0) + sc.d
     extent = float(np.max(np.abs(np.vstack([lo, hi]))))
     if show_boundary is None:
@@ -118,15 +140,39 @@ def plot_trajectories(tr: Trajectory, ax: Axes | None = None, *, sensing: str = 
         b = Circle((0.0, 0.0), sc.R, fill=False, color="0.6", lw=1.0)
         b.set_gid("boundary")
         ax.add_patch(b)
+        handles.append(Line2D([], [], color="0.6", lw=1.0, label=f"workspace boundary R = {sc.R:g}"))
     ax.set_xlim(lo[0], hi[0])
     ax.set_ylim(lo[1], hi[1])
     ax.set_aspect("equal")
-    ax.set_xlabel("x")
-    ax.set_ylabel("y")
+    ax.set_xlabel(f"{'xyz'[a0]} (length units of R)")
+    ax.set_ylabel(f"{'xyz'[a1]} (length units of R)")
+    proj = "" if sc.dim == 2 else f", projection on {'xyz'[a0]}-{'xyz'[a1]}"
     ax.set_title(title if title is not None else f"{sc.name}: k = {sc.k:g}, d = {sc.d:g} ({tr.stop_reason} "
-                 f"at t = {tr.t_end:.3g})")
-    ax.legend(loc="best", fontsize="small")
+                 f"at t = {tr.t_end:.3g}{proj})", fontsize=10)
+    ax.legend(handles=handles, loc="upper left", bbox_to_anchor=(1.02, 1.0), fontsize="small")
     return ax
+
+
+def plot_projections(tr: Trajectory, title: str | None = None):
+    """A 3-D run as its three coordinate-plane projections (x-y, x-z, y-z) side by side.
+
+    Returns
+    -------
+    Figure
+    """
+    import matplotlib.pyplot as plt
+
+    if tr.scenario.dim != 3:
+        raise NavsymError(f"plot_projections is for 3-D runs; this one has dim = {tr.scenario.dim}")
+    fig, axs = plt.subplots(1, 3, figsize=(17, 5.2))
+    for ax, plane in zip(axs, ((0, 1), (0, 2), (1, 2))):
+        plot_trajectories(tr, ax, plane=plane, title=f"projection on {'xyz'[plane[0]]}-{'xyz'[plane[1]]}")
+        if plane != (1, 2):
+            ax.get_legend().remove()
+    fig.suptitle(title if title is not None else f"{tr.scenario.name}: k = {tr.scenario.k:g} ({tr.stop_reason} at "
+                 f"t = {tr.t_end:.3g})")
+    fig.tight_layout()
+    return fig
 
 
 def plot_distances(tr: Trajectory, ax: Axes | None = None, *, obstacles: bool = False,
@@ -163,9 +209,10 @@ def plot_distances(tr: Trajectory, ax: Axes | None = None, *, obstacles: bool = 
     ref.set_gid("d")
     tol = ax.axhline(tr.contact_tol, color="r", lw=0.8, ls="-.", label=f"contact tol {tr.contact_tol:g}")
     tol.set_gid("contact_tol")
-    ax.set_ylim(bottom=0.0)
-    ax.set_xlabel("t")
-    ax.set_ylabel("distance")
+    top = max(float(np.nanmax(tr.pair_distances)) if tr.pair_distances.size else sc.d, sc.d)
+    ax.set_ylim(bottom=0.0, top=1.05 * top)  # every curve and both reference lines inside
+    ax.set_xlabel("t (time units of 1/K)")
+    ax.set_ylabel("distance (length units of R)")
     ax.set_title(title if title is not None else f"{sc.name}: inter-agent distances (k = {sc.k:g})")
     ax.legend(loc="best", fontsize="small", ncol=2)
     return ax
@@ -182,8 +229,10 @@ def plot_phi(tr: Trajectory, ax: Axes | None = None, *, log: bool = True, title:
         span.set_gid("phi-increase")
     if log and np.all(tr.phi > 0):
         ax.set_yscale("log")
-    ax.set_xlabel("t")
-    ax.set_ylabel("phi")
+    ax.set_xlabel("t (time units of 1/K)")
+    ax.set_ylabel("phi (dimensionless)")
+    ax.legend(handles=[ln] + ([ax.patches[0]] if ax.patches else []),
+              labels=["phi(t)"] + (["phi increasing"] if ax.patches else []), loc="best", fontsize="small")
     ax.set_title(title if title is not None else f"{sc.name}: phi(t), monotone: "
                  f"{'yes' if tr.phi_monotone else 'no (increases shaded)'}")
     return ax
@@ -195,24 +244,40 @@ def plot_S(tr: Trajectory, ax: Axes | None = None, *, title: str | None = None) 
     sc = tr.scenario
     (ln,) = ax.plot(tr.times, tr.S, color="C1", lw=1.5, label="S")
     ln.set_gid("S")
-    ax.axhline(0.0, color="k", lw=0.8)
-    scale = float(np.nanmax(np.abs(tr.S))) if tr.S.size else 1.0
-    ax.set_yscale("symlog", linthresh=max(scale * 1e-6, 1e-300))
-    ax.set_xlabel("t")
-    ax.set_ylabel("S")
+    ax.axhline(0.0, color="k", lw=0.8, label="S = 0")
+    scale = float(np.nanmax(np.abs(tr.S))) if tr.S.size and np.isfinite(tr.S).any() else 1.0
+    # Linear within 1e-3 of the largest |S| (no empty decades around 0, no crowded tick labels).
+    ax.set_yscale("symlog", linthresh=max(scale * 1e-3, 1e-300), linscale=0.5)
+    neg = tr.S < 0
+    if neg.any():
+        ax.fill_between(tr.times, 0, 1, where=neg, color="r", alpha=0.12, transform=ax.get_xaxis_transform(),
+                        label="S < 0 (phi increasing)")
+    ax.set_xlabel("t (time units of 1/K)")
+    ax.set_ylabel("S (symlog)")
+    ax.legend(loc="best", fontsize="small")
     ax.set_title(title if title is not None else f"{sc.name}: S(t) = -phi'/K")
     return ax
 
 
-def plot_summary(tr: Trajectory):
-    """A 2x2 figure: trajectories, distances, phi, S.  Returns the Figure."""
+def plot_summary(tr: Trajectory, trajectories: bool = True):
+    """A 2x2 figure: trajectories, distances, phi, S; with ``trajectories=False`` the three time
+    series in one row (for a report that shows the paths in a figure of their own).
+
+    Returns
+    -------
+    Figure
+    """
     import matplotlib.pyplot as plt
 
-    fig, axs = plt.subplots(2, 2, figsize=(11, 8.5))
-    plot_trajectories(tr, axs[0, 0])
-    plot_distances(tr, axs[0, 1])
-    plot_phi(tr, axs[1, 0])
-    plot_S(tr, axs[1, 1])
+    if trajectories:
+        fig, axs = plt.subplots(2, 2, figsize=(12, 8.5))
+        plot_trajectories(tr, axs[0, 0])
+        rest = (axs[0, 1], axs[1, 0], axs[1, 1])
+    else:
+        fig, rest = plt.subplots(1, 3, figsize=(16, 4))
+    plot_distances(tr, rest[0])
+    plot_phi(tr, rest[1])
+    plot_S(tr, rest[2])
     fig.tight_layout()
     return fig
 
@@ -375,7 +440,7 @@ def plot_configuration(model, q: np.ndarray, ax: Axes | None = None, title: str 
     return ax
 
 
-def _label_points(ax: Axes, P: np.ndarray, names: list[str], base: float = 6.0) -> None:
+def _label_points(ax: Axes, P: np.ndarray, names: list[str], base: float = 6.0, bold: bool = False) -> None:
     """Name every point, pushing labels of points that nearly coincide apart (no collisions).
 
     Points closer than a label's size on the plot's scale get offsets fanned out around the
@@ -389,5 +454,5 @@ def _label_points(ax: Axes, P: np.ndarray, names: list[str], base: float = 6.0) 
         angle = np.pi / 4 + 2 * np.pi * len(crowd) / 6
         r = base + 4 * len(crowd)
         ax.annotate(name, P[i], textcoords="offset points", xytext=(r * np.cos(angle), r * np.sin(angle)),
-                    fontsize=9, ha="center", va="center").set_gid(f"label-{name}")
+                    fontsize=9, ha="center", va="center", fontweight="bold" if bold else "normal")
         placed.append(i)

@@ -20,14 +20,16 @@ from typing import Any
 import numpy as np
 
 from .check import check_condition
+from .evaluate import formation_tolerance
 from .kbound import KBoundResult, default_delta, k_bounds
 from .model import NavModel, build_model
 from .plot import plot_configuration
-from .region import default_region, tightest_clearance
+from .region import Region, default_region, tightest_clearance
 from .results import CheckResult, jsonable
 from .scenario import Scenario
 
-__all__ = ["KBOUND_FIGURES", "REPORT_FILES", "VerifySettings", "run_verify", "write_report", "kbound_figures"]
+__all__ = ["KBOUND_FIGURES", "REPORT_FILES", "VerifySettings", "run_verify", "write_report", "kbound_figures",
+           "markdown_to_html"]
 
 REPORT_FILES = ("report.md", "report.html", "verify.json", "fig_trajectory.png", "fig_simulation.png",
                 "fig_worst_configuration.png", "fig_kbound_epsilon.png", "fig_kbound_trail.png",
@@ -42,8 +44,10 @@ Step = Callable[[str, float], None]
 class VerifySettings(dict):
     """Settings of a verify run (a dict with defaults; every value lands in the report)."""
 
-    DEFAULTS = {"samples": 4096, "seed": 0, "n_starts": 8, "kbound_samples": 2048, "kbound_starts": 6,
-                "bisection_steps": 6, "epsilons": None, "lemma_samples": 2048, "t_final": 20.0}
+    # One budget for the condition search and the k search (as `navsym check` and `navsym kbound`):
+    # the same region and budget give the same numbers in the report and on the command line.
+    DEFAULTS = {"samples": 4096, "seed": 0, "n_starts": 8, "bisection_steps": 6, "epsilons": None,
+                "lemma_samples": 2048, "t_final": 20.0}
 
     def __init__(self, **kw: Any):
         unknown = set(kw) - set(self.DEFAULTS)
@@ -72,11 +76,18 @@ def kbound_figures(model: NavModel, res: KBoundResult, out: Path, prefix: str = 
         ys = [r[key] if r[key] is not None else np.nan for r in res.epsilon_table]
         if np.isfinite(ys).any():
             ax.plot(eps, ys, style, label=label)
-    ax.axhline(res.paper_bound, color="tab:red", lw=1, label=f"paper (23): {res.paper_bound:.3g}")
+    shown = [r[key] for r in res.epsilon_table for key in ("empirical_k", "largest_failing_k", "corrected_bound")
+             if r[key] is not None]
+    if shown and res.paper_bound > 100 * max(shown):
+        # Far above the rest: a note, not a line ten empty decades up.
+        ax.text(0.02, 0.97, f"paper (23): k > {res.paper_bound:.3g} (off this scale)", transform=ax.transAxes,
+                va="top", fontsize=8, color="tab:red")
+    else:
+        ax.axhline(res.paper_bound, color="tab:red", lw=1, label=f"paper (23): {res.paper_bound:.3g}")
     ax.set_xscale("log")
     ax.set_yscale("log")
-    ax.set_xlabel("clearance epsilon")
-    ax.set_ylabel("k")
+    ax.set_xlabel("clearance epsilon (length units of R)")
+    ax.set_ylabel("k (dimensionless)")
     ax.set_title(f"{sc.name}: k against the clearance (delta = {res.delta:g})", fontsize=10)
     ax.legend(fontsize=8)
     files["epsilon"] = out / f"{prefix}{KBOUND_FIGURES['epsilon']}"
@@ -84,29 +95,26 @@ def kbound_figures(model: NavModel, res: KBoundResult, out: Path, prefix: str = 
     plt.close(fig)
 
     trail = res.empirical.trail
-    fig, axs = plt.subplots(1, 2, figsize=(10, 4))
+    fig, ax = plt.subplots(figsize=(6, 4))
     if trail:
         ks = [t["k"] for t in trail]
-        axs[0].semilogx(ks, [-t["worst_S"] for t in trail], "o-", label="-(worst S)")
-        axs[0].semilogx(ks, [t["clearance"] for t in trail], "s--", label="clearance of the worst configuration")
-        axs[0].axhline(res.region.epsilon, color="0.5", lw=1, ls=":", label="epsilon")
-        axs[0].set_yscale("log")
-        axs[0].set_xlabel("k")
-        axs[0].legend(fontsize=8)
-        axs[0].set_title("violations as k grows", fontsize=10)
+        ax.semilogx(ks, [-t["worst_S"] for t in trail], "o-", label="-(worst S) at each failing k")
+        ax.semilogx(ks, [t["clearance"] for t in trail], "s--", label="clearance of that configuration")
+        ax.axhline(res.region.epsilon, color="0.5", lw=1, ls=":", label=f"epsilon = {res.region.epsilon:g}")
+        ax.set_yscale("log")
+        ax.set_xlabel("k")
+        ax.set_ylabel("-S (1/time) and clearance (length)")
+        ax.legend(fontsize=8)
+        ax.set_title(f"{sc.name}: violations as k grows", fontsize=10)
     else:
-        axs[0].text(0.5, 0.5, "no violation found at any k", ha="center", transform=axs[0].transAxes)
-    d = res.empirical.defeating
-    if d is not None:
-        plot_configuration(model.with_k(d["k"]), np.array(d["configuration"]), ax=axs[1],
-                           title=f"defeating configuration at k = {d['k']:.4g}: S = {d['S']:.3g}")
-    else:
-        axs[1].axis("off")
+        ax.text(0.5, 0.5, "no violation found at any k", ha="center", transform=ax.transAxes)
+        ax.axis("off")
     fig.tight_layout()
     files["trail"] = out / f"{prefix}{KBOUND_FIGURES['trail']}"
     fig.savefig(files["trail"], dpi=120, bbox_inches="tight")
     plt.close(fig)
 
+    d = res.empirical.defeating
     panels = [(d, "defeating configuration at the largest failing k"),
               (res.empirical.at_k, "worst configuration found at the empirical k")]
     panels = [(p, what) for p, what in panels if p is not None]
@@ -127,29 +135,35 @@ def kbound_figures(model: NavModel, res: KBoundResult, out: Path, prefix: str = 
 
 def run_verify(scenario: Scenario, out: Path, settings: VerifySettings | None = None,
                step: Step | None = None, cache: str | None = None,
-               lemma_checks: Callable[..., list[dict]] | None = None) -> dict[str, Any]:
-    """Build, simulate, check, compute k, run the lemma checks and write the report into ``out``.
+               lemma_checks: Callable[..., list[dict]] | None = None, region: Region | None = None) -> dict[str, Any]:
+    """Build, simulate, search S > 0, compute k, run the lemma checks and write the report into ``out``.
 
+    ``region`` is the region of the condition and k searches (default
+    :func:`~navsym.region.default_region`, as ``navsym check`` and ``navsym kbound``).
     ``lemma_checks`` is ``proofs_check.run_all`` (passed in by the CLI, the composition root:
     navsym's core never imports proofs_check); None skips that section.
-    Returns the verify data (also written as ``verify.json``) with the report paths.
+    Returns the verify data (also written as ``verify.json``) with the report's file names.
     """
     import matplotlib
 
     matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
     from . import plot
     from .simulate import simulate
 
     s = VerifySettings() if settings is None else settings
     step = step or (lambda msg, f: None)
     times: dict[str, float] = {}
-    data: dict[str, Any] = {"scenario": scenario.name, "settings": dict(s)}
+    region = default_region(scenario) if region is None else region
+    data: dict[str, Any] = {"scenario": scenario.name, "settings": dict(s), "region": region.to_dict(),
+                            "region_description": region.describe(scenario)}
 
     t = time.perf_counter()
     step("building and compiling the model", 0.0)
     model = build_model(scenario, cache=cache)
     times["build"] = time.perf_counter() - t
-    data["build"] = model.build_info.describe() if model.build_info else "interpreted"
+    data["build"] = "compiled C (content-hash cache)" if model.build_info else "interpreted (CasADi SX VM)"
 
     t = time.perf_counter()
     step("simulating the closed loop", 0.05)
@@ -158,48 +172,43 @@ def run_verify(scenario: Scenario, out: Path, settings: VerifySettings | None = 
     data["simulation"] = traj.summary()
     data["simulation_text"] = traj.summary_text()
     figs: dict[str, Path] = {}
-    ax = plot.plot_trajectories(traj)
+    # 3-D runs as their three coordinate-plane projections; the time series without the paths
+    # (no panel twice).
+    tfig = plot.plot_trajectories(traj).figure if scenario.dim == 2 else plot.plot_projections(traj)
     figs["trajectory"] = out / "fig_trajectory.png"
-    ax.figure.savefig(figs["trajectory"], dpi=120, bbox_inches="tight")
-    fig = plot.plot_summary(traj)
+    tfig.savefig(figs["trajectory"], dpi=120, bbox_inches="tight")
+    fig = plot.plot_summary(traj, trajectories=False)
     figs["simulation"] = out / "fig_simulation.png"
     fig.savefig(figs["simulation"], dpi=110, bbox_inches="tight")
-    import matplotlib.pyplot as plt
-
     plt.close("all")
 
     t = time.perf_counter()
-    delta = default_delta(scenario)
-    region = default_region(scenario)
-    kregion = region.replace(delta=delta)
+    delta = region.delta if region.delta is not None else default_delta(scenario)
     # The corrected bound needs a floor on ||grad_i gamma_di||, which an edge-label floor gives only
     # for degree-1 agents.  A second comparison imposes Lemma IV.1's conclusion as an explicit
-    # assumption, g = min_i n_i delta^2 / R, so all three k exist on one region.  It runs first:
-    # its region is a subset of the main one, so its violators are candidates there too.
+    # assumption, g = min_i n_i delta^2 / R, on top of the region, so all three k exist on one region.
+    # It runs first: its region is a subset of the main one, so its violators are candidates there too.
     degrees = [int(n) for n in scenario.degrees if n > 0]
     g_floor = min(degrees) * delta**2 / scenario.R if degrees else None
     kb_g = None
     known: list[np.ndarray] = []
-    if g_floor is not None:
-        kb_g = k_bounds(model, kregion.replace(grad_floor=g_floor), delta=delta, epsilons=(),
-                        samples=s["kbound_samples"], seed=s["seed"], n_starts=s["kbound_starts"],
-                        bisection_steps=s["bisection_steps"],
-                        progress=lambda msg, f: step(f"k with a gradient floor: {msg}", 0.1 + 0.15 * f))
+    budget = dict(samples=s["samples"], seed=s["seed"], n_starts=s["n_starts"], bisection_steps=s["bisection_steps"])
+    if g_floor is not None and region.grad_floor is None:
+        kb_g = k_bounds(model, region.replace(grad_floor=g_floor), delta=delta, epsilons=(), **budget,
+                        progress=lambda msg, f: step(f"k with a gradient floor: {msg}", 0.1 + 0.2 * f))
         data["kbound_gradient_floor"] = kb_g.to_dict()
         known = [np.array(r["configuration"]) for r in kb_g.empirical.trail]
-    kb = k_bounds(model, kregion, delta=delta, epsilons=s["epsilons"], samples=s["kbound_samples"],
-                  seed=s["seed"], n_starts=s["kbound_starts"], bisection_steps=s["bisection_steps"],
-                  progress=lambda msg, f: step(f"k for the scenario: {msg}", 0.25 + 0.55 * f),
-                  extra_starts=known)
+    kb = k_bounds(model, region, delta=delta, epsilons=s["epsilons"], **budget,
+                  progress=lambda msg, f: step(f"k for the scenario: {msg}", 0.3 + 0.5 * f), extra_starts=known)
     times["kbound"] = time.perf_counter() - t
     data["kbound"] = kb.to_dict()
     kf = kbound_figures(model, kb, out, prefix="fig_kbound_")
     figs.update({f"kbound_{key}": path for key, path in kf.items()})
 
     t = time.perf_counter()
-    step("checking S > 0 (sampling + IPOPT)", 0.8)
+    step("searching S > 0 at the scenario's k (sampling + IPOPT)", 0.8)
     # Candidates from elsewhere count too: the simulated states where S < 0 and the violating
-    # configurations the k search found (its region is a subset of this one).
+    # configurations the k search found on the same region.
     extra = [traj.positions[j] for j in np.flatnonzero(traj.S < 0)[:8]]
     extra += [np.array(r["configuration"]) for r in kb.empirical.trail][-8:]
     chk = check_condition(model, region, samples=s["samples"], seed=s["seed"], n_starts=s["n_starts"],
@@ -212,7 +221,7 @@ def run_verify(scenario: Scenario, out: Path, settings: VerifySettings | None = 
     plt.close("all")
 
     t = time.perf_counter()
-    step("lemma checks (proofs_check)", 0.85)
+    step("lemma checks (proofs_check)", 0.9)
     data["lemmas"] = [] if lemma_checks is None else lemma_checks(
         scenario, epsilon=region.epsilon, delta=delta, samples=s["lemma_samples"], seed=s["seed"], model=model)
     times["lemmas"] = time.perf_counter() - t
@@ -263,35 +272,58 @@ def _markdown(data: dict[str, Any], figs: dict[str, Path], sc: Scenario, chk: Ch
           f"k = {sc.k:g}, K = {sc.K:g}, lambda = {sc.lam:.8g}; degrees n_i = {list(map(int, sc.degrees))}.",
           f"Model: {data['build']}.", ""]
     L += ["## Summary", ""]
-    L += _table(["question", "answer"], [
-        ["simulation stop reason", sim["stop_reason"]],
-        ["phi monotone along the run", sim["phi_monotone"]],
-        [f"S > 0 on the default region (k = {chk.k:g})", "holds" if chk.holds else "VIOLATED"],
-        ["worst S found", chk.worst_value],
-        ["paper's bound (23) as printed", kb.paper_bound],
-        ["corrected bound", kb.corrected_bound if kb_g is None or kb.corrected_bound is not None
-         else f"none; {_fmt(kb_g.corrected_bound)} with a gradient floor"],
-        ["empirical k", kb.empirical_k],
-        ["lemma checks that hold", f"{sum(r['holds'] for r in data['lemmas'])} of {len(data['lemmas'])}"],
-    ])
+    L += [f"Region searched (every check and k below): {chk.region.describe(sc)}. Points with gamma_d below "
+          f"{formation_tolerance(sc):.1g} count as the formation set, where S = 0 trivially; margins are "
+          "S / ||grad gamma_d||^2 off that set.",
+          "Kinds: **proof** = a proven sufficient k; **refutation** = a configuration where S < 0 "
+          "(recomputed by the compiled model); **evidence** = no violation found by sampling and local "
+          "optimisation (not a proof); **formula** = the paper's printed expression.", ""]
+    if chk.violated:
+        verdict = f"violated: S = {_fmt(chk.worst_value)} at a configuration of the region (refutation)"
+    else:
+        t = chk.tightest
+        verdict = (f"no violation found ({chk.searched()}; evidence)"
+                   + ("" if t is None else f"; smallest margin {_fmt(t.margin, 3)}"))
+    rows = [["simulation stop reason", sim["stop_reason"], ""],
+            ["phi monotone along the run", sim["phi_monotone"], "simulation"],
+            [f"S > 0 at the scenario's k = {_fmt(chk.k)}", verdict, "refutation" if chk.violated else "evidence"]]
+    for v in kb.values():
+        rows.append([f"k: {v.name}", v.value, v.kind])
+    if kb_g is not None and kb.corrected_bound is None:
+        rows.append([f"k: corrected bound with ||grad_i gamma_di|| >= {_fmt(kb_g.region.grad_floor, 3)} imposed",
+                     kb_g.corrected_bound, "proof" if kb_g.corrected_bound is not None else "undecided"])
+    rows.append(["lemma checks that hold (optimised values against the printed bounds)",
+                 f"{sum(r['holds'] for r in data['lemmas'])} of {len(data['lemmas'])}", "evidence"])
+    L += _table(["question", "answer", "kind"], rows)
     L += ["", "## 1. Simulation", "", "```", data["simulation_text"], "```", "",
           f"![trajectories]({figs['trajectory'].name})", "", f"![simulation]({figs['simulation'].name})", ""]
     L += ["## 2. The decrease condition S(q) = sum_i <grad_i phi, grad_i phi_i> > 0", "",
           f"Region: {chk.region.describe(sc)}.", "",
-          f"Verdict at k = {chk.k:g}: **{'holds' if chk.holds else 'violated'}**. Worst S = {chk.worst_value:.6g} "
-          f"({chk.worst.kind}, found by {chk.worst.source}; |grad phi| = {chk.worst.grad_norm:.3g}, "
-          f"S / sum_i |grad_i phi||grad_i phi_i| = {chk.worst.normalised:.3g}) at {_config(chk.worst_configuration)}"
-          f" (clearance {_clear(sc, chk.worst_configuration)}).",
+          (f"Verdict at k = {_fmt(chk.k)}: **violated** (refutation). S = {_fmt(chk.worst_value)} < 0 "
+           f"(found by {chk.worst.source}{' from the ' + chk.worst.family + ' family' if chk.worst.family else ''}; "
+           f"||grad phi|| = {_fmt(chk.worst.grad_norm, 3)}, so phi increases there; "
+           f"S / sum_i ||grad_i phi|| ||grad_i phi_i|| = {_fmt(chk.worst.normalised, 3)}) at "
+           f"{_config(chk.worst_configuration)} (clearance {_clear(sc, chk.worst_configuration)})."
+           if chk.violated else
+           f"Verdict at k = {_fmt(chk.k)}: **no violation found** ({chk.evidence} evidence, not proof). "
+           + ("" if chk.tightest is None else
+              f"Closest approach off the formation set: margin S / ||grad gamma_d||^2 = "
+              f"{_fmt(chk.tightest.margin, 3)} (S = {_fmt(chk.tightest.S, 3)}, gamma_d = "
+              f"{_fmt(chk.tightest.gamma_d, 3)}) at {_config(chk.tightest.configuration)}.")
+           + (" The smallest S found lies on the formation set (S = 0 there trivially) and is not a margin."
+              if chk.worst.on_formation else "")),
           f"{chk.n_samples} samples ({chk.settings['method']}, seed {chk.settings['seed']}): {chk.n_violating} violate "
-          f"({100 * chk.violating_fraction:.3g} %); sampled minimum {chk.sampled_min:.6g}; {chk.n_probes} clustered "
-          f"probes, {chk.n_probe_violating} violating; IPOPT from "
+          f"({100 * chk.violating_fraction:.3g} %); sampled minimum {_fmt(chk.sampled_min)}; {chk.n_probes} start-"
+          "family probes (clusters near the boundary band and the obstacles, shrunken rotated, reflected and "
+          f"swapped formations), {chk.n_probe_violating} violating; {chk.n_local_searches} IPOPT runs from "
           f"{chk.settings['n_starts']} starts for S and from the worst samples of each P_i, after a continuation "
           f"in k through {', '.join(f'{x:.3g}' for x in chk.settings.get('continuation', []))}; "
           f"{chk.settings['extra_starts']} further candidates came from the simulated states with S < 0 "
           "and from the k search. Every evaluated configuration is a candidate; "
           f"{chk.n_climbed} IPOPT runs ended no better than their start, which was kept.", ""]
-    L += _table(["#", "S", "kind", "|grad phi|", "S/scale", "start S", "IPOPT status", "note"],
-                [[n + 1, c.S, c.kind, c.grad_norm, c.normalised, c.start_value, c.status, c.note]
+    L += _table(["#", "S", "kind", "margin", "||grad phi||", "S/scale", "start S", "start family", "IPOPT status"],
+                [[n + 1, c.S, c.kind, "on formation set" if c.on_formation else c.margin, c.grad_norm,
+                  c.normalised, c.start_value, c.family or "samples", c.status]
                  for n, c in enumerate(chk.worst_cases[:6])])
     L += ["", "Per agent, the smallest P_i found (the proof argues every P_i > 0):", ""]
     L += _table(["agent", "min P_i", "P_i < 0", "S there", "from"],
@@ -299,8 +331,8 @@ def _markdown(data: dict[str, Any], figs: dict[str, Path], sc: Scenario, chk: Ch
     L += ["", f"![worst configuration]({figs['worst_configuration'].name})", ""]
     emp = kb.empirical
     L += ["## 3. How large must k be?", "",
-          f"Region: {kb.region.describe(sc)} (delta = {kb.delta:g}).", ""]
-    rows = [["labels >= delta^2 (the premise of Lemma IV.1)", kb]]
+          f"Region: {kb.region.describe(sc)}; (23) is evaluated at delta = {kb.delta:g}.", ""]
+    rows = [["the region above", kb]]
     if kb_g is not None:
         rows.append([f"and ||grad_i gamma_di|| >= {kb_g.region.grad_floor:.3g} (Lemma IV.1's conclusion, "
                      "imposed)", kb_g])
@@ -308,9 +340,13 @@ def _markdown(data: dict[str, Any], figs: dict[str, Path], sc: Scenario, chk: Ch
                  "corrected / empirical", "paper / corrected"],
                 [[label, r.paper_bound, r.corrected_bound, r.empirical_k, r.ratios["paper_over_empirical"],
                   r.ratios["corrected_over_empirical"], r.ratios["paper_over_corrected"]] for label, r in rows])
-    L += ["", "The empirical k is the smallest k at which this search (samples, IPOPT multi-start, rechecks of "
-          "every violating configuration found at any k) found no violation of S > 0: evidence, not proof, and "
-          "a lower estimate of the k the region needs (a larger search tends to raise it)."]
+    L += ["", "The empirical k is the smallest k at which this search (samples, start families, IPOPT "
+          "multi-start, rechecks of every violating configuration found at any k, and a final search with "
+          f"{emp.settings.get('confirm_factor', 1)}x the budget at that k: "
+          f"{'no violation' if emp.confirmed else 'not confirmed'}) found no violation of S > 0: evidence, not "
+          "proof, and a lower estimate of the k the region needs (a larger search tends to raise it). The paper's "
+          "(23) is a formula whose derivation the audit refutes; the corrected bound is proven sufficient under "
+          "the floors it states."]
     if kb.corrected_bound is None and kb.corrected_details.get("reason"):
         L += ["", f"Corrected bound: {kb.corrected_details['reason']}."]
     if emp.defeating:
@@ -319,11 +355,12 @@ def _markdown(data: dict[str, Any], figs: dict[str, Path], sc: Scenario, chk: Ch
                   f"{d['clearance']:.4g} ({d['clearance_between']}), configuration {_config(d['configuration'])}."]
     for w in emp.warnings:
         L += ["", f"**Warning:** {w}."]
-    L += ["", "k tried (grid, bisection, rechecks with every violating configuration found):", ""]
-    L += _table(["k", "S > 0", "worst S", "kind", "from", "clearance of worst", "between", "violating samples"],
-                [[r["k"], "holds" if r["holds"] else "violated", r["worst_S"], r["worst_kind"], r["worst_source"],
-                  r["clearance"], r["clearance_between"], r["n_violating"]]
-                 for r in sorted({id(r): r for r in emp.grid + emp.bisection}.values(), key=lambda r: r["k"])])
+    L += ["", "k searched (grid, bisection, rechecks with every violating configuration found, confirmation):", ""]
+    L += _table(["k", "how", "verdict", "worst S", "kind", "from", "clearance of worst", "between",
+                 "violating samples"],
+                [[r["k"], r["how"], "no violation found" if r["holds"] else "violated", r["worst_S"],
+                  r["worst_kind"], r["worst_source"], r["clearance"], r["clearance_between"], r["n_violating"]]
+                 for r in emp.rows])
     if kb.epsilon_table:
         L += ["", "Dependence on the clearance epsilon:", ""]
         L += _table(["epsilon", "empirical k", "largest failing k", "corrected bound", "monotone"],
@@ -342,57 +379,53 @@ def _markdown(data: dict[str, Any], figs: dict[str, Path], sc: Scenario, chk: Ch
     return "\n".join(L)
 
 
-def _html(md: str, figs: dict[str, Path], title: str) -> str:
-    """A minimal Markdown-to-HTML rendering (headings, tables, code, images embedded)."""
-    embedded = {p.name: base64.b64encode(p.read_bytes()).decode() for p in figs.values()}
-    out, in_code, in_table = [], False, False
-    for line in md.splitlines():
-        if line.startswith("```"):
-            out.append("<pre>" if not in_code else "</pre>")
-            in_code = not in_code
-            continue
-        if in_code:
-            out.append(html.escape(line))
-            continue
-        if line.startswith("|"):
-            cells = [c.strip() for c in line.strip("|").split("|")]
-            if all(set(c) <= {"-"} for c in cells):
-                continue
-            if not in_table:
-                out.append("<table>")
-                in_table = True
-                out.append("<tr>" + "".join(f"<th>{_inline(c)}</th>" for c in cells) + "</tr>")
-            else:
-                out.append("<tr>" + "".join(f"<td>{_inline(c)}</td>" for c in cells) + "</tr>")
-            continue
-        if in_table:
-            out.append("</table>")
-            in_table = False
-        if line.startswith("!["):
-            alt, src = line[2:].split("](")
-            src = src.rstrip(")")
-            out.append(f'<p><img alt="{html.escape(alt)}" src="data:image/png;base64,{embedded[src]}"></p>')
-        elif line.startswith("#"):
-            level = len(line) - len(line.lstrip("#"))
-            out.append(f"<h{level}>{_inline(line[level:].strip())}</h{level}>")
-        elif line.strip():
-            out.append(f"<p>{_inline(line)}</p>")
-    if in_table:
-        out.append("</table>")
-    style = ("body{font-family:sans-serif;max-width:1100px;margin:2em auto;line-height:1.4}"
-             "table{border-collapse:collapse;margin:1em 0}td,th{border:1px solid #ccc;padding:3px 8px;"
-             "font-size:90%}th{background:#f3f3f3}img{max-width:100%}pre{background:#f7f7f7;padding:1em;"
-             "overflow-x:auto}")
+_STYLE = ("body{font-family:sans-serif;max-width:1100px;margin:2em auto;line-height:1.4}"
+          "table{border-collapse:collapse;margin:1em 0}td,th{border:1px solid #ccc;padding:3px 8px;"
+          "font-size:90%}th{background:#f3f3f3}img{max-width:100%}pre{background:#f7f7f7;padding:1em;"
+          "overflow-x:auto}")
+
+
+def markdown_to_html(md: str, title: str, images: dict[str, Path] | None = None) -> str:
+    """One self-contained HTML page from Markdown (markdown-it-py, CommonMark with tables).
+
+    The one Markdown-to-HTML path of navsym: the verify report and the audit both use it.
+    Raw HTML in the Markdown is escaped (``html=False``), so names and notes stay text.  Images
+    whose ``src`` is a key of ``images`` (a file name) are embedded as base64 PNG data.
+
+    Parameters
+    ----------
+    md : str
+    title : str
+        The page title (escaped).
+    images : dict of str -> Path, optional
+        File name in the Markdown -> file to embed.
+
+    Returns
+    -------
+    str
+
+    Example
+    -------
+    >>> "<td>1</td>" in markdown_to_html("| a |\n|---|\n| 1 |", "t")
+    True
+    """
+    from markdown_it import MarkdownIt
+
+    parser = MarkdownIt("commonmark", {"html": False}).enable("table")
+    embedded = {name: base64.b64encode(Path(p).read_bytes()).decode() for name, p in (images or {}).items()}
+
+    def image(renderer, tokens, idx, options, env) -> str:
+        tok = tokens[idx]
+        src = str(tok.attrGet("src") or "")
+        if src in embedded:
+            src = f"data:image/png;base64,{embedded[src]}"
+        alt = html.escape("".join(c.content for c in (tok.children or [])))
+        return f'<img src="{html.escape(src)}" alt="{alt}">'
+
+    parser.add_render_rule("image", image)
+    body = parser.render(md)
     return (f"<!DOCTYPE html>\n<html><head><meta charset='utf-8'><title>{html.escape(title)}</title>"
-            f"<style>{style}</style></head><body>\n" + "\n".join(out) + "\n</body></html>\n")
-
-
-def _inline(text: str) -> str:
-    t = html.escape(text)
-    parts = t.split("**")
-    t = "".join(f"<b>{p}</b>" if i % 2 else p for i, p in enumerate(parts))
-    parts = t.split("`")
-    return "".join(f"<code>{p}</code>" if i % 2 else p for i, p in enumerate(parts))
+            f"<style>{_STYLE}</style></head><body>\n{body}</body></html>\n")
 
 
 def write_report(out: Path, data: dict[str, Any], figs: dict[str, Path], sc: Scenario, chk: CheckResult,
@@ -401,7 +434,7 @@ def write_report(out: Path, data: dict[str, Any], figs: dict[str, Path], sc: Sce
     md = _markdown(data, figs, sc, chk, kb, kb_g)
     paths = {"markdown": out / "report.md", "html": out / "report.html", "json": out / "verify.json"}
     paths["markdown"].write_text(md)
-    paths["html"].write_text(_html(md, figs, f"navsym verify: {sc.name}"))
+    paths["html"].write_text(markdown_to_html(md, f"navsym verify: {sc.name}", {p.name: p for p in figs.values()}))
     paths["json"].write_text(json.dumps(jsonable(data), indent=1, allow_nan=False) + "\n")
     return paths
 

@@ -28,9 +28,11 @@ def register(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("audit", help="audit every claim of the paper: verdicts, corrections, counterexamples")
     p.add_argument("--format", choices=("md", "json", "html"), default="md", help="output format (default md)")
     p.add_argument("--out", default=None, help="write the report to this file instead of stdout")
-    p.add_argument("--force", action="store_true", help="overwrite --out")
-    p.add_argument("--epsilon", type=float, default=0.05, help="clearance of the corrected bound (default 0.05)")
-    p.add_argument("--floor", type=float, default=0.1, help="gradient floor g of the corrected bound (default 0.1)")
+    p.add_argument("--force", action="store_true", help="replace --out")
+    _common.add_region_options(p, scenario_free=True)  # --epsilon: the same default as check (d/10)
+    p.add_argument("--grad-floor", "--floor", dest="floor", type=_common.positive, default=0.1,
+                   help="floor g on ||grad_i gamma_di|| assumed by the corrected bound (default 0.1; the bound "
+                        "needs one, so unlike check there is no 'no floor' default)")
     p.set_defaults(func=run)
 
 

@@ -5,15 +5,16 @@ from __future__ import annotations
 import argparse
 import json
 
+from rich.markup import escape
 from rich.table import Table
 
-from ..check import check_int, check_number
 from ..errors import ParameterError
-from ..kbound import DEFAULT_K_GRID, check_k_grid, default_delta, k_bounds
+from ..kbound import DEFAULT_K_GRID, check_k_grid, k_bounds
 from ..model import build_model
 from ..report import KBOUND_FIGURES
+from ..results import fmt, fmt_config
+from ..validate import LIMITS, check_count, check_number
 from . import _common
-from .check import add_region_arguments, progress_bar, region_from_args
 
 KBOUND_FILES = ("kbound.json", *(f"kbound_{name}" for name in KBOUND_FIGURES.values()))
 
@@ -21,21 +22,19 @@ KBOUND_FILES = ("kbound.json", *(f"kbound_{name}" for name in KBOUND_FIGURES.val
 def register(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("kbound", help="k for a scenario: (23) as printed, corrected, and empirical")
     _common.add_scenario_argument(p)
-    add_region_arguments(p)
-    p.add_argument("--samples", type=int, default=2048, help="configurations sampled (default 2048)")
-    p.add_argument("--seed", type=int, default=0, help="sampling seed (default 0)")
-    p.add_argument("--starts", type=int, default=6, help="IPOPT starts for S at each k (default 6)")
-    p.add_argument("--k-grid", type=float, nargs="+", default=list(DEFAULT_K_GRID), metavar="K",
-                   help="k values tried before bisection")
-    p.add_argument("--bisection", type=int, default=6, help="bisection steps (default 6)")
+    _common.add_region_options(p)
+    _common.add_search_options(p)
+    p.add_argument("--k-grid", type=_common.positive, nargs="+", default=list(DEFAULT_K_GRID), metavar="K",
+                   help="k values tried before bisection (default " + " ".join(f"{k:g}" for k in DEFAULT_K_GRID) + ")")
+    p.add_argument("--bisection", type=_common.count, default=6,
+                   help=f"bisection steps (default 6; at most {LIMITS['bisection'].maximum}, "
+                        f"{LIMITS['bisection'].why})")
     p.add_argument("--epsilons", nargs="*", default=None, metavar="E",
                    help="clearances for the epsilon table (default d/20 d/10 d/4 d/2); "
                         "'--epsilons none' or '--epsilons' with no value skips the table")
-    p.add_argument("--out", default=None,
-                   help="write kbound.json and the figures (k against epsilon, the violating trail, the "
-                        "worst configurations with their gradients) here")
-    p.add_argument("--force", action="store_true", help="overwrite files in --out")
-    p.add_argument("--json", action="store_true", help="print one JSON object on stdout and nothing else")
+    _common.add_output_options(p, "kbound.json and the figures (k against epsilon, the violating trail, the worst "
+                                  "configurations with their gradients)")
+    _common.add_json_option(p)
     p.add_argument("--interpreted", action="store_true", help="CasADi's SX VM instead of compiled C")
     p.set_defaults(func=run)
 
@@ -48,30 +47,28 @@ def parse_epsilons(values: list[str] | None) -> list[float] | None:
         return []
     try:
         return [check_number("--epsilons", float(v), minimum=0.0) for v in values]
-    except ValueError:
-        raise ParameterError(f"--epsilons takes numbers >= 0 or 'none', got {' '.join(values)!r}") from None
+    except ValueError as exc:
+        if isinstance(exc, ParameterError):
+            raise
+        raise ParameterError(f"argument --epsilons: takes numbers >= 0 or 'none', got {' '.join(values)!r}") from None
 
 
 def run(args: argparse.Namespace) -> int:
     sc = _common.scenario_from_args(args)
-    delta = args.delta if args.delta is not None else default_delta(sc)
-    region = region_from_args(args, sc, delta_default=delta)
+    region = _common.region_from_args(args, sc)
     # Bad arguments fail before anything is built or written (k_bounds checks them too).
     epsilons = parse_epsilons(args.epsilons)
     if epsilons and max(epsilons) >= sc.R:
-        raise ParameterError(f"--epsilons must be < R = {sc.R:g}, got {max(epsilons):g}")
+        raise ParameterError(f"argument --epsilons: must be < R = {sc.R:g}, got {max(epsilons):g}")
     k_grid = check_k_grid(args.k_grid)
-    check_int("--samples", args.samples, minimum=1)
-    check_int("--seed", args.seed, minimum=0)
-    check_int("--starts", args.starts, minimum=0)
-    check_int("--bisection", args.bisection, minimum=0)
+    _common.check_search_budget(args, sc)
+    check_count("--bisection", args.bisection, LIMITS["bisection"])
     out_dir = _common.prepare_out_dir(args.out, KBOUND_FILES, args.force) if args.out else None
     with _common.status("building the model", enabled=not args.json):
         model = build_model(sc, backend="interpreted" if args.interpreted else "compiled")
-    with progress_bar(f"kbound {sc.name}") as update:
-        res = k_bounds(model, region, delta=delta, epsilons=epsilons, k_grid=k_grid,
-                       samples=args.samples, seed=args.seed, n_starts=args.starts,
-                       bisection_steps=args.bisection, progress=update)
+    with _common.progress(f"kbound {sc.name}") as update:
+        res = k_bounds(model, region, epsilons=epsilons, k_grid=k_grid, samples=args.samples, seed=args.seed,
+                       n_starts=args.starts, bisection_steps=args.bisection, progress=update)
     data = res.to_dict()
     if out_dir is not None:
         (out_dir / "kbound.json").write_text(json.dumps(data, indent=1, allow_nan=False) + "\n")
@@ -80,53 +77,56 @@ def run(args: argparse.Namespace) -> int:
         kbound_figures(model, res, out_dir)
     if args.json:
         _common.print_json(data)
-        return 0
-    print_kbound(res, sc)
-    if out_dir is not None:
-        _common.console().print(f"wrote {', '.join(str(out_dir / f) for f in KBOUND_FILES)}")
-    return 0
+    else:
+        print_kbound(res, sc)
+        if out_dir is not None:
+            _common.console().print(f"wrote {', '.join(str(out_dir / f) for f in KBOUND_FILES)}", markup=False)
+    return 0 if res.empirical_k is not None else EXIT_UNDECIDED
+
+
+EXIT_UNDECIDED = 3
 
 
 def fmt_k(v) -> str:
-    if v is None:
-        return "none"
-    return f"{v:.4g}"
+    return fmt(v, 4)
 
 
 def print_kbound(res, sc) -> None:
+    """The human summary: every k with its kind, then the search's trail."""
     out = _common.console()
     emp = res.empirical
-    out.print(f"[bold]{sc.name}[/bold]: N = {sc.n_agents}, R = {sc.R:g}, s = {sc.n_obstacles}, d = {sc.d:g}, "
-              f"degrees n_i = {list(map(int, sc.degrees))}, delta = {res.delta:g}")
-    out.print(f"region: {res.region.describe(sc)}")
+    out.print(f"[bold]{escape(sc.name)}[/bold]: N = {sc.n_agents}, R = {sc.R:g}, s = {sc.n_obstacles}, "
+              f"d = {sc.d:g}, degrees n_i = {list(map(int, sc.degrees))}")
+    out.print(f"region: {res.region.describe(sc)}", markup=False)
     t = Table(title="how large must k be?")
-    for col in ("paper (23) as printed", "corrected (sufficient)", "empirical (S > 0 not violated)",
-                "paper / empirical", "corrected / empirical", "paper / corrected"):
-        t.add_column(col, justify="right")
-    r = res.ratios
-    t.add_row(fmt_k(res.paper_bound), fmt_k(res.corrected_bound), fmt_k(res.empirical_k),
-              fmt_k(r["paper_over_empirical"]), fmt_k(r["corrected_over_empirical"]),
-              fmt_k(r["paper_over_corrected"]))
+    for col in ("k", "value", "kind", "note"):
+        t.add_column(col)
+    for v in res.values():
+        t.add_row(v.name, fmt_k(v.value), v.kind, escape(v.note))
     out.print(t)
-    if res.corrected_bound is None and res.corrected_details.get("reason"):
-        out.print(f"corrected bound: {res.corrected_details['reason']}")
+    r = res.ratios
+    out.print(f"ratios: paper / empirical {fmt_k(r['paper_over_empirical'])}, corrected / empirical "
+              f"{fmt_k(r['corrected_over_empirical'])}, paper / corrected {fmt_k(r['paper_over_corrected'])}",
+              markup=False)
+    out.print(str(emp), markup=False)
     if emp.defeating is not None:
         d = emp.defeating
-        out.print(f"largest failing k = {d['k']:.4g}: S = {d['S']:.4g} ({d['kind']}) at clearance "
-                  f"{d['clearance']:.4g} ({d['clearance_between']}), configuration "
-                  + " ".join("(" + ", ".join(f"{x:.4f}" for x in row) + ")" for row in d["configuration"]))
+        out.print(f"largest failing k = {fmt(d['k'])}: S = {fmt(d['S'])} ({d['kind']}) at clearance "
+                  f"{fmt(d['clearance'])} ({d['clearance_between']}), configuration {fmt_config(d['configuration'])}",
+                  markup=False)
     for w in emp.warnings:
-        out.print(f"[yellow]warning:[/yellow] {w}")
-    g = Table(title="k tried (grid, bisection, recheck)")
-    for col in ("k", "S > 0", "worst S", "kind", "from", "clearance of worst", "between", "violating samples"):
+        out.print(f"[yellow]warning:[/yellow] {escape(w)}")
+    g = Table(title="k searched (grid, bisection, recheck, confirmation)")
+    for col in ("k", "how", "verdict", "worst S", "kind", "from", "clearance of worst", "between",
+                "violating samples"):
         g.add_column(col, justify="right")
-    for row in sorted(emp.grid + [b for b in emp.bisection if b not in emp.grid], key=lambda x: x["k"]):
-        g.add_row(f"{row['k']:.4g}", "holds" if row["holds"] else "[red]violated[/red]", f"{row['worst_S']:.4g}",
-                  row["worst_kind"], row["worst_source"], f"{row['clearance']:.4g}", row["clearance_between"],
-                  str(row["n_violating"]))
+    for row in emp.rows:
+        g.add_row(fmt(row["k"]), row["how"], "no violation found" if row["holds"] else "[red]violated[/red]",
+                  fmt(row["worst_S"]), row["worst_kind"], row["worst_source"], fmt(row["clearance"]),
+                  row["clearance_between"], str(row["n_violating"]))
     out.print(g)
     if res.epsilon_table:
-        e = Table(title="dependence on the clearance epsilon")
+        e = Table(title="dependence on the clearance epsilon (empirical k: evidence)")
         for col in ("epsilon", "empirical k", "largest failing k", "corrected bound", "monotone"):
             e.add_column(col, justify="right")
         for row in res.epsilon_table:

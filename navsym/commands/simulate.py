@@ -11,6 +11,7 @@ from pathlib import Path
 from ..errors import ParameterError
 from ..model import build_model
 from ..simulate import DEFAULT_CONTACT_TOL, check_arguments, simulate
+from ..validate import LIMITS, check_count
 from . import _common
 
 FIGURES = ("trajectories", "distances", "phi", "S")
@@ -19,22 +20,21 @@ FIGURES = ("trajectories", "distances", "phi", "S")
 def register(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("simulate", help="simulate a scenario; write trajectory, figures (PNG, SVG) and a summary")
     _common.add_scenario_argument(p)
-    p.add_argument("--t-final", type=float, default=20.0, help="end time (default 20)")
-    p.add_argument("--out", metavar="DIR", default=None, help="write trajectory.npz, .csv, figures, summary here")
+    p.add_argument("--t-final", type=_common.positive, default=20.0, help="end time (default 20)")
+    _common.add_output_options(p, "trajectory.npz, trajectory.csv, the figures (PNG, SVG) and the summary")
     p.add_argument("--animate", action="store_true", help="also write animation.gif (and .mp4 if ffmpeg exists)")
     p.add_argument("--rk4", action="store_true", help="fixed-step classical RK4 instead of adaptive RK45")
     p.add_argument("--dt", type=float, default=None, help="RK4 step (with --rk4; default 0.01)")
-    p.add_argument("--max-steps", type=int, default=200_000,
+    p.add_argument("--max-steps", type=_common.count, default=200_000,
                    help="adaptive: give up after this many attempted steps; RK4: refuse more steps "
-                        "(default 200000)")
+                        f"(default 200000; at most {LIMITS['steps'].maximum}, {LIMITS['steps'].why})")
     p.add_argument("--rtol", type=float, default=1e-6, help="adaptive relative tolerance (default 1e-6)")
     p.add_argument("--atol", type=float, default=1e-9, help="adaptive absolute tolerance (default 1e-9)")
     p.add_argument("--contact-tol", type=float, default=DEFAULT_CONTACT_TOL,
                    help=f"stop when a distance falls below this (default {DEFAULT_CONTACT_TOL:g})")
     p.add_argument("--no-stop", action="store_true", help="do not stop when converged; run to --t-final")
     p.add_argument("--interpreted", action="store_true", help="use CasADi's SX VM instead of compiling C")
-    p.add_argument("--force", action="store_true", help="overwrite existing output files in DIR")
-    p.add_argument("--json", action="store_true", help="print the summary as JSON on stdout")
+    _common.add_json_option(p)
     p.set_defaults(func=run)
 
 
@@ -83,6 +83,8 @@ def run(args: argparse.Namespace) -> int:
     options = dict(method=method, dt=dt, rtol=args.rtol, atol=args.atol, contact_tol=args.contact_tol,
                    max_steps=args.max_steps)
     # Every argument is checked before anything is built or written (no empty --out left behind).
+    check_count("--max-steps", args.max_steps, LIMITS["steps"], minimum=1,
+                bytes_each=8 * (sc.n_agents * sc.dim * 6 + 4 * sc.n_agents + sc.n_agents ** 2))
     check_arguments(args.t_final, **options)
     with _common.status("building the model", enabled=not args.json):
         model = build_model(sc, backend="interpreted" if args.interpreted else "compiled")
@@ -136,12 +138,11 @@ def _write_outputs(tr, out_dir: Path, text: str, summary: dict, animate: bool) -
     notes = []
     for name in FIGURES:
         if name == "trajectories" and tr.scenario.dim != 2:
-            notes.append(f"trajectories.png/.svg not written: the path plot is planar and this scenario has "
-                         f"dim = {tr.scenario.dim}")
-            continue
-        ax = getattr(plot, f"plot_{name}")(tr)
-        plot.save_figure(ax.figure, out_dir / name)
-        plt.close(ax.figure)
+            fig = plot.plot_projections(tr)  # 3-D: the three coordinate-plane projections
+        else:
+            fig = getattr(plot, f"plot_{name}")(tr).figure
+        plot.save_figure(fig, out_dir / name)
+        plt.close(fig)
     if animate:
         if tr.scenario.dim != 2:
             notes.append(f"no animation: it is planar and this scenario has dim = {tr.scenario.dim}")

@@ -5,43 +5,50 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
-from ..check import check_int
 from ..report import REPORT_FILES, VerifySettings, run_verify
 from . import _common
-from .check import progress_bar
 
 
 def register(sub: argparse._SubParsersAction) -> None:
-    p = sub.add_parser("verify", help="build, simulate, check S > 0, compute k, run the lemma checks; "
+    p = sub.add_parser("verify", help="build, simulate, search S > 0, compute k, run the lemma checks; "
                                       "write report.md and report.html")
     _common.add_scenario_argument(p, default="triangle")
-    p.add_argument("--out", default=None, help="output directory (default verify-<scenario>)")
-    p.add_argument("--force", action="store_true", help="overwrite an existing report in --out")
-    p.add_argument("--samples", type=int, default=VerifySettings.DEFAULTS["samples"],
-                   help="samples for the condition check (default 4096)")
-    p.add_argument("--seed", type=int, default=0, help="sampling seed (default 0)")
+    _common.add_region_options(p)
+    _common.add_search_options(p)
+    _common.add_output_options(p, "report.md, report.html, verify.json and the figures",
+                               default="verify-SCENARIO")
+    _common.add_json_option(p)
     p.add_argument("--quick", action="store_true",
-                   help="small sample counts and no epsilon table (a smoke run, seconds)")
+                   help="a smoke run in seconds: at most 512 samples, 2 starts, 2 bisection steps, no epsilon table")
     p.set_defaults(func=run)
 
 
 def run(args: argparse.Namespace) -> int:
     sc = _common.scenario_from_args(args)
-    check_int("--samples", args.samples, minimum=1)  # before anything is built or written
-    check_int("--seed", args.seed, minimum=0)
-    out = _common.prepare_out_dir(args.out or f"verify-{sc.name}", REPORT_FILES, args.force)
+    region = _common.region_from_args(args, sc)
+    _common.check_search_budget(args, sc)  # before anything is built or written
+    out = _common.prepare_out_dir(args.out or f"verify-{_slug(sc.name)}", REPORT_FILES, args.force)
     if args.quick:
-        settings = VerifySettings(samples=min(args.samples, 512), seed=args.seed, n_starts=3, kbound_samples=256,
-                                  kbound_starts=2, bisection_steps=2, epsilons=(), lemma_samples=256)
+        settings = VerifySettings(samples=min(args.samples, 512), seed=args.seed, n_starts=min(args.starts, 2),
+                                  bisection_steps=2, epsilons=(), lemma_samples=256)
     else:
-        settings = VerifySettings(samples=args.samples, seed=args.seed)
+        settings = VerifySettings(samples=args.samples, seed=args.seed, n_starts=args.starts)
     import proofs_check
 
-    with progress_bar(f"verify {sc.name}") as update:
-        data = run_verify(sc, Path(out), settings, step=update, lemma_checks=proofs_check.run_all)
+    with _common.progress(f"verify {sc.name}") as update:
+        data = run_verify(sc, Path(out), settings, step=update, lemma_checks=proofs_check.run_all, region=region)
+    if args.json:
+        _common.print_json(data)
+        return 0
     print(summary_line(sc.name, data))
-    print(Path(data["report"]["html"]).resolve())
+    print(Path(data["report"]["html"]))
     return 0
+
+
+def _slug(name: str) -> str:
+    """A file-name-safe form of a scenario name (letters, digits, '.', '_', '-')."""
+    s = "".join(c if c.isalnum() or c in "._-" else "_" for c in name).strip("._") or "scenario"
+    return s[:64]
 
 
 def summary_line(name: str, data: dict) -> str:
@@ -51,10 +58,11 @@ def summary_line(name: str, data: dict) -> str:
     def k(v) -> str:
         return "none" if v is None else format(v, ".4g")
 
+    verdict = "VIOLATED" if chk["violated"] else f"no violation found ({chk['evidence']} evidence)"
     parts = [f"simulation {sim['stop_reason']}, phi monotone: {'yes' if sim['phi_monotone'] else 'no'}",
-             f"S > 0 {'holds' if chk['holds'] else 'VIOLATED'} on the default region (worst S = "
-             f"{chk['worst_value']:.4g})",
-             f"k: paper {k(kb['paper_bound'])}, corrected {k(kb['corrected_bound'])}, empirical {k(kb['empirical_k'])}",
+             f"S > 0 at k = {k(chk['k'])}: {verdict}",
+             f"k: paper (23) {k(kb['paper_bound'])}, corrected {k(kb['corrected_bound'])}, "
+             f"empirical {k(kb['empirical_k'])} (evidence)",
              f"lemma checks holding: {sum(r['holds'] for r in data['lemmas'])}/{len(data['lemmas'])}",
              f"{sum(data['seconds'].values()):.1f} s"]
     return f"{name}: " + "; ".join(parts)
