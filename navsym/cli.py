@@ -52,7 +52,10 @@ def _version() -> str:
 
 def main(argv: Sequence[str] | None = None) -> int:
     parser = build_parser()
-    args = parser.parse_args(argv)
+    try:
+        args = parser.parse_args(argv)
+    except SystemExit as exc:  # bad flags (exit 2, one line already printed), --help, --version (0)
+        return int(exc.code or 0)
     _common._CREATED.clear()
     code = _run(args)
     if code != 0:  # a failed command leaves no empty output directories behind

@@ -60,9 +60,9 @@ def test_simulate_bad_input(capsys):
     (["--rk4", "--dt", "-0.01"], "dt must be a positive"),
     (["--rk4", "--dt", "100"], "zero RK4 steps"),
     (["--rtol", "0"], "rtol"), (["--rtol", "-1"], "rtol"),
-    (["--contact-tol", "-1"], "contact_tol"), (["--t-final", "inf"], "t_final"),
+    (["--contact-tol", "-1"], "contact_tol"), (["--t-final", "inf"], "--t-final"),
     (["--rk4", "--dt", "1e-9", "--t-final", "1e3"], "more than max_steps"),
-    (["--max-steps", "0"], "max_steps"),
+    (["--max-steps", "0"], "--max-steps"), (["--max-steps", "1e12"], "--max-steps: 1e+12 needs ~"),
 ])
 def test_out_of_range_options_exit_2_and_write_nothing(tmp_path, capsys, argv, match):
     out = tmp_path / "never"

@@ -33,7 +33,9 @@ def test_paper_bound_matches_a_hand_computation():
     m = navsym.build_model(sc, backend="interpreted")
     res = k_bounds(m, delta=0.1, epsilons=(), k_grid=(2.0, 8.0), samples=64, n_starts=1, bisection_steps=1)
     assert res.paper_bound == pytest.approx(by_hand, rel=1e-9)
-    assert res.ratios["paper_over_empirical"] == pytest.approx(res.paper_bound / res.empirical_k)
+    # The k values carry their kinds: (23) is a printed formula, the empirical k evidence.
+    kinds = {v.name: v.kind for v in res.values()}
+    assert kinds["paper (23) as printed"] == "formula" and kinds["empirical"] == "evidence"
 
 
 def test_no_violation_gives_the_smallest_grid_k(get_model):
@@ -117,8 +119,9 @@ def test_kbound_cli_json(capsys, cache_dir, monkeypatch):
     for key in ("paper_bound", "corrected_bound", "empirical_k", "region", "ratios", "epsilon_table"):
         assert key in data
     assert data["paper_bound"] == pytest.approx(bounds.paper_k_bound(navsym.load_scenario("triangle"), 0.05))
-    assert data["corrected_bound"] is None  # agent 1 has degree 2
-    assert data["region"]["delta"] == 0.05
+    assert data["corrected_bound"] is None  # no floor in the default region (and agent 1 has degree 2)
+    # The default region is check's (no label floor); (23) is evaluated at delta = d / 4.
+    assert data["region"]["delta"] is None and data["delta"] == 0.05
 
 
 def test_kbound_cli_table(capsys, cache_dir, monkeypatch, tmp_path):

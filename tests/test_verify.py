@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 
+import numpy as np
 import pytest
 
 from navsym.cli import main
@@ -33,7 +34,8 @@ def test_verify_writes_every_report_file(tmp_path, capsys, cache_dir, monkeypatc
         assert section in md
     data = json.loads((out / "verify.json").read_text())
     assert data["scenario"] == "triangle"
-    assert isinstance(data["check"]["holds"], bool) and data["lemmas"]
+    assert data["check"]["verdict"] in ("violated", "no violation found") and data["lemmas"]
+    assert data["check"]["violated"] == (data["check"]["verdict"] == "violated")
     # A second run refuses to overwrite the report.
     assert main(["verify", "--out", str(out), "--quick"]) == 2
 
@@ -42,8 +44,8 @@ def test_check_cli_json_and_files(tmp_path, capsys, cache_dir, monkeypatch):
     monkeypatch.setenv("NAVSYM_CACHE_DIR", cache_dir)
     rc = main(["check", "triangle", "--json", "--samples", "128", "--starts", "1", "--epsilon", "0.03",
                "--delta", "0.05", "--seed", "3", "--out", str(tmp_path / "c")])
-    assert rc == 0
     data = json.loads(capsys.readouterr().out)
+    assert rc == (1 if data["violated"] else 0) and data["evidence"] == "optimised"
     for key in ("holds", "worst_value", "worst_configuration", "k", "region"):
         assert key in data
     assert data["k"] == 2.0 and data["region"] == {"epsilon": 0.03, "delta": 0.05, "gamma_floor": None,
@@ -52,12 +54,19 @@ def test_check_cli_json_and_files(tmp_path, capsys, cache_dir, monkeypatch):
     assert (tmp_path / "c" / "check.json").exists() and (tmp_path / "c" / "worst_configuration.png").exists()
 
 
-def test_check_cli_table_and_bad_input(capsys, cache_dir, monkeypatch):
+def test_check_cli_table_and_bad_input(capsys, cache_dir, monkeypatch, get_model):
+    # Diamond at k = 1 violates (tests/test_check.py shows it against an independent reference):
+    # check says so and exits 1, like a linter.
     monkeypatch.setenv("NAVSYM_CACHE_DIR", cache_dir)
-    assert main(["check", "diamond", "--k", "1", "--samples", "256", "--starts", "2"]) == 0
+    assert main(["check", "diamond", "--k", "1", "--samples", "256", "--starts", "2"]) == 1
     text = capsys.readouterr().out
-    assert "VIOLATED" in text or "HOLDS" in text
+    assert "S(q) > 0 VIOLATED" in text and "no violation" not in text
     assert "per agent" in text
+    assert main(["check", "diamond", "--k", "1", "--samples", "256", "--starts", "2", "--json"]) == 1
+    data = json.loads(capsys.readouterr().out)
+    m = get_model("diamond").with_k(1.0)
+    assert m.S(np.array(data["worst_configuration"])) == pytest.approx(data["worst_value"], rel=1e-10)
+    assert data["worst_value"] < 0 and data["verdict"] == "violated"
     assert main(["check", "triangle", "--epsilon", "-1"]) == 2
     assert "epsilon" in capsys.readouterr().err
 
