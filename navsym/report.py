@@ -46,7 +46,9 @@ class VerifySettings(dict):
 
     # One budget for the condition search and the k search (as `navsym check` and `navsym kbound`):
     # the same region and budget give the same numbers in the report and on the command line.
-    DEFAULTS = {"samples": 4096, "seed": 0, "n_starts": 8, "bisection_steps": 6, "epsilons": None,
+    # The epsilon table (the empirical k at four more clearances) is `navsym kbound`'s; verify's
+    # default run searches the region it reports on, so it stays a first command (see README).
+    DEFAULTS = {"samples": 4096, "seed": 0, "n_starts": 8, "bisection_steps": 6, "epsilons": (),
                 "lemma_samples": 2048, "t_final": 20.0}
 
     def __init__(self, **kw: Any):
@@ -70,6 +72,9 @@ def kbound_figures(model: NavModel, res: KBoundResult, out: Path, prefix: str = 
     sc = model.scenario
     fig, ax = plt.subplots(figsize=(6, 4))
     eps = [r["epsilon"] for r in res.epsilon_table]
+    if not eps:
+        ax.text(0.5, 0.5, "no epsilon table in this run\n(navsym kbound --epsilons E1 E2 ...)", ha="center",
+                va="center", transform=ax.transAxes)
     for key, label, style in (("empirical_k", "empirical k (S > 0 not violated)", "o-"),
                               ("largest_failing_k", "largest failing k", "x--"),
                               ("corrected_bound", "corrected bound", "s-")):
@@ -366,8 +371,12 @@ def _markdown(data: dict[str, Any], figs: dict[str, Path], sc: Scenario, chk: Ch
         L += _table(["epsilon", "empirical k", "largest failing k", "corrected bound", "monotone"],
                     [[r["epsilon"], r["empirical_k"], r["largest_failing_k"], r["corrected_bound"], r["monotone"]]
                      for r in kb.epsilon_table])
-    L += ["", f"![k against epsilon]({figs['kbound_epsilon'].name})", "",
-          f"![violations as k grows]({figs['kbound_trail'].name})", "",
+    if kb.epsilon_table:
+        L += ["", f"![k against epsilon]({figs['kbound_epsilon'].name})"]
+    else:
+        L += ["", "The dependence on the clearance epsilon is `navsym kbound SCENARIO --epsilons E1 E2 ...`'s "
+              "(not part of verify's default run)."]
+    L += ["", f"![violations as k grows]({figs['kbound_trail'].name})", "",
           f"![worst configurations of the k search]({figs['kbound_worst'].name})", ""]
     L += ["## 4. Lemma checks (optimised values against the printed bounds)", ""]
     L += _table(["equation", "claim", "optimised value", "bound", "holds", "attained at"],

@@ -60,16 +60,15 @@ def test_empirical_k_and_its_defeating_configuration(get_model):
     q = np.array(d["configuration"])
     assert region.contains(sc, q, tol=1e-9)
     assert m.with_k(d["k"]).S(q) == pytest.approx(d["S"], rel=1e-10) and d["S"] < 0
-    if emp.k is not None:
-        assert emp.k > emp.largest_failing_k
-        # The k reported holds on the same evidence: re-checking there finds nothing.
-        again = check_condition(m, region, k=emp.k, samples=512, n_starts=3, agents=False,
-                                continuation=(), extra_starts=[np.array(t["configuration"]) for t in emp.trail])
-        assert again.holds
-    rows = emp.grid + emp.bisection
-    holds_below = [r["k"] for r in rows if r["holds"] and r["k"] < emp.largest_failing_k]
-    assert emp.monotone == (not holds_below)
-    assert emp.monotone or any("not monotone" in w for w in emp.warnings)
+    assert emp.k is not None and emp.k > emp.largest_failing_k
+    # The k reported holds on the same evidence: re-checking there finds nothing, and no configuration
+    # of the trail (violators at smaller k) violates at it (S recomputed by the model).
+    again = check_condition(m, region, k=emp.k, samples=512, n_starts=3, agents=False,
+                            continuation=(), extra_starts=[np.array(t["configuration"]) for t in emp.trail])
+    assert again.holds
+    assert all(m.with_k(emp.k).S(np.array(t["configuration"])) >= -1e-9 * abs(t["worst_S"]) for t in emp.trail)
+    # The confirmation ran at the answer with twice the budget.
+    assert emp.settings["confirmation"]["k"] == emp.k and emp.settings["confirmation"]["samples"] == 1024
     # The trail lists the failing k in increasing order, each with a configuration in the region.
     ks = [t["k"] for t in emp.trail]
     assert ks == sorted(ks) and emp.largest_failing_k == max(ks)

@@ -5,6 +5,7 @@ from __future__ import annotations
 import shutil
 
 import matplotlib.pyplot as plt
+import numpy as np
 import pytest
 
 from navsym import NavsymError, plot, simulate
@@ -84,3 +85,78 @@ def test_animation_rejects_unknown_format(diamond, tmp_path):
     if shutil.which("ffmpeg") is None:
         with pytest.raises(NavsymError, match="ffmpeg"):
             plot.animate(diamond, tmp_path / "a.mp4")
+
+
+# --- labels, legends, units, projections (issue 13 item 5) ----------------------------------------
+def _legend_texts(ax):
+    leg = ax.get_legend()
+    assert leg is not None
+    return [t.get_text() for t in leg.get_texts()]
+
+
+def test_trajectory_figure_has_units_and_a_legend_for_every_kind_of_mark(diamond):
+    ax = plot.plot_trajectories(diamond)
+    assert "length units" in ax.get_xlabel() and "length units" in ax.get_ylabel()
+    texts = _legend_texts(ax)
+    for needle in ("start", "end", "sensing radius d = 0.2", "formation edge", "final distance", "obstacles",
+                   *(f"agent {n}" for n in diamond.scenario.agent_names)):
+        assert any(needle in t for t in texts), (needle, texts)
+
+
+def test_time_series_have_units_and_unclipped_curves(diamond):
+    ax = plot.plot_distances(diamond)
+    assert "time" in ax.get_xlabel() and "length" in ax.get_ylabel()
+    assert ax.get_ylim()[1] >= diamond.pair_distances.max()  # no curve cut off at the top
+    ax = plot.plot_S(diamond)
+    assert ax.get_yscale() == "symlog"
+    # linear within 1e-3 of the largest |S|: a handful of decades, none empty around 0
+    assert ax.yaxis.get_transform().linthresh == pytest.approx(1e-3 * np.nanmax(np.abs(diamond.S)))
+    assert "S = 0" in _legend_texts(ax)
+    assert "phi" in plot.plot_phi(diamond).get_ylabel()
+
+
+def test_summary_without_paths_has_no_duplicate_panel(diamond):
+    fig = plot.plot_summary(diamond, trajectories=False)
+    assert len(fig.axes) == 3
+    assert not any((ln.get_gid() or "").startswith("path-") for ax in fig.axes for ln in ax.lines)
+
+
+def test_3d_runs_are_drawn_as_three_projections(get_model, make_random_scenario, rng):
+    sc = make_random_scenario(rng, n_agents=3, dim=3, n_obstacles=1)
+    tr = simulate(get_model(sc), t_final=2.0)
+    fig = plot.plot_projections(tr)
+    assert len(fig.axes) == 3
+    pairs = [(ax.get_xlabel()[0], ax.get_ylabel()[0]) for ax in fig.axes]
+    assert pairs == [("x", "y"), ("x", "z"), ("y", "z")]
+    for ax, (a, b) in zip(fig.axes, ((0, 1), (0, 2), (1, 2))):
+        path = next(ln for ln in ax.lines if ln.get_gid() == f"path-{sc.agent_names[0]}")
+        np.testing.assert_allclose(path.get_xdata(), tr.positions[:, 0, a])
+        np.testing.assert_allclose(path.get_ydata(), tr.positions[:, 0, b])
+    with pytest.raises(NavsymError, match="plane"):
+        plot.plot_trajectories(tr, plane=(0, 0))
+
+
+def test_configuration_figure_states_the_arrow_scale(get_model):
+    m = get_model("diamond")
+    q = m.scenario.positions
+    ax = plot.plot_configuration(m, q)
+    gids = {c.get_gid() for c in ax.collections}
+    assert {"grad_phi", "grad_phi_i"} <= gids
+    leg = ax.get_legend()
+    texts = [t.get_text() for t in leg.get_texts()]
+    assert r"$-\nabla_i\varphi$" in texts and r"$-\nabla_i\varphi_i$" in texts and "agent" in texts
+    assert any("obstacle sensing disc" in t for t in texts)
+    # the legend's title gives the scale: the longest arrow (either field) is 0.25 span long
+    g = m.grad_phi(q)
+    gi = np.array([m.grad_phi_i(q, i) for i in range(m.scenario.n_agents)])
+    biggest = max(np.linalg.norm(g, axis=1).max(), np.linalg.norm(gi, axis=1).max())
+    assert f"gradient norm {biggest:.2g}" in leg.get_title().get_text()
+    assert "length units" in ax.get_xlabel()
+
+
+def test_labels_of_nearly_coinciding_agents_do_not_collide(get_model):
+    m = get_model("triangle")
+    q = np.array([[0.3, 0.3], [0.3005, 0.3], [-0.4, -0.2]])
+    ax = plot.plot_configuration(m, q)
+    offsets = {t.get_text(): tuple(np.round(t.xyann, 6)) for t in ax.texts if t.get_text() in ("1", "2", "3")}
+    assert offsets["1"] != offsets["2"]

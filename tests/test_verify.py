@@ -7,6 +7,7 @@ import json
 import numpy as np
 import pytest
 
+import navsym
 from navsym.cli import main
 from navsym.report import REPORT_FILES
 
@@ -27,8 +28,9 @@ def test_verify_writes_every_report_file(tmp_path, capsys, cache_dir, monkeypatc
         assert (out / f).exists() and (out / f).stat().st_size > 0, f
     html = (out / "report.html").read_text()
     assert "data:image/png;base64," in html and "<img" in html  # figures embedded
-    assert html.count("<img") == sum(f.endswith(".png") for f in REPORT_FILES)
     md = (out / "report.md").read_text()
+    # every figure the Markdown names is embedded in the HTML (markdown-it-py rendering)
+    assert html.count("<img") == md.count("![") >= 4 and html.count('src="data:image/png;base64,') == md.count("![")
     for section in ("## 1. Simulation", "## 2. The decrease condition", "## 3. How large must k be?",
                     "## 4. Lemma checks"):
         assert section in md
@@ -103,3 +105,78 @@ def test_check_api_refuses_out_of_range_arguments(get_model):
             check_condition(m, Region(epsilon=0.02), **kw)
     with pytest.raises(ParameterError, match="leaves no room"):
         check_condition(m, Region(epsilon=5.0))
+
+
+THREE_D = """
+name = "triangle3d"
+dim = 3
+R = 1.0
+d = 0.2
+k = 2.0
+K = 1.0
+obstacles = [[0.0, 0.0, 0.3]]
+
+[[agents]]
+name = "1"
+position = [0.128, 0.287, 0.1]
+
+[[agents]]
+name = "2"
+position = [0.279, -0.305, -0.1]
+
+[[agents]]
+name = "3"
+position = [-0.384, -0.313, 0.05]
+
+[[edges]]
+from = "1"
+to = "2"
+offset = [0.2, 0.3, 0.1]
+
+[[edges]]
+from = "1"
+to = "3"
+offset = [-0.2, 0.3, -0.1]
+"""
+
+
+@pytest.mark.slow
+def test_verify_on_a_3d_scenario_writes_the_whole_report(tmp_path, capsys, cache_dir, monkeypatch, get_model):
+    monkeypatch.setenv("NAVSYM_CACHE_DIR", cache_dir)
+    path = tmp_path / "tri3d.toml"
+    path.write_text(THREE_D)
+    out = tmp_path / "v3"
+    assert main(["verify", str(path), "--out", str(out), "--quick", "--json"]) == 0
+    data = json.loads(capsys.readouterr().out)
+    for f in REPORT_FILES:
+        assert (out / f).exists() and (out / f).stat().st_size > 0, f
+    md = (out / "report.md").read_text()
+    assert "R^3" in md and "## 3. How large must k be?" in md and str(tmp_path) not in md  # no machine paths
+    # The report's numbers are the data's: the check's worst S and the empirical k.
+    assert f"{data['check']['worst_value']:.4g}" in md
+    assert f"{data['kbound']['empirical_k']:.4g}" in md
+    # and the data's worst case is the model's S at that configuration (3-D model, independent call)
+    m = get_model(navsym.load_scenario(path)).with_k(data["check"]["k"])
+    assert m.S(np.array(data["check"]["worst_configuration"])) == pytest.approx(data["check"]["worst_value"],
+                                                                                 rel=1e-10)
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("name", ["triangle", "diamond", "triangle_complete"])
+def test_kbound_and_verify_never_contradict_each_other(name, tmp_path, capsys, cache_dir, monkeypatch, get_model):
+    # Same region and budget: verify's empirical k is kbound's, and no configuration either found
+    # violates at the other's empirical k (S recomputed by the model at every trail configuration).
+    monkeypatch.setenv("NAVSYM_CACHE_DIR", cache_dir)
+    common = ["--samples", "512", "--starts", "2"]  # what --quick uses
+    main(["kbound", name, "--json", "--epsilons", "none", "--bisection", "2", *common])
+    kb = json.loads(capsys.readouterr().out)
+    assert main(["verify", name, "--out", str(tmp_path / "v"), "--json", "--quick", *common]) == 0
+    vf = json.loads(capsys.readouterr().out)
+    trails = kb["empirical"]["trail"] + vf["kbound"]["empirical"]["trail"]
+    m = get_model(name)
+    for k_emp in (kb["empirical_k"], vf["kbound"]["empirical_k"]):
+        if k_emp is None:
+            continue
+        mk = m.with_k(k_emp)
+        for t in trails:
+            assert mk.S(np.array(t["configuration"])) >= -1e-9 * abs(t["worst_S"]), (k_emp, t["k"])
