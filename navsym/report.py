@@ -230,7 +230,7 @@ def run_verify(scenario: Scenario, out: Path, settings: VerifySettings | None = 
     data["lemmas"] = [] if lemma_checks is None else lemma_checks(
         scenario, epsilon=region.epsilon, delta=delta, samples=s["lemma_samples"], seed=s["seed"], model=model)
     times["lemmas"] = time.perf_counter() - t
-    data["seconds"] = times
+    data["seconds"] = {key: round(v, 2) for key, v in times.items()}  # no 17-digit floats in the report
     step("writing the report", 0.98)
     paths = write_report(out, data, figs, scenario, chk, kb, kb_g)
     data["report"] = {k: str(v) for k, v in paths.items()}

@@ -213,6 +213,7 @@ def test_result_is_json_ready(get_model):
     assert "2" in res.summary()
 
 
+@pytest.mark.slow
 def test_plot_worst_configuration(get_model):
     m = get_model("diamond", "compiled")
     res = check_condition(m, Region(epsilon=0.02), samples=128, n_starts=1, agents=False)

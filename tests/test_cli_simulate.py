@@ -82,6 +82,7 @@ def test_failed_run_leaves_no_empty_out_dir(tmp_path, capsys):
     assert not out.exists()
 
 
+@pytest.mark.slow
 def test_animate_without_ffmpeg_says_so(tmp_path, capsys, monkeypatch):
     import navsym.commands.simulate as cmd
 

@@ -84,6 +84,7 @@ def test_persistent_violations_give_no_empirical_k(get_model):
     assert [t["k"] for t in emp.trail] == [0.5, 0.75]
 
 
+@pytest.mark.slow
 def test_corrected_bound_is_respected_by_the_checker(get_model):
     # With a gradient floor the corrected bound is finite; the empirical k may not exceed it,
     # and at the corrected k the checker finds no violation (the bound is sufficient).
@@ -123,6 +124,7 @@ def test_kbound_cli_json(capsys, cache_dir, monkeypatch):
     assert data["region"]["delta"] is None and data["delta"] == 0.05
 
 
+@pytest.mark.slow
 def test_kbound_cli_table(capsys, cache_dir, monkeypatch, tmp_path):
     monkeypatch.setenv("NAVSYM_CACHE_DIR", cache_dir)
     rc = main(["kbound", "triangle", "--k-grid", "1", "64", "--samples", "128", "--starts", "1",
@@ -140,6 +142,7 @@ def test_kbound_cli_table(capsys, cache_dir, monkeypatch, tmp_path):
                  "--epsilons", "none", "--out", str(tmp_path / "kb")]) == 2
 
 
+@pytest.mark.slow
 def test_kbound_worst_figure_draws_agents_obstacles_and_gradients(get_model, tmp_path):
     import matplotlib.image as mpimg
 
