@@ -228,6 +228,8 @@ def _row(res: CheckResult, sc) -> dict[str, Any]:
     min_p = min(a["min_P"] for a in res.agents) if res.agents else math.nan
     gap, between = tightest_clearance(sc, res.worst_configuration)
     return {
+        "tightest_configuration": None if res.tightest is None else np.asarray(res.tightest.configuration).tolist(),
+        "tightest_S": None if res.tightest is None else res.tightest.S,
         "k": res.k, "holds": res.holds, "verdict": res.verdict, "worst_S": res.worst_value,
         "worst_kind": res.worst.kind, "margin": None if res.tightest is None else res.tightest.margin,
         "worst_source": res.worst.source, "worst_normalised": res.worst.normalised,
@@ -419,6 +421,13 @@ class EmpiricalKSearch:
         def summary(row: dict[str, Any] | None) -> dict[str, Any] | None:
             if row is None:
                 return None
+            if row["holds"] and row.get("tightest_configuration") is not None:
+                # No violation: the closest approach off the formation set, not a point on it.
+                q = np.array(row["tightest_configuration"])
+                gap, between = tightest_clearance(self.sc, q)
+                return {"k": row["k"], "S": row["tightest_S"], "configuration": row["tightest_configuration"],
+                        "kind": "closest approach", "clearance": gap, "clearance_between": between,
+                        "margin": row.get("margin")}
             return {"k": row["k"], "S": row["worst_S"], "configuration": row["configuration"],
                     "kind": row["worst_kind"], "clearance": row["clearance"],
                     "clearance_between": row["clearance_between"], "margin": row.get("margin")}

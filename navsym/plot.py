@@ -118,8 +118,9 @@ def plot_trajectories(tr: Trajectory, ax: Axes | None = None, *, sensing: str = 
             disc = Circle(centre, sc.d, fill=False, ls="--", lw=0.7, color=colors[i], alpha=0.6)
             disc.set_gid(f"sensing-{names[i]}")
             ax.add_patch(disc)
-    _label_points(ax, X[0], [f"{n}'" for n in names], base=7.0)
-    _label_points(ax, final, names, base=9.0, bold=True)
+    ext = float(np.ptp(np.vstack([X.reshape(-1, 2), obstacles]), axis=0).max()) + 2 * sc.d
+    _label_points(ax, X[0], [f"{n}'" for n in names], base=7.0, extent=ext)
+    _label_points(ax, final, names, base=9.0, bold=True, extent=ext)
     handles += [Line2D([], [], marker="o", mfc="white", mec="0.2", ls="", label="start (1', 2', ...)"),
                 Line2D([], [], marker="o", color="0.2", ls="", label="end (1, 2, ...)")]
     if sensing in ("final", "start"):
@@ -426,8 +427,8 @@ def plot_configuration(model, q: np.ndarray, ax: Axes | None = None, title: str 
     (pts,) = ax.plot(Q[:, a0], Q[:, a1], "o", color="k", ms=6)
     pts.set_gid("agents")
     handles.append(Line2D([], [], color="k", marker="o", ls="", label="agent"))
-    _label_points(ax, Q[:, [a0, a1]], sc.agent_names)
     pad = 0.2 * span + sc.d
+    _label_points(ax, Q[:, [a0, a1]], sc.agent_names, extent=span + 2 * pad)
     ax.set_xlim(Q[:, a0].min() - pad, Q[:, a0].max() + pad)
     ax.set_ylim(Q[:, a1].min() - pad, Q[:, a1].max() + pad)
     ax.set_aspect("equal")
@@ -440,14 +441,15 @@ def plot_configuration(model, q: np.ndarray, ax: Axes | None = None, title: str 
     return ax
 
 
-def _label_points(ax: Axes, P: np.ndarray, names: list[str], base: float = 6.0, bold: bool = False) -> None:
+def _label_points(ax: Axes, P: np.ndarray, names: list[str], base: float = 6.0, bold: bool = False,
+                  extent: float | None = None) -> None:
     """Name every point, pushing labels of points that nearly coincide apart (no collisions).
 
-    Points closer than a label's size on the plot's scale get offsets fanned out around the
-    circle instead of one shared offset.
+    Points closer than about a label's size (5 % of the plotted ``extent``, default the points'
+    own spread) get offsets fanned out around the circle instead of one shared offset.
     """
-    span = max(float(np.ptp(P[:, 0])), float(np.ptp(P[:, 1])), 1e-12)
-    close = 0.04 * span
+    span = extent if extent is not None else max(float(np.ptp(P[:, 0])), float(np.ptp(P[:, 1])), 1e-12)
+    close = 0.05 * span
     placed: list[int] = []
     for i, name in enumerate(names):
         crowd = [j for j in placed if np.linalg.norm(P[i] - P[j]) < close]

@@ -121,7 +121,7 @@ def kbound_figures(model: NavModel, res: KBoundResult, out: Path, prefix: str = 
 
     d = res.empirical.defeating
     panels = [(d, "defeating configuration at the largest failing k"),
-              (res.empirical.at_k, "worst configuration found at the empirical k")]
+              (res.empirical.at_k, "closest approach found at the empirical k (off the formation set)")]
     panels = [(p, what) for p, what in panels if p is not None]
     fig, axs = plt.subplots(1, max(len(panels), 1), figsize=(5.5 * max(len(panels), 1), 5), squeeze=False)
     for ax, (p, what) in zip(axs[0], panels):
@@ -293,7 +293,7 @@ def _markdown(data: dict[str, Any], figs: dict[str, Path], sc: Scenario, chk: Ch
             ["phi monotone along the run", sim["phi_monotone"], "simulation"],
             [f"S > 0 at the scenario's k = {_fmt(chk.k)}", verdict, "refutation" if chk.violated else "evidence"]]
     for v in kb.values():
-        rows.append([f"k: {v.name}", v.value, v.kind])
+        rows.append([f"k: {v.name}", v.value if v.value is not None else f"none ({v.note})", v.kind])
     if kb_g is not None and kb.corrected_bound is None:
         rows.append([f"k: corrected bound with ||grad_i gamma_di|| >= {_fmt(kb_g.region.grad_floor, 3)} imposed",
                      kb_g.corrected_bound, "proof" if kb_g.corrected_bound is not None else "undecided"])
