@@ -50,7 +50,9 @@ def test_u_i_bit_for_bit_unchanged_when_a_far_agent_moves(case, backend, get_mod
 def test_moving_a_neighbour_or_a_sensed_agent_does_change_u_i(get_model, rng):
     sc = navsym.load_scenario("diamond")
     m = get_model(sc, "compiled")
-    q = sc.formation() + 0.01
+    q = sc.formation()
+    q = q - q.mean(axis=0) + 0.01  # the formation inside the workspace (outside, u is undefined)
+    assert (np.linalg.norm(q, axis=1) < sc.R - sc.d).all()
     # neighbour
     q2 = q.copy()
     q2[1] += [0.01, 0.0]

@@ -228,10 +228,10 @@ def test_verify_default_out_is_a_slug_inside_the_working_directory(tmp_path, mon
     from navsym.commands import verify as verify_cmd
     from navsym.report import REPORT_FILES
 
-    def fake_run_verify(sc, out, settings, step=None, lemma_checks=None):
+    def fake_run_verify(sc, out, settings, step=None, lemma_checks=None, region=None):
         for f in REPORT_FILES:
             (out / f).write_text("x")
-        return {"report": {"html": str(out / "report.html")}}
+        return {"report": {"html": str(out / "report.html"), "md": str(out / "report.md")}}
 
     monkeypatch.setattr(verify_cmd, "run_verify", fake_run_verify)
     monkeypatch.setattr(verify_cmd, "summary_line", lambda name, data: f"{name}: stub")

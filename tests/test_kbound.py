@@ -33,7 +33,9 @@ def test_paper_bound_matches_a_hand_computation():
     m = navsym.build_model(sc, backend="interpreted")
     res = k_bounds(m, delta=0.1, epsilons=(), k_grid=(2.0, 8.0), samples=64, n_starts=1, bisection_steps=1)
     assert res.paper_bound == pytest.approx(by_hand, rel=1e-9)
-    assert res.ratios["paper_over_empirical"] == pytest.approx(res.paper_bound / res.empirical_k)
+    # The k values carry their kinds: (23) is a printed formula, the empirical k evidence.
+    kinds = {v.name: v.kind for v in res.values()}
+    assert kinds["paper (23) as printed"] == "formula" and kinds["empirical"] == "evidence"
 
 
 def test_no_violation_gives_the_smallest_grid_k(get_model):
@@ -58,16 +60,15 @@ def test_empirical_k_and_its_defeating_configuration(get_model):
     q = np.array(d["configuration"])
     assert region.contains(sc, q, tol=1e-9)
     assert m.with_k(d["k"]).S(q) == pytest.approx(d["S"], rel=1e-10) and d["S"] < 0
-    if emp.k is not None:
-        assert emp.k > emp.largest_failing_k
-        # The k reported holds on the same evidence: re-checking there finds nothing.
-        again = check_condition(m, region, k=emp.k, samples=512, n_starts=3, agents=False,
-                                continuation=(), extra_starts=[np.array(t["configuration"]) for t in emp.trail])
-        assert again.holds
-    rows = emp.grid + emp.bisection
-    holds_below = [r["k"] for r in rows if r["holds"] and r["k"] < emp.largest_failing_k]
-    assert emp.monotone == (not holds_below)
-    assert emp.monotone or any("not monotone" in w for w in emp.warnings)
+    assert emp.k is not None and emp.k > emp.largest_failing_k
+    # The k reported holds on the same evidence: re-checking there finds nothing, and no configuration
+    # of the trail (violators at smaller k) violates at it (S recomputed by the model).
+    again = check_condition(m, region, k=emp.k, samples=512, n_starts=3, agents=False,
+                            continuation=(), extra_starts=[np.array(t["configuration"]) for t in emp.trail])
+    assert again.holds
+    assert all(m.with_k(emp.k).S(np.array(t["configuration"])) >= -1e-9 * abs(t["worst_S"]) for t in emp.trail)
+    # The confirmation ran at the answer with twice the budget.
+    assert emp.settings["confirmation"]["k"] == emp.k and emp.settings["confirmation"]["samples"] == 1024
     # The trail lists the failing k in increasing order, each with a configuration in the region.
     ks = [t["k"] for t in emp.trail]
     assert ks == sorted(ks) and emp.largest_failing_k == max(ks)
@@ -83,6 +84,7 @@ def test_persistent_violations_give_no_empirical_k(get_model):
     assert [t["k"] for t in emp.trail] == [0.5, 0.75]
 
 
+@pytest.mark.slow
 def test_corrected_bound_is_respected_by_the_checker(get_model):
     # With a gradient floor the corrected bound is finite; the empirical k may not exceed it,
     # and at the corrected k the checker finds no violation (the bound is sufficient).
@@ -117,10 +119,12 @@ def test_kbound_cli_json(capsys, cache_dir, monkeypatch):
     for key in ("paper_bound", "corrected_bound", "empirical_k", "region", "ratios", "epsilon_table"):
         assert key in data
     assert data["paper_bound"] == pytest.approx(bounds.paper_k_bound(navsym.load_scenario("triangle"), 0.05))
-    assert data["corrected_bound"] is None  # agent 1 has degree 2
-    assert data["region"]["delta"] == 0.05
+    assert data["corrected_bound"] is None  # no floor in the default region (and agent 1 has degree 2)
+    # The default region is check's (no label floor); (23) is evaluated at delta = d / 4.
+    assert data["region"]["delta"] is None and data["delta"] == 0.05
 
 
+@pytest.mark.slow
 def test_kbound_cli_table(capsys, cache_dir, monkeypatch, tmp_path):
     monkeypatch.setenv("NAVSYM_CACHE_DIR", cache_dir)
     rc = main(["kbound", "triangle", "--k-grid", "1", "64", "--samples", "128", "--starts", "1",
@@ -138,6 +142,7 @@ def test_kbound_cli_table(capsys, cache_dir, monkeypatch, tmp_path):
                  "--epsilons", "none", "--out", str(tmp_path / "kb")]) == 2
 
 
+@pytest.mark.slow
 def test_kbound_worst_figure_draws_agents_obstacles_and_gradients(get_model, tmp_path):
     import matplotlib.image as mpimg
 
