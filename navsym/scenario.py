@@ -51,10 +51,12 @@ double precision, whose normal range is about 1e-308 .. 1e308):
   beta.  What can still fall outside (beta of many tiny factors underflowing, an
   overflowing gradient) is detected by the model and raised as
   :class:`~navsym.errors.NumericalRangeError` naming the quantity, never as a contact.
-* k in [1e-6, 1e15] (:data:`K_RANGE`): 1/k and 1/k - 1 are exponents; below 1e-6,
+* k in [1e-6, 1e30] (:data:`K_RANGE`): 1/k and 1/k - 1 are exponents; below 1e-6,
   beta^(1/k) underflows to 0 for every beta < 1 - 7e-4 (phi stops seeing obstacles)
-  and a subnormal k makes 1/k infinite; above 1e15, 1/k - 1 rounds to -1 within
-  10^-15 (k is indistinguishable from infinity in double precision).
+  and a subnormal k makes 1/k infinite.  Large k stays meaningful (the repulsion term
+  (gamma/k) beta^(1/k - 1) grad beta keeps its factor 1/k exactly; the paper's bound (23)
+  prints k of 1e11-1e15 for the built-ins, and the audit evaluates S there); above 1e30
+  the repulsion is below 1e-30 of the attraction for every beta above 1e-200.
 * K in [1e-100, 1e100] (:data:`GAIN_RANGE`): u = -K grad_i phi_i must not overflow
   for gradients up to ~1e200, nor vanish below the smallest double.
 * lam in (0, (1 + d^4)/d^4] (larger values make beta_it negative).
@@ -98,7 +100,7 @@ MAX_AGENTS = 256
 MAX_OBSTACLES = 4096
 #: Allowed ranges of R and d, of k and of K (see the module docstring for why).
 LENGTH_RANGE = (1e-30, 1e30)
-K_RANGE = (1e-6, 1e15)
+K_RANGE = (1e-6, 1e30)
 GAIN_RANGE = (1e-100, 1e100)
 
 _TOP_REQUIRED = ("name", "dim", "R", "d", "k", "K", "agents")
