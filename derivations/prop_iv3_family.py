@@ -1,0 +1,335 @@
+"""Proposition IV.3, strongest form: in the paper's own triangle, no k > 0 makes phi decrease.
+
+Setting: the built-in ``triangle`` scenario (loaded from its TOML file): edges 1->2, 1->3 with
+offsets c_12 = (c_x, h), c_13 = (-c_x, h), no obstacles, the paper's premise region
+{every edge label > delta^2} with *no clearance assumption* (docs/maths.md, claim P3).
+
+The family (r in (0, d) the distance between agents 2 and 3):
+
+    q_1 = (0, h/2),  q_2 = (r/2, -h/2),  q_3 = (-r/2, -h/2).
+
+Agent 1 sits at the midpoint of its two targets (grad_1 gamma_d1 = 0: the Lemma IV.1 failure),
+agents 2 and 3 are on the wrong sides and meet head-on; only b_23 is active.  Derived with sympy
+from the definitions (symbolic r, k, c_x, h):
+
+    S(r, k) = 2 exp(-2 beta^(1/k)) (X - 2 V)(X - V),   X = r + 2 c_x,
+    V = (X^2 / 4) beta^(1/k - 1) beta'(r) / k,         beta = b_23(r),
+
+so S < 0 exactly when V/X lies in (1/2, 1).  V/X is continuous on (0, d] and 0 at r = d.
+
+* every k > 2: beta = r^2 g(r) with g(0) > 0, so V/X ~ (X/(2k)) g(0)^(1/k) r^(2/k - 1) -> oo
+  as r -> 0: V/X takes every value in (0, oo), in particular 3/4 (proof: sympy identities and
+  the limit of r^(2/k - 1));
+* every k in [K_LO, 2]: a cover of the k-interval by balls on which python-flint's arb encloses
+  V/X(r_j, k) above 1/2 at one r_j per ball; with V/X(d) = 0 the intermediate value theorem gives
+  a point with V/X = 0.6, hence S < 0 (proof);
+* witnesses at sampled k (the paper's 1.2 and 2 among them): r with V/X = 3/4, S < 0 enclosed
+  in arb (refutation with witness).
+
+Since the family's labels are (r/2 + c_x)^2 > c_x^2, it lies in the premise region for every
+delta < c_x.  For large k the violations sit at r in about (X/(2k), X/k): the clearance a
+finite-k statement must assume shrinks like 1/k, and for a clearance eps the family refutes
+every k below k_fam(eps) (the largest k with V/X(eps, k) > 1/2).
+"""
+
+from __future__ import annotations
+
+from functools import cache
+
+import mpmath as mp
+import sympy as sp
+
+from ._sym import is_zero
+from .verdict import Verdict, verdict
+
+K_LO = sp.Rational(1, 2)        # the proof's own assumption k > 1/2; the cover starts there
+SAMPLE_K = ("1.2", "2", "3", "10", "1000", "1e6")
+CLEARANCES = ("0.05", "0.02", "0.01")
+
+r = sp.Symbol("r", positive=True)
+k = sp.Symbol("k", positive=True)
+cx, h = sp.symbols("c_x h", positive=True)
+
+
+def scenario_data(name: str = "triangle") -> dict:
+    """The built-in scenario's numbers as exact rationals (the binary values stored in its TOML).
+
+    Raises ValueError when the scenario does not have the family's shape (two edges 1->2, 1->3
+    with mirrored offsets, no obstacles, the default lambda).
+    """
+    from navsym.scenario import load_scenario
+
+    sc = load_scenario(name)
+    (i1, j1, c1), (i2, j2, c2) = sc.edges
+    if (sc.n_agents, sc.dim, sc.n_obstacles, (i1, j1), (i2, j2)) != (3, 2, 0, (0, 1), (0, 2)) \
+            or float(c1[0]) != -float(c2[0]) or float(c1[1]) != float(c2[1]) or not sc.lam_is_default:
+        raise ValueError(f"scenario {name!r} does not have the triangle family's shape")
+    Q = sp.Rational
+    return {"name": name, "c_x": Q(float(c1[0])), "h": Q(float(c1[1])), "d": Q(sc.d), "R": Q(sc.R),
+            "k": Q(sc.k)}
+
+
+def beta_of(rr, dd):
+    """b(r) with lambda (5), in the cancellation-free form r^2 (2 d^2 - r^2) / (d^4 (1 + z^2))."""
+    z = rr**2 - dd**2
+    return rr**2 * (2 * dd**2 - rr**2) / (dd**4 * (1 + z**2))
+
+
+def reduction_expr(dd) -> tuple[sp.Expr, sp.Expr]:
+    """(S_family(r, k), V/X) as sympy expressions of r, k, c_x, h for sensing radius dd."""
+    b = beta_of(r, dd)
+    X = r + 2 * cx
+    V = X**2 / 4 * b ** (1 / k - 1) * sp.diff(b, r) / k
+    return 2 * sp.exp(-2 * b ** (1 / k)) * (X - 2 * V) * (X - V), V / X
+
+
+def family_positions(rr, data: dict) -> list[list]:
+    return [[0, data["h"] / 2], [rr / 2, -data["h"] / 2], [-rr / 2, -data["h"] / 2]]
+
+
+def derived_S(dd) -> sp.Expr:
+    """S along the family, from the definitions (3), (7)-(12): sympy, only b_23 active."""
+    from ._sym import inside
+
+    q = sp.symbols("q0:6", real=True)
+    Q = [sp.Matrix(q[0:2]), sp.Matrix(q[2:4]), sp.Matrix(q[4:6])]
+    sq = lambda v: (v.T * v)[0, 0]
+    g12 = sq(Q[0] - Q[1] - sp.Matrix([cx, h]))
+    g13 = sq(Q[0] - Q[2] - sp.Matrix([-cx, h]))
+    lam = (1 + dd**4) / dd**4
+    b23 = inside(sq(Q[1] - Q[2]), dd, lam)
+    gd, gdi = g12 + g13, [g12 + g13, g12, g13]
+    beta, beta_i = b23, [sp.Integer(1), b23, b23]
+    grad = lambda e, i: sp.Matrix([sp.diff(e, v) for v in Q[i]])
+    fam = dict(zip(q, (0, h / 2, r / 2, -h / 2, -r / 2, -h / 2)))
+    S = sp.Integer(0)
+    for i in range(3):
+        gphi = sp.exp(-beta ** (1 / k)) * (grad(gdi[i], i) - gd / k * beta ** (1 / k - 1) * grad(beta, i))
+        gphii = sp.exp(-beta_i[i] ** (1 / k)) * (grad(gdi[i], i) - gdi[i] / k * beta_i[i] ** (1 / k - 1)
+                                                  * grad(beta_i[i], i))
+        S += (gphi.T * gphii)[0, 0].subs(fam)
+    return S
+
+
+def only_b23_active(data: dict) -> dict[str, bool]:
+    """Along the family (0 < r < d): 1-2 and 1-3 farther than d, every agent >= d from the boundary."""
+    dd, R, hh, c = data["d"], data["R"], data["h"], data["c_x"]
+    return {
+        "|q_1 - q_2| >= h >= d": bool(hh >= dd),
+        "|q_i| <= R - d for r < d": bool((dd / 2) ** 2 + (hh / 2) ** 2 <= (R - dd) ** 2),
+        "labels (r/2 + c_x)^2 > c_x^2 > 0": bool(c > 0),
+    }
+
+
+# -- arb ------------------------------------------------------------------------------------------
+
+def _arb_ratio(rr, kk, data: dict, prec: int = 200):
+    """V/X at r = rr, k = kk (arb balls or exact rationals), enclosed with python-flint arb."""
+    import flint
+
+    old = flint.ctx.prec
+    flint.ctx.prec = prec
+    try:
+        A = lambda v: v if isinstance(v, flint.arb) else flint.arb(flint.fmpq(int(sp.Rational(v).p),
+                                                                              int(sp.Rational(v).q)))
+        rr, kk, dd, c = A(rr), A(kk), A(data["d"]), A(data["c_x"])
+        z = rr * rr - dd * dd
+        w = rr * rr / (dd * dd)
+        b = w * (2 - w) / (1 + z * z)
+        lam = (1 + dd**4) / dd**4
+        bp = 4 * lam * rr * (-z) / (1 + z * z) ** 2
+        X = rr + 2 * c
+        return X / (4 * kk) * b ** (1 / kk - 1) * bp, X, b
+    finally:
+        flint.ctx.prec = old
+
+
+def arb_S(rr, kk, data: dict, prec: int = 200):
+    """S_family(r, k) enclosed in arb (the sign is proved when 0 is outside the ball)."""
+    import flint
+
+    ratio, X, b = _arb_ratio(rr, kk, data, prec)
+    old = flint.ctx.prec
+    flint.ctx.prec = prec
+    try:
+        kk = kk if isinstance(kk, flint.arb) else flint.arb(flint.fmpq(int(sp.Rational(kk).p),
+                                                                      int(sp.Rational(kk).q)))
+        return 2 * (-(2 * b ** (1 / kk))).exp() * X * X * (1 - 2 * ratio) * (1 - ratio)
+    finally:
+        flint.ctx.prec = old
+
+
+def _ratio_mp(rr, kk, data):
+    dd, c = mp.mpf(data["d"].p) / data["d"].q, mp.mpf(data["c_x"].p) / data["c_x"].q
+    z = rr * rr - dd * dd
+    w = rr * rr / (dd * dd)
+    b = w * (2 - w) / (1 + z * z)
+    lam = (1 + dd**4) / dd**4
+    bp = 4 * lam * rr * (-z) / (1 + z * z) ** 2
+    X = rr + 2 * c
+    return X / (4 * kk) * b ** (1 / kk - 1) * bp
+
+
+def _argmax(kk, data):
+    """r maximising V/X on (0, d) (golden section in log r, mpmath)."""
+    dd = mp.mpf(data["d"].p) / data["d"].q
+    f = lambda t: _ratio_mp(mp.e**t, kk, data)
+    lo, hi = mp.log(dd) - 40, mp.log(dd) - mp.mpf("1e-12")
+    g = (mp.sqrt(5) - 1) / 2
+    for _ in range(200):
+        a, b = hi - g * (hi - lo), lo + g * (hi - lo)
+        if f(a) > f(b):
+            hi = b
+        else:
+            lo = a
+    return mp.e ** ((lo + hi) / 2)
+
+
+def root_ratio(target, kk, data, side: str = "outer"):
+    """r in (0, d) with V/X = target: the one nearest d ("outer") or nearest 0 ("inner")."""
+    dd = mp.mpf(data["d"].p) / data["d"].q
+    peak = _argmax(kk, data)
+    if _ratio_mp(peak, kk, data) <= target:
+        return None
+    lo, hi = (peak, dd * (1 - mp.mpf(10) ** -30)) if side == "outer" else (peak * mp.mpf(10) ** -40, peak)
+    f = lambda t: _ratio_mp(t, kk, data) - target
+    if side == "inner" and f(lo) > 0:
+        return None
+    for _ in range(300):
+        mid = (lo + hi) / 2
+        if (f(mid) > 0) == (side == "outer"):
+            lo = mid
+        else:
+            hi = mid
+    return (lo + hi) / 2
+
+
+def witnesses(data: dict) -> list[dict]:
+    """At each sampled k: r with V/X = 3/4 (rational), S enclosed in arb, its sign."""
+    out = []
+    with mp.workdps(60):
+        for ks in SAMPLE_K:
+            kk = sp.Rational(ks)
+            rw = root_ratio(mp.mpf("0.75"), mp.mpf(kk.p) / kk.q, data)
+            if rw is None:
+                out.append({"k": ks, "r": None, "S < 0 proved": False})
+                continue
+            rq = sp.Rational(mp.nstr(rw, 40))
+            S = arb_S(rq, kk, data)
+            out.append({"k": ks, "r": float(rq), "r exact": str(rq), "S (arb)": S.str(10),
+                        "S < 0 proved": bool(S < 0), "k * r": float(kk * rq)})
+    return out
+
+
+def k_cover(data: dict, k_hi=sp.Integer(2), n: int = 48) -> dict:
+    """Cover [K_LO, k_hi] by n arb balls; on each, V/X(r_j, k) > 1/2 for every k in the ball."""
+    import flint
+
+    lo, hi = K_LO, k_hi
+    step = (hi - lo) / n
+    ok, worst = True, None
+    with mp.workdps(30):
+        for j in range(n):
+            a, b = lo + j * step, lo + (j + 1) * step
+            mid = (a + b) / 2
+            ball = flint.arb(flint.fmpq(int(mid.p), int(mid.q)), flint.arf(float(step / 2) * (1 + 1e-9)))
+            rj = sp.Rational(mp.nstr(_argmax(mp.mpf(mid.p) / mid.q, data), 20))
+            val, _, _ = _arb_ratio(rj, ball, data)
+            above = bool(val > flint.arb(0.5))
+            ok = ok and above
+            low = float(val.lower())
+            worst = low if worst is None else min(worst, low)
+    return {"k interval": [float(lo), float(hi)], "balls": n, "V/X > 1/2 on every ball": ok,
+            "smallest lower end of V/X": worst}
+
+
+def large_k_proof(data: dict) -> dict[str, bool]:
+    """beta = r^2 g(r) with g(0) > 0 and g' bounded near 0: V/X ~ r^(2/k - 1) -> oo for k > 2."""
+    dd = data["d"]
+    g = (2 * dd**2 - r**2) / (dd**4 * (1 + (r**2 - dd**2) ** 2))
+    b = beta_of(r, dd)
+    # V/X = X/(4k) g^(1/k) r^(2/k) (2/r + g'/g), from beta'/beta = 2/r + g'/g
+    log_deriv = is_zero(sp.diff(b, r) / b - (2 / r + sp.diff(g, r) / g))
+    return {"beta = r^2 g(r)": is_zero(b - r**2 * g), "g(0) > 0": bool(g.subs(r, 0) > 0),
+            "g'(0) = 0": is_zero(sp.diff(g, r).subs(r, 0)), "beta'/beta = 2/r + g'/g": log_deriv,
+            "g > 0 on [0, d)": bool(sp.solveset(2 * dd**2 - r**2 <= 0, r, sp.Interval.Ropen(0, dd))
+                                    == sp.S.EmptySet)}
+
+
+def clearance_scaling(data: dict) -> dict:
+    """For large k the violating r lie in (r_in, r_out) with k r -> (X0/2, X0), X0 = 2 c_x."""
+    rows = []
+    with mp.workdps(50):
+        for ks in ("10", "100", "1000", "1e4", "1e6"):
+            kk = mp.mpf(ks)
+            ro = root_ratio(mp.mpf("0.5"), kk, data, "outer")
+            ri = root_ratio(mp.mpf(1), kk, data, "outer")
+            rows.append({"k": float(kk), "r_out (V/X = 1/2)": float(ro), "k r_out": float(kk * ro),
+                         "r at V/X = 1 (an equilibrium of the flow)": float(ri), "k r(V/X = 1)": float(kk * ri)})
+        kfam = {}
+        for es in CLEARANCES:
+            eps = mp.mpf(es)
+            f = lambda kk: _ratio_mp(eps, kk, data) - mp.mpf("0.5")
+            lo, hi = mp.mpf(2), mp.mpf(10) ** 6
+            if f(lo) <= 0:
+                kfam[es] = None
+                continue
+            for _ in range(200):
+                mid = (lo + hi) / 2
+                if f(mid) > 0:
+                    lo = mid
+                else:
+                    hi = mid
+            kfam[es] = float(lo)
+    return {"rows": rows, "X0 = 2 c_x": float(2 * data["c_x"]), "k_fam(eps)": kfam}
+
+
+@cache
+def verdicts() -> tuple[Verdict, ...]:
+    data = scenario_data()
+    S_red, _ = reduction_expr(data["d"])
+    S_der = derived_S(data["d"])
+    red_ok = is_zero(sp.powsimp(sp.expand(S_der - S_red), force=True))
+    active = only_b23_active(data)
+    lk = large_k_proof(data)
+    cover = k_cover(data)
+    wit = witnesses(data)
+    scal = clearance_scaling(data)
+    at_d = is_zero(sp.diff(beta_of(r, data["d"]), r).subs(r, data["d"]))
+    checks = {"S along the family equals 2 e^(-2 beta^(1/k)) (X - 2V)(X - V) (sympy, symbolic r, k)": red_ok,
+              "V/X = 0 at r = d (beta'(d) = 0)": at_d,
+              **{f"family: {key}": v for key, v in active.items()},
+              **{f"k > 2: {key}": v for key, v in lk.items()},
+              "k in [1/2, 2]: arb cover, V/X > 1/2 on every k-ball": cover["V/X > 1/2 on every ball"]}
+    for w in wit:
+        checks[f"witness k = {w['k']}: S < 0 enclosed in arb"] = w["S < 0 proved"]
+    kf = scal["k_fam(eps)"]
+    rows = scal["rows"]
+    w_by_k = {w["k"]: w for w in wit}
+    paper_ks = ", ".join(f"k = {key}: r = {w_by_k[key]['r']:.4g}, S = {w_by_k[key]['S (arb)']}"
+                         for key in ("1.2", "2"))
+    scal_txt = ", ".join(f"k = {row['k']:g}: k r_out = {row['k r_out']:.4g}" for row in rows)
+    kf_txt = ", ".join(f"eps = {e}: k >= {v:.4g}" for e, v in kf.items() if v is not None)
+    return (verdict(
+        "Proposition IV.3 in the paper's triangle, no clearance: no k works", "Prop. IV.3, (23)",
+        paper="there exists a sufficiently large k such that phi decreases along the closed loop",
+        correct=(f"false for every k >= 1/2 (the proof's own range), with no clearance assumption, in the built-in "
+                 f"triangle: on the family q_1 = (0, h/2), q_2 = (r/2, -h/2), q_3 = (-r/2, -h/2) (labels > delta^2 "
+                 f"for every delta < c_x = {float(data['c_x']):g}), S = 2 e^(-2 beta^(1/k)) (X - 2V)(X - V) < 0 "
+                 f"wherever V/X is in (1/2, 1), and such r exists for every k. The violating distances shrink "
+                 f"like 1/k ({scal_txt}; X0 = 2 c_x = {scal['X0 = 2 c_x']:g}), so a finite k needs a clearance "
+                 f"assumption eps, and then k must exceed this family's k_fam(eps) ({kf_txt}); under clearance eps "
+                 f"with gamma_d > 0 a finite k exists: the aggregate bound (navsym.bounds, docs/maths.md) and "
+                 f"`navsym certify` give it"),
+        refutes=checks,
+        counterexample={"scenario": data["name"], "family": "q1 = (0, h/2), q2 = (r/2, -h/2), q3 = (-r/2, -h/2)",
+                        "c_x": float(data["c_x"]), "h": float(data["h"]),
+                        "witnesses": [{key: w[key] for key in ("k", "r", "S (arb)")} for w in wit if w["r"]]},
+        explanation=(f"sympy derives S along the family from the definitions and reduces it to the scalar form "
+                     f"(difference simplifies to 0, symbolic r and k). For k > 2: beta = r^2 g(r), g(0) > 0, so "
+                     f"V/X ~ r^(2/k-1) -> oo at r -> 0 while V/X(d) = 0. For k in [1/2, 2]: {cover['balls']} arb "
+                     f"k-balls, V/X > 1/2 on each (smallest lower end {cover['smallest lower end of V/X']:.4g}). "
+                     f"Witnesses with S enclosed in arb at the paper's own k: {paper_ks}."),
+        module=__name__,
+        evidence={"k cover": cover, "witnesses": wit, "clearance scaling": scal},
+    ),)
