@@ -19,7 +19,7 @@ from functools import cache
 import sympy as sp
 
 from ._sym import LAMBDA_PAPER, d, inside, is_zero, lam, paper_form, r
-from .verdict import Verdict
+from .verdict import Verdict, verdict
 
 BETA_PAPER_LAMBDA = sp.factor(sp.simplify(inside(r**2, d, LAMBDA_PAPER)))
 FACTORED = r**2 * (2 * d**2 - r**2) / (d**4 * (1 + (r**2 - d**2) ** 2))
@@ -58,10 +58,10 @@ def verdicts() -> tuple[Verdict, ...]:
     one_minus_ok = is_zero(ONE_MINUS - lam * (r**2 - d**2) ** 2 / ((r**2 - d**2) ** 2 + 1))
     lam_big = 2 * LAMBDA_PAPER
     b0_big = sp.simplify(inside(sp.Integer(0), d, lam_big))  # = -1 for every d
-    holds = factor_ok and zeros_in == [0] and one_minus_ok and b0_big == -1
-    out.append(Verdict(
-        claim="range of beta_it and b_ij", equation="(4), (6)",
-        status="holds" if holds else "unclear",
+    checks = {"factorisation with lambda (5)": factor_ok, "only zero in [0, d] is r = 0": zeros_in == [0],
+              "1 - beta = lambda z^2/(1+z^2)": one_minus_ok, "beta(0) = -1 for lambda = 2 (5)": b0_big == -1}
+    out.append(verdict(
+        "range of beta_it and b_ij", "(4), (6)", holds=checks,
         paper="beta_it, b_ij in [0, 1], vanishing only at contact",
         correct=("with lambda = (1+d^4)/d^4: beta = r^2 (2 d^2 - r^2) / (d^4 (1 + (r^2-d^2)^2)) in [0, 1] "
                  "on 0 <= r <= d, zero only at r = 0; requires lambda <= (1+d^4)/d^4"),
@@ -71,9 +71,8 @@ def verdicts() -> tuple[Verdict, ...]:
         module=__name__, evidence={"factored": str(FACTORED), "zeros_in_[0,d]": [str(x) for x in zeros_in],
                                    "beta(0) for lambda = 2 (5)": b0_big},
     ))
-    out.append(Verdict(
-        claim="range of beta and phi >= 0", equation="(2), (3)",
-        status="holds" if holds else "unclear",
+    out.append(verdict(
+        "range of beta and phi >= 0", "(2), (3)", holds=checks,
         paper="beta: F -> [0, 1] vanishing only at contacts; phi = gamma_d / e^(beta^(1/k)) >= 0",
         correct="holds (a product of factors in [0, 1]; gamma_d >= 0 and exp(-beta^(1/k)) > 0)",
         explanation="Follows from the factorization above; each factor vanishes only at its own contact.",
@@ -83,17 +82,16 @@ def verdicts() -> tuple[Verdict, ...]:
     c1 = s["inside_0"] == 1 and s["inside_1"] == 0
     c2 = is_zero(s["inside_2"] - s["outside_2"])
     printed_ok = printed_form_agrees()
-    out.append(Verdict(
-        claim="smoothness of beta_it at r = d", equation="(4), (5)",
-        status="holds" if (c1 and printed_ok) else "false",
+    out.append(verdict(
+        "smoothness of beta_it at r = d", "(4), (5)",
+        holds={"value 1 and slope 0 at r = d from inside": c1, "printed form = Piecewise form": printed_ok},
         paper="beta_it is differentiable at r = d (so grad phi is continuous)",
         correct=(f"C^1 at r = d for every lambda (value 1, slope 0 both sides) but not C^2: "
                  f"d2beta/dr2 = {s['inside_2']} inside vs 0 outside"),
-        counterexample=None if c2 else {"d2beta/dr2 inside at r = d": s["inside_2"], "outside": 0},
         explanation=("One-sided derivatives of the inside branch at r = d computed with sympy; the slope "
                      "-2 lambda z/(1+z^2)^2 * 2r vanishes at z = 0 whatever lambda is. The printed form "
                      "(...)^((sign(d-r)+1)/2) equals the Piecewise form on both sides and at r = d. "
                      "A navigation function in the sense of Rimon-Koditschek must be C^2 (Morse); this one is not."),
-        module=__name__, evidence={k_: v for k_, v in s.items()},
+        module=__name__, evidence={**{k_: v for k_, v in s.items()}, "C^2 at r = d": c2},
     ))
     return tuple(out)

@@ -13,7 +13,7 @@ from functools import cache
 import sympy as sp
 
 from ._sym import LAMBDA_PAPER, d, proximity, sqnorm
-from .verdict import Verdict
+from .verdict import Verdict, verdict
 
 
 def far_factor() -> sp.Expr:
@@ -37,10 +37,10 @@ def example_products() -> dict[str, sp.Expr]:
 def verdicts() -> tuple[Verdict, ...]:
     one = far_factor()
     ex = example_products()
-    ok = one == 1 and ex["all"] == ex["sensed"] and 0 < ex["sensed"] < 1
-    return (Verdict(
-        claim="local functions: beta_i is the product over what agent i senses", equation="(7)-(9)",
-        status="holds" if ok else "false",
+    return (verdict(
+        "local functions: beta_i is the product over what agent i senses", "(7)-(9)",
+        holds={"factor at r = d + rho is 1": one == 1, "full product = sensed product": ex["all"] == ex["sensed"],
+               "the example is not trivial (0 < product < 1)": bool(0 < ex["sensed"] < 1)},
         paper="beta_i = prod_k beta_ik prod_j b_ij over obstacles and agents within d; "
               "gamma_di = sum_{l in N_i} gamma_il",
         correct=("holds: factors beyond d are identically 1, so the product over all obstacles/agents equals the "

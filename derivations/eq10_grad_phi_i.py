@@ -13,7 +13,7 @@ from functools import cache
 import sympy as sp
 
 from ._sym import grad, is_zero, k
-from .verdict import Verdict
+from .verdict import Verdict, verdict
 
 X = sp.Matrix(sp.symbols("x_0:3", real=True))
 GAMMA = sp.Function("gamma", positive=True)(*X)
@@ -30,9 +30,8 @@ def nav_gradient_identity() -> bool:
 
 @cache
 def verdicts() -> tuple[Verdict, ...]:
-    ok = nav_gradient_identity()
-    return (Verdict(
-        claim="gradient of phi_i", equation="(10)", status="holds" if ok else "false",
+    return (verdict(
+        "gradient of phi_i", "(10)", holds={"sympy gradient = (10) componentwise": nav_gradient_identity()},
         paper="grad_i phi_i = (1/e^(beta_i^(1/k))) [grad_i gamma_di - (gamma_di/k) beta_i^(1/k-1) grad_i beta_i]",
         correct="holds (prefactor exp(-beta_i^(1/k)); the extracted '1/rho_i^(1/k)' is a garbled e^(beta_i^(1/k)))",
         explanation="sympy differentiates gamma(x) exp(-beta(x)^(1/k)) for undefined gamma, beta; the difference "

@@ -13,7 +13,7 @@ from functools import cache
 import sympy as sp
 
 from ._sym import grad, is_zero, sqnorm, vec
-from .verdict import Verdict
+from .verdict import Verdict, verdict
 
 N, DIM = 4, 2
 EDGES = ((0, 1), (2, 0), (1, 2), (3, 1), (2, 3), (3, 2))
@@ -49,20 +49,18 @@ def verdicts() -> tuple[Verdict, ...]:
     half_sum = is_zero(GAMMA_D - sp.Rational(1, 2) * sum(GAMMA_DI))
     grads = all(is_zero(a - b) for i in range(N) for a, b in zip(grad(GAMMA_D, Q[i]), grad(GAMMA_DI[i], Q[i])))
     e13 = all(is_zero(a - b) for i in range(N) for a, b in zip(grad(GAMMA_DI[i], Q[i]), eq13(i)))
-    ok = half_sum and grads
     return (
-        Verdict(
-            claim="gamma_d = (1/2) sum gamma_di and grad_i gamma_d = grad_i gamma_di", equation="(11)",
-            status="holds" if ok else "false",
+        verdict(
+            "gamma_d = (1/2) sum gamma_di and grad_i gamma_d = grad_i gamma_di", "(11)",
+            holds={"gamma_d = (1/2) sum gamma_di": half_sum, "grad_i gamma_d = grad_i gamma_di": grads},
             paper="gamma_d = (1/2) sum_i gamma_di,  grad_i gamma_d = grad_i gamma_di",
             correct="holds when gamma_di counts every stored edge at i once, whichever its direction",
             explanation=("sympy, 4 agents, symbolic positions and offsets, edges in both directions and one pair "
                          "stored twice: gamma_d - (1/2) sum gamma_di and grad_i (gamma_d - gamma_di) expand to 0."),
             module=__name__,
         ),
-        Verdict(
-            claim="gradient of the local goal function", equation="(13)",
-            status="holds" if e13 else "false",
+        verdict(
+            "gradient of the local goal function", "(13)", holds={"sympy gradient of gamma_di = (13)": e13},
             paper="grad_i gamma_di = 2 sum_{l in N_i} (q_i - q_l - c_il)",
             correct="holds with c_il := -c_li for edges stored as (l, i), one term per stored edge",
             explanation="sympy gradient of gamma_di equals (13) for every agent of the same graph.",

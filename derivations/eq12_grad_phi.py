@@ -15,7 +15,7 @@ from itertools import combinations
 import sympy as sp
 
 from ._sym import grad, is_zero, k, sqnorm, vec
-from .verdict import Verdict
+from .verdict import Verdict, verdict
 
 N, DIM, S = 3, 2, 2
 EDGES = ((0, 1), (2, 1))
@@ -48,17 +48,17 @@ def verdicts() -> tuple[Verdict, ...]:
     prod = all(is_zero(a - omitted(i) * b) for i in range(N)
                for a, b in zip(grad(BETA, Q[i]), grad(BETA_I[i], Q[i])))
     return (
-        Verdict(
-            claim="gradient of phi with respect to q_i", equation="(12)", status="holds" if ok12 else "false",
+        verdict(
+            "gradient of phi with respect to q_i", "(12)", holds={"sympy gradient of phi = (12)": ok12},
             paper="grad_i phi = (1/e^(beta^(1/k))) [grad_i gamma_di - (gamma_d/k) beta^(1/k-1) grad_i beta]",
             correct="holds (uses (11): grad_i gamma_d = grad_i gamma_di)",
             explanation="sympy gradient of gamma_d exp(-beta^(1/k)) for 3 agents, boundary, 2 obstacles and "
                         "all pairs (undefined proximity factors) equals (12) componentwise.",
             module=__name__,
         ),
-        Verdict(
-            claim="grad_i beta = bar_beta_i grad_i beta_i, bar_beta_i independent of q_i", equation="(21)",
-            status="holds" if (free and prod) else "false",
+        verdict(
+            "grad_i beta = bar_beta_i grad_i beta_i, bar_beta_i independent of q_i", "(21)",
+            holds={"beta/beta_i free of q_i": free, "grad_i beta = bar_beta_i grad_i beta_i": prod},
             paper="beta = bar_beta_i beta_i, bar_beta_i does not depend on q_i, so grad_i beta = bar_beta_i"
                   " grad_i beta_i",
             correct="holds (each pair b_ij appears once in beta and once in beta_i)",
