@@ -20,7 +20,7 @@ from functools import cache
 import sympy as sp
 
 from ._sym import dot, grad, is_zero, sqnorm, vec
-from .verdict import Verdict
+from .verdict import Verdict, verdict
 
 DIM = 2
 
@@ -42,15 +42,18 @@ def decomposition(n_i: int) -> dict[str, bool]:
 
 def triangle_counterexample() -> dict:
     """Agent 1 (index 0) of the built-in 'triangle' scenario at the midpoint of its two targets."""
-    s3 = sp.sqrt(3)
-    c01, c02 = sp.Matrix([sp.Rational(1, 5), s3 / 5]), sp.Matrix([-sp.Rational(1, 5), s3 / 5])
+    from navsym.scenario import load_scenario
+
+    sc = load_scenario("triangle")   # offsets as stored (exact binary rationals)
+    (_, _, e1), (_, _, e2) = sc.edges
+    c01, c02 = sp.Matrix([sp.Rational(float(v)) for v in e1]), sp.Matrix([sp.Rational(float(v)) for v in e2])
     q0 = sp.Matrix([0, 0])
     q1 = sp.Matrix([sp.Rational(7, 20), 0]) - c01
     q2 = sp.Matrix([-sp.Rational(7, 20), 0]) - c02
     l01, l02 = sqnorm(q0 - q1 - c01), sqnorm(q0 - q2 - c02)
     x = 2 * ((q0 - q1 - c01) + (q0 - q2 - c02))
     delta2 = sp.Rational(3, 25)  # 0.12 < both labels (0.1225)
-    R = 1
+    R = sp.Rational(sc.R)
     return {
         "scenario": "triangle", "agent": "1", "q": [[float(v) for v in p] for p in (q0, q1, q2)],
         "labels": [l01, l02], "delta^2": delta2, "|grad_i gamma_di|": sp.sqrt(sqnorm(x)),
@@ -90,43 +93,44 @@ def verdicts() -> tuple[Verdict, ...]:
     g = lambda p: sqnorm(p - a)
     conv = is_zero(g(q) - g(y) - dot(grad(g(y), y), q - y) - sqnorm(q - y))
     return (
-        Verdict(
-            claim="Lemma IV.1 proof: min over q_i of gamma_di is 0", equation="(14)",
-            status="false" if (ident and tri_fails) else "unclear",
+        verdict(
+            "Lemma IV.1 proof: min over q_i of gamma_di is 0", "(14)",
+            refutes={"identities for n_i = 1, 2, 3": ident, "triangle witness: labels > delta^2, gradient 0": tri_fails},
             paper="with x the globally optimal argument, gamma_di(x) = 0",
             correct="min_{q_i} gamma_di = sum_l |a_l - m|^2 (a_l = q_l + c_il, m their mean): zero only if"
                     " all targets coincide",
             counterexample={"labels": tri["labels"], "min_q_i gamma_di": sum(tri["labels"]), "n_i": 2},
             explanation=("sympy identity gamma_di = n_i |q_i - m|^2 + sum |a_l - m|^2 for n_i = 1, 2, 3; at"
                          " the triangle "
-                         "counterexample the minimum is the sum of the two labels, 0.245, not 0."),
+                         f"counterexample the minimum is the sum of the two labels, {float(sum(tri['labels'])):.6g}, not 0."),
             module=__name__, evidence={"n_i=1": d1, "n_i=2": d2, "n_i=3": d3},
         ),
-        Verdict(
-            claim="Lemma IV.1 proof: |y - x| <= R", equation="(14)",
-            status="false" if one["|y - x|"] > 2 * one["R"] else "unclear",
+        verdict(
+            "Lemma IV.1 proof: |y - x| <= R", "(14)",
+            refutes={"|y - x| > 2R at the witness": bool(one["|y - x|"] > 2 * one["R"])},
             paper="minimising gamma_di(y)/|y - x| gives n_i delta^2 / R (|y - x| at most R)",
             correct="|y - x| <= |y| + |x| with x = q_l + c_il possibly outside the workspace: up to 2R + |c_il|",
             counterexample={k_: one[k_] for k_ in ("R", "q_i", "minimiser x", "|y - x|")},
-            explanation="Exact numbers: the minimiser lies at distance 3.3 from q_i in a workspace of radius 1.",
+            explanation=(f"Exact numbers: the minimiser lies at distance {float(one['|y - x|']):.4g} from q_i in a "
+                         f"workspace of radius {one['R']}."),
             module=__name__,
         ),
-        Verdict(
-            claim="Lemma IV.1 for n_i = 1", equation="(14)",
-            status="holds_with_correction" if (exact1 and conv and one_fails) else "unclear",
+        verdict(
+            "Lemma IV.1 for n_i = 1", "(14)", refutes={"witness: label > delta^2, |grad| < delta^2/R": one_fails},
+            corrects={"|grad|q - a|^2|^2 = 4|q - a|^2": exact1, "convexity step": conv},
             paper="|grad_i gamma_di| >= n_i delta^2 / R",
             correct="|grad_i gamma_di| = 2 sqrt(gamma_il) > 2 delta; the printed delta^2/R follows only if delta <= 2R",
             counterexample={k_: one[k_] for k_ in ("R", "q_i", "q_l", "c_il", "label", "delta^2",
                                                   "|grad_i gamma_di|", "paper bound delta^2/R")},
             explanation=("sympy: |grad|q - a|^2|^2 = 4|q - a|^2 exactly, and the convexity step holds "
-                         "(gamma(x) - gamma(y) - grad(y).(x - y) = |x - y|^2). With offset 1.5 in R = 1 the"
-                         " label 10.89 "
-                         "> delta^2 = 10.8 but |grad| = 6.6 < delta^2/R = 10.8."),
+                         f"(gamma(x) - gamma(y) - grad(y).(x - y) = |x - y|^2). With offset {float(one['c_il'][0]):g} "
+                         f"in R = {one['R']} the label {float(one['label']):g} > delta^2 = {float(one['delta^2']):g} but "
+                         f"|grad| = {float(one['|grad_i gamma_di|']):g} < delta^2/R = {float(one['paper bound delta^2/R']):g}."),
             module=__name__,
         ),
-        Verdict(
-            claim="Lemma IV.1 for n_i >= 2", equation="(14)",
-            status="false" if (ident and tri_fails) else "unclear",
+        verdict(
+            "Lemma IV.1 for n_i >= 2", "(14)",
+            refutes={"identities for n_i = 1, 2, 3": ident, "triangle witness: labels > delta^2, gradient 0": tri_fails},
             paper="gamma_il > delta^2 for all l in N_i implies |grad_i gamma_di| >= n_i delta^2 / R",
             correct=("|grad_i gamma_di|^2 = 4 n_i (gamma_di - min_{q_i} gamma_di); no lower bound follows"
                      " from edge labels "
@@ -134,9 +138,10 @@ def verdicts() -> tuple[Verdict, ...]:
                      "|grad_i gamma_di| (or |q_i - m|) itself"),
             counterexample={k_: tri[k_] for k_ in ("scenario", "agent", "q", "labels", "delta^2",
                                                   "|grad_i gamma_di|", "paper bound n_i delta^2 / R")},
-            explanation=("Exact: in the built-in triangle scenario, agent 1 at the midpoint of its targets"
-                         " (+-0.35, 0) has "
-                         "both labels 0.1225 > delta^2 = 0.12 and zero gradient, below the claimed 0.24."),
+            explanation=("Exact: in the built-in triangle scenario (offsets as stored), agent 1 at the midpoint of its "
+                         f"targets has both labels {float(min(tri['labels'])):.6g} > delta^2 = {float(tri['delta^2']):g} "
+                         f"and gradient {float(tri['|grad_i gamma_di|']):g}, below the claimed "
+                         f"{float(tri['paper bound n_i delta^2 / R']):g}."),
             module=__name__,
         ),
     )

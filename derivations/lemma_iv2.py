@@ -19,7 +19,7 @@ import mpmath
 import sympy as sp
 
 from ._sym import LAMBDA_PAPER, beta_z, d, grad, is_zero, lam, sqnorm, vec, z
-from .verdict import Verdict
+from .verdict import Verdict, verdict
 
 PAPER_15_FACTOR = -2 * lam * z / (1 + z**2) ** 2
 PAPER_16 = -4 * lam * z / (1 + z**2) ** 2 * sp.sqrt(z + d**2)
@@ -87,43 +87,47 @@ def verdicts() -> tuple[Verdict, ...]:
     maximiser_ok = len(fz) == 1 and is_zero(fz[0] + sp.Rational(2, 3) * d**2)
     maxF = sp.simplify(F.subs(z, -sp.Rational(2, 3) * d**2))
     maxF_ok = is_zero(maxF - CORRECT_MAX_F)
-    maxF_paper_wrong = not is_zero(maxF - PAPER_MAX_F)
+    # a witness, not a failed simplification: at d = 1/5 the two values differ exactly
+    maxF_paper_wrong = (maxF - PAPER_MAX_F).subs({lam: LAMBDA_PAPER}).subs(d, sp.Rational(1, 5)).is_zero is False
     cubic_ok = z not in sp.cancel(cp["grad_numerator"] / CRITICAL_CUBIC).free_symbols
+    # exact witness at d = 2: |grad beta_it| (16) at a rational z near the maximiser, against (18)
+    z_w = sp.Rational(round(true_max(2.0)[0] * 10**6), 10**6)
+    g2 = PAPER_16.subs(lam, LAMBDA_PAPER).subs(d, 2).subs(z, z_w)
+    witness2 = bool(g2 > PAPER_18.subs(d, 2)) and bool(-4 < z_w < 0)
     dstar = crossover()
     z02, m02 = true_max(0.2)
     z2, m2 = true_max(2.0)
     p02, p2 = float(PAPER_18.subs(d, 0.2)), float(PAPER_18.subs(d, 2))
     out = [
-        Verdict(claim="Lemma IV.2: gradient of beta_it", equation="(15)", status="holds" if c["(15)"] else "false",
+        verdict("Lemma IV.2: gradient of beta_it", "(15)", holds={"(15)": c["(15)"]},
                 paper="grad_i beta_it = -2 lambda z_it / (1 + z_it^2)^2 grad z_it", correct="holds",
                 explanation="sympy: d beta/dz = -2 lambda z/(1+z^2)^2 and grad z = 2 (q_i - p_t) in R^3"
                             " (symbolic q_i, p_t, d, lambda).", module=__name__),
-        Verdict(claim="Lemma IV.2: norm of the gradient", equation="(16)",
-                status="holds" if c["(16) squared"] else "false",
+        verdict("Lemma IV.2: norm of the gradient", "(16)", holds={"(16) squared": c["(16) squared"]},
                 paper="|grad_i beta_it| = -4 lambda z_it / (1 + z_it^2)^2 sqrt(z_it + d^2)",
                 correct="holds for every d (z + d^2 = r^2, so sqrt(z + d^2) = r; nonnegative since z <= 0 inside)",
                 explanation="sympy: |grad beta|^2 equals the square of (16) identically; |grad z| = 2r = 2"
                             " sqrt(z + d^2).",
                 module=__name__),
-        Verdict(claim="Lemma IV.2: maximiser of F", equation="(17)",
-                status="holds" if maximiser_ok else "false",
+        verdict("Lemma IV.2: maximiser of F", "(17)", holds={"unique interior critical point -2d^2/3": maximiser_ok},
                 paper="F(z) = (1 + z^2)^2 |grad beta_it| is maximised at z = -2 d^2 / 3", correct="holds",
                 explanation=f"sympy: the critical points of F are {cp['F_critical']}; the interior one is -2d^2/3.",
                 module=__name__),
-        Verdict(claim="Lemma IV.2: maximum of F", equation="(17)-(18)",
-                status="false" if (maxF_ok and maxF_paper_wrong) else "holds",
+        verdict("Lemma IV.2: maximum of F", "(17)-(18)",
+                refutes={"F(-2d^2/3) = 8 lambda d^3/(3 sqrt 3)": maxF_ok, "differs from the print at d = 1/5": maxF_paper_wrong},
                 paper="max F = 8 lambda / (3 sqrt(3) d^3) = 8 (1 + d^4) / (3 sqrt(3) d^7)",
                 correct="max F = 8 lambda d^3 / (3 sqrt(3)) = 8 (1 + d^4) / (3 sqrt(3) d)",
                 counterexample={"d": 0.2, "F(-2d^2/3)": float(CORRECT_18.subs(d, 0.2)), "paper": p02},
                 explanation=f"sympy: F(-2d^2/3) = {maxF}; the printed value differs by the factor d^6.",
                 module=__name__, evidence={"maxF": maxF}),
-        Verdict(claim="Lemma IV.2: the bound (18)", equation="(18)",
-                status="false" if (m2 > p2 and m02 < p02 and cubic_ok) else "unclear",
+        verdict("Lemma IV.2: the bound (18)", "(18)",
+                refutes={"exact |grad beta_it| at d = 2 above (18)": witness2, "critical points from the cubic": cubic_ok},
                 paper="|grad_i beta_it| <= 8 (1 + d^4) / (3 sqrt(3) d^7) for every d",
                 correct=("|grad_i beta_it| <= 8 (1 + d^4) / (3 sqrt(3) d) for every d (max F); the exact max is at the "
                          "root in (-d^2, 0) of 5 z^3 + 6 d^2 z^2 - 3 z - 2 d^2. The printed bound holds only for "
                          f"d <= d* = {dstar:.6f}"),
-                counterexample={"d": 2.0, "z*": z2, "max |grad beta_it|": m2, "paper bound (18)": p2},
+                counterexample={"d": 2.0, "z*": z2, "max |grad beta_it|": m2, "paper bound (18)": p2,
+                                "exact witness z": z_w, "|grad beta_it| at z (exact)": g2},
                 explanation=(f"Exact maximiser from the cubic. At d = 0.2 the true max is {m02:.6g} against"
                              f" the printed "
                              f"{p02:.6g} (ratio {p02 / m02:.0f}: valid but loose); at d = 2 the true max"

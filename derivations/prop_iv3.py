@@ -29,7 +29,7 @@ import sympy as sp
 
 from . import _mpeval
 from ._sym import dot, is_zero, k, sqnorm, vec
-from .verdict import Verdict
+from .verdict import Check, Verdict, verdict
 
 DIM = 3
 x, a, b = vec("x", DIM), vec("a", DIM), vec("b", DIM)
@@ -187,7 +187,6 @@ def chain_counterexample(k_value: float | None = None, eps: str = "0.05", M: int
 @cache
 def verdicts() -> tuple[Verdict, ...]:
     ip = inner_product_identity()
-    exp_wrong = not is_zero(TRUE_PRODUCT - PAPER_EXPANSION)
     exp_right = is_zero(TRUE_PRODUCT - CORRECT_EXPANSION)
     eq22 = is_zero((dot(x, x) - A_EXPR / k) - TRUE_PRODUCT)
     amgm = is_zero((dot(x, x) + sqnorm(a + b)) / 2 - dot(x, a + b) - sqnorm(x - a - b) / 2)
@@ -202,52 +201,68 @@ def verdicts() -> tuple[Verdict, ...]:
     num = {"x": [1, 0, 0], "a": [1, 0, 0], "b": [1, 0, 0], "k": 1,
            "(x - a/k).(x - b/k)": TRUE_PRODUCT.subs({**dict(zip(x, xv)), **dict(zip(a, xv)), **dict(zip(b, xv)), k: 1}),
            "paper expansion": PAPER_EXPANSION.subs({**dict(zip(x, xv)), **dict(zip(a, xv)), **dict(zip(b, xv)), k: 1})}
-    ab = ab_bound_counterexample()
     chain = chain_bound()
+    exp_wrong = (num["(x - a/k).(x - b/k)"] - num["paper expansion"]).is_zero is False   # exact witness
+    excess_at = chain["printed/derived excess"].subs({R_: 1, G_: 2, Gamma: 1})
+    ab = ab_bound_counterexample()
     M = __name__
     return (
-        Verdict("inner product <grad_i phi, grad_i phi_i>", "Prop. IV.3", "holds" if ip else "false",
+        verdict("inner product <grad_i phi, grad_i phi_i>", "Prop. IV.3", holds={"identity": ip}, paper=
                 "[grad_i gamma_di - (gamma_d/k) beta^(1/k-1) grad_i beta]^T [grad_i gamma_di - (gamma_di/k)"
                 " beta_i^(1/k-1) "
-                "grad_i beta_i] / e^(beta^(1/k) + beta_i^(1/k))", "holds",
+                "grad_i beta_i] / e^(beta^(1/k) + beta_i^(1/k))", correct="holds",
                 explanation="sympy: the product of (12) and (10) with symbolic vectors equals the printed formula.",
                 module=M),
-        Verdict("expansion of (x_i - a_i/k)^T (x_i - b_i/k)", "Prop. IV.3",
-                "false" if (exp_wrong and exp_right) else "holds",
-                "x^T x - (1/k) x^T (a + b) - (1/k^2) a^T b", "x^T x - (1/k) x^T (a + b) + (1/k^2) a^T b",
+        verdict("expansion of (x_i - a_i/k)^T (x_i - b_i/k)", "Prop. IV.3",
+                refutes={"printed expansion differs at x = a = b = e_1, k = 1": exp_wrong},
+                corrects={"expansion with + a^T b / k^2": exp_right},
+                paper="x^T x - (1/k) x^T (a + b) - (1/k^2) a^T b", correct="x^T x - (1/k) x^T (a + b) + (1/k^2) a^T b",
                 counterexample=num, explanation="sympy expansion; the sign of the last term is +. (22) uses"
                                                 " the + sign.",
                 module=M),
-        Verdict("sufficient condition (22)", "(22)", "holds" if eq22 else "false",
-                "|x_i|^2 > (1/k)[x_i^T (a_i + b_i) - (1/k) a_i^T b_i]", "holds (equivalent to the correct"
+        verdict("sufficient condition (22)", "(22)", holds={"identity": eq22},
+                paper="|x_i|^2 > (1/k)[x_i^T (a_i + b_i) - (1/k) a_i^T b_i]", correct="holds (equivalent to the correct"
                                                                         " expansion > 0)",
                 explanation="sympy: |x|^2 - {A}/k equals (x - a/k).(x - b/k) identically.", module=M),
-        Verdict("bound {A} < {B}", "Prop. IV.3", "holds_with_correction" if (amgm and bexp) else "false",
-                "{A} < (|x|^2 + |a + b|^2)/2 - (1/k) a^T b = (1/2)[|x|^2 + |a|^2 + |b|^2 + 2 ((k-1)/k) a^T b]",
-                "'<=' (equality when x_i = a_i + b_i); the expression for {B} is right",
+        verdict("bound {A} < {B}", "Prop. IV.3",
+                refutes={"equality at x = a + b: (|x|^2 + |a+b|^2)/2 - x.(a+b) = |x - a - b|^2/2": amgm},
+                corrects={"{B} expression": bexp, "AM-GM identity": amgm},
+                paper="{A} < (|x|^2 + |a + b|^2)/2 - (1/k) a^T b = (1/2)[|x|^2 + |a|^2 + |b|^2 + 2 ((k-1)/k) a^T b]",
+                correct="'<=' (equality when x_i = a_i + b_i); the expression for {B} is right",
                 counterexample={"x": "a + b", "gap": 0},
                 explanation="sympy: (|x|^2 + |a+b|^2)/2 - x.(a+b) = |x - a - b|^2/2 >= 0, zero at x = a + b.",
                 module=M),
-        Verdict("role of k > 1/2", "Prop. IV.3", "holds" if (khalf == sp.Interval(sp.Rational(1, 2), sp.oo) and par)
-                else "unclear",
-                "assuming k > 1/2, {B} < (1/2)[|x|^2 + (|a| + |b|)^2]",
-                "holds: {k > 0 : |1 - 1/k| <= 1} = [1/2, oo); since a_i = mu_i b_i (mu_i >= 0), a_i^T b_i >= 0 and the "
+        verdict("role of k > 1/2", "Prop. IV.3",
+                holds={"{k : |1 - 1/k| <= 1} = [1/2, oo)": khalf == sp.Interval(sp.Rational(1, 2), sp.oo),
+                       "a_i = mu_i b_i": par},
+                paper="assuming k > 1/2, {B} < (1/2)[|x|^2 + (|a| + |b|)^2]",
+                correct="holds: {k > 0 : |1 - 1/k| <= 1} = [1/2, oo); since a_i = mu_i b_i (mu_i >= 0), a_i^T b_i >= 0 and the "
                 "step holds for every k > 0",
                 explanation=f"sympy solveset gives {khalf}; a_i = (gamma_d/gamma_di) bar_beta_i^(1/k) b_i identically.",
                 module=M),
-        Verdict("condition on k from (22)", "Prop. IV.3", "holds" if bad == 0 and sharp else "false",
-                "k > (1/2)[1 + (|a_i| + |b_i|)^2 / |x_i|^2]",
-                "holds (sufficient); sharper: k > max(|a_i|, |b_i|) / |x_i|, because "
+        verdict("condition on k from (22)", "Prop. IV.3",
+                holds={"(22) identity": eq22, "AM-GM step": amgm, "{B} expression": bexp,
+                       "|1 - 1/k| <= 1 for k >= 1/2": khalf == sp.Interval(sp.Rational(1, 2), sp.oo),
+                       "sharp factorization": sharp},
+                evidence={"random (x, a, b) just above the condition with P <= 0": bad},
+                paper="k > (1/2)[1 + (|a_i| + |b_i|)^2 / |x_i|^2]",
+                correct="holds (sufficient); sharper: k > max(|a_i|, |b_i|) / |x_i|, because "
                 "P_i e^(beta^(1/k)+beta_i^(1/k)) >= (|x_i| - |b_i|/k)(|x_i| - |a_i|/k) when a_i = mu_i b_i",
-                explanation=f"{2000} random (x, a, b) at k just above the condition: {bad} with P <= 0; the sharp "
+                explanation=f"Proof: the chain (22), AM-GM and Cauchy-Schwarz with |1 - 1/k| <= 1 (sympy identities); "
+                            f"2000 random (x, a, b) at k just above the condition: {bad} with P <= 0; the sharp "
                             "factorization X^2 - (1+mu) X V + mu V^2 = (X - V)(X - mu V) is a sympy identity.",
                 module=M),
-        Verdict("bounds on |a_i| and |b_i|", "Prop. IV.3",
-                "false" if (ab["|a_1|"] > ab["gamma_d |grad_1 beta|"] and ab["|b_1|"] > ab["gamma_d1 |grad_1 beta_1|"]
-                            and ab["|grad_1 beta|"] < ab["|grad_1 beta_1|"] and par) else "unclear",
-                "|a_i| <= gamma_d |grad_i beta| <= (N/2) max gamma_di |grad_i beta|, "
+        verdict("bounds on |a_i| and |b_i|", "Prop. IV.3",
+                refutes=[Check("|a_1| > gamma_d |grad_1 beta| (30-digit mpmath)",
+                               bool(ab["|a_1|"] > ab["gamma_d |grad_1 beta|"]), "evidence"),
+                         Check("|b_1| > gamma_d1 |grad_1 beta_1| (30-digit mpmath)",
+                               bool(ab["|b_1|"] > ab["gamma_d1 |grad_1 beta_1|"]), "evidence"),
+                         Check("|grad_1 beta| < |grad_1 beta_1| (30-digit mpmath)",
+                               bool(ab["|grad_1 beta|"] < ab["|grad_1 beta_1|"]), "evidence"),
+                         Check("a_i = mu_i b_i", par)],
+                paper="|a_i| <= gamma_d |grad_i beta| <= (N/2) max gamma_di |grad_i beta|, "
                 "|b_i| <= gamma_di |grad_i beta_i| <= (N/2) max gamma_di |grad_i beta|",
-                "|a_i| = gamma_d beta^(1/k-1) |grad_i beta|, |b_i| = gamma_di beta_i^(1/k-1) |grad_i beta_i|:"
+                correct="|a_i| = gamma_d beta^(1/k-1) |grad_i beta|, |b_i| = gamma_di beta_i^(1/k-1) |grad_i beta_i|:"
                 " the factor "
                 "beta^(1/k-1) >= 1 for k > 1 is unbounded near contact; and |grad_i beta| = bar_beta_i |grad_i beta_i| "
                 "<= |grad_i beta_i| (the second chain is reversed). gamma_d <= (N/2) max gamma_di holds",
@@ -261,11 +276,12 @@ def verdicts() -> tuple[Verdict, ...]:
                              f"{ab['(N/2) max gamma_di |grad_1 beta|']:.6g}. The dropped factor beta^(1/k-1) grows"
                              " like 1/r^(2 - 2/k) at contact."),
                 module=M),
-        Verdict("assembly of (23) from the proof's chain", "(23)",
-                "false" if (chain["intermediate matches print"] and not is_zero(chain["printed/derived excess"] - 1)
-                            and chain["derived with Gamma = 2R, G^2 -> G minus printed"] == 0) else "unclear",
-                "k > 1/2 + N^2 max{gamma_di}^2 |grad_i beta|^2 / (2 |x_i|^2) and, using (21) and (14), (23)",
-                f"the chain's own substitutions give k > {chain['derived (23)']} (Gamma = max gamma_di, G = (18)); "
+        verdict("assembly of (23) from the proof's chain", "(23)",
+                refutes={"intermediate line reproduced": chain["intermediate matches print"],
+                         "printed/derived excess != 1 at R = 1, G = 2, Gamma = 1": excess_at.is_zero is False,
+                         "equal after Gamma -> 2R, G^2 -> G": chain["derived with Gamma = 2R, G^2 -> G minus printed"] == 0},
+                paper="k > 1/2 + N^2 max{gamma_di}^2 |grad_i beta|^2 / (2 |x_i|^2) and, using (21) and (14), (23)",
+                correct=f"the chain's own substitutions give k > {chain['derived (23)']} (Gamma = max gamma_di, G = (18)); "
                 "(23) instead has R^4 for Gamma^2 R^2 (as if Gamma = 2R, a length for a squared length), G for G^2,"
                 " and Gamma is never bounded",
                 counterexample={"printed/derived": chain["printed/derived excess"],
@@ -276,16 +292,19 @@ def verdicts() -> tuple[Verdict, ...]:
                              f"(23) is {chain['printed/derived excess']} times its k-excess over 1/2, and equals it "
                              "exactly after Gamma -> 2R and G^2 -> G."),
                 module=M, evidence={k_: v for k_, v in chain.items()}),
-        Verdict("the bound (23) and Proposition IV.3", "(23)", "false" if (ce["S"] < 0 and ce3["S"] < 0) else "unclear",
-                "k > 1/2 + 2 N^2 R^4 (s+1)^2 {8 (1+d^4)/(3 sqrt(3) d^7)} / (n_i^2 delta^4) implies dphi/dt < 0",
-                f"no k makes dphi/dt < 0 on {{labels > delta^2}} without a clearance assumption (for every k > 2 a "
+        verdict("the bound (23) and Proposition IV.3", "(23)",
+                refutes=[Check("S < 0 at k = (23) (60-digit mpmath, not interval)", bool(ce["S"] < 0), "evidence"),
+                         Check("S < 0 at k = 3 (60-digit mpmath)", bool(ce3["S"] < 0), "evidence")],
+                paper="k > 1/2 + 2 N^2 R^4 (s+1)^2 {8 (1+d^4)/(3 sqrt(3) d^7)} / (n_i^2 delta^4) implies dphi/dt < 0",
+                correct=f"no k makes dphi/dt < 0 on {{labels > delta^2}} without a clearance assumption (for every k > 2 a "
                 f"configuration with S < 0 exists; at k = (23) the counterexample has agent 1 only "
                 f"{ce['distance to obstacle']:.2g} from the obstacle: the paper's premise has no clearance, and with "
                 f"a clearance the corrected condition applies); see the corrected sufficient condition (clearance "
-                f"epsilon, gradient floor) in derivations/corrected_bound.py",
+                f"epsilon, gradient floor) in derivations/corrected_bound.py; the proof for every k >= 1/2 in the "
+                f"paper's own triangle is the row 'Proposition IV.3 in the paper's triangle, no clearance'",
                 counterexample={k_: ce[k_] for k_ in ("positions", "obstacles", "R", "d", "k", "delta", "labels",
                                                      "distance to obstacle", "P", "S")},
-                explanation=(f"A 7-agent chain (edges l -> l+1, offset (-0.25, 0)), one obstacle, d = 0.2, R"
+                explanation=(f"A {len(ce['positions'])}-agent chain (edges l -> l+1, offset (-0.25, 0)), one obstacle, d = 0.2, R"
                              f" = 1, every label "
                              f"> delta^2, k = (23) = {ce['k']:.6g}: S = {ce['S']:.6g} < 0 (60-digit mpmath;"
                              f" the CasADi model "

@@ -11,7 +11,8 @@ from .verdict import Verdict
 
 MODULES = (
     "eq02_ranges", "eq05_lambda", "eq07_09_local", "eq10_grad_phi_i", "eq11_gamma", "eq12_grad_phi",
-    "lemma_iv1", "lemma_iv2", "eq19_21_product", "prop_iv3", "safety", "corrected_bound",
+    "lemma_iv1", "lemma_iv2", "eq19_21_product", "prop_iv3", "prop_iv3_family", "safety", "notation",
+    "corrected_bound",
 )
 
 
@@ -102,11 +103,12 @@ def to_markdown(records: list[dict], bound_section: str = "", evidence: list[dic
                 notes: dict[str, dict[str, str]] | None = None) -> str:
     """The audit as Markdown: the verdict table, the corrected bound, the proofs_check evidence by scenario."""
     lines = ["# Audit of the paper's claims", "",
-             "| # | equation | claim | verdict | paper | correct | counterexample |",
-             "|---|---|---|---|---|---|---|"]
+             "| # | equation | claim | verdict | strength | paper | strongest earned form | counterexample |",
+             "|---|---|---|---|---|---|---|---|"]
     cell = lambda s: str(s).replace("|", "\\|").replace("\n", " ")
     for n, r in enumerate(records, 1):
-        lines.append(f"| {n} | {cell(r['equation'])} | {cell(r['claim'])} | **{r['verdict']}** | {cell(r['paper'])} | "
+        lines.append(f"| {n} | {cell(r['equation'])} | {cell(r['claim'])} | **{r['verdict']}** | "
+                     f"{cell(r.get('strength', ''))} | {cell(r['paper'])} | "
                      f"{cell(r['correct'])} | {cell(_short(r['counterexample']))} |")
     counts: dict[str, int] = {}
     for r in records:
@@ -125,7 +127,7 @@ def to_html(records: list[dict], bound_section: str = "", evidence: list[dict] |
     esc = lambda s: html.escape(str(s))
     rows = "\n".join(
         f"<tr class='{esc(r['verdict'])}'><td>{esc(r['equation'])}</td><td>{esc(r['claim'])}</td>"
-        f"<td><b>{esc(r['verdict'])}</b></td><td>{esc(r['paper'])}</td><td>{esc(r['correct'])}</td>"
+        f"<td><b>{esc(r['verdict'])}</b></td><td>{esc(r.get('strength', ''))}</td><td>{esc(r['paper'])}</td><td>{esc(r['correct'])}</td>"
         f"<td>{esc(_short(r['counterexample']))}</td></tr>" for r in records)
     ev = ""
     if evidence is not None:
@@ -143,6 +145,6 @@ def to_html(records: list[dict], bound_section: str = "", evidence: list[dict] |
     return ("<!DOCTYPE html><html><head><meta charset='utf-8'><title>navsym audit</title><style>"
             "td{vertical-align:top;border:1px solid #ccc;padding:4px} .false{background:#fdd} "
             ".holds_with_correction{background:#ffd} .holds{background:#dfd}</style></head><body>"
-            "<h1>Audit of the paper's claims</h1><table><tr><th>equation</th><th>claim</th><th>verdict</th>"
+            "<h1>Audit of the paper's claims</h1><table><tr><th>equation</th><th>claim</th><th>verdict</th><th>strength</th>"
             f"<th>paper</th><th>correct</th><th>counterexample</th></tr>{rows}</table>"
             f"<pre>{esc(bound_section)}</pre>{ev}</body></html>")

@@ -22,7 +22,7 @@ from functools import cache
 import sympy as sp
 
 from ._sym import LAMBDA_PAPER, d, inside, k, r
-from .verdict import Verdict
+from .verdict import Check, Verdict, verdict
 
 BETA = sp.factor(inside(r**2, d, LAMBDA_PAPER))
 SLOPE = sp.diff(BETA, r)
@@ -43,15 +43,23 @@ def contact_values() -> dict[str, sp.Expr]:
 
 def diamond_collision_minimum() -> dict:
     """The diamond formation translated so that agent 1 sits on obstacle p1: gamma_d = 0, phi = 0."""
-    targets = {"1": (0, 0), "2": (-sp.Rational(1, 4), -sp.Rational(1, 4)), "3": (sp.Rational(1, 4), -sp.Rational(1, 4)),
-               "4": (0, -sp.Rational(1, 2))}
-    # offsets from the built-in diamond: 1->2 (1/4, 1/4), 1->3 (-1/4, 1/4), 2->4 (-1/4, 1/4), 3->4 (1/4, 1/4)
-    edges = [("1", "2", (sp.Rational(1, 4), sp.Rational(1, 4))), ("1", "3", (-sp.Rational(1, 4), sp.Rational(1, 4))),
-             ("2", "4", (-sp.Rational(1, 4), sp.Rational(1, 4))), ("3", "4", (sp.Rational(1, 4), sp.Rational(1, 4)))]
-    shift = (-sp.Rational(1, 5), sp.Rational(1, 5))  # obstacle p1 of the diamond scenario
-    q = {a: (p[0] + shift[0], p[1] + shift[1]) for a, p in targets.items()}
+    from navsym.scenario import load_scenario
+
+    sc = load_scenario("diamond")     # offsets and obstacles as stored (exact binary rationals)
+    Q = lambda v: tuple(sp.Rational(float(x)) for x in v)
+    edges = [(i, j, Q(c)) for i, j, c in sc.edges]
+    # the formation's shape from the offsets along a spanning tree rooted at agent 1 (q_j = q_i - c_ij)
+    q = {0: (sp.Integer(0), sp.Integer(0))}
+    while len(q) < sc.n_agents:
+        for i, j, c in edges:
+            if i in q and j not in q:
+                q[j] = (q[i][0] - c[0], q[i][1] - c[1])
+            elif j in q and i not in q:
+                q[i] = (q[j][0] + c[0], q[j][1] + c[1])
+    shift = Q(sc.obstacles[0])    # put agent 1 on obstacle p1
+    q = {a: (p[0] + shift[0], p[1] + shift[1]) for a, p in q.items()}
     gd = sum((q[i][0] - q[j][0] - c[0]) ** 2 + (q[i][1] - q[j][1] - c[1]) ** 2 for i, j, c in edges)
-    return {"scenario": "diamond", "q": [[float(v) for v in q[a]] for a in "1234"], "gamma_d": gd,
+    return {"scenario": "diamond", "q": [[float(v) for v in q[a]] for a in range(sc.n_agents)], "gamma_d": gd,
             "beta": 0, "phi": gd * sp.exp(-sp.Integer(0)), "agent 1 on obstacle p1": [float(v) for v in shift]}
 
 
@@ -80,21 +88,24 @@ def verdicts() -> tuple[Verdict, ...]:
     crossover = sp.nsimplify((sp.Rational(kk1) / kk2) ** (1 / (1 / sp.Rational(kk1) - sp.Rational(1, kk2))))
     M = __name__
     return (
-        Verdict("phi is a barrier (collisions excluded by its sublevel sets)", "(2), abstract",
-                "false" if barrier_false else "unclear",
-                "beta vanishes at contact so phi keeps agents collision free",
-                "phi = gamma_d at contact, only e times its value away from obstacles (gamma_d/e); a formation placed "
+        verdict("phi is a barrier (collisions excluded by its sublevel sets)", "(2), abstract",
+                refutes={"phi(beta = 0) = gamma_d": cv["phi at contact"] == sp.Symbol("gamma_d", nonnegative=True),
+                         "gamma_d = 0 with agent 1 on obstacle p1 (exact)": dia["gamma_d"] == 0},
+                paper="beta vanishes at contact so phi keeps agents collision free",
+                correct="phi = gamma_d at contact, only e times its value away from obstacles (gamma_d/e); a formation placed "
                 "with an agent on an obstacle has phi = 0, the global minimum",
                 counterexample=dia,
                 explanation=f"sympy: phi(beta = 0) = {cv['phi at contact']}, phi(beta = 1) = {cv['phi far']}."
                             f" Exact: the "
                             "diamond translated onto obstacle p1 has gamma_d = 0, so phi = 0 at a collision.",
                 module=M, evidence=cv),
-        Verdict("grad phi at contact (r -> 0): the repulsive term", "(5), (10)",
-                "holds_with_correction" if (lims["6/5"] == 0 and lim2 == 0 and lims["3"] == sp.oo) else "unclear",
-                "grad phi remains continuous everywhere (said of r = d, where it holds: see 'smoothness of beta_it at"
+        verdict("grad phi at contact (r -> 0): the repulsive term", "(5), (10)",
+                gap="'continuous everywhere' is said of r = d; at contact (outside the free space) nothing is stated",
+                corrects={"limit 0 for k = 6/5": lims["6/5"] == 0, "finite nonzero limit for k = 2": lim2 == 0,
+                          "limit oo for k = 3": lims["3"] == sp.oo},
+                paper="grad phi remains continuous everywhere (said of r = d, where it holds: see 'smoothness of beta_it at"
                 " r = d'); read literally 'everywhere' also covers the contact points",
-                "continuous on the free space (r > 0) and at r = d; at contact it extends continuously only for k < 2,"
+                correct="continuous on the free space (r > 0) and at r = d; at contact it extends continuously only for k < 2,"
                 " and then the repulsion (gamma/k) beta^(1/k-1) |grad beta| ~ r^(2/k-1) -> 0; for k = 2 it tends to "
                 "gamma sqrt(2)/(d sqrt(1+d^4)) (direction-dependent limit: discontinuous), for k > 2 to oo",
                 counterexample={"lim beta^(1/k-1) beta' (k = 6/5)": lims["6/5"], "(k = 2)": lims["2"],
@@ -103,10 +114,11 @@ def verdicts() -> tuple[Verdict, ...]:
                              "outside the free space, so the paper's sentence (about r = d) stands; the limits say "
                              "what the repulsion does there (consequences: the next row)."),
                 module=M),
-        Verdict("collision avoidance is guaranteed", "abstract, Sec. VI",
-                "false" if all(v < 0 for v in speeds.values()) and speed3 > 0 else "unclear",
-                "collision avoidance, both among agents and with obstacles, is guaranteed",
-                "not for k <= 2 (the paper's runs use k = 2 and k = 1.2): near contact the repulsion vanishes (k < 2) "
+        verdict("collision avoidance is guaranteed", "abstract, Sec. VI",
+                refutes=[Check(f"outward speed < 0 at r = 1e-6, {key} (20-digit evalf)", bool(v < 0), "evidence")
+                         for key, v in speeds.items()],
+                paper="collision avoidance, both among agents and with obstacles, is guaranteed",
+                correct="not for k <= 2 (the paper's runs use k = 2 and k = 1.2): near contact the repulsion vanishes (k < 2) "
                 "or stays bounded (k = 2) and the attraction wins; for k > 2 the repulsion dominates at contact",
                 counterexample={"d": 0.2, "label gamma": float(gam), "distance r": 1e-6, "outward speed": speeds,
                                 "k = 3": speed3},
@@ -116,12 +128,14 @@ def verdicts() -> tuple[Verdict, ...]:
                              " obstacle) and "
                              "positive for k = 3."),
                 module=M),
-        Verdict("obstacle effect as k grows", "(23), Sec. V", "holds_with_correction"
-                if cv["phi as k -> oo (beta > 0)"] == sp.exp(-1) * sp.Symbol("gamma_d", nonnegative=True)
-                and cv["repulsion factor as k -> oo"] == 0 else "unclear",
-                "a sufficiently large k makes the local gradients align (and decreasing k strengthens the proximity "
+        verdict("obstacle effect as k grows", "(23), Sec. V",
+                gap="the paper never says what large k does to the obstacle terms",
+                corrects={"phi -> gamma_d/e": cv["phi as k -> oo (beta > 0)"]
+                          == sp.exp(-1) * sp.Symbol("gamma_d", nonnegative=True),
+                          "repulsion factor -> 0": cv["repulsion factor as k -> oo"] == 0},
+                paper="a sufficiently large k makes the local gradients align (and decreasing k strengthens the proximity "
                 "functions)",
-                f"as k -> oo, phi -> gamma_d/e and (1/k) beta^(1/k-1) -> 0 for beta > 0: large k, which (23) demands, "
+                correct=f"as k -> oo, phi -> gamma_d/e and (1/k) beta^(1/k-1) -> 0 for beta > 0: large k, which (23) demands, "
                 f"switches the obstacles off except ever closer to contact; smaller k is stronger only where beta > "
                 f"{float(crossover):.4g} (k = 6/5 vs 2)",
                 counterexample={"beta crossover (k = 1.2 vs 2)": float(crossover)},

@@ -18,7 +18,9 @@ from derivations import (
     eq19_21_product,
     lemma_iv1,
     lemma_iv2,
+    notation,
     prop_iv3,
+    prop_iv3_family,
     report,
     safety,
 )
@@ -35,13 +37,16 @@ EXPECTED = {
     "lemma_iv1": ["false", "false", "holds_with_correction", "false"],
     "lemma_iv2": ["holds", "holds", "holds", "false", "false"],
     "eq19_21_product": ["holds", "holds_with_correction", "holds_with_correction"],
-    "prop_iv3": ["holds", "false", "holds", "holds_with_correction", "holds", "holds", "false", "false", "false"],
+    "prop_iv3": ["holds", "holds_with_correction", "holds", "holds_with_correction", "holds", "holds", "false", "false",
+                 "false"],
+    "prop_iv3_family": ["false"],
     "safety": ["false", "holds_with_correction", "false", "holds_with_correction"],
+    "notation": ["holds_with_correction"] * 8,
     "corrected_bound": ["holds"],
 }
 MODULES = {m.__name__.split(".")[-1]: m for m in (
     eq02_ranges, eq05_lambda, eq07_09_local, eq10_grad_phi_i, eq11_gamma, eq12_grad_phi, lemma_iv1, lemma_iv2,
-    eq19_21_product, prop_iv3, safety, corrected_bound)}
+    eq19_21_product, prop_iv3, prop_iv3_family, safety, notation, corrected_bound)}
 
 
 @pytest.mark.parametrize("name", sorted(EXPECTED))
