@@ -11,11 +11,48 @@ from navsym.cli import main
 from navsym.commands import audit
 
 
+@pytest.fixture(autouse=True)
+def _no_closed_loop(request, monkeypatch):
+    # the closed-loop evidence (simulations, IPOPT) is exercised once, in test_closed_loop_rows
+    if "closed_loop" not in request.node.name and "json_report" not in request.fixturenames:
+        monkeypatch.setattr(audit, "load_closed_loop", lambda: None)
+
+
 @pytest.fixture(scope="module")
 def json_report(tmp_path_factory):
     out = tmp_path_factory.mktemp("audit") / "audit.json"
     assert main(["audit", "--format", "json", "--out", str(out)]) == 0
     return json.loads(out.read_text())
+
+
+def test_every_record_states_its_strength(json_report):
+    strengths = {"proof", "refutation with witness", "refutation with witness; correction proved", "evidence",
+                 "undecided"}
+    for r in json_report:
+        assert r["strength"] in strengths, r["claim"]
+        if r["verdict"] == "unclear":
+            assert r["strength"] == "undecided" and r["counterexample"] is None
+        if r["strength"] == "undecided":
+            assert r["verdict"] == "unclear"
+
+
+def test_strongest_forms_in_the_report(json_report):
+    by = {r["claim"]: r for r in json_report}
+    fam = by["Proposition IV.3 in the paper's triangle, no clearance: no k works"]
+    assert fam["verdict"] == "false" and fam["strength"] == "refutation with witness"
+    assert {w["k"] for w in fam["counterexample"]["witnesses"]} >= {"1.2", "2"}
+    for claim in ("beta's product over all i, j includes i = j", "the offsets c_ij must be consistent",
+                  "(8) over the neighbour set vs stored edges, and (11)", "the workspace term beta_i0",
+                  "the sign of V-dot", "Figure 2's caption", "u_i = -K d phi_i / d a_i",
+                  "index notation: gamma_il, c_il and the obstacle index"):
+        assert by[claim]["verdict"] == "holds_with_correction", claim
+    # closed loop (evidence): the invariant-line start collides at the paper's k; equilibria besides the formation
+    ca = by["collision avoidance in closed-loop runs at the paper's k"]
+    assert ca["verdict"] == "false" and ca["strength"] == "evidence"
+    assert ca["counterexample"]["stop_reason"] == "contact"
+    conv = by["convergence: what S = 0 contains (LaSalle)"]
+    assert conv["verdict"] == "false" and conv["counterexample"]["gamma_d"] > 0
+    assert conv["counterexample"]["|u|"] < 1e-9
 
 
 def test_json_records(json_report):
@@ -34,7 +71,7 @@ def test_markdown_table_and_bound(capsys, monkeypatch):
     monkeypatch.setattr(audit, "load_evidence", lambda names: None)
     assert main(["audit"]) == 0
     text = capsys.readouterr().out
-    assert "| # | equation | claim | verdict |" in text
+    assert "| # | equation | claim | verdict | strength |" in text
     assert "**false**" in text and "Corrected sufficient condition on k" in text
     assert "| triangle |" in text and "| diamond |" in text
 

@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 import navsym
-from derivations import _mpeval, eq19_21_product, lemma_iv1, prop_iv3
+from derivations import _mpeval, eq19_21_product, lemma_iv1, prop_iv3, prop_iv3_family
 from navsym import bounds
 
 
@@ -231,3 +231,34 @@ def test_sympy_expressions_agree_with_casadi_to_round_off(get_model, rng):
         np.testing.assert_allclose(np.asarray(f["(16)"](flat), dtype=float),
                                    np.asarray(f["(15) norm"](flat), dtype=float), rtol=1e-12, atol=1e-300)
     assert active >= 10   # proximity factors were active: the comparison covers the repulsive terms
+
+
+# -- Issue 10 item 4: the Prop. IV.3 family's scalar reduction against the CasADi model --------------------------
+
+@pytest.mark.parametrize("k", [0.7, 1.2, 2.0, 3.0, 10.0, 1000.0])
+def test_family_reduction_equals_model_S(get_model, k):
+    import sympy as sp
+
+    data = prop_iv3_family.scenario_data("triangle")
+    S_red, ratio = prop_iv3_family.reduction_expr(data["d"])
+    f = sp.lambdify([prop_iv3_family.r, prop_iv3_family.k],
+                    S_red.subs({prop_iv3_family.cx: data["c_x"], prop_iv3_family.h: data["h"]}), "mpmath")
+    m = get_model("triangle", "interpreted").with_k(k)
+    negative = 0
+    for rr in np.geomspace(1e-5, 0.199, 60):
+        q = np.array([[float(v) for v in p] for p in prop_iv3_family.family_positions(rr, data)])
+        ref = float(f(rr, k))
+        got = m.S(q)
+        assert got == pytest.approx(ref, rel=1e-12, abs=1e-12 * max(1.0, abs(ref)))
+        negative += got < 0
+    assert negative > 0        # the family does reach S < 0 at this k (the test is not vacuous)
+
+
+def test_family_witness_is_negative_in_casadi(get_model):
+    data = prop_iv3_family.scenario_data("triangle")
+    for w in prop_iv3_family.witnesses(data)[:4]:
+        m = get_model("triangle", "interpreted").with_k(float(w["k"]))
+        q = np.array([[float(v) for v in p] for p in prop_iv3_family.family_positions(w["r"], data)])
+        assert m.S(q) < 0, w
+        labels = [float(np.sum((q[i] - q[j] - c) ** 2)) for i, j, c in m.scenario.edges]
+        assert min(labels) > float(data["c_x"]) ** 2     # in the premise region for every delta < c_x

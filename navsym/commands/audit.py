@@ -50,6 +50,69 @@ def load_evidence(scenario_names: list[str]) -> list[dict] | None:
     return out
 
 
+def load_closed_loop() -> dict | None:
+    """Closed-loop evidence from proofs_check.closed_loop.run_all (runs, equilibria), or None if absent."""
+    try:
+        mod = importlib.import_module("proofs_check.closed_loop")
+    except ImportError:
+        return None
+    return mod.run_all()
+
+
+def closed_loop_records(cl: dict | None) -> list[dict]:
+    """The closed-loop claims (collision avoidance at the paper's k, LaSalle's set) as audit records."""
+    if not cl:
+        return []
+    from derivations.verdict import Check, verdict
+
+    contacts = [r for r in cl["runs"] if r["contact_run"]]
+    n_runs = sum(r["n_runs"] for r in cl["runs"])
+    closest = min(cl["runs"], key=lambda r: r["stored start run"]["min inter-agent distance"])
+    run_txt = "; ".join(f"{r['scenario']} k = {r['k']:g}: stored start {r['stored start run']['stop_reason']}, "
+                        f"min inter-agent distance {r['stored start run']['min inter-agent distance']:.3g}, "
+                        f"{r['n_converged']}/{r['n_runs']} converged, {r['n_phi_not_monotone']} with phi not monotone"
+                        for r in cl["runs"])
+    ca = verdict(
+        "collision avoidance in closed-loop runs at the paper's k", "abstract, Sec. V",
+        paper="collision avoidance is guaranteed (runs at k = 2 and k = 1.2)",
+        correct=(f"{n_runs} runs (stored, perturbed and invariant-line starts): {len(contacts)} (scenario, k) pairs "
+                 f"have a run that makes contact: "
+                 + (", ".join(f"{r['scenario']} k = {r['k']:g} from the {r['contact_run']['start kind']} start "
+                              f"(agents {'-'.join(r['contact_run']['pair'] or [])}, distance "
+                              f"{r['contact_run']['min inter-agent distance']:.3g})" for r in contacts) or "none")
+                 + ". " + run_txt
+                 + ". Runs sample starts; the guarantee is refuted analytically (row 'collision avoidance is "
+                   "guaranteed')"),
+        refutes=[Check("a run stopped with a contact", bool(contacts), "evidence")] if contacts else None,
+        holds=None if contacts else [Check(f"no contact in {n_runs} runs (not a proof of avoidance)", True,
+                                           "evidence")],
+        counterexample=contacts[0]["contact_run"] if contacts else None,
+        explanation=f"navsym.simulate (adaptive Dormand-Prince, contact decided on each step's path); the closest "
+                    f"encounter from a stored start is {closest['scenario']} at k = {closest['k']:g}.",
+        module="proofs_check.closed_loop", evidence={"runs": cl["runs"]})
+    eqs = [e for row in cl["equilibria"] for e in row["equilibria"]]
+    stable = [e for e in eqs if e["n_unstable"] == 0]
+    eq_txt = "; ".join(f"{row['scenario']} k = {row['k']:g}: {len(row['equilibria'])} (max real parts "
+                       + ", ".join(f"{e['max real part']:.3g}" for e in row["equilibria"]) + ")"
+                       for row in cl["equilibria"])
+    conv = verdict(
+        "convergence: what S = 0 contains (LaSalle)", "Prop. IV.3, Sec. VI",
+        paper="phi decreasing implies convergence to the desired formation from almost any initial condition",
+        correct=("phi non-increasing gives convergence to the largest invariant set in {S = 0}, which contains "
+                 f"equilibria of the decentralized flow other than the formation: {eq_txt}. "
+                 + (f"{len(stable)} of them have no unstable eigenvalue" if stable else
+                    "every one found has an eigenvalue with positive real part (a saddle: consistent with "
+                    "'almost global', not a proof)")),
+        refutes=[Check("equilibria with gamma_d > 0 and |u| < 1e-9 found (IPOPT + Newton)", bool(eqs), "evidence")],
+        counterexample=({"scenario": cl["equilibria"][0]["scenario"], **{k: eqs[0][k] for k in
+                         ("q", "gamma_d", "|u|", "max real part", "n_unstable")}} if eqs else None),
+        explanation="IPOPT on ||u||^2 / (gamma_d + 1e-3) from seeded starts, Newton refinement on u = 0, "
+                    "eigenvalues of du/dq; not exhaustive (evidence). For k > 2 the Prop. IV.3 family "
+                    "(derivations.prop_iv3_family) has an equilibrium at V/X = 1.",
+        module="proofs_check.closed_loop", evidence={"equilibria": cl["equilibria"]})
+    return [ca.to_dict(), conv.to_dict()]
+
+
 _FIELDS = ("positions", "edges", "obstacles", "R", "d", "k", "K", "lam")
 
 
@@ -120,6 +183,8 @@ def run(args: argparse.Namespace) -> int:
     rows = bound_rows(args.epsilon, args.floor)  # first: bad --epsilon/--floor fail before the long part
     with _common.status("deriving every claim with sympy", enabled=args.out is not None):
         records = report.to_records()
+    with _common.status("closed-loop runs and equilibria (proofs_check.closed_loop)", enabled=args.out is not None):
+        records += closed_loop_records(load_closed_loop())
     evidence = load_evidence(builtin_scenarios())
     if args.format == "json":
         text = json.dumps(records, indent=1, default=str, allow_nan=False)
