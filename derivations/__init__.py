@@ -1,4 +1,4 @@
-"""Symbolic re-derivation of every claim of the paper (sympy only, no CasADi).
+"""Symbolic re-derivation of every claim of the paper (sympy only, no CasADi); definitions: docs/maths.md.
 
 One module per claim; each exposes ``verdicts() -> list[Verdict]`` computed on call (and
 cached), the paper's expressions and the derived ones.  :mod:`derivations.report` collects

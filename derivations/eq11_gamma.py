@@ -2,7 +2,7 @@
 
 Derived on a 4-agent planar graph with fully symbolic positions and offsets whose edges point
 both ways (0->1, 2->0, 1->2, 3->1, and the pair 2->3, 3->2 both stored): every stored edge at i
-is counted once in gamma_di whatever its direction (MATH.md); then the identities hold exactly,
+is counted once in gamma_di whatever its direction (docs/maths.md, section 2); then the identities hold exactly,
 and (13) holds with c_il := -c_li for edges stored as (l, i).
 """
 

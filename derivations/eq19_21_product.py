@@ -59,7 +59,8 @@ def triangle_counterexample() -> dict:
         "distance to boundary": r_b, "distance to agent 3": r_j, "|grad_i beta_i|": sp.N(norm, 15),
         "(s + 1) * max |grad beta_it| (true max, s = 0)": m, "ratio": sp.N(norm, 15) / m,
         "(s + 1) * printed (18)": float(lemma_iv2.PAPER_18.subs(d, dv)),
-        "|grad_i beta_i| exact": norm, "max F = 8 (1 + d^4)/(3 sqrt(3) d) (>= true max)": lemma_iv2.CORRECT_18.subs(d, dv),
+        "|grad_i beta_i| exact": norm,
+        "max F = 8 (1 + d^4)/(3 sqrt(3) d) (>= true max)": lemma_iv2.CORRECT_18.subs(d, dv),
         "d": dv,
     }
 
@@ -96,6 +97,7 @@ def verdicts() -> tuple[Verdict, ...]:
     ce = triangle_counterexample()
     # rigorous: the exact |grad_i beta_i| exceeds even max F, an upper bound of every single factor's gradient
     ce21 = centralized_counterexample()
+    loose = float(ce["(s + 1) * printed (18)"]) / float(ce["(s + 1) * max |grad beta_it| (true max, s = 0)"])
     exceeds = bool(ce["|grad_i beta_i| exact"] > ce["max F = 8 (1 + d^4)/(3 sqrt(3) d) (>= true max)"])
     corr = {"product rule (19)": pr, "bar_beta_it in [0, 1] (eq02: each factor in [0, 1])":
             all(v.status == "holds" for v in __import__(f"{__package__}.eq02_ranges", fromlist=["x"]).verdicts()[:1])}
@@ -116,18 +118,21 @@ def verdicts() -> tuple[Verdict, ...]:
                              f" {float(ce['ratio']):.4f} x the "
                              "true per-term max, so (s + 1) terms do not suffice. Against the printed (18) at d = 0.2 "
                              f"the violation is masked by that bound's looseness (factor "
-                             f"{float(ce['(s + 1) * printed (18)']) / float(ce['(s + 1) * max |grad beta_it| (true max, s = 0)']):.4g})."),
+                             f"{loose:.4g})."),
                 module=__name__),
         verdict("bound on |grad_i beta| for the centralized beta", "(21)",
                 gap=("the printed count (s + 1) omits the N - 1 inter-agent factors of beta_i; insufficient for (20) "
-                     "(witness above); for the centralized beta no witness is exhibited (the tried one is in evidence)"),
+                     "(witness above); for the centralized beta no witness is exhibited (the tried one "
+                     "is in evidence)"),
                 corrects=corr,
                 paper="max |grad_i beta| = (s + 1) {8 (1 + d^4) / (3 sqrt(3) d^7)}",
                 correct="|grad_i beta| = bar_beta_i |grad_i beta_i| <= " + count_txt.split("<= ", 1)[1],
                 evidence={"tried witness": {k_: v for k_, v in ce21.items() if k_ != "exact"},
                           "tried witness exceeds max F": bool(ce21["exact"] > ce21["max F"])},
-                explanation=(f"|grad_i beta| = bar_beta_i |grad_i beta_i| <= |grad_i beta_i| (0 <= bar_beta_i <= 1), so "
-                             f"the corrected (20) bounds it. Tried witness (agents 1 and 3 at 0.13 from agent 2 on rays "
+                explanation=(f"|grad_i beta| = bar_beta_i |grad_i beta_i| <= |grad_i beta_i| (0 <= "
+                             f"bar_beta_i <= 1), so "
+                             f"the corrected (20) bounds it. Tried witness (agents 1 and 3 at 0.13 from "
+                             f"agent 2 on rays "
                              f"+-60 degrees): |grad_2 beta| = {float(ce21['exact']):.6g} vs max F = "
                              f"{float(ce21['max F']):.6g}, not a violation."),
                 module=__name__),

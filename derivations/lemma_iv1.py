@@ -95,14 +95,16 @@ def verdicts() -> tuple[Verdict, ...]:
     return (
         verdict(
             "Lemma IV.1 proof: min over q_i of gamma_di is 0", "(14)",
-            refutes={"identities for n_i = 1, 2, 3": ident, "triangle witness: labels > delta^2, gradient 0": tri_fails},
+            refutes={"identities for n_i = 1, 2, 3": ident,
+                     "triangle witness: labels > delta^2, gradient 0": tri_fails},
             paper="with x the globally optimal argument, gamma_di(x) = 0",
             correct="min_{q_i} gamma_di = sum_l |a_l - m|^2 (a_l = q_l + c_il, m their mean): zero only if"
                     " all targets coincide",
             counterexample={"labels": tri["labels"], "min_q_i gamma_di": sum(tri["labels"]), "n_i": 2},
             explanation=("sympy identity gamma_di = n_i |q_i - m|^2 + sum |a_l - m|^2 for n_i = 1, 2, 3; at"
                          " the triangle "
-                         f"counterexample the minimum is the sum of the two labels, {float(sum(tri['labels'])):.6g}, not 0."),
+                         f"counterexample the minimum is the sum of the two labels, "
+                         f"{float(sum(tri['labels'])):.6g}, not 0."),
             module=__name__, evidence={"n_i=1": d1, "n_i=2": d2, "n_i=3": d3},
         ),
         verdict(
@@ -124,13 +126,16 @@ def verdicts() -> tuple[Verdict, ...]:
                                                   "|grad_i gamma_di|", "paper bound delta^2/R")},
             explanation=("sympy: |grad|q - a|^2|^2 = 4|q - a|^2 exactly, and the convexity step holds "
                          f"(gamma(x) - gamma(y) - grad(y).(x - y) = |x - y|^2). With offset {float(one['c_il'][0]):g} "
-                         f"in R = {one['R']} the label {float(one['label']):g} > delta^2 = {float(one['delta^2']):g} but "
-                         f"|grad| = {float(one['|grad_i gamma_di|']):g} < delta^2/R = {float(one['paper bound delta^2/R']):g}."),
+                         f"in R = {one['R']} the label {float(one['label']):g} > delta^2 = "
+                         f"{float(one['delta^2']):g} but "
+                         f"|grad| = {float(one['|grad_i gamma_di|']):g} < delta^2/R = "
+                         f"{float(one['paper bound delta^2/R']):g}."),
             module=__name__,
         ),
         verdict(
             "Lemma IV.1 for n_i >= 2", "(14)",
-            refutes={"identities for n_i = 1, 2, 3": ident, "triangle witness: labels > delta^2, gradient 0": tri_fails},
+            refutes={"identities for n_i = 1, 2, 3": ident,
+                     "triangle witness: labels > delta^2, gradient 0": tri_fails},
             paper="gamma_il > delta^2 for all l in N_i implies |grad_i gamma_di| >= n_i delta^2 / R",
             correct=("|grad_i gamma_di|^2 = 4 n_i (gamma_di - min_{q_i} gamma_di); no lower bound follows"
                      " from edge labels "
@@ -139,7 +144,8 @@ def verdicts() -> tuple[Verdict, ...]:
             counterexample={k_: tri[k_] for k_ in ("scenario", "agent", "q", "labels", "delta^2",
                                                   "|grad_i gamma_di|", "paper bound n_i delta^2 / R")},
             explanation=("Exact: in the built-in triangle scenario (offsets as stored), agent 1 at the midpoint of its "
-                         f"targets has both labels {float(min(tri['labels'])):.6g} > delta^2 = {float(tri['delta^2']):g} "
+                         f"targets has both labels {float(min(tri['labels'])):.6g} > delta^2 = "
+                         f"{float(tri['delta^2']):g} "
                          f"and gradient {float(tri['|grad_i gamma_di|']):g}, below the claimed "
                          f"{float(tri['paper bound n_i delta^2 / R']):g}."),
             module=__name__,

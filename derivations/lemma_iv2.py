@@ -114,14 +114,16 @@ def verdicts() -> tuple[Verdict, ...]:
                 explanation=f"sympy: the critical points of F are {cp['F_critical']}; the interior one is -2d^2/3.",
                 module=__name__),
         verdict("Lemma IV.2: maximum of F", "(17)-(18)",
-                refutes={"F(-2d^2/3) = 8 lambda d^3/(3 sqrt 3)": maxF_ok, "differs from the print at d = 1/5": maxF_paper_wrong},
+                refutes={"F(-2d^2/3) = 8 lambda d^3/(3 sqrt 3)": maxF_ok,
+                         "differs from the print at d = 1/5": maxF_paper_wrong},
                 paper="max F = 8 lambda / (3 sqrt(3) d^3) = 8 (1 + d^4) / (3 sqrt(3) d^7)",
                 correct="max F = 8 lambda d^3 / (3 sqrt(3)) = 8 (1 + d^4) / (3 sqrt(3) d)",
                 counterexample={"d": 0.2, "F(-2d^2/3)": float(CORRECT_18.subs(d, 0.2)), "paper": p02},
                 explanation=f"sympy: F(-2d^2/3) = {maxF}; the printed value differs by the factor d^6.",
                 module=__name__, evidence={"maxF": maxF}),
         verdict("Lemma IV.2: the bound (18)", "(18)",
-                refutes={"exact |grad beta_it| at d = 2 above (18)": witness2, "critical points from the cubic": cubic_ok},
+                refutes={"exact |grad beta_it| at d = 2 above (18)": witness2,
+                         "critical points from the cubic": cubic_ok},
                 paper="|grad_i beta_it| <= 8 (1 + d^4) / (3 sqrt(3) d^7) for every d",
                 correct=("|grad_i beta_it| <= 8 (1 + d^4) / (3 sqrt(3) d) for every d (max F); the exact max is at the "
                          "root in (-d^2, 0) of 5 z^3 + 6 d^2 z^2 - 3 z - 2 d^2. The printed bound holds only for "

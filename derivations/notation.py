@@ -197,7 +197,8 @@ def verdicts() -> tuple[Verdict, ...]:
                 correct="the product must run over unordered pairs i < j (navsym): b_ii = 0 makes beta = 0 "
                         "everywhere (phi = gamma_d, no repulsion at all), and ordered pairs i != j square every b_ij",
                 refutes={"b_ii = 0 with lambda (5)": sp_["b_ii (lambda (5))"] == 0,
-                         "beta as printed = 0 at the triangle start": sp_["beta as printed at the triangle start"] == 0},
+                         "beta as printed = 0 at the triangle start":
+                             sp_["beta as printed at the triangle start"] == 0},
                 corrects={"beta over i < j > 0 at the triangle start": bool(sp_["beta over i < j at the triangle start"]
                                                                              > 0),
                           "ordered pairs i != j give (prod_{i<j} b_ij)^2": sp_["ordered i != j = (i < j)^2"]},
@@ -205,7 +206,8 @@ def verdicts() -> tuple[Verdict, ...]:
                                 "beta as printed": sp_["beta as printed at the triangle start"],
                                 "beta over i < j": sp_["beta over i < j at the triangle start"]},
                 explanation=(f"sympy: the proximity at r = 0 with lambda (5) is {sp_['b_ii (lambda (5))']}; exact "
-                             f"rationals of the triangle's start give beta = {sp_['beta as printed at the triangle start']}"
+                             f"rationals of the triangle's start give beta = "
+                             f"{sp_['beta as printed at the triangle start']}"
                              f" as printed and {sp_['beta over i < j at the triangle start']} over i < j."),
                 module=M, evidence=sp_),
         verdict("the offsets c_ij must be consistent", "Def. II.1, (3)",
@@ -246,7 +248,8 @@ def verdicts() -> tuple[Verdict, ...]:
                         "boundary (navsym): in [0, 1], zero exactly at the boundary, C^1 where it joins 1, smooth "
                         "at q_i = 0 because d < R",
                 gap="beta_i0 is named but never defined", corrects=bnd,
-                explanation="sympy: the factorisation, 1 - beta >= 0, the zero at r = 0 and the zero slope at r = d for "
+                explanation="sympy: the factorisation, 1 - beta >= 0, the zero at r = 0 and the zero "
+                            "slope at r = d for "
                             "the distance r = R - |q_i| to the boundary sphere; d < R checked for every built-in.",
                 module=M),
         verdict("index notation: gamma_il, c_il and the obstacle index", "(3), (8), (9), (13), (19)-(21)",
@@ -255,7 +258,8 @@ def verdicts() -> tuple[Verdict, ...]:
                 correct="labels exist only for stored edges (i, j); for a neighbour stored as (l, i), gamma_il means "
                         "gamma_li with c_il := -c_li (identical); obstacles should carry one index t, distinct from "
                         "the tuning k and the agent index j",
-                gap="gamma_il and c_il are undefined for edges stored as (l, i); k and j are reused as obstacle indices",
+                gap="gamma_il and c_il are undefined for edges stored as (l, i); k and j are reused as "
+                    "obstacle indices",
                 corrects={"||q_i - q_l + c_li||^2 = ||q_l - q_i - c_li||^2": label_symmetry()},
                 explanation="sympy identity of the two readings of the label.", module=M),
         verdict("u_i = -K d phi_i / d a_i", "Sec. II",

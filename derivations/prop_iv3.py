@@ -236,7 +236,8 @@ def verdicts() -> tuple[Verdict, ...]:
                 holds={"{k : |1 - 1/k| <= 1} = [1/2, oo)": khalf == sp.Interval(sp.Rational(1, 2), sp.oo),
                        "a_i = mu_i b_i": par},
                 paper="assuming k > 1/2, {B} < (1/2)[|x|^2 + (|a| + |b|)^2]",
-                correct="holds: {k > 0 : |1 - 1/k| <= 1} = [1/2, oo); since a_i = mu_i b_i (mu_i >= 0), a_i^T b_i >= 0 and the "
+                correct="holds: {k > 0 : |1 - 1/k| <= 1} = [1/2, oo); since a_i = mu_i b_i (mu_i >= 0), "
+                        "a_i^T b_i >= 0 and the "
                 "step holds for every k > 0",
                 explanation=f"sympy solveset gives {khalf}; a_i = (gamma_d/gamma_di) bar_beta_i^(1/k) b_i identically.",
                 module=M),
@@ -279,9 +280,11 @@ def verdicts() -> tuple[Verdict, ...]:
         verdict("assembly of (23) from the proof's chain", "(23)",
                 refutes={"intermediate line reproduced": chain["intermediate matches print"],
                          "printed/derived excess != 1 at R = 1, G = 2, Gamma = 1": excess_at.is_zero is False,
-                         "equal after Gamma -> 2R, G^2 -> G": chain["derived with Gamma = 2R, G^2 -> G minus printed"] == 0},
+                         "equal after Gamma -> 2R, G^2 -> G":
+                             chain["derived with Gamma = 2R, G^2 -> G minus printed"] == 0},
                 paper="k > 1/2 + N^2 max{gamma_di}^2 |grad_i beta|^2 / (2 |x_i|^2) and, using (21) and (14), (23)",
-                correct=f"the chain's own substitutions give k > {chain['derived (23)']} (Gamma = max gamma_di, G = (18)); "
+                correct=f"the chain's own substitutions give k > {chain['derived (23)']} (Gamma = max "
+                        f"gamma_di, G = (18)); "
                 "(23) instead has R^4 for Gamma^2 R^2 (as if Gamma = 2R, a length for a squared length), G for G^2,"
                 " and Gamma is never bounded",
                 counterexample={"printed/derived": chain["printed/derived excess"],
@@ -296,7 +299,8 @@ def verdicts() -> tuple[Verdict, ...]:
                 refutes=[Check("S < 0 at k = (23) (60-digit mpmath, not interval)", bool(ce["S"] < 0), "evidence"),
                          Check("S < 0 at k = 3 (60-digit mpmath)", bool(ce3["S"] < 0), "evidence")],
                 paper="k > 1/2 + 2 N^2 R^4 (s+1)^2 {8 (1+d^4)/(3 sqrt(3) d^7)} / (n_i^2 delta^4) implies dphi/dt < 0",
-                correct=f"no k makes dphi/dt < 0 on {{labels > delta^2}} without a clearance assumption (for every k > 2 a "
+                correct=f"no k makes dphi/dt < 0 on {{labels > delta^2}} without a clearance assumption "
+                        f"(for every k > 2 a "
                 f"configuration with S < 0 exists; at k = (23) the counterexample has agent 1 only "
                 f"{ce['distance to obstacle']:.2g} from the obstacle: the paper's premise has no clearance, and with "
                 f"a clearance the corrected condition applies); see the corrected sufficient condition (clearance "
@@ -304,7 +308,8 @@ def verdicts() -> tuple[Verdict, ...]:
                 f"paper's own triangle is the row 'Proposition IV.3 in the paper's triangle, no clearance'",
                 counterexample={k_: ce[k_] for k_ in ("positions", "obstacles", "R", "d", "k", "delta", "labels",
                                                      "distance to obstacle", "P", "S")},
-                explanation=(f"A {len(ce['positions'])}-agent chain (edges l -> l+1, offset (-0.25, 0)), one obstacle, d = 0.2, R"
+                explanation=(f"A {len(ce['positions'])}-agent chain (edges l -> l+1, offset (-0.25, 0)), "
+                             f"one obstacle, d = 0.2, R"
                              f" = 1, every label "
                              f"> delta^2, k = (23) = {ce['k']:.6g}: S = {ce['S']:.6g} < 0 (60-digit mpmath;"
                              f" the CasADi model "

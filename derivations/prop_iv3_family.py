@@ -221,11 +221,11 @@ def witnesses(data: dict) -> list[dict]:
     return out
 
 
-def k_cover(data: dict, k_hi=sp.Integer(2), n: int = 48) -> dict:
+def k_cover(data: dict, k_hi: int = 2, n: int = 48) -> dict:
     """Cover [K_LO, k_hi] by n arb balls; on each, V/X(r_j, k) > 1/2 for every k in the ball."""
     import flint
 
-    lo, hi = K_LO, k_hi
+    lo, hi = K_LO, sp.Integer(k_hi)
     step = (hi - lo) / n
     ok, worst = True, None
     with mp.workdps(30):

@@ -127,7 +127,8 @@ def to_html(records: list[dict], bound_section: str = "", evidence: list[dict] |
     esc = lambda s: html.escape(str(s))
     rows = "\n".join(
         f"<tr class='{esc(r['verdict'])}'><td>{esc(r['equation'])}</td><td>{esc(r['claim'])}</td>"
-        f"<td><b>{esc(r['verdict'])}</b></td><td>{esc(r.get('strength', ''))}</td><td>{esc(r['paper'])}</td><td>{esc(r['correct'])}</td>"
+        f"<td><b>{esc(r['verdict'])}</b></td><td>{esc(r.get('strength', ''))}</td><td>{esc(r['paper'])}</td>"
+        f"<td>{esc(r['correct'])}</td>"
         f"<td>{esc(_short(r['counterexample']))}</td></tr>" for r in records)
     ev = ""
     if evidence is not None:
@@ -145,6 +146,7 @@ def to_html(records: list[dict], bound_section: str = "", evidence: list[dict] |
     return ("<!DOCTYPE html><html><head><meta charset='utf-8'><title>navsym audit</title><style>"
             "td{vertical-align:top;border:1px solid #ccc;padding:4px} .false{background:#fdd} "
             ".holds_with_correction{background:#ffd} .holds{background:#dfd}</style></head><body>"
-            "<h1>Audit of the paper's claims</h1><table><tr><th>equation</th><th>claim</th><th>verdict</th><th>strength</th>"
+            "<h1>Audit of the paper's "
+            "claims</h1><table><tr><th>equation</th><th>claim</th><th>verdict</th><th>strength</th>"
             f"<th>paper</th><th>correct</th><th>counterexample</th></tr>{rows}</table>"
             f"<pre>{esc(bound_section)}</pre>{ev}</body></html>")

@@ -83,7 +83,6 @@ def verdicts() -> tuple[Verdict, ...]:
     dv, gam = sp.Rational(1, 5), sp.Rational(1, 20)
     speeds = {f"k={kv}": float(radial_speed(kv, gam, dv, sp.Float("1e-6"))) for kv in (sp.Rational(6, 5), 2)}
     speed3 = float(radial_speed(3, gam, dv, sp.Float("1e-6")))
-    barrier_false = cv["phi at contact"] == sp.Symbol("gamma_d", nonnegative=True) and dia["gamma_d"] == 0
     kk1, kk2 = sp.Rational(6, 5), 2
     crossover = sp.nsimplify((sp.Rational(kk1) / kk2) ** (1 / (1 / sp.Rational(kk1) - sp.Rational(1, kk2))))
     M = __name__
@@ -92,7 +91,8 @@ def verdicts() -> tuple[Verdict, ...]:
                 refutes={"phi(beta = 0) = gamma_d": cv["phi at contact"] == sp.Symbol("gamma_d", nonnegative=True),
                          "gamma_d = 0 with agent 1 on obstacle p1 (exact)": dia["gamma_d"] == 0},
                 paper="beta vanishes at contact so phi keeps agents collision free",
-                correct="phi = gamma_d at contact, only e times its value away from obstacles (gamma_d/e); a formation placed "
+                correct="phi = gamma_d at contact, only e times its value away from obstacles "
+                        "(gamma_d/e); a formation placed "
                 "with an agent on an obstacle has phi = 0, the global minimum",
                 counterexample=dia,
                 explanation=f"sympy: phi(beta = 0) = {cv['phi at contact']}, phi(beta = 1) = {cv['phi far']}."
@@ -103,9 +103,11 @@ def verdicts() -> tuple[Verdict, ...]:
                 gap="'continuous everywhere' is said of r = d; at contact (outside the free space) nothing is stated",
                 corrects={"limit 0 for k = 6/5": lims["6/5"] == 0, "finite nonzero limit for k = 2": lim2 == 0,
                           "limit oo for k = 3": lims["3"] == sp.oo},
-                paper="grad phi remains continuous everywhere (said of r = d, where it holds: see 'smoothness of beta_it at"
+                paper="grad phi remains continuous everywhere (said of r = d, where it holds: see "
+                      "'smoothness of beta_it at"
                 " r = d'); read literally 'everywhere' also covers the contact points",
-                correct="continuous on the free space (r > 0) and at r = d; at contact it extends continuously only for k < 2,"
+                correct="continuous on the free space (r > 0) and at r = d; at contact it extends "
+                        "continuously only for k < 2,"
                 " and then the repulsion (gamma/k) beta^(1/k-1) |grad beta| ~ r^(2/k-1) -> 0; for k = 2 it tends to "
                 "gamma sqrt(2)/(d sqrt(1+d^4)) (direction-dependent limit: discontinuous), for k > 2 to oo",
                 counterexample={"lim beta^(1/k-1) beta' (k = 6/5)": lims["6/5"], "(k = 2)": lims["2"],
@@ -118,7 +120,8 @@ def verdicts() -> tuple[Verdict, ...]:
                 refutes=[Check(f"outward speed < 0 at r = 1e-6, {key} (20-digit evalf)", bool(v < 0), "evidence")
                          for key, v in speeds.items()],
                 paper="collision avoidance, both among agents and with obstacles, is guaranteed",
-                correct="not for k <= 2 (the paper's runs use k = 2 and k = 1.2): near contact the repulsion vanishes (k < 2) "
+                correct="not for k <= 2 (the paper's runs use k = 2 and k = 1.2): near contact the "
+                        "repulsion vanishes (k < 2) "
                 "or stays bounded (k = 2) and the attraction wins; for k > 2 the repulsion dominates at contact",
                 counterexample={"d": 0.2, "label gamma": float(gam), "distance r": 1e-6, "outward speed": speeds,
                                 "k = 3": speed3},
@@ -133,9 +136,11 @@ def verdicts() -> tuple[Verdict, ...]:
                 corrects={"phi -> gamma_d/e": cv["phi as k -> oo (beta > 0)"]
                           == sp.exp(-1) * sp.Symbol("gamma_d", nonnegative=True),
                           "repulsion factor -> 0": cv["repulsion factor as k -> oo"] == 0},
-                paper="a sufficiently large k makes the local gradients align (and decreasing k strengthens the proximity "
+                paper="a sufficiently large k makes the local gradients align (and decreasing k "
+                      "strengthens the proximity "
                 "functions)",
-                correct=f"as k -> oo, phi -> gamma_d/e and (1/k) beta^(1/k-1) -> 0 for beta > 0: large k, which (23) demands, "
+                correct=f"as k -> oo, phi -> gamma_d/e and (1/k) beta^(1/k-1) -> 0 for beta > 0: large "
+                        f"k, which (23) demands, "
                 f"switches the obstacles off except ever closer to contact; smaller k is stronger only where beta > "
                 f"{float(crossover):.4g} (k = 6/5 vs 2)",
                 counterexample={"beta crossover (k = 1.2 vs 2)": float(crossover)},

@@ -191,7 +191,8 @@ def equilibria(name: str, k: float, n_starts: int = 24, seed: int = 0, backend: 
             continue
         eig = np.linalg.eigvals(m.jac_u(q))
         dist = [float(np.linalg.norm(q[a] - q[b])) for a in range(sc.n_agents) for b in range(a + 1, sc.n_agents)]
-        found.append({"q": q.tolist(), "gamma_d": gdv, "min inter-agent distance": min(dist), "|u|": un, "S": float(m.S(q)),
+        found.append({"q": q.tolist(), "gamma_d": gdv, "min inter-agent distance": min(dist), "|u|": un,
+                      "S": float(m.S(q)),
                       "eigenvalues": sorted((complex(v) for v in eig), key=lambda c: -c.real),
                       "max real part": float(np.max(eig.real)),
                       "n_unstable": int(np.sum(eig.real > 1e-8)),
