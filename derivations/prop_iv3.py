@@ -75,14 +75,17 @@ def ab_bound_counterexample() -> dict:
     Agent 1 (index 0) is 0.1 from agent 2, and agent 2 is 0.1 from agent 3 (so bar_beta_1 < 1).
     Evaluated with the mpmath implementation (30 digits); tests cross-check with CasADi.
     """
-    offsets = [(0, 1, (0.2, 0.34641016151377546)), (0, 2, (-0.2, 0.34641016151377546))]
+    from navsym.scenario import load_scenario
+
+    sc = load_scenario("triangle")
+    offsets = [(i, j, tuple(float(v) for v in c)) for i, j, c in sc.edges]
     q = [(0.0, 0.3), (0.0, 0.2), (0.1, 0.2)]
-    ev = _mpeval.evaluate(q, offsets, [], 1.0, "0.2", 2.0, dps=30)
+    ev = _mpeval.evaluate(q, offsets, [], sc.R, repr(sc.d), sc.k, dps=30)
     nrm = lambda v: float(mp.sqrt(sum(t * t for t in v)))
     gd, gdi = float(ev["gamma_d"]), float(ev["gamma_di"][0])
-    N, gam_max = 3, max(float(v) for v in ev["gamma_di"])
+    N, gam_max = sc.n_agents, max(float(v) for v in ev["gamma_di"])
     gbeta, gbeta_i = nrm(ev["grad_beta"][0]), nrm(ev["grad_beta_i"][0])
-    return {"scenario": "triangle", "k": 2.0, "q": q, "agent": "1", "beta": float(ev["beta"]),
+    return {"scenario": "triangle", "k": float(sc.k), "q": q, "agent": "1", "beta": float(ev["beta"]),
             "beta_1": float(ev["beta_i"][0]), "bar_beta_1": float(ev["bar_beta"][0]), "gamma_d": gd,
             "gamma_d1": gdi, "|a_1|": nrm(ev["a"][0]), "gamma_d |grad_1 beta|": gd * gbeta,
             "|b_1|": nrm(ev["b"][0]), "gamma_d1 |grad_1 beta_1|": gdi * gbeta_i,
@@ -122,7 +125,10 @@ def k_half_role() -> sp.Set:
     return sp.solveset(sp.Abs(1 - 1 / kk) <= 1, kk, sp.Interval.open(0, sp.oo))
 
 
-def paper_condition_sufficient(samples: int = 2000, seed: int = 7) -> int:
+N_SAMPLES = 2000
+
+
+def paper_condition_sufficient(samples: int = N_SAMPLES, seed: int = 7) -> int:
     """Random vectors: count violations of P > 0 when k > (1/2)(1 + (|a|+|b|)^2/|x|^2)."""
     rng = np.random.default_rng(seed)
     bad = 0
@@ -250,7 +256,7 @@ def verdicts() -> tuple[Verdict, ...]:
                 correct="holds (sufficient); sharper: k > max(|a_i|, |b_i|) / |x_i|, because "
                 "P_i e^(beta^(1/k)+beta_i^(1/k)) >= (|x_i| - |b_i|/k)(|x_i| - |a_i|/k) when a_i = mu_i b_i",
                 explanation=f"Proof: the chain (22), AM-GM and Cauchy-Schwarz with |1 - 1/k| <= 1 (sympy identities); "
-                            f"2000 random (x, a, b) at k just above the condition: {bad} with P <= 0; the sharp "
+                            f"{N_SAMPLES} random (x, a, b) at k just above the condition: {bad} with P <= 0; the sharp "
                             "factorization X^2 - (1+mu) X V + mu V^2 = (X - V)(X - mu V) is a sympy identity.",
                 module=M),
         verdict("bounds on |a_i| and |b_i|", "Prop. IV.3",
@@ -308,9 +314,9 @@ def verdicts() -> tuple[Verdict, ...]:
                 f"paper's own triangle is the row 'Proposition IV.3 in the paper's triangle, no clearance'",
                 counterexample={k_: ce[k_] for k_ in ("positions", "obstacles", "R", "d", "k", "delta", "labels",
                                                      "distance to obstacle", "P", "S")},
-                explanation=(f"A {len(ce['positions'])}-agent chain (edges l -> l+1, offset (-0.25, 0)), "
-                             f"one obstacle, d = 0.2, R"
-                             f" = 1, every label "
+                explanation=(f"A {len(ce['positions'])}-agent chain (edges l -> l+1, offset "
+                             f"{tuple(ce['edges'][0][2])}), {len(ce['obstacles'])} obstacle, d = {ce['d']:g}, R"
+                             f" = {ce['R']:g}, every label "
                              f"> delta^2, k = (23) = {ce['k']:.6g}: S = {ce['S']:.6g} < 0 (60-digit mpmath;"
                              f" the CasADi model "
                              f"agrees, tests/test_derivations_crosscheck.py). The same construction at k = 3 gives "
