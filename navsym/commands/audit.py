@@ -97,12 +97,14 @@ def closed_loop_records(cl: dict | None) -> list[dict]:
                        for row in cl["equilibria"])
     conv = verdict(
         "convergence: what S = 0 contains (LaSalle)", "Prop. IV.3, Sec. VI",
-        paper="phi decreasing implies convergence to the desired formation from almost any initial condition",
+        paper=("if the inner products are positive, phi decreases monotonically, 'implying that the system will "
+               "eventually reach its desired configuration' (proof of Prop. IV.3)"),
         correct=("phi non-increasing gives convergence to the largest invariant set in {S = 0}, which contains "
                  f"equilibria of the decentralized flow other than the formation: {eq_txt}. "
                  + (f"{len(stable)} of them have no unstable eigenvalue" if stable else
-                    "every one found has an eigenvalue with positive real part (a saddle: consistent with "
-                    "'almost global', not a proof)")),
+                    "every one found has an eigenvalue with positive real part (a saddle), so the evidence refutes "
+                    "convergence from every start but is consistent with the abstract's 'almost global' (not a "
+                    "proof of it)")),
         refutes=[Check("equilibria with gamma_d > 0 and |u| < 1e-9 found (IPOPT + Newton)", bool(eqs), "evidence")],
         counterexample=({"scenario": cl["equilibria"][0]["scenario"], **{k: eqs[0][k] for k in
                          ("q", "gamma_d", "|u|", "max real part", "n_unstable")}} if eqs else None),
