@@ -89,6 +89,15 @@ def family_positions(rr, data: dict) -> list[list]:
 
 def derived_S(dd) -> sp.Expr:
     """S along the family, from the definitions (3), (7)-(12): sympy, only b_23 active."""
+    return _derived(dd)[0]
+
+
+def derived_local_gradients(dd) -> list[sp.Matrix]:
+    """grad_i phi_i (10) along the family for i = 1, 2, 3 (u_i = -K times these)."""
+    return _derived(dd)[1]
+
+
+def _derived(dd) -> tuple[sp.Expr, list[sp.Matrix]]:
     from ._sym import inside
 
     q = sp.symbols("q0:6", real=True)
@@ -103,12 +112,14 @@ def derived_S(dd) -> sp.Expr:
     grad = lambda e, i: sp.Matrix([sp.diff(e, v) for v in Q[i]])
     fam = dict(zip(q, (0, h / 2, r / 2, -h / 2, -r / 2, -h / 2)))
     S = sp.Integer(0)
+    local = []
     for i in range(3):
         gphi = sp.exp(-beta ** (1 / k)) * (grad(gdi[i], i) - gd / k * beta ** (1 / k - 1) * grad(beta, i))
         gphii = sp.exp(-beta_i[i] ** (1 / k)) * (grad(gdi[i], i) - gdi[i] / k * beta_i[i] ** (1 / k - 1)
                                                   * grad(beta_i[i], i))
         S += (gphi.T * gphii)[0, 0].subs(fam)
-    return S
+        local.append(gphii.subs(fam))
+    return S, local
 
 
 def only_b23_active(data: dict) -> dict[str, bool]:
@@ -284,6 +295,75 @@ def clearance_scaling(data: dict) -> dict:
     return {"rows": rows, "X0 = 2 c_x": float(2 * data["c_x"]), "k_fam(eps)": kfam}
 
 
+def _pow_range(a: sp.Rational, b: sp.Rational, p: sp.Rational):
+    """arb enclosure of r^p for r in [a, b], 0 <= a < b, p >= 0 (monotone: [a^p, b^p])."""
+    import flint
+
+    A = lambda v: flint.arb(flint.fmpq(int(v.p), int(v.q)))
+    if p == 0:
+        return flint.arb(1)
+    lo = flint.arb(0) if a == 0 else A(a) ** A(p)
+    return lo.union(A(b) ** A(p))
+
+
+def sup_ratio(data: dict, kk: sp.Rational, n: int = 600, prec: int = 80) -> dict:
+    """An arb upper bound of V/X over r in (0, d) for 0 < k <= 2, by a cover with n pieces.
+
+    V/X = X/(4k) g^(1/k) (2 r^(2/k - 1) + r^(2/k) g'/g), beta = r^2 g(r) (so no 0/0 at r = 0).
+    """
+    import flint
+
+    if not 0 < kk <= 2:
+        raise ValueError("sup_ratio needs 0 < k <= 2 (for k > 2, V/X is unbounded)")
+    old = flint.ctx.prec
+    flint.ctx.prec = prec
+    try:
+        A = lambda v: flint.arb(flint.fmpq(int(sp.Rational(v).p), int(sp.Rational(v).q)))
+        dd, c = data["d"], data["c_x"]
+        ad, ac, ak = A(dd), A(c), A(kk)
+        worst = flint.arb(0)
+        for j in range(n):
+            a, b = dd * j / n, dd * (j + 1) / n
+            rb = A(a).union(A(b))
+            z = rb * rb - ad * ad
+            g = (2 * ad * ad - rb * rb) / (ad**4 * (1 + z * z))
+            glog = -2 * rb / (2 * ad * ad - rb * rb) - 4 * rb * z / (1 + z * z)     # g'/g
+            X = rb + 2 * ac
+            val = X / (4 * ak) * g ** (1 / ak) * (2 * _pow_range(a, b, 2 / kk - 1) + _pow_range(a, b, 2 / kk) * glog)
+            worst = worst.union(val) if j else val
+        return {"k": str(kk), "pieces": n, "sup V/X <= ": float(worst.upper()), "sup V/X < 1": bool(worst < 1)}
+    finally:
+        flint.ctx.prec = old
+
+
+def invariant_line(dd) -> dict[str, bool]:
+    """The family's line is invariant and r' = -2K e^(-beta^(1/k)) (X - V) on it (sympy, symbolic r, k)."""
+    g1, g2, g3 = derived_local_gradients(dd)
+    b = beta_of(r, dd)
+    X = r + 2 * cx
+    V = X**2 / 4 * b ** (1 / k - 1) * sp.diff(b, r) / k
+    simp = lambda e: sp.powsimp(sp.expand(e), force=True)
+    return {"grad_1 phi_1 = 0 (u_1 = 0)": all(is_zero(e) for e in g1),
+            "grad_2 phi_2 horizontal": is_zero(g2[1]), "grad_3 phi_3 = mirror of grad_2 phi_2":
+                is_zero(g3[1]) and is_zero(simp(g3[0] + g2[0])),
+            "grad_2 phi_2 = e^(-beta^(1/k)) (X - V) e_x": is_zero(simp(g2[0] - sp.exp(-b ** (1 / k)) * (X - V)))}
+
+
+def collision_on_the_line(data: dict) -> dict:
+    """r' <= -2K e^(-1) 2 c_x (1 - sup V/X) < 0 on (0, d), r' = -2K e^(-1) X for r >= d: contact in finite time."""
+    sc_k = {"1.2": sp.Rational(6, 5), "2": sp.Integer(2)}
+    out = {"line": invariant_line(data["d"]), "sup": {}, "T bound from r0 = 2d, K = 1": {}}
+    r0 = 2 * data["d"]
+    for key, kk in sc_k.items():
+        s = sup_ratio(data, kk)
+        out["sup"][key] = s
+        # speed of r inside d (the float upper end is moved up by 1e-12 so it stays an upper bound)
+        rate_in = 2 * sp.exp(-1) * 2 * data["c_x"] * (1 - sp.Rational(s["sup V/X <= "]) - sp.Rational(1, 10**12))
+        rate_out = 2 * sp.exp(-1) * 2 * data["c_x"]                                          # outside d: V = 0
+        out["T bound from r0 = 2d, K = 1"][key] = float((r0 - data["d"]) / rate_out + data["d"] / rate_in)
+    return out
+
+
 @cache
 def verdicts() -> tuple[Verdict, ...]:
     data = scenario_data()
@@ -310,7 +390,31 @@ def verdicts() -> tuple[Verdict, ...]:
                          for key in ("1.2", "2"))
     scal_txt = ", ".join(f"k = {row['k']:g}: k r_out = {row['k r_out']:.4g}" for row in rows)
     kf_txt = ", ".join(f"eps = {e}: k >= {v:.4g}" for e, v in kf.items() if v is not None)
-    return (verdict(
+    col = collision_on_the_line(data)
+    col_checks = {**{f"invariant line: {key}": v for key, v in col["line"].items()},
+                  **{f"k = {key}: sup V/X < 1 on (0, d) (arb cover)": s["sup V/X < 1"] for key, s in col["sup"].items()}}
+    sup_txt = ", ".join(f"k = {key}: sup V/X <= {s['sup V/X <= ']:.4g}" for key, s in col["sup"].items())
+    T_txt = ", ".join(f"k = {key}: T <= {t:.3g}" for key, t in col["T bound from r0 = 2d, K = 1"].items())
+    collision = verdict(
+        "collision avoidance at the paper's k in the paper's triangle", "abstract, Sec. V-VI",
+        paper="collision avoidance, among agents and with obstacles, is guaranteed (runs at k = 2 and k = 1.2)",
+        correct=(f"false at k = 1.2 and k = 2 in the built-in triangle: the line q_1 = (0, h/2), q_2 = (r/2, -h/2), "
+                 f"q_3 = (-r/2, -h/2) is invariant, on it r' = -2K e^(-beta^(1/k)) (X - V), and V/X < 1 on (0, d) "
+                 f"({sup_txt}), so r decreases at a rate bounded away from 0 and agents 2 and 3 collide in finite "
+                 f"time from every start on the line ({T_txt} from r = 2d with K = 1). For k > 2 the line carries "
+                 f"an equilibrium at V/X = 1 instead"),
+        refutes=col_checks,
+        counterexample={"scenario": data["name"], "start": "q1 = (0, h/2), q2 = (d, -h/2), q3 = (-d, -h/2)",
+                        "sup V/X": {key: s["sup V/X <= "] for key, s in col["sup"].items()},
+                        "contact time bound (K = 1)": col["T bound from r0 = 2d, K = 1"]},
+        explanation=("sympy derives grad_i phi_i along the line from the definitions: u_1 = 0, u_2 and u_3 are "
+                     "horizontal mirror images, so the line is invariant (uniqueness of solutions away from "
+                     "contact) and r' = -2K e^(-beta^(1/k)) (X - V). python-flint arb encloses V/X on a cover of "
+                     f"[0, d] by {col['sup']['2']['pieces']} pieces, written as X/(4k) g^(1/k) (2 r^(2/k-1) + "
+                     "r^(2/k) g'/g) with beta = r^2 g. The closed-loop runs (proofs_check.closed_loop) reach "
+                     "contact from this line at both k."),
+        module=__name__, evidence=col)
+    prop = verdict(
         "Proposition IV.3 in the paper's triangle, no clearance: no k works", "Prop. IV.3, (23)",
         paper="there exists a sufficiently large k such that phi decreases along the closed loop",
         correct=(f"false for every k >= 1/2 (the proof's own range), with no clearance assumption, in the built-in "
@@ -332,4 +436,5 @@ def verdicts() -> tuple[Verdict, ...]:
                      f"Witnesses with S enclosed in arb at the paper's own k: {paper_ks}."),
         module=__name__,
         evidence={"k cover": cover, "witnesses": wit, "clearance scaling": scal},
-    ),)
+    )
+    return (prop, collision)

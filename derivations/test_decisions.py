@@ -122,3 +122,25 @@ def test_notation_gap_without_proof_is_unclear(monkeypatch):
     _fresh(notation, monkeypatch, "label_symmetry", lambda: None)
     st = {v.claim: v.status for v in notation.verdicts()}
     assert st["index notation: gamma_il, c_il and the obstacle index"] == "unclear"
+
+
+def test_collision_needs_the_arb_bound(monkeypatch):
+    # a sup bound that no longer certifies V/X < 1 (as if the cover were too coarse) leaves the row unclear
+    real = prop_iv3_family.sup_ratio
+    _fresh(prop_iv3_family, monkeypatch, "sup_ratio", lambda data, kk, **kw: {**real(data, kk, n=2),
+                                                                               "pieces": 2})
+    v = prop_iv3_family.verdicts()[1]
+    assert v.claim == "collision avoidance at the paper's k in the paper's triangle"
+    assert v.status == "unclear" and v.counterexample is None
+
+
+def test_sup_ratio_is_an_upper_bound():
+    import numpy as np
+
+    data = prop_iv3_family.scenario_data()
+    for kk in (sp.Rational(6, 5), sp.Integer(2)):
+        bound = prop_iv3_family.sup_ratio(data, kk)["sup V/X <= "]
+        with prop_iv3_family.mp.workdps(30):
+            vals = [float(prop_iv3_family._ratio_mp(prop_iv3_family.mp.mpf(x), prop_iv3_family.mp.mpf(kk.p) / kk.q,
+                                                   data)) for x in np.geomspace(1e-6, 0.1999, 400)]
+        assert max(vals) <= bound < max(vals) + 0.01     # an upper bound, and a tight one

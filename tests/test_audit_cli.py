@@ -41,6 +41,9 @@ def test_strongest_forms_in_the_report(json_report):
     fam = by["Proposition IV.3 in the paper's triangle, no clearance: no k works"]
     assert fam["verdict"] == "false" and fam["strength"] == "refutation with witness"
     assert {w["k"] for w in fam["counterexample"]["witnesses"]} >= {"1.2", "2"}
+    col = by["collision avoidance at the paper's k in the paper's triangle"]
+    assert col["verdict"] == "false" and col["strength"] == "refutation with witness"
+    assert all(v < 1 for v in col["counterexample"]["sup V/X"].values())
     for claim in ("beta's product over all i, j includes i = j", "the offsets c_ij must be consistent",
                   "(8) over the neighbour set vs stored edges, and (11)", "the workspace term beta_i0",
                   "the sign of V-dot", "Figure 2's caption", "u_i = -K d phi_i / d a_i",
