@@ -392,7 +392,8 @@ def verdicts() -> tuple[Verdict, ...]:
     kf_txt = ", ".join(f"eps = {e}: k >= {v:.4g}" for e, v in kf.items() if v is not None)
     col = collision_on_the_line(data)
     col_checks = {**{f"invariant line: {key}": v for key, v in col["line"].items()},
-                  **{f"k = {key}: sup V/X < 1 on (0, d) (arb cover)": s["sup V/X < 1"] for key, s in col["sup"].items()}}
+                  **{f"k = {key}: sup V/X < 1 on (0, d) (arb cover)": s["sup V/X < 1"]
+                     for key, s in col["sup"].items()}}
     sup_txt = ", ".join(f"k = {key}: sup V/X <= {s['sup V/X <= ']:.4g}" for key, s in col["sup"].items())
     T_txt = ", ".join(f"k = {key}: T <= {t:.3g}" for key, t in col["T bound from r0 = 2d, K = 1"].items())
     collision = verdict(
