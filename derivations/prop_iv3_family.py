@@ -438,4 +438,24 @@ def verdicts() -> tuple[Verdict, ...]:
         module=__name__,
         evidence={"k cover": cover, "witnesses": wit, "clearance scaling": scal},
     )
-    return (prop, collision)
+    eq_rows = [{"k": row["k"], "r (V/X = 1)": row["r at V/X = 1 (an equilibrium of the flow)"]} for row in rows]
+    equilibria = verdict(
+        "convergence: S = 0 contains equilibria other than the formation (k > 2)", "Prop. IV.3, Sec. VI",
+        paper=("if the inner products are positive, phi decreases, 'implying that the system will eventually reach "
+               "its desired configuration' (proof of Prop. IV.3)"),
+        correct=("false for every k > 2 in the built-in triangle: on the invariant line, u = 0 exactly where V = X, "
+                 "and V/X runs from oo (r -> 0) to 0 (r = d), so an equilibrium with gamma_d >= 2 c_x^2 > 0 exists "
+                 "(intermediate value theorem); LaSalle's set {S = 0} contains it. At the paper's k = 1.2 and 2 "
+                 "the line has none (sup V/X < 1); equilibria there are found numerically (proofs_check."
+                 "closed_loop, evidence)"),
+        refutes={**{f"invariant line: {key}": v for key, v in col["line"].items()},
+                 **{f"k > 2: {key}": v for key, v in lk.items()}, "V/X = 0 at r = d": at_d,
+                 "labels (r/2 + c_x)^2 > c_x^2 > 0 (gamma_d > 0)": active["labels (r/2 + c_x)^2 > c_x^2 > 0"]},
+        counterexample={"scenario": data["name"], "family": "q1 = (0, h/2), q2 = (r/2, -h/2), q3 = (-r/2, -h/2)",
+                        "equilibria (V/X = 1)": eq_rows},
+        explanation=("The same sympy identities as the two rows above: u_1 = 0 and "
+                     "u_2 = -K e^(-beta^(1/k)) (X - V) e_x "
+                     "on the line, beta = r^2 g with g(0) > 0 so V/X -> oo for k > 2, V/X(d) = 0. The located "
+                     "equilibria (bisection, mpmath) are listed; closed-loop runs from the line at k = 3 stop there."),
+        module=__name__, evidence={"located": eq_rows})
+    return (prop, collision, equilibria)

@@ -51,6 +51,8 @@ def test_decide_strengths():
 def test_unclear_verdict_hides_the_counterexample():
     v = verdict("c", "(1)", paper="p", correct="q", refutes={"witness": None}, counterexample={"x": 1})
     assert v.status == "unclear" and v.counterexample is None
+    # the rows that do not rest on the sup bound keep their verdicts
+    assert [w.status for w in prop_iv3_family.verdicts()[::2]] == ["false", "false"]
     assert v.evidence["candidate counterexample"] == {"x": 1} and "witness" in v.explanation
 
 
@@ -76,6 +78,7 @@ def test_broken_simplification_makes_holds_unclear(monkeypatch):
     assert [v.status for v in eq02_ranges.verdicts()] == ["unclear"] * 3
 
 
+@pytest.mark.slow
 def test_broken_simplification_never_flips_a_refutation(monkeypatch):
     # lemma_iv2 used to fall back to 'holds' when the max-F comparison failed; prop_iv3 likewise
     _fresh(lemma_iv2, monkeypatch, "is_zero", lambda e: False)
@@ -105,6 +108,7 @@ def test_moved_counterexample_gives_unclear(monkeypatch):
     assert eq05_lambda.verdicts()[0].status == "unclear"
 
 
+@pytest.mark.slow
 def test_family_witness_moved_off_its_point_is_unclear(monkeypatch):
     real = prop_iv3_family.witnesses
 
@@ -124,6 +128,7 @@ def test_notation_gap_without_proof_is_unclear(monkeypatch):
     assert st["index notation: gamma_il, c_il and the obstacle index"] == "unclear"
 
 
+@pytest.mark.slow
 def test_collision_needs_the_arb_bound(monkeypatch):
     # a sup bound that no longer certifies V/X < 1 (as if the cover were too coarse) leaves the row unclear
     real = prop_iv3_family.sup_ratio
@@ -132,6 +137,8 @@ def test_collision_needs_the_arb_bound(monkeypatch):
     v = prop_iv3_family.verdicts()[1]
     assert v.claim == "collision avoidance at the paper's k in the paper's triangle"
     assert v.status == "unclear" and v.counterexample is None
+    # the rows that do not rest on the sup bound keep their verdicts
+    assert [w.status for w in prop_iv3_family.verdicts()[::2]] == ["false", "false"]
 
 
 def test_sup_ratio_is_an_upper_bound():

@@ -39,7 +39,7 @@ EXPECTED = {
     "eq19_21_product": ["holds", "holds_with_correction", "holds_with_correction"],
     "prop_iv3": ["holds", "holds_with_correction", "holds", "holds_with_correction", "holds", "holds", "false", "false",
                  "false"],
-    "prop_iv3_family": ["false", "false"],
+    "prop_iv3_family": ["false", "false", "false"],
     "safety": ["false", "holds_with_correction", "false", "holds_with_correction"],
     "notation": ["holds_with_correction"] * 8,
     "corrected_bound": ["holds"],

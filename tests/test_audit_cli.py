@@ -44,6 +44,8 @@ def test_strongest_forms_in_the_report(json_report):
     col = by["collision avoidance at the paper's k in the paper's triangle"]
     assert col["verdict"] == "false" and col["strength"] == "refutation with witness"
     assert all(v < 1 for v in col["counterexample"]["sup V/X"].values())
+    eq = by["convergence: S = 0 contains equilibria other than the formation (k > 2)"]
+    assert eq["verdict"] == "false" and eq["strength"] == "refutation with witness"
     for claim in ("beta's product over all i, j includes i = j", "the offsets c_ij must be consistent",
                   "(8) over the neighbour set vs stored edges, and (11)", "the workspace term beta_i0",
                   "the sign of V-dot", "Figure 2's caption", "u_i = -K d phi_i / d a_i",
