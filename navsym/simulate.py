@@ -228,12 +228,21 @@ def _step_function(model: NavModel, curve: ca.Function, convergence: ca.Function
 
 
 _FUNCTIONS: weakref.WeakKeyDictionary = weakref.WeakKeyDictionary()
+_BY_U: dict[int, dict[str, ca.Function]] = {}
 
 
 def _functions(model: NavModel) -> dict[str, ca.Function]:
     """The simulator's CasADi functions of ``model``, built once per model (a few ms; for the compiled
-    backend the path indicators are compiled C too, cached by content like the model)."""
+    backend the path indicators are compiled C too, cached by content like the model).
+
+    Models that share their ``u`` (``model.with_k``: same geometry, k is a runtime parameter) share
+    these functions too, so a sweep over k builds them once.
+    """
     cached = _FUNCTIONS.get(model)
+    if cached is None:
+        shared = _BY_U.get(id(model.functions["u"]))
+        if shared is not None and shared["u"] is model.functions["u"]:
+            _FUNCTIONS[model] = cached = shared
     if cached is None or cached["u"] is not model.functions["u"]:
         curve = _curve_indicator_function(model)
         if model.backend == "compiled" and model.build_info is not None:
@@ -245,6 +254,7 @@ def _functions(model: NavModel) -> dict[str, ca.Function]:
         cached = {"u": model.functions["u"], "curve": curve, "convergence": conv,
                   "step": _step_function(model, curve, conv), "record": _recorder(model)}
         _FUNCTIONS[model] = cached
+        _BY_U[id(model.functions["u"])] = cached  # holds u, so the id is not reused while cached
     return cached
 
 
@@ -581,8 +591,13 @@ def simulate(
         n_rejected=rec["n_rejected"], n_u_evals=rec["n_evals"], wall_seconds=wall,
         backend=model.backend, message=rec.get("message", ""),
     )
-    return Trajectory.from_run(model, rec["times"], rec["positions"], rec["reason"], contact, info,
-                               recorder=funcs["record"])
+    tr = Trajectory.from_run(model, rec["times"], rec["positions"], rec["reason"], contact, info,
+                             recorder=funcs["record"])
+    # The integrator's continuous solution, for robustness along the whole run (navsym.properties):
+    # step s covers [times[s], times[s + 1]] as q(theta) = sum_j dense[s, j] theta^j, theta in [0, 1]
+    # (flat positions).  Not part of the saved file (a reloaded Trajectory has no dense output).
+    tr.dense = rec["dense"]
+    return tr
 
 
 # -- adaptive --------------------------------------------------------------------------------------
@@ -599,6 +614,7 @@ def _run_adaptive(model, step_fn, cfg, q0, t_final, stop_when_converged, indicat
     h_cap = cfg[5] / speed if speed > 0 else max_step
     times = [0.0]
     states = [q0.copy()]
+    dense: list[np.ndarray] = []
     t = 0.0
     n_steps = n_rejected = attempts = 0
     reason, message, g_event = "time_limit", "", None
@@ -647,6 +663,7 @@ def _run_adaptive(model, step_fn, cfg, q0, t_final, stop_when_converged, indicat
                 t += h_ok
                 times.append(t)
                 states.append(q_new.copy())
+                dense.append(step.C.copy())
                 n_steps += 1
             g_event = g_bad
             reason = "event"
@@ -656,6 +673,7 @@ def _run_adaptive(model, step_fn, cfg, q0, t_final, stop_when_converged, indicat
         sq[:] = q_new
         sk1[:] = k_new
         states.append(sq.copy())
+        dense.append(step.C.copy())
         times.append(t)
         if stop_when_converged and conv[0] < 1.0:
             reason = "converged"
@@ -673,7 +691,8 @@ def _run_adaptive(model, step_fn, cfg, q0, t_final, stop_when_converged, indicat
     if reason == "event":
         reason = _event_reason(model.scenario, g_event)
     return dict(times=np.array(times), positions=positions, reason=reason, message=message,
-                n_steps=n_steps, n_rejected=n_rejected, n_evals=n_evals, g_event=g_event)
+                n_steps=n_steps, n_rejected=n_rejected, n_evals=n_evals, g_event=g_event,
+                dense=np.array(dense).reshape(len(dense), _DEG + 1, nx))
 
 
 def _locate_event(step: _Stepper, h_bad: float, indicators: _Indicators) -> tuple[float, int]:
@@ -729,8 +748,10 @@ def _run_rk4(model, q0, t_final, dt, n_total, stop_when_converged, indicators, c
     times = np.arange(n_total + 1) * dt
     states = np.empty((n_total + 1, q0.size))
     states[0] = q0
+    slopes = np.empty((n_total + 1, q0.size))
     q = q0.copy()
     k1 = call_u("u", q)
+    slopes[0] = k1
     n_evals = 1
     reason, g_event, done = "time_limit", None, n_total
     last_report = time.perf_counter()
@@ -750,7 +771,7 @@ def _run_rk4(model, q0, t_final, dt, n_total, stop_when_converged, indicators, c
                 lo, hi = (mid, hi) if event(q, k1, mid) is None else (lo, mid)
             done = s
             if lo > 0.0:
-                states[s + 1] = rk4(q, k1, lo)[0]
+                states[s + 1], slopes[s + 1] = rk4(q, k1, lo)
                 times[s + 1] = times[s] + lo
                 done = s + 1
             g_event = g_bad
@@ -758,6 +779,7 @@ def _run_rk4(model, q0, t_final, dt, n_total, stop_when_converged, indicators, c
             break
         q, k1 = q_next, k_next
         states[s + 1] = q
+        slopes[s + 1] = k1
         if stop_when_converged:
             if convergence(q, k1) < 1.0:
                 done = s + 1
@@ -771,8 +793,11 @@ def _run_rk4(model, q0, t_final, dt, n_total, stop_when_converged, indicators, c
     positions = states[:done + 1].reshape(done + 1, model.n_agents, model.dim)
     if reason == "event":
         reason = _event_reason(model.scenario, g_event)
+    steps = np.diff(times[:done + 1])
+    dense = np.array([_hermite(states[s], slopes[s], states[s + 1], slopes[s + 1], steps[s]) for s in range(done)])
     return dict(times=times[:done + 1].copy(), positions=positions, reason=reason, n_steps=done,
-                n_rejected=0, n_evals=n_evals, g_event=g_event)
+                n_rejected=0, n_evals=n_evals, g_event=g_event,
+                dense=dense.reshape(done, _DEG + 1, q0.size))
 
 
 # -- reporting the event ---------------------------------------------------------------------------
