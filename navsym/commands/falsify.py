@@ -1,0 +1,130 @@
+"""``navsym falsify SCENARIO --property P``: search for a start whose closed-loop run violates P.
+
+Exit status: 1 falsified (a simulated counterexample), 3 not falsified within the budget
+(undecided: never "verified"), 2 bad input.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+from pathlib import Path
+
+from ..errors import ParameterError
+from ..falsify import GLOBAL_METHODS, SearchSpace, falsify
+from ..model import build_model
+from ..properties import PROPERTIES, make_property
+from . import _common
+
+FIGURES = ("trajectories", "distances", "phi", "S")
+EXIT_FALSIFIED, EXIT_UNDECIDED = 1, 3
+
+
+def add_executor_arguments(p: argparse.ArgumentParser) -> None:
+    """--workers W | --scheduler ADDR (shared by falsify and montecarlo)."""
+    g = p.add_mutually_exclusive_group()
+    g.add_argument("--workers", type=int, default=None,
+                   help="local worker processes (default: the cores this process may use; 1 = this process)")
+    g.add_argument("--scheduler", default=None, metavar="ADDR",
+                   help="a Dask distributed scheduler address (tcp://host:8786) instead of local processes")
+
+
+def positive_int(flag: str, value: int) -> int:
+    if isinstance(value, bool) or not isinstance(value, int) or value < 1:
+        raise ParameterError(f"argument {flag}: a positive integer, got {value!r}")
+    return value
+
+
+def write_run(tr, out_dir: Path, stem: str, animate: bool) -> list[str]:
+    """Figures (``{stem}_{name}.png/.svg``) and, for planar runs, ``{stem}_animation.gif`` of one run."""
+    import matplotlib
+
+    matplotlib.use("Agg", force=False)
+    import matplotlib.pyplot as plt
+
+    from .. import plot
+
+    notes = []
+    for name in FIGURES:
+        if name == "trajectories" and tr.scenario.dim != 2:
+            notes.append(f"{stem}_trajectories not written: the path plot is planar (dim = {tr.scenario.dim})")
+            continue
+        ax = getattr(plot, f"plot_{name}")(tr)
+        plot.save_figure(ax.figure, out_dir / f"{stem}_{name}")
+        plt.close(ax.figure)
+    if animate:
+        if tr.scenario.dim == 2:
+            plot.animate(tr, out_dir / f"{stem}_animation.gif")
+        else:
+            notes.append(f"no animation: it is planar (dim = {tr.scenario.dim})")
+    return notes
+
+
+def register(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser("falsify", help="search starts (and k) for a run violating a closed-loop property")
+    _common.add_scenario_argument(p)
+    p.add_argument("--property", required=True, choices=tuple(PROPERTIES), help="the property to falsify")
+    p.add_argument("--k-range", type=float, nargs=2, metavar=("A", "B"), default=None,
+                   help="also search k in [A, B]")
+    p.add_argument("--budget", type=int, default=200, help="adaptive simulations of the search (default 200)")
+    p.add_argument("--around", type=float, default=None, metavar="SCALE",
+                   help="search the scenario's start +- SCALE per coordinate (default: the whole workspace)")
+    p.add_argument("--clearance", type=float, default=None,
+                   help="every start keeps this distance to agents, obstacles and the boundary (default d/4)")
+    p.add_argument("--t-final", type=float, default=20.0, help="horizon (deadline for convergence; default 20)")
+    p.add_argument("--method", choices=GLOBAL_METHODS, default="de",
+                   help="global stage: differential evolution (default) or dual annealing")
+    p.add_argument("--no-local", action="store_true", help="skip the local stage (fixed-step AD sensitivities)")
+    p.add_argument("--seed", type=int, default=0, help="seed (default 0): same seed, same result on every executor")
+    add_executor_arguments(p)
+    p.add_argument("--out", metavar="DIR", default=None,
+                   help="write falsify.json, summary.txt, the start as a scenario TOML, figures and an animation "
+                        "(default falsify_SCENARIO_PROPERTY)")
+    p.add_argument("--no-animation", action="store_true", help="do not write the animation")
+    p.add_argument("--force", action="store_true", help="overwrite existing output files in DIR")
+    p.add_argument("--json", action="store_true", help="print one JSON object on stdout")
+    p.add_argument("--interpreted", action="store_true", help="CasADi's SX VM instead of compiled C")
+    p.set_defaults(func=run)
+
+
+def _out_files(animate: bool) -> list[str]:
+    files = ["falsify.json", "summary.txt", "falsifying_start.toml", "closest_start.toml"]
+    files += [f"run_{n}.{e}" for n in FIGURES for e in ("png", "svg")]
+    return files + (["run_animation.gif"] if animate else [])
+
+
+def run(args: argparse.Namespace) -> int:
+    sc = _common.scenario_from_args(args)
+    positive_int("--budget", args.budget)
+    if args.seed < 0:
+        raise ParameterError(f"argument --seed: a non-negative integer, got {args.seed}")
+    if args.workers is not None and args.workers < 0:
+        raise ParameterError(f"argument --workers: a non-negative integer, got {args.workers}")
+    prop = make_property(args.property, t_final=args.t_final)
+    space = SearchSpace(sc, clearance=args.clearance, around=args.around,
+                        k_range=None if args.k_range is None else tuple(args.k_range))
+    animate = not args.no_animation
+    out = Path(args.out if args.out is not None else f"falsify_{sc.name}_{args.property}")
+    out_dir = _common.prepare_out_dir(out, _out_files(animate), force=args.force)
+    with _common.status("building the model", enabled=not args.json):
+        model = build_model(sc, backend="interpreted" if args.interpreted else "compiled")
+    with _common.status(f"falsifying {args.property} (budget {args.budget})", enabled=not args.json):
+        res = falsify(model, prop, space, args.budget, seed=args.seed, method=args.method, local=not args.no_local,
+                      workers=args.workers if args.scheduler is None else None, scheduler=args.scheduler)
+    name = "falsifying_start.toml" if res.falsified else "closest_start.toml"
+    scenario_file = out_dir / name
+    scenario_file.write_text(res.scenario.to_toml())
+    text = res.summary_text() + f"start written to {scenario_file} (reproduce: navsym simulate {scenario_file})\n"
+    notes = write_run(res.trajectory, out_dir, "run", animate)
+    d = {**res.to_dict(), "scenario_file": str(scenario_file), "out": str(out_dir)}
+    if notes:
+        d["notes"] = notes
+    (out_dir / "falsify.json").write_text(json.dumps(d, indent=1, default=_common._json_default) + "\n")
+    (out_dir / "summary.txt").write_text(text)
+    if args.json:
+        _common.print_json(d)
+    else:
+        con = _common.console()
+        con.print(text, end="", markup=False, highlight=False)
+        con.print(f"wrote {out_dir}/: " + ", ".join(sorted(p.name for p in out_dir.iterdir())), markup=False)
+    return EXIT_FALSIFIED if res.falsified else EXIT_UNDECIDED

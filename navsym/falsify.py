@@ -1,0 +1,593 @@
+"""Falsification: search the starts (and optionally k) for a run that violates a closed-loop property.
+
+The robustness of :mod:`navsym.properties` (negative exactly when a run violates the property) is
+minimised over a search space of collision-free starts:
+
+* a **global stage**: scipy's ``differential_evolution`` (default; the population is evaluated as
+  one batch on the executor, so serial, local processes and Dask give the same numbers for one
+  seed) or ``dual_annealing`` (one run at a time).  DE was chosen by measurement:
+  ``benchmarks/bench_falsify.py`` runs both on the same problems and budgets;
+* a **local stage** from the best global points: L-BFGS-B on the robustness of a fixed-step RK4
+  discretisation with exact sensitivities (reverse-mode AD through the scheme,
+  :func:`navsym.properties.fixed_step_robustness`); each local optimum is re-simulated with the
+  adaptive simulator, whose robustness is the one reported.
+
+Every reported robustness comes from an adaptive run of :func:`navsym.simulate`.  ``falsified``
+means that a simulated run violates the property: a numerical counterexample (its integration
+error, ~rtol, is not bounded rigorously; the margin ``-robustness`` is reported next to the
+tolerance).  A search that finds none reports "not falsified within the budget": evidence about
+the starts tried, never a proof that the property holds.
+
+Thin findings (contacts on measure-zero sets such as exactly symmetric starts) are real
+counterexamples; :func:`falsify` reports how close random nearby starts come
+(``neighbourhood``: at each radius, how many of the perturbed starts still violate, and their
+smallest and median robustness).
+
+Example
+-------
+>>> import navsym
+>>> m = navsym.build_model(navsym.load_scenario("triangle_k1.2"))
+>>> res = navsym.falsify(m, "collision", budget=60, seed=0, workers=1)   # doctest: +SKIP
+>>> res.falsified, res.runs <= 60                                       # doctest: +SKIP
+(False, True)
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import time
+from typing import Any
+
+import numpy as np
+from scipy.optimize import differential_evolution, dual_annealing, minimize
+
+from .errors import ParameterError
+from .executor import get_executor, worker_cache
+from .model import NavModel, build_model
+from .properties import Monotone, Property, fixed_step_robustness, make_property
+from .scenario import Scenario
+from .simulate import simulate
+from .trajectory import Trajectory
+
+__all__ = ["SearchSpace", "FalsificationResult", "falsify", "GLOBAL_METHODS"]
+
+GLOBAL_METHODS = ("de", "annealing")
+
+
+# -- the search space -----------------------------------------------------------------------------------
+
+@dataclasses.dataclass(frozen=True)
+class SearchSpace:
+    """Starts (and optionally k) to search: a box of coordinates cut to the collision-free set.
+
+    Parameters
+    ----------
+    scenario : Scenario
+    clearance : float
+        Every start keeps each pairwise and agent-obstacle distance >= clearance and each agent
+        within ``R - clearance`` of the centre (default d / 4).
+    boxes : array_like, shape (N, n, 2), optional
+        A [low, high] interval per agent and coordinate (default: the workspace's bounding box).
+    around : float, optional
+        Instead of ``boxes``: the scenario's start +- ``around`` in every coordinate.
+    k_range : (float, float), optional
+        Also search k in [a, b] (0 < a <= b).
+
+    Example
+    -------
+    >>> sp = SearchSpace(navsym.load_scenario("triangle"), around=0.05)   # doctest: +SKIP
+    >>> sp.dim                                                              # doctest: +SKIP
+    6
+    """
+
+    scenario: Scenario
+    clearance: float | None = None
+    boxes: Any = None
+    around: float | None = None
+    k_range: tuple[float, float] | None = None
+
+    def __post_init__(self):
+        sc = self.scenario
+        if not isinstance(sc, Scenario):
+            raise ParameterError(f"SearchSpace needs a Scenario, got {type(sc).__name__}")
+        clear = sc.d / 4 if self.clearance is None else self.clearance
+        if not _positive_finite(clear) or clear >= sc.R:
+            raise ParameterError(f"--clearance must be a positive number below R = {sc.R:g}, got {clear!r}")
+        object.__setattr__(self, "clearance", float(clear))
+        N, n = sc.n_agents, sc.dim
+        if self.boxes is not None and self.around is not None:
+            raise ParameterError("give boxes or --around, not both")
+        if self.around is not None:
+            if not _positive_finite(self.around):
+                raise ParameterError(f"--around must be a positive number, got {self.around!r}")
+            lo = sc.positions - self.around
+            hi = sc.positions + self.around
+        elif self.boxes is not None:
+            b = np.asarray(self.boxes, dtype=float)
+            if b.shape != (N, n, 2) or not np.all(np.isfinite(b)) or np.any(b[..., 0] > b[..., 1]):
+                raise ParameterError(f"boxes must have shape ({N}, {n}, 2) with finite low <= high, got "
+                                     f"shape {b.shape}")
+            lo, hi = b[..., 0], b[..., 1]
+        else:
+            r = sc.R - clear
+            lo, hi = np.full((N, n), -r), np.full((N, n), r)
+        r = sc.R - clear
+        lo, hi = np.clip(lo, -r, r), np.clip(hi, -r, r)
+        bounds = [(float(a), float(b)) for a, b in zip(lo.ravel(), hi.ravel())]
+        if self.k_range is not None:
+            a, b = self.k_range
+            if not (_positive_finite(a) and _positive_finite(b)) or a > b:
+                raise ParameterError(f"--k-range needs 0 < A <= B, got {a!r} {b!r}")
+            bounds.append((float(a), float(b)))
+        object.__setattr__(self, "_bounds", bounds)
+
+    @property
+    def bounds(self) -> list[tuple[float, float]]:
+        """[(low, high)] per searched coordinate: the N n positions (row-major), then k if searched."""
+        return list(self._bounds)
+
+    @property
+    def dim(self) -> int:
+        return len(self._bounds)
+
+    def decode(self, x: np.ndarray) -> tuple[np.ndarray, float]:
+        """(positions (N, n), k) of a point of the space."""
+        sc = self.scenario
+        nx = sc.n_agents * sc.dim
+        q = np.asarray(x[:nx], dtype=float).reshape(sc.n_agents, sc.dim)
+        k = float(x[nx]) if self.k_range is not None else sc.k
+        return q, k
+
+    def encode(self, q: np.ndarray, k: float | None = None) -> np.ndarray:
+        x = np.asarray(q, dtype=float).ravel()
+        if self.k_range is not None:
+            x = np.append(x, self.scenario.k if k is None else k)
+        return x
+
+    def violation(self, q: np.ndarray) -> float:
+        """Total clearance deficit of positions q (shape (N, n)); 0 exactly when q is an admissible start."""
+        return float(_violation(self.scenario, q, self.clearance)[0])
+
+    def sample(self, rng: np.random.Generator, m: int, max_tries: int = 1000) -> np.ndarray:
+        """m admissible points, uniform on the box cut to the collision-free set (rejection), shape (m, dim).
+
+        Raises
+        ------
+        ParameterError
+            If fewer than one in ``max_tries`` draws is admissible (the set is empty or tiny).
+        """
+        lo = np.array([b[0] for b in self._bounds])
+        hi = np.array([b[1] for b in self._bounds])
+        out = []
+        tries = 0
+        while len(out) < m:
+            x = rng.uniform(lo, hi)
+            tries += 1
+            if self.violation(self.decode(x)[0]) == 0.0:
+                out.append(x)
+                tries = 0
+            elif tries >= max_tries:
+                raise ParameterError(f"no collision-free start with clearance {self.clearance:g} found in "
+                                     f"{max_tries} draws from the search box")
+        return np.array(out).reshape(m, self.dim)
+
+    def to_dict(self) -> dict[str, Any]:
+        return {"clearance": self.clearance, "around": self.around,
+                "boxes": None if self.boxes is None else np.asarray(self.boxes).tolist(),
+                "k_range": None if self.k_range is None else list(self.k_range), "bounds": self.bounds}
+
+
+def _positive_finite(v) -> bool:
+    return isinstance(v, (int, float, np.floating, np.integer)) and not isinstance(v, bool) and \
+        math.isfinite(v) and v > 0
+
+
+def _violation(sc: Scenario, q: np.ndarray, clear: float) -> tuple[float, np.ndarray]:
+    """(sum of clearance deficits, its gradient w.r.t. q (N, n)); deficits: pairs, obstacles, boundary."""
+    q = np.asarray(q, dtype=float).reshape(sc.n_agents, sc.dim)
+    g = np.zeros_like(q)
+    total = 0.0
+    N = sc.n_agents
+    for i in range(N):
+        for j in range(i + 1, N):
+            e = q[i] - q[j]
+            r = float(np.linalg.norm(e))
+            if r < clear:
+                total += clear - r
+                if r > 0:
+                    g[i] -= e / r
+                    g[j] += e / r
+        for p in sc.obstacles:
+            e = q[i] - p
+            r = float(np.linalg.norm(e))
+            if r < clear:
+                total += clear - r
+                if r > 0:
+                    g[i] -= e / r
+        r = float(np.linalg.norm(q[i]))
+        if r > sc.R - clear:
+            total += r - (sc.R - clear)
+            g[i] += q[i] / r
+    return total, g
+
+
+# -- evaluating many starts on an executor ------------------------------------------------------------------
+
+def _model_for(spec: dict) -> NavModel:
+    return worker_cache(("navsym.falsify", spec["scenario_toml"], spec["backend"], spec["cache"]),
+                        lambda: build_model(Scenario.from_toml(spec["scenario_toml"]), backend=spec["backend"],
+                                            cache=spec["cache"]))
+
+
+def _robustness_task(task: tuple[dict, list[tuple[list[float], float]]]) -> list[tuple[float, str]]:
+    """Module-level task: (spec, [(flat q0, k), ...]) -> [(robustness, stop_reason), ...]."""
+    spec, runs = task
+    base = _model_for(spec)
+    prop = make_property(spec["property"], **spec["property_options"])
+    out = []
+    for q0, k in runs:
+        m = base if k == base.scenario.k else base.with_k(k)
+        tr = simulate(m, np.asarray(q0).reshape(m.n_agents, m.dim), **prop.simulate_options(), **spec["simulate"])
+        rho = prop.robustness(tr, m) if isinstance(prop, Monotone) else prop.robustness(tr)
+        out.append((float(rho), tr.stop_reason))
+    return out
+
+
+class _Evaluator:
+    """Counts runs, keeps the history, batches starts onto the executor, applies the budget and stop rule."""
+
+    def __init__(self, space: SearchSpace, spec: dict, ex, budget: int):
+        self.space, self.spec, self.ex, self.budget = space, spec, ex, budget
+        self.runs = 0
+        self.history: list[tuple[np.ndarray, float, str]] = []
+        self.best: tuple[float, np.ndarray | None, str] = (math.inf, None, "")
+        self.stage = self.best_stage = "start"
+        self.penalty = 4.0 * space.scenario.R + 1.0
+
+    @property
+    def done(self) -> bool:
+        return self.runs >= self.budget or self.best[0] < 0.0
+
+    def __call__(self, X: np.ndarray) -> np.ndarray:
+        """Robustness of each point (rows of X); infeasible points get penalty + deficit (no simulation)."""
+        X = np.atleast_2d(X)
+        vals = np.empty(X.shape[0])
+        todo = []
+        for r, x in enumerate(X):
+            q, k = self.space.decode(x)
+            v = self.space.violation(q)
+            if v > 0.0:
+                vals[r] = self.penalty + v
+            elif self.runs + len(todo) >= self.budget or self.best[0] < 0.0:
+                vals[r] = self.penalty  # out of budget (or already falsified): not simulated
+            else:
+                todo.append(r)
+        if todo:
+            runs = [(X[r, :self.space.scenario.n_agents * self.space.scenario.dim].tolist(),
+                     self.space.decode(X[r])[1]) for r in todo]
+            n_chunks = max(1, min(len(runs), 2 * self.ex.workers))
+            chunks = [runs[i::n_chunks] for i in range(n_chunks)]
+            results: list = [None] * len(runs)
+            for c, res in enumerate(self.ex.imap(_robustness_task, [(self.spec, ch) for ch in chunks])):
+                for j, value in enumerate(res):
+                    results[c + j * n_chunks] = value
+            for r, (rho, reason) in zip(todo, results):
+                self.runs += 1
+                vals[r] = rho
+                self.history.append((X[r].copy(), rho, reason))
+                if rho < self.best[0]:
+                    self.best = (rho, X[r].copy(), reason)
+                    self.best_stage = self.stage
+        return vals
+
+
+# -- the result ---------------------------------------------------------------------------------------------
+
+@dataclasses.dataclass
+class FalsificationResult:
+    """The outcome of :func:`falsify`.
+
+    Attributes
+    ----------
+    falsified : bool
+        A simulated run violates the property (robustness < 0).  False means "not falsified
+        within the budget", never "verified".
+    robustness : float
+        The smallest robustness of an adaptive run found (the falsifying one if falsified).
+    start : ndarray, shape (N, n)
+        The start of that run; ``k`` its k.
+    scenario : Scenario
+        The same scenario with that start (and k): ``scenario.to_toml()`` reproduces the run
+        with ``navsym simulate``.
+    trajectory : Trajectory
+        That run, simulated again in the calling process.
+    runs : int
+        Adaptive simulations of the search (global and local stage, excluding the neighbourhood).
+    local_evaluations : int
+        Fixed-step robustness + sensitivity evaluations of the local stage.
+    stage : str
+        Which stage found the best start: "global", "local" (or "start": the scenario's own start).
+    global_best, local_best : float
+        The best adaptive robustness after the global stage; the best of the local stage's
+        verified optima (None if it did not run).
+    neighbourhood : list of dict
+        For each radius: ``radius``, ``samples``, ``violated``, ``min_robustness``,
+        ``median_robustness`` of random admissible starts at that distance from ``start``.
+    seconds : float
+    """
+
+    falsified: bool
+    robustness: float
+    start: np.ndarray
+    k: float
+    scenario: Scenario
+    trajectory: Trajectory
+    property: Property
+    space: SearchSpace
+    runs: int
+    local_evaluations: int
+    stage: str
+    global_method: str
+    global_best: float
+    local_best: float | None
+    neighbourhood: list[dict[str, Any]]
+    seconds: float
+    budget: int
+    seed: int
+    executor: str
+
+    @property
+    def verdict(self) -> str:
+        if self.falsified:
+            return "falsified"
+        return "not falsified within the budget"
+
+    def to_dict(self) -> dict[str, Any]:
+        return {
+            "falsified": bool(self.falsified), "verdict": self.verdict,
+            "evidence": "simulation (a numerical counterexample; integration error not bounded rigorously)"
+            if self.falsified else "search (no violation among the runs tried; not a proof)",
+            "property": self.property.to_dict(), "robustness": float(self.robustness),
+            "start": self.start.tolist(), "k": float(self.k), "runs": int(self.runs),
+            "local_evaluations": int(self.local_evaluations), "budget": int(self.budget),
+            "stage": self.stage, "global_method": self.global_method, "global_best": float(self.global_best),
+            "local_best": None if self.local_best is None else float(self.local_best),
+            "stop_reason": self.trajectory.stop_reason, "contact": self.trajectory.contact,
+            "neighbourhood": self.neighbourhood, "seconds": float(self.seconds), "seed": int(self.seed),
+            "search_space": self.space.to_dict(), "scenario": self.scenario.name, "executor": self.executor,
+        }
+
+    def summary_text(self) -> str:
+        p = self.property
+        lines = [f"property {p.name} ({p.description}) on {self.scenario.name}, horizon {p.t_final:g}",
+                 f"verdict: {self.verdict.upper()} after {self.runs} simulations (budget {self.budget}) "
+                 f"+ {self.local_evaluations} fixed-step sensitivity evaluations in {self.seconds:.3g} s "
+                 f"({self.executor})",
+                 f"best robustness {self.robustness:.6g} (found by the {self.stage} stage; global "
+                 f"{self.global_method} best {self.global_best:.6g}"
+                 + (f", local best {self.local_best:.6g}" if self.local_best is not None else "") + ")",
+                 f"its run: stop reason {self.trajectory.stop_reason} at t = {self.trajectory.t_end:.6g}, k = "
+                 f"{self.k:g}"]
+        if self.trajectory.contact:
+            lines[-1] += f" ({self.trajectory.contact['label']})"
+        if not self.falsified:
+            lines.append("not falsified within the budget: this is evidence about the starts tried, not a proof")
+        for nb in self.neighbourhood:
+            lines.append(f"  starts at distance {nb['radius']:g}: {nb['violated']}/{nb['samples']} violate, "
+                         f"min robustness {nb['min_robustness']:.4g}, median {nb['median_robustness']:.4g}")
+        return "\n".join(lines) + "\n"
+
+
+# -- the search -----------------------------------------------------------------------------------------
+
+def falsify(
+    model: NavModel,
+    prop: Property | str = "collision",
+    space: SearchSpace | None = None,
+    budget: int = 200,
+    *,
+    seed: int = 0,
+    method: str = "de",
+    local: bool = True,
+    local_starts: int = 2,
+    local_steps: int = 400,
+    neighbourhood: tuple[float, ...] = (1e-2, 1e-3, 1e-4),
+    neighbourhood_samples: int = 8,
+    workers: int | None = 1,
+    scheduler: Any = None,
+    simulate_options: dict[str, Any] | None = None,
+    cache: str | None = None,
+) -> FalsificationResult:
+    """Search ``space`` for a start whose closed-loop run violates ``prop``.
+
+    Parameters
+    ----------
+    model : NavModel
+        Its scenario and backend define the runs (workers rebuild it from the scenario, once each).
+    prop : Property or str
+        A property of :mod:`navsym.properties` or its name.
+    space : SearchSpace, optional
+        Default: the whole workspace with clearance d / 4.
+    budget : int
+        Adaptive simulations of the search (global + verification of local optima).
+    seed : int
+        Seeds the initial population and the optimiser: the same seed gives the same result on
+        every executor.
+    method : {"de", "annealing"}
+        The global stage.
+    local : bool
+        Run the local stage (L-BFGS-B with fixed-step AD sensitivities) from the ``local_starts``
+        best global points.
+    local_steps : int
+        RK4 steps of the fixed-step scheme.
+    neighbourhood : tuple of float
+        Radii at which random perturbations of the best start are simulated (extra runs, not
+        counted in the budget); empty to skip.
+    workers, scheduler
+        The executor (see :func:`navsym.executor.get_executor`).
+    simulate_options : dict, optional
+        Extra keyword arguments of :func:`navsym.simulate` (rtol, atol, ...).
+
+    Returns
+    -------
+    FalsificationResult
+
+    Raises
+    ------
+    ParameterError
+        For a bad budget, method, search space or option.
+    """
+    t_start = time.perf_counter()
+    if not isinstance(model, NavModel):
+        raise ParameterError(f"falsify needs a NavModel, got {type(model).__name__}")
+    prop = make_property(prop) if isinstance(prop, str) else prop
+    if not isinstance(prop, Property):
+        raise ParameterError(f"prop must be a Property or a property name, got {type(prop).__name__}")
+    if isinstance(budget, bool) or not isinstance(budget, (int, np.integer)) or budget < 1:
+        raise ParameterError(f"--budget must be a positive integer, got {budget!r}")
+    if method not in GLOBAL_METHODS:
+        raise ParameterError(f"method must be one of {', '.join(GLOBAL_METHODS)}, got {method!r}")
+    if isinstance(seed, bool) or not isinstance(seed, (int, np.integer)) or seed < 0:
+        raise ParameterError(f"--seed must be a non-negative integer, got {seed!r}")
+    sc = model.scenario
+    space = SearchSpace(sc) if space is None else space
+    if space.scenario.content_hash() != sc.content_hash():
+        raise ParameterError("the search space belongs to another scenario than the model")
+    sim_opts = dict(simulate_options or {})
+    spec = {"scenario_toml": sc.to_toml(), "backend": model.backend,
+            "cache": cache if cache is not None else (str(model.build_info.path.parent.parent)
+                                                      if model.build_info is not None else None),
+            "property": prop.name,
+            "property_options": {k: v for k, v in dataclasses.asdict(prop).items()}, "simulate": sim_opts}
+    rng = np.random.default_rng(seed)
+    D = space.dim
+    with get_executor(workers, scheduler) as ex:
+        ev = _Evaluator(space, spec, ex, int(budget))
+        start_x = space.encode(sc.positions)
+        if space.violation(sc.positions) == 0.0:
+            ev(start_x[None, :])
+        ev.stage = "global"
+        global_budget = max(1, int(budget) - (local_starts if local else 0) - ev.runs)
+        pop = max(5, min(15 * D, global_budget // 4)) if method == "de" else 0
+        if not ev.done:
+            if method == "de":
+                init = space.sample(rng, min(pop, global_budget))
+                maxiter = max(0, (global_budget - init.shape[0]) // init.shape[0])
+            if method == "de" and init.shape[0] < 5:  # too small for DE: the random starts only
+                ev(init)
+            elif method == "de":
+                differential_evolution(
+                    lambda X: ev(np.asarray(X).T), space.bounds, init=init, maxiter=maxiter,
+                    seed=int(rng.integers(2 ** 31)), polish=False, tol=0.0, atol=0.0,
+                    vectorized=True, updating="deferred", callback=lambda *a, **kw: ev.done)
+            else:
+                x0 = space.sample(rng, 1)[0]
+                dual_annealing(lambda x: float(ev(x[None, :])[0]), space.bounds, x0=x0,
+                               maxfun=global_budget * 4, seed=int(rng.integers(2 ** 31)),
+                               no_local_search=True, callback=lambda *a, **kw: ev.done)
+        global_best = ev.best[0]
+        local_best = None
+        n_local = 0
+        ev.stage = "local"
+        if local and not ev.best[0] < 0.0 and ev.history:
+            f_fs = fixed_step_robustness(model, prop, local_steps)
+            order = sorted(range(len(ev.history)), key=lambda i: ev.history[i][1])
+            picked: list[np.ndarray] = []
+            for i in order:
+                x = ev.history[i][0]
+                if all(np.linalg.norm(x - y) > 1e-6 for y in picked):
+                    picked.append(x)
+                if len(picked) >= local_starts:
+                    break
+            for x0 in picked:
+                if ev.runs >= ev.budget:
+                    break
+                x_loc, n = _local_search(f_fs, space, x0, prop)
+                n_local += n
+                rho_loc = float(ev(x_loc[None, :])[0])
+                local_best = rho_loc if local_best is None else min(local_best, rho_loc)
+                if ev.best[0] < 0.0:
+                    break
+        best_rho, best_x, _ = ev.best
+        if best_x is None:
+            raise ParameterError("no admissible start was simulated (is the budget too small?)")
+        q_best, k_best = space.decode(best_x)
+        # Thin findings: how close do random nearby starts come (only for a counterexample).
+        nb = _neighbourhood(space, spec, ex, best_x, neighbourhood, neighbourhood_samples, rng) \
+            if best_rho < 0.0 else []
+    m_best = model if k_best == sc.k else model.with_k(k_best)
+    tr = simulate(m_best, q_best, **prop.simulate_options(), **sim_opts)
+    witness = sc.replace(positions=q_best, k=k_best, name=f"{sc.name}_falsify_{prop.name}",
+                         notes=_witness_notes(sc, prop, best_rho, seed))
+    return FalsificationResult(
+        falsified=bool(best_rho < 0.0), robustness=float(best_rho), start=q_best, k=float(k_best),
+        scenario=witness, trajectory=tr, property=prop, space=space, runs=ev.runs, local_evaluations=n_local,
+        stage=ev.best_stage, global_method=method, global_best=float(global_best), local_best=local_best,
+        neighbourhood=nb, seconds=time.perf_counter() - t_start, budget=int(budget), seed=int(seed),
+        executor=ex.describe())
+
+
+def _witness_notes(sc: Scenario, prop: Property, rho: float, seed: int) -> str:
+    verdict = "violates" if rho < 0 else "is the closest to violating (not a violation)"
+    return (f"Written by navsym falsify from scenario {sc.name} (seed {seed}): this start {verdict} the "
+            f"{prop.name} property over [0, {prop.t_final:g}], robustness {rho:.6g} "
+            f"(contact_tol {prop.contact_tol:g}). Reproduce with `navsym simulate` on this file.")
+
+
+def _local_search(f_fs, space: SearchSpace, x0: np.ndarray, prop: Property, maxiter: int = 15
+                  ) -> tuple[np.ndarray, int]:
+    """L-BFGS-B on the fixed-step robustness + 10 x clearance deficit, with exact gradients."""
+    sc = space.scenario
+    nx = sc.n_agents * sc.dim
+    count = [0]
+
+    def fun(x):
+        q, k = space.decode(x)
+        count[0] += 1
+        rho, gq, gk = f_fs(q.ravel(), k)
+        rho = float(rho)
+        g = np.zeros_like(x)
+        if not math.isfinite(rho):
+            # The scheme reached an exact contact (u undefined): a violation, flat there.
+            rho = -prop.contact_tol
+        else:
+            g[:nx] = np.asarray(gq).ravel()
+            if space.k_range is not None:
+                g[nx] = float(gk)
+        v, gv = _violation(sc, q, space.clearance)
+        g[:nx] += 10.0 * gv.ravel()
+        g[~np.isfinite(g)] = 0.0
+        return rho + 10.0 * v, g
+
+    res = minimize(fun, x0, jac=True, method="L-BFGS-B", bounds=space.bounds,
+                   options={"maxiter": maxiter, "maxfun": 2 * maxiter})
+    x = np.asarray(res.x, dtype=float)
+    if space.violation(space.decode(x)[0]) > 0:
+        x = x0.copy()
+    return x, count[0]
+
+
+def _neighbourhood(space: SearchSpace, spec: dict, ex, x_best: np.ndarray,
+                   radii: tuple[float, ...], samples: int, rng: np.random.Generator) -> list[dict[str, Any]]:
+    """How close random starts at distance r from the best start come to violating (extra runs)."""
+    sc = space.scenario
+    nx = sc.n_agents * sc.dim
+    q_best, k_best = space.decode(x_best)
+    out = []
+    for r in radii:
+        runs = []
+        for _ in range(samples * 20):
+            if len(runs) >= samples:
+                break
+            v = rng.normal(size=nx)
+            q = q_best.ravel() + r * v / np.linalg.norm(v)
+            if space.violation(q.reshape(sc.n_agents, sc.dim)) == 0.0:
+                runs.append((q.tolist(), k_best))
+        if not runs:
+            continue
+        res = [x for chunk in ex.imap(_robustness_task, [(spec, [run]) for run in runs]) for x in chunk]
+        rhos = np.array([rho for rho, _ in res])
+        out.append({"radius": float(r), "samples": len(runs), "violated": int(np.sum(rhos < 0)),
+                    "min_robustness": float(rhos.min()), "median_robustness": float(np.median(rhos))})
+    return out
