@@ -24,8 +24,8 @@ property        robustness rho of a run on [0, T]
 Where the values come from.  Every time-quantified value is taken along the integrator's
 continuous solution (the Dormand-Prince dense output, or for RK4 the cubic Hermite interpolant
 that the simulator's contact check uses; ``Trajectory.dense``), not only at the recorded steps:
-each step is sampled at 17 points and the smallest distance is refined by a bounded scalar
-minimisation of the step polynomial around the best sample.  This is *evidence* about the
+each step is sampled at 17 points and the smallest distance is refined by minimising the step's
+polynomial exactly (roots of the derivative of the squared norm) around the best samples.  This is *evidence* about the
 computed trajectory (integration error ~rtol), not a proof about the exact flow; only the
 simulator's contact stop is a rigorous statement about the interpolant.
 
@@ -58,7 +58,6 @@ from typing import Any
 
 import casadi as ca
 import numpy as np
-from scipy.optimize import minimize_scalar
 
 from .errors import ParameterError
 from .model import NavModel
@@ -110,18 +109,35 @@ def dense_states(tr: Trajectory, per_step: int = _SAMPLES_PER_STEP) -> tuple[np.
     return t0[:, None] + h[:, None] * th[None, :], X
 
 
-def _poly_eval(C: np.ndarray, theta: float) -> np.ndarray:
-    return sum(C[j] * theta ** j for j in range(C.shape[0]))
+def _term_poly(sc, C: np.ndarray, term: int, kind: str) -> np.ndarray:
+    """Coefficients (D+1, n) of the vector whose norm is term ``term`` (pair, agent-obstacle or agent)."""
+    N, n = sc.n_agents, sc.dim
+    Cq = C.reshape(C.shape[0], N, n)
+    if kind == "boundary":
+        return Cq[:, term]
+    n_pair = N * (N - 1) // 2
+    if term < n_pair:
+        iu, ju = np.triu_indices(N, 1)
+        return Cq[:, iu[term]] - Cq[:, ju[term]]
+    a, o = divmod(term - n_pair, sc.n_obstacles)
+    E = Cq[:, a].copy()
+    E[0] -= sc.obstacles[o]
+    return E
 
 
-def _refine_min(C: np.ndarray, fn, theta_best: float, width: float) -> float:
-    """min over theta in [theta_best - width, theta_best + width] & [0, 1] of fn(q(theta)) (bounded Brent)."""
-    lo, hi = max(0.0, theta_best - width), min(1.0, theta_best + width)
-    if hi <= lo:
-        return float(fn(_poly_eval(C, theta_best)))
-    res = minimize_scalar(lambda th: fn(_poly_eval(C, th)), bounds=(lo, hi), method="bounded",
-                          options={"xatol": 1e-12})
-    return float(min(res.fun, fn(_poly_eval(C, theta_best))))
+def _poly_extreme_norm(E: np.ndarray, lo: float, hi: float, largest: bool) -> float:
+    """min (or max) over theta in [lo, hi] of ||sum_j E[j] theta^j||: roots of the squared norm's derivative."""
+    sq = np.zeros(2 * E.shape[0] - 1)
+    for d in range(E.shape[1]):
+        sq = sq + np.polymul(E[::-1, d], E[::-1, d])  # descending powers
+    der = np.polyder(sq)
+    cand = [lo, hi]
+    der = np.trim_zeros(der, "f")
+    if der.size > 1:
+        cand += [float(x.real) for x in np.roots(der) if abs(x.imag) < 1e-9 and lo <= x.real <= hi]
+    vals = np.polyval(sq, np.array(cand))
+    v = float(np.max(vals) if largest else np.min(vals))
+    return math.sqrt(max(v, 0.0))
 
 
 def _distance_terms(sc, X: np.ndarray) -> np.ndarray:
@@ -139,15 +155,21 @@ def _distance_terms(sc, X: np.ndarray) -> np.ndarray:
     return np.concatenate(parts, axis=-1)
 
 
-def _min_along(tr: Trajectory, term_fn, n_refine: int = 3) -> tuple[float, float]:
-    """(smallest value of term_fn over the dense output, its time): samples, then the best steps refined."""
+def _min_along(tr: Trajectory, term_fn, kind: str, n_refine: int = 3, per_step: int = _SAMPLES_PER_STEP
+               ) -> tuple[float, float]:
+    """(smallest value of term_fn over the dense output, its time): samples, then the best steps refined.
+
+    ``kind`` "distance": the terms are norms of relative positions (pairs, then agent-obstacle);
+    "boundary": R - ||q_i||.  The refinement minimises the exact step polynomial between the
+    neighbours of the best samples (roots of the derivative of the squared norm).
+    """
     sc = tr.scenario
     N, n = sc.n_agents, sc.dim
     dense = _dense(tr)
     if dense.shape[0] == 0:
         v = term_fn(tr.positions[0].reshape(N, n))
         return float(np.min(v)), float(tr.times[0])
-    times, X = dense_states(tr)
+    times, X = dense_states(tr, per_step)
     vals = term_fn(X.reshape(*X.shape[:2], N, n))  # (S, m, T)
     per_sample = vals.min(axis=2)
     best = float(per_sample.min())
@@ -157,7 +179,12 @@ def _min_along(tr: Trajectory, term_fn, n_refine: int = 3) -> tuple[float, float
     for f in flat:
         s, j = divmod(int(f), m)
         term = int(np.argmin(vals[s, j]))
-        v = _refine_min(dense[s], lambda x, term=term: term_fn(x.reshape(N, n))[term], j / (m - 1), 1.0 / (m - 1))
+        lo, hi = max(0.0, (j - 1) / (m - 1)), min(1.0, (j + 1) / (m - 1))
+        E = _term_poly(sc, dense[s], term, kind)
+        if kind == "boundary":
+            v = sc.R - _poly_extreme_norm(E, lo, hi, largest=True)
+        else:
+            v = _poly_extreme_norm(E, lo, hi, largest=False)
         if v < best:
             best, t_best = v, float(times[s, j])
     return best, t_best
@@ -175,10 +202,13 @@ class Property:
         The horizon (for ``convergence``: the deadline).
     contact_tol : float
         The simulator's contact tolerance (runs stop below it).
+    samples_per_step : int
+        Sub-intervals per step of the dense output sampled before the exact refinement (16).
     """
 
     t_final: float = 20.0
     contact_tol: float = DEFAULT_CONTACT_TOL
+    samples_per_step: int = _SAMPLES_PER_STEP
     name = "property"
     description = ""
 
@@ -187,6 +217,9 @@ class Property:
             v = getattr(self, f)
             if not isinstance(v, (int, float)) or isinstance(v, bool) or not math.isfinite(v) or v <= 0:
                 raise ParameterError(f"{self.name}: {f} must be a positive finite number, got {v!r}")
+        v = self.samples_per_step
+        if isinstance(v, bool) or not isinstance(v, int) or v < 1:
+            raise ParameterError(f"{self.name}: samples_per_step must be a positive integer, got {v!r}")
 
     def simulate_options(self) -> dict[str, Any]:
         """Keyword arguments of :func:`navsym.simulate` for a run that decides this property."""
@@ -216,7 +249,7 @@ class Collision(Property):
 
     def robustness(self, tr: Trajectory) -> float:
         sc = tr.scenario
-        v, _ = _min_along(tr, lambda X: _distance_terms(sc, X))
+        v, _ = _min_along(tr, lambda X: _distance_terms(sc, X), "distance", per_step=self.samples_per_step)
         ev = _event_distance(tr, ("agent-agent", "agent-obstacle"))
         if ev is not None:
             v = min(v, ev)
@@ -232,7 +265,8 @@ class Workspace(Property):
 
     def robustness(self, tr: Trajectory) -> float:
         R = tr.scenario.R
-        v, _ = _min_along(tr, lambda X: R - np.linalg.norm(X, axis=-1))
+        v, _ = _min_along(tr, lambda X: R - np.linalg.norm(X, axis=-1), "boundary",
+                          per_step=self.samples_per_step)
         ev = _event_distance(tr, ("agent-boundary",))
         if ev is not None:
             v = min(v, ev)
@@ -277,7 +311,7 @@ class Monotone(Property):
         dense = _dense(tr)
         if dense.shape[0] == 0:
             return 0.0, float(tr.phi[0])
-        _, X = dense_states(tr)
+        _, X = dense_states(tr, self.samples_per_step)
         Q = X.reshape(-1, X.shape[-1])
         f = model.functions["phi"] if model is not None else _phi_function(tr)
         p = np.array([tr.scenario.k, tr.scenario.K])
@@ -391,9 +425,7 @@ def fixed_step_robustness(model: NavModel, prop: Property, n_steps: int = 400) -
         return ca.Function("g", [q], [expr_of_Q(Q)])
 
     if isinstance(prop, Convergence):
-        acc = ca.SX.sym("a", 0)
         step = ca.Function("step", [ca.vertcat(q), p], [q_next])
-        x0_extra = []
         final = lambda xq: _max_edge_error(sc, xq, N, n)  # noqa: E731
     else:
         a = ca.SX.sym("a", 2)

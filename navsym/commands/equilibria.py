@@ -1,0 +1,67 @@
+"""``navsym equilibria SCENARIO``: equilibria u(q) = 0 other than the formation, classified.
+
+Exit status 0 (a search result: evidence, not a verdict), 2 bad input.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+from pathlib import Path
+
+from ..equilibria import find_equilibria
+from ..errors import ParameterError
+from ..model import build_model
+from . import _common
+from .falsify import positive_int
+
+
+def register(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser("equilibria", help="find equilibria u(q) = 0 other than the formation and classify them")
+    _common.add_scenario_argument(p)
+    p.add_argument("--starts", type=int, default=50, help="random collision-free starts (default 50)")
+    p.add_argument("--seed", type=int, default=0, help="seed of the starts (default 0)")
+    p.add_argument("--residual", type=float, default=1e-10, help="report only points with ||u|| below this "
+                   "(default 1e-10)")
+    p.add_argument("--no-basin", action="store_true", help="skip the basin estimate of stable equilibria")
+    p.add_argument("--out", metavar="DIR", default=None,
+                   help="write equilibria.json, summary.txt and one scenario TOML per equilibrium "
+                        "(default equilibria_SCENARIO)")
+    p.add_argument("--force", action="store_true", help="overwrite existing output files in DIR")
+    p.add_argument("--json", action="store_true", help="print one JSON object on stdout")
+    p.add_argument("--interpreted", action="store_true", help="CasADi's SX VM instead of compiled C")
+    p.set_defaults(func=run)
+
+
+def run(args: argparse.Namespace) -> int:
+    sc = _common.scenario_from_args(args)
+    positive_int("--starts", args.starts)
+    if args.seed < 0:
+        raise ParameterError(f"argument --seed: a non-negative integer, got {args.seed}")
+    if not args.residual > 0:
+        raise ParameterError(f"argument --residual: a positive number, got {args.residual}")
+    out = Path(args.out if args.out is not None else f"equilibria_{sc.name}")
+    out_dir = _common.prepare_out_dir(out, ["equilibria.json", "summary.txt"], force=args.force)
+    with _common.status("building the model", enabled=not args.json):
+        model = build_model(sc, backend="interpreted" if args.interpreted else "compiled")
+    with _common.status(f"searching equilibria from {args.starts} starts", enabled=not args.json):
+        res = find_equilibria(model, args.starts, seed=args.seed, residual_tol=args.residual,
+                              basin_radii=() if args.no_basin else (0.01, 0.05))
+    files = []
+    for idx, e in enumerate(res.equilibria):
+        f = out_dir / f"equilibrium_{idx + 1}.toml"
+        f.write_text(sc.replace(positions=e.configuration, name=f"{sc.name}_equilibrium_{idx + 1}",
+                                notes=f"navsym equilibria: a {e.kind} equilibrium of {sc.name} (k = {sc.k:g}), "
+                                      f"||u|| = {e.residual:.3g}, gamma_d = {e.gamma_d:.6g}.").to_toml())
+        files.append(str(f))
+    d = {**res.to_dict(), "scenario_files": files, "out": str(out_dir)}
+    text = res.summary_text()
+    (out_dir / "equilibria.json").write_text(json.dumps(d, indent=1, default=_common._json_default) + "\n")
+    (out_dir / "summary.txt").write_text(text)
+    if args.json:
+        _common.print_json(d)
+    else:
+        con = _common.console()
+        con.print(text, end="", markup=False, highlight=False)
+        con.print(f"wrote {out_dir}/: " + ", ".join(sorted(p.name for p in out_dir.iterdir())), markup=False)
+    return 0

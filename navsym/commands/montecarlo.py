@@ -1,0 +1,107 @@
+"""``navsym montecarlo SCENARIO --runs N``: outcome shares of random collision-free starts.
+
+Exit status 0 (sampling evidence, not a verdict), 2 bad input.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+from pathlib import Path
+
+import numpy as np
+
+from ..errors import ParameterError
+from ..model import build_model
+from ..montecarlo import montecarlo
+from . import _common
+from .falsify import add_executor_arguments, positive_int
+
+HISTOGRAMS = ("hist_t_converged", "hist_min_distance", "hist_phi_rise")
+
+
+def register(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser("montecarlo", help="simulate random collision-free starts; outcome shares with Wilson "
+                       "intervals")
+    _common.add_scenario_argument(p)
+    p.add_argument("--runs", type=int, required=True, help="number of random starts")
+    p.add_argument("--seed", type=int, default=0, help="seed (default 0): same seed, same counts on every executor")
+    p.add_argument("--t-final", type=float, default=20.0, help="horizon of each run (default 20)")
+    p.add_argument("--clearance", type=float, default=None,
+                   help="starts keep this distance to agents, obstacles and the boundary (default d/4)")
+    p.add_argument("--keep-worst", type=int, default=5, help="runs closest to contact kept as scenarios (default 5)")
+    add_executor_arguments(p)
+    p.add_argument("--out", metavar="DIR", default=None,
+                   help="write montecarlo.json, summary.txt, histograms and the worst runs as scenario TOMLs "
+                        "(default montecarlo_SCENARIO)")
+    p.add_argument("--force", action="store_true", help="overwrite existing output files in DIR")
+    p.add_argument("--json", action="store_true", help="print one JSON object on stdout")
+    p.add_argument("--interpreted", action="store_true", help="CasADi's SX VM instead of compiled C")
+    p.set_defaults(func=run)
+
+
+def run(args: argparse.Namespace) -> int:
+    sc = _common.scenario_from_args(args)
+    positive_int("--runs", args.runs)
+    positive_int("--keep-worst", args.keep_worst + 1)
+    if args.seed < 0:
+        raise ParameterError(f"argument --seed: a non-negative integer, got {args.seed}")
+    if not (args.t_final > 0 and np.isfinite(args.t_final)):
+        raise ParameterError(f"argument --t-final: a positive number, got {args.t_final}")
+    if args.workers is not None and args.workers < 0:
+        raise ParameterError(f"argument --workers: a non-negative integer, got {args.workers}")
+    out = Path(args.out if args.out is not None else f"montecarlo_{sc.name}")
+    files = ["montecarlo.json", "summary.txt"] + [f"{h}.{e}" for h in HISTOGRAMS for e in ("png", "svg")]
+    files += [f"worst_{i + 1}.toml" for i in range(args.keep_worst)]
+    out_dir = _common.prepare_out_dir(out, files, force=args.force)
+    with _common.status("building the model", enabled=not args.json):
+        model = build_model(sc, backend="interpreted" if args.interpreted else "compiled")
+    with _common.status(f"simulating {args.runs} random starts", enabled=not args.json):
+        res = montecarlo(model, args.runs, seed=args.seed, t_final=args.t_final, clearance=args.clearance,
+                         keep_worst=args.keep_worst, workers=args.workers if args.scheduler is None else None,
+                         scheduler=args.scheduler)
+    worst_files = []
+    for rank in range(len(res.worst)):
+        f = out_dir / f"worst_{rank + 1}.toml"
+        f.write_text(res.worst_scenario(rank).to_toml())
+        worst_files.append(str(f))
+    _histograms(res, out_dir)
+    d = res.to_dict()
+    for w, f in zip(d["worst"], worst_files):
+        w["scenario_file"] = f
+    d["out"] = str(out_dir)
+    text = res.summary_text()
+    (out_dir / "montecarlo.json").write_text(json.dumps(d, indent=1, default=_common._json_default) + "\n")
+    (out_dir / "summary.txt").write_text(text)
+    if args.json:
+        _common.print_json(d)
+    else:
+        con = _common.console()
+        con.print(text, end="", markup=False, highlight=False)
+        con.print(f"wrote {out_dir}/: " + ", ".join(sorted(p.name for p in out_dir.iterdir())), markup=False)
+    return 0
+
+
+def _histograms(res, out_dir: Path) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg", force=False)
+    import matplotlib.pyplot as plt
+
+    from .. import plot
+
+    data = (("hist_t_converged", res.t_converged[np.isfinite(res.t_converged)], "time to converge"),
+            ("hist_min_distance", res.min_distance, "smallest agent-agent / agent-obstacle distance"),
+            ("hist_phi_rise", res.phi_rise[np.isfinite(res.phi_rise)], "largest rise of phi along the run"))
+    for name, x, label in data:
+        fig, ax = plt.subplots(figsize=(5.5, 3.5))
+        if x.size:
+            ax.hist(x, bins=min(50, max(5, int(np.sqrt(x.size)))), color="0.35")
+        else:
+            ax.text(0.5, 0.5, "no runs", ha="center", va="center", transform=ax.transAxes)
+        ax.set_xlabel(label)
+        ax.set_ylabel("runs")
+        ax.set_title(f"{res.scenario.name}: {x.size} of {res.runs} runs")
+        fig.tight_layout()
+        plot.save_figure(fig, out_dir / name)
+        plt.close(fig)
