@@ -9,15 +9,21 @@ GeneratedController, generate_controller    -- standalone per-agent controller C
 Region, check_condition, CheckResult        -- the decrease condition S > 0 on a region
 k_bounds, empirical_k, KBoundResult         -- k for a scenario: (23), corrected, empirical
 paper_k_bound, corrected_k_bound            -- (23) as printed; the corrected sufficient bound
+make_property, falsify, SearchSpace         -- closed-loop properties with robustness; falsification
+find_equilibria, montecarlo                 -- equilibria other than the formation; outcome shares
 """
 
 from . import plot
 from .bounds import corrected_k_bound, paper_k_bound
 from .check import CheckResult, check_condition
 from .embedded import GeneratedController, generate_controller
+from .equilibria import EquilibriaResult, find_equilibria
 from .errors import BuildError, NavsymError, ParameterError, ScenarioError, SingularityError
+from .falsify import FalsificationResult, SearchSpace, falsify
 from .kbound import KBoundResult, empirical_k, k_bounds
 from .model import FUNCTION_NAMES, NavModel, build_model
+from .montecarlo import MonteCarloResult, montecarlo
+from .properties import Property, make_property
 from .region import Region
 from .scenario import Scenario, builtin_scenarios, default_lambda, load_scenario
 from .simulate import Trajectory, simulate
@@ -32,4 +38,6 @@ __all__ = [
     "GeneratedController", "generate_controller",
     "Region", "CheckResult", "check_condition", "KBoundResult", "empirical_k", "k_bounds",
     "paper_k_bound", "corrected_k_bound",
+    "Property", "make_property", "SearchSpace", "FalsificationResult", "falsify",
+    "EquilibriaResult", "find_equilibria", "MonteCarloResult", "montecarlo",
 ]
