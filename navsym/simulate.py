@@ -47,6 +47,7 @@ Stop events, checked after every accepted step; the first one ends the run:
 
 from __future__ import annotations
 
+import functools
 import math
 import time
 import weakref
@@ -56,8 +57,8 @@ from typing import Literal
 import casadi as ca
 import numpy as np
 
-from .build import compile_functions
-from .errors import ParameterError, SingularityError
+from .build import compile_functions, compile_library, generate_source
+from .errors import BuildError, ParameterError, SingularityError
 from .model import NavModel
 from .scenario import Scenario
 from .trajectory import Trajectory, _recorder
@@ -183,7 +184,8 @@ def _convergence_function(model: NavModel) -> ca.Function:
 _N_CFG = 6
 
 
-def _step_function(model: NavModel, curve: ca.Function, convergence: ca.Function) -> ca.Function:
+def _step_function(model: NavModel, curve: ca.Function, convergence: ca.Function,
+                   u: ca.Function | None = None, quick: ca.Function | None = None) -> ca.Function:
     """One attempted Dormand-Prince step as an MX function calling the model's ``u``.
 
     Inputs q, k1 = u(q), h, p = [k, K], cfg (see ``_N_CFG``); outputs q_new,
@@ -191,8 +193,11 @@ def _step_function(model: NavModel, curve: ca.Function, convergence: ca.Function
     indicator of the step's dense output (see :func:`_curve_indicator_function`), the
     sampled indicators, the dense output's coefficients C, the convergence measure at q_new
     and the step cap max_displacement / max speed at q_new.
+
+    With ``quick`` (the compiled loop): the outputs are q_new, k_new, err, quick(C, tol), C, conv and
+    h_cap; the chord indicators are left to a separate call (``curve`` is unused).
     """
-    f = model.functions["u"]
+    f = model.functions["u"] if u is None else u
     N, n = model.n_agents, model.dim
     nx = N * n
     q = ca.MX.sym("q", nx)
@@ -216,11 +221,15 @@ def _step_function(model: NavModel, curve: ca.Function, convergence: ca.Function
     err_norm = ca.sqrt(ca.sumsqr(err / scale) / nx)
     dense = [q] + [h * sum(_P[s][j] * ks[s] for s in range(7) if _P[s][j] != 0.0) for j in range(_DEG)]
     C = ca.vertcat(*dense)
-    cert, sample = curve(C, cfg[2])
     conv = convergence(ca.vertcat(q_new, ks[6]), cfg[3:5])
     k_new = ks[6]
     speed = ca.sqrt(ca.mmax(ca.vertcat(*[ca.sumsqr(k_new[i * n:(i + 1) * n]) for i in range(N)])))
     h_cap = cfg[5] / speed
+    if quick is not None:
+        return ca.Function("dopri54_step", [q, k1, h, p, cfg],
+                           [q_new, k_new, err_norm, quick(C, cfg[2]), C, conv, h_cap],
+                           ["q", "k1", "h", "p", "cfg"], ["q_new", "k_new", "err", "quick", "C", "conv", "h_cap"])
+    cert, sample = curve(C, cfg[2])
     return ca.Function(
         "dopri54_step", [q, k1, h, p, cfg], [q_new, k_new, err_norm, ca.mmin(cert), sample, C, conv, h_cap],
         ["q", "k1", "h", "p", "cfg"], ["q_new", "k_new", "err", "cert_min", "sample", "C", "conv", "h_cap"],
@@ -484,6 +493,7 @@ def simulate(
     max_displacement: float | None = None,
     max_steps: int = 200_000,
     progress: ProgressCallback | None = None,
+    native_loop: bool = True,
 ) -> Trajectory:
     """Integrate the closed loop q_i' = u_i(q) = -K grad_i phi_i(q) from q0.
 
@@ -523,7 +533,11 @@ def simulate(
         Attempted steps after which the adaptive run gives up; for RK4, the largest
         ``round(t_final / dt)`` accepted (every RK4 step is recorded, so this bounds memory).
     progress : callable(t, t_final), optional
-        Called after accepted steps (at most every ~0.05 s of wall time).
+        Called after accepted steps (at most every ~0.05 s of wall time; with the compiled loop,
+        every 256 steps and at the end).
+    native_loop : bool
+        For the compiled backend, run the adaptive loop in C (default; the same steps as the
+        Python loop, which ``native_loop=False`` selects and the interpreted backend uses).
 
     Returns
     -------
@@ -563,20 +577,28 @@ def simulate(
 
     funcs = _functions(model)
     nx = N * n
-    indicators = _Indicators(funcs["curve"], nx, contact_tol)
+    # The indicator buffers are bound once per model and tolerance (binding costs ~0.1 ms a run).
+    key = ("indicators", float(contact_tol))
+    indicators = funcs.get(key)
+    if indicators is None:
+        indicators = funcs[key] = _Indicators(funcs["curve"], nx, contact_tol)
     g0 = indicators.state(q_start)
     if np.any(g0 < 0):
         raise ParameterError(
             "q0 is already within the contact tolerance: " + _describe_event(sc, g0, contact_tol)
         )
-    convergence = _Convergence(funcs["convergence"], nx, formation_tol, speed_tol)
     t0 = time.perf_counter()
     if method == "adaptive":
         cfg = [rtol, atol, contact_tol, formation_tol, speed_tol,
                sc.d / 4 if max_displacement is None else max_displacement]
-        rec = _run_adaptive(model, funcs["step"], cfg, q_start, float(t_final), stop_when_converged,
-                            indicators, max_step or float(t_final), max_steps, progress)
+        native = _native_loop(model) if native_loop else None
+        run = _run_adaptive if native is None else functools.partial(_run_native, model, native)
+        rec = (run(model, funcs["step"], cfg, q_start, float(t_final), stop_when_converged, indicators,
+                   max_step or float(t_final), max_steps, progress) if native is None else
+               run(funcs["step"], cfg, q_start, float(t_final), stop_when_converged, indicators,
+                   max_step or float(t_final), max_steps, progress))
     else:
+        convergence = _Convergence(funcs["convergence"], nx, formation_tol, speed_tol)
         rec = _run_rk4(model, q_start, float(t_final), float(dt), n_rk4, stop_when_converged, indicators,
                        convergence, progress)
     wall = time.perf_counter() - t0
@@ -591,8 +613,21 @@ def simulate(
         n_rejected=rec["n_rejected"], n_u_evals=rec["n_evals"], wall_seconds=wall,
         backend=model.backend, message=rec.get("message", ""),
     )
-    tr = Trajectory.from_run(model, rec["times"], rec["positions"], rec["reason"], contact, info,
-                             recorder=funcs["record"])
+    if "record" in rec:  # recorded in C along the run: the same quantities as Trajectory.from_run
+        N, s, E = model.n_agents, sc.n_obstacles, len(sc.edges)
+        P = N * (N - 1) // 2
+        vals = rec["record"]
+        T = vals.shape[0]
+        o = 4 + 2 * N
+        arrays = dict(times=rec["times"], positions=rec["positions"], phi=vals[:, 0], gamma_d=vals[:, 1],
+                      beta=vals[:, 2], S=vals[:, 3], phi_i=vals[:, 4:4 + N], speeds=vals[:, 4 + N:o],
+                      edge_errors=vals[:, o:o + E], pairs=_pairs(N), pair_distances=vals[:, o + E:o + E + P],
+                      obstacle_distances=vals[:, o + E + P:o + E + P + N * s].reshape(T, N, s),
+                      boundary_distances=vals[:, o + E + P + N * s:o + E + P + N * s + N])
+        tr = Trajectory(sc, arrays, rec["reason"], contact, info)
+    else:
+        tr = Trajectory.from_run(model, rec["times"], rec["positions"], rec["reason"], contact, info,
+                                 recorder=funcs["record"])
     # The integrator's continuous solution, for robustness along the whole run (navsym.properties):
     # step s covers [times[s], times[s + 1]] as q(theta) = sum_j dense[s, j] theta^j, theta in [0, 1]
     # (flat positions).  Not part of the saved file (a reloaded Trajectory has no dense output).
@@ -854,3 +889,337 @@ def _describe_event(sc, g: np.ndarray, contact_tol: float) -> str:
     info = _contact_info(sc, g, contact_tol)
     rel = ">=" if info["u_undefined"] else "<"
     return f"{info['label']} at distance {info['distance']:.3g} {rel} contact_tol = {contact_tol:g}"
+
+
+# -- compiled stepping loop --------------------------------------------------------------------------
+#
+# For the compiled backend the whole adaptive loop (step-size control, error test, FSAL, the
+# certified path indicator of every step, the convergence stop and the recording of phi, S, ...)
+# runs in C: the step function and the recorder are generated by CasADi from the model's SX
+# functions, and a small driver written here (_DRIVER_C) calls them.  The driver returns to Python
+# only when a step's certificate is undecided (cert < 0: the path decision and the event location
+# below are the same Python code as before), when its output buffers are full, or at the end.
+# Same arithmetic as _run_adaptive, so both loops take the same steps (tested to round-off).
+
+_DRIVER_C = r"""
+#include <math.h>
+#include <string.h>
+
+#define NS_TIME_LIMIT 0
+#define NS_CONVERGED 1
+#define NS_CANDIDATE 2
+#define NS_FULL 3
+#define NS_MAX_STEPS 4
+#define NS_UNDERFLOW 5
+#define NS_SZ 256
+
+/* state: [t, h, h_cap, last, pending, e, q (nx), k1 (nx)]; counters: [attempts, n_steps, n_rejected, n_evals].
+   out: q_new, k_new, err, quick, C (5 nx), conv, h_cap (the step function's outputs), then cert (n_ind) and
+   sample (n_ind) of the full path indicators (computed only when the quick bound does not decide).
+   Accepted steps are appended at row *n_rec of times (cap), states (cap x nx), dense (cap x 5 nx) and
+   recs (cap x n_record). */
+int navsym_adaptive_loop(int nx, int n_ind, int n_record, double* state, const double* p, const double* cfg,
+                         double t_final, double max_step, long max_steps, int stop_conv, long* counters,
+                         double* times, double* states, double* dense, double* recs, long cap, long* n_rec,
+                         double* out, casadi_int* iw, double* w) {
+  const double SAFETY = 0.9, MIN_FACTOR = 0.2, MAX_FACTOR = 10.0;
+  double *t = state, *h = state + 1, *h_cap = state + 2, *last = state + 3, *pending = state + 4,
+         *e_saved = state + 5, *q = state + 6, *k1 = state + 6 + nx;
+  double *q_new = out, *k_new = out + nx, *err = out + 2 * nx, *quick = err + 1, *C = quick + 1,
+         *conv = C + 5 * nx, *cap_out = conv + 1, *cert = cap_out + 1, *sample = cert + n_ind;
+  double tol[1];
+  const double* carg[NS_SZ];
+  double* cres[NS_SZ];
+  double hh[1];
+  /* CasADi's generated functions use arg / res beyond their own inputs as scratch for nested calls:
+     NS_SZ entries (checked against sz_arg / sz_res in Python). */
+  const double* arg[NS_SZ];
+  double* res[NS_SZ];
+  const double* rarg[NS_SZ];
+  double* rres[NS_SZ];
+  double end_tol = 1e-13 * (t_final > 1.0 ? t_final : 1.0);
+  arg[0] = q; arg[1] = k1; arg[2] = hh; arg[3] = p; arg[4] = cfg;
+  res[0] = q_new; res[1] = k_new; res[2] = err; res[3] = quick; res[4] = C; res[5] = conv; res[6] = cap_out;
+  rarg[1] = p;
+  tol[0] = cfg[2];
+  carg[0] = C; carg[1] = tol; cres[0] = cert; cres[1] = sample;
+  while (1) {
+    double e;
+    if (*pending == 0.0) {
+      double remaining = t_final - *t;
+      if (remaining <= end_tol) return NS_TIME_LIMIT;
+      if (counters[0] >= max_steps) return NS_MAX_STEPS;
+      if (*h > *h_cap) *h = *h_cap;
+      if (*h > max_step) *h = max_step;
+      *last = *h >= remaining ? 1.0 : 0.0;
+      if (*last != 0.0) *h = remaining;
+      hh[0] = *h;
+      if (dopri54_step(arg, res, iw, w, 0)) return -1;
+      counters[0] += 1;
+      counters[3] += 6;
+      e = err[0];
+      if (!(e <= 1.0)) {
+        counters[2] += 1;
+        if (e != e || isinf(e)) *h *= MIN_FACTOR;
+        else { double f = SAFETY * pow(e, -0.2); *h *= f > MIN_FACTOR ? f : MIN_FACTOR; }
+        if (*h < 1e-14 * (*t > 1.0 ? *t : 1.0)) return NS_UNDERFLOW;
+        continue;
+      }
+      if (quick[0] < 0.0) {
+        /* The cheap bound does not certify the path: the chord-deviation indicators decide. */
+        double cmin = INFINITY;
+        int i;
+        if (curve_indicators(carg, cres, iw, w, 0)) return -1;
+        for (i = 0; i < n_ind; i++) if (!(cert[i] >= cmin)) cmin = cert[i];
+        if (!(cmin >= 0.0)) { *pending = 1.0; *e_saved = e; return NS_CANDIDATE; }
+      }
+    } else {
+      /* Python decided that the pending step's path stays outside the tolerance: accept it. */
+      *pending = 0.0;
+      e = *e_saved;
+    }
+    if (*n_rec >= cap) { *pending = 1.0; *e_saved = e; return NS_FULL; }
+    counters[1] += 1;
+    *t = *last != 0.0 ? t_final : *t + *h;
+    memcpy(q, q_new, nx * sizeof(double));
+    memcpy(k1, k_new, nx * sizeof(double));
+    times[*n_rec] = *t;
+    memcpy(states + *n_rec * nx, q, nx * sizeof(double));
+    memcpy(dense + *n_rec * 5 * nx, C, 5 * nx * sizeof(double));
+    rarg[0] = q; rres[0] = recs + *n_rec * n_record;
+    if (navsym_record(rarg, rres, iw, w, 0)) return -1;
+    *n_rec += 1;
+    if (stop_conv && conv[0] < 1.0) return NS_CONVERGED;
+    *h_cap = cap_out[0];
+    if (e == 0.0) *h *= MAX_FACTOR;
+    else {
+      double f = SAFETY * pow(e, -0.2);
+      f = f > MAX_FACTOR ? MAX_FACTOR : f;
+      *h *= f > MIN_FACTOR ? f : MIN_FACTOR;
+    }
+  }
+}
+
+int navsym_record_one(const double* q, const double* p, double* r, casadi_int* iw, double* w) {
+  const double* rarg[NS_SZ];
+  double* rres[NS_SZ];
+  rarg[0] = q; rarg[1] = p; rres[0] = r;
+  return navsym_record(rarg, rres, iw, w, 0);
+}
+"""
+_NS_TIME_LIMIT, _NS_CONVERGED, _NS_CANDIDATE, _NS_FULL, _NS_MAX_STEPS, _NS_UNDERFLOW = range(6)
+
+
+def _quick_indicator_function(model: NavModel) -> ca.Function:
+    """q(C, tol): a cheap lower bound of every stop indicator along the polynomial path, minus tol.
+
+    On theta in [0, 1], ||e(theta)|| >= ||e_0|| - sum_{k >= 1} ||e_k|| (triangle inequality), and
+    ||q_i(theta)|| <= sum_k ||q_{i,k}||.  q >= 0 proves the path outside the tolerance (it is weaker
+    than the chord bound of :func:`_curve_indicator_function` near an obstacle, much cheaper away
+    from one; the compiled loop computes the chord bound only where this one does not decide).
+    """
+    sc = model.scenario
+    N, n = sc.n_agents, sc.dim
+    nx = N * n
+    C = ca.SX.sym("C", (_DEG + 1) * nx)
+    tol = ca.SX.sym("tol")
+
+    def coefficients(i: int) -> list:
+        return [C[k * nx + i * n:k * nx + (i + 1) * n] for k in range(_DEG + 1)]
+
+    def spread(cs: list):
+        return sum(ca.norm_2(c) for c in cs[1:])
+
+    agents = [coefficients(i) for i in range(N)]
+    terms = []
+    for i in range(N):
+        for j in range(i + 1, N):
+            e = [a - b for a, b in zip(agents[i], agents[j])]
+            terms.append(ca.norm_2(e[0]) - spread(e))
+        for p in sc.obstacles:
+            terms.append(ca.norm_2(agents[i][0] - ca.DM(p)) - spread(agents[i]))
+        terms.append(sc.R - ca.norm_2(agents[i][0]) - spread(agents[i]))
+    return ca.Function("quick_indicators", [C, tol], [ca.mmin(ca.vertcat(*terms)) - tol], ["C", "tol"], ["q"])
+
+
+def _native_step_function(model: NavModel, convergence: ca.Function) -> ca.Function:
+    """The attempted step of the compiled loop: as :func:`_step_function` (from the SX ``u``), with the
+    cheap path bound instead of the chord indicators (those are a separate function, called when needed)."""
+    return _step_function(model, None, convergence, u=model.symbolic["u"], quick=_quick_indicator_function(model))
+
+
+def _symbolic_recorder(model: NavModel) -> ca.Function:
+    """r(q, p) = [phi, gamma_d, beta, S, phi_i (N), |u_i| (N), edge errors (E), pair distances (P),
+    agent-obstacle distances (N s, row by row), R - ||q_i|| (N)] from the SX functions (code-generatable;
+    the distances are those of :func:`navsym.trajectory.geometry`)."""
+    f = model.symbolic
+    sc = model.scenario
+    N, n = model.n_agents, model.dim
+    q = ca.SX.sym("q", N * n)
+    p = ca.SX.sym("p", 2)
+    u = f["u"](q, p)
+    qi = [q[i * n:(i + 1) * n] for i in range(N)]
+    speeds = [ca.norm_2(u[i * n:(i + 1) * n]) for i in range(N)]
+    geo = [ca.norm_2(qi[i] - qi[j] - ca.DM(c)) for i, j, c in sc.edges]
+    geo += [ca.norm_2(qi[i] - qi[j]) for i in range(N) for j in range(i + 1, N)]
+    geo += [ca.norm_2(qi[i] - ca.DM(o)) for i in range(N) for o in sc.obstacles]
+    geo += [sc.R - ca.norm_2(qi[i]) for i in range(N)]
+    out = ca.vertcat(f["phi"](q, p), f["gamma_d"](q, p), f["beta"](q, p), f["S"](q, p), f["phi_i"](q, p), *speeds,
+                     *geo)
+    return ca.Function("navsym_record", [q, p], [out], ["q", "p"], ["r"], {"cse": True})
+
+
+class _NativeLoop:
+    """The C driver and the generated step and record functions of one model, loaded with ctypes."""
+
+    def __init__(self, model: NavModel, cache):
+        import ctypes
+
+        sym_curve = _curve_indicator_function(model)
+        conv = _convergence_function(model)
+        step = _native_step_function(model, conv)
+        record = _symbolic_recorder(model)
+        source = generate_source([step, sym_curve, record], "navsym_native_loop") + _DRIVER_C
+        lib_path, _, _ = compile_library(source, cache)
+        self.lib = ctypes.CDLL(str(lib_path))
+        self.nx = model.n_agents * model.dim
+        self.n_ind = sym_curve.nnz_out(0)
+        self.n_record = record.nnz_out(0)
+        fs = (step, sym_curve, record)
+        if max(max(f.sz_arg(), f.sz_res()) for f in fs) > 256:
+            raise BuildError("the generated step function needs more than 256 argument slots")
+        sizes = [f.sz_iw() for f in fs]
+        wsizes = [f.sz_w() for f in fs]
+        self.iw = np.zeros(max(sizes) + 1, dtype=np.int64 if ctypes.sizeof(ctypes.c_longlong) == 8 else np.int32)
+        self.w = np.zeros(max(wsizes) + 1)
+        self.out = np.zeros(2 * self.nx + 2 + 5 * self.nx + 2 + 2 * self.n_ind)
+        P = ctypes.POINTER(ctypes.c_double)
+        self._dp = lambda a: a.ctypes.data_as(P)
+        self._loop = self.lib.navsym_adaptive_loop
+        self._loop.restype = ctypes.c_int
+        self._ct = ctypes
+
+    def run(self, state, p, cfg, t_final, max_step, max_steps, stop_conv, counters, bufs, n_rec) -> int:
+        ct = self._ct
+        times, states, dense, recs = bufs
+        return self._loop(
+            ct.c_int(self.nx), ct.c_int(self.n_ind), ct.c_int(self.n_record), self._dp(state), self._dp(p),
+            self._dp(cfg), ct.c_double(t_final), ct.c_double(max_step), ct.c_long(max_steps), ct.c_int(int(stop_conv)),
+            counters.ctypes.data_as(ct.POINTER(ct.c_long)), self._dp(times), self._dp(states), self._dp(dense),
+            self._dp(recs), ct.c_long(times.size), n_rec.ctypes.data_as(ct.POINTER(ct.c_long)), self._dp(self.out),
+            self.iw.ctypes.data_as(ct.c_void_p), self._dp(self.w))
+
+    def record(self, q: np.ndarray, p: np.ndarray) -> np.ndarray:
+        ct = self._ct
+        r = np.zeros(self.n_record)
+        self.lib.navsym_record_one(self._dp(np.ascontiguousarray(q, dtype=float)), self._dp(p), self._dp(r),
+                                   self.iw.ctypes.data_as(ct.c_void_p), self._dp(self.w))
+        return r
+
+
+@functools.lru_cache(maxsize=64)
+def _pairs_cached(N: int) -> np.ndarray:
+    out = np.array([(i, j) for i in range(N) for j in range(i + 1, N)], dtype=int).reshape(-1, 2)
+    out.flags.writeable = False
+    return out
+
+
+def _pairs(N: int) -> np.ndarray:
+    """The agent pairs i < j in the order of ``Trajectory.pair_distances`` (as in :func:`geometry`)."""
+    return _pairs_cached(N).copy()
+
+
+def _native_loop(model: NavModel) -> _NativeLoop | None:
+    """The compiled loop for a compiled model with SX functions, None if unavailable (then Python runs it)."""
+    funcs = _functions(model)
+    if "native" not in funcs:
+        native = None
+        if model.backend == "compiled" and model.build_info is not None and \
+                all(k in (getattr(model, "symbolic", None) or {}) for k in ("u", "phi", "gamma_d", "beta", "S",
+                                                                            "phi_i")):
+            native = _NativeLoop(model, model.build_info.path.parent.parent)
+        funcs["native"] = native
+    return funcs["native"]
+
+
+def _run_native(model, native: _NativeLoop, step_fn, cfg, q0, t_final, stop_when_converged, indicators, max_step,
+                max_steps, progress) -> dict:
+    """_run_adaptive with the loop in C (same steps); returns the record dict plus the recorder rows."""
+    nx = q0.size
+    rtol, atol = cfg[0], cfg[1]
+    k1 = model.call("u", q0)
+    h = min(_initial_step(k1, q0, rtol, atol, lambda q: model.call("u", q)), max_step)
+    speed = float(np.sqrt(np.max(np.sum(k1.reshape(-1, model.dim) ** 2, axis=1))))
+    h_cap = cfg[5] / speed if speed > 0 else max_step
+    state = np.concatenate([[0.0, h, h_cap, 0.0, 0.0, 0.0], q0, k1])
+    counters = np.array([0, 0, 0, 2], dtype=np.int64)
+    p = np.array(model.params, dtype=float)
+    cfg_a = np.array(cfg, dtype=float)
+    cap = 256
+    times, states = np.zeros(cap), np.zeros((cap, nx))
+    dense, recs = np.zeros((cap, _DEG + 1, nx)), np.zeros((cap, native.n_record))
+    n_rec = np.zeros(1, dtype=np.int64)
+    reason, message, g_event = "time_limit", "", None
+    out = native.out
+    while True:
+        code = native.run(state, p, cfg_a, t_final, max_step, max_steps, stop_when_converged, counters,
+                          (times, states, dense, recs), n_rec)
+        if progress is not None:
+            progress(float(state[0]), t_final)
+        if code == _NS_FULL:
+            cap *= 2
+            times, states = np.resize(times, cap), np.vstack([states, np.zeros_like(states)])
+            dense, recs = np.concatenate([dense, np.zeros_like(dense)]), np.vstack([recs, np.zeros_like(recs)])
+            continue
+        if code == _NS_CANDIDATE:
+            C = out[2 * nx + 2:2 * nx + 2 + (_DEG + 1) * nx]
+            g_bad = indicators.path(C.copy())
+            if g_bad is None:
+                continue  # pending step certified: the driver accepts it on resumption
+            # An event inside the step: locate it with the Python stepper from the current state.
+            step = _Stepper(step_fn, nx, indicators.sample.size, model.params, cfg)
+            step.q[:] = state[6:6 + nx]
+            step.k1[:] = state[6 + nx:6 + 2 * nx]
+            h_bad = float(state[1])
+            h_ok, evals = _locate_event(step, h_bad, indicators)
+            counters[3] += evals
+            if h_ok > 0.0:
+                step.h[0] = h_ok
+                step.trigger()
+                counters[3] += 6
+                i = int(n_rec[0])
+                if i >= cap:
+                    cap *= 2
+                    times, states = np.resize(times, cap), np.vstack([states, np.zeros_like(states)])
+                    dense = np.concatenate([dense, np.zeros_like(dense)])
+                    recs = np.vstack([recs, np.zeros_like(recs)])
+                times[i] = state[0] + h_ok
+                states[i] = step.q_new
+                dense[i] = step.C.reshape(_DEG + 1, nx)
+                recs[i] = native.record(step.q_new, p)
+                n_rec[0] += 1
+                counters[1] += 1
+            g_event = g_bad
+            reason = "event"
+            break
+        if code == _NS_TIME_LIMIT:
+            reason = "time_limit"
+        elif code == _NS_CONVERGED:
+            reason = "converged"
+        elif code == _NS_MAX_STEPS:
+            reason, message = "integration_failed", f"gave up after {max_steps} attempted steps at t = {state[0]:.6g}"
+        elif code == _NS_UNDERFLOW:
+            reason = "integration_failed"
+            message = f"step size underflow at t = {state[0]:.6g} (h = {state[1]:.3g})"
+        else:
+            raise SingularityError("the compiled simulation loop failed (a CasADi function returned an error)")
+        break
+    m = int(n_rec[0])
+    all_times = np.concatenate([[0.0], times[:m]])
+    positions = np.vstack([q0[None, :], states[:m]]).reshape(m + 1, model.n_agents, model.dim)
+    rec_rows = np.vstack([native.record(q0, p)[None, :], recs[:m]])
+    if reason == "event":
+        reason = _event_reason(model.scenario, g_event)
+    return dict(times=all_times, positions=positions, reason=reason, message=message,
+                n_steps=int(counters[1]), n_rejected=int(counters[2]), n_evals=int(counters[3]), g_event=g_event,
+                dense=dense[:m].copy(), record=rec_rows)
