@@ -8,6 +8,12 @@ integrated by both).  navsym's time includes its recording of phi, phi_i, S and
 the distances at every step.  Ratios are measured in this one run.
 
     /work/venv/bin/python benchmarks/bench_simulate.py
+
+The second table is the issue-11 target: a ``diamond`` run with every event check on (contact
+along each step's path, leaving the workspace; the whole span, no convergence stop) against
+CasADi's adaptive explicit RK integrator (``integrator("erk")``, Dormand-Prince 5(4), no events,
+no recording) on the same SX right-hand side, compiled with the same -O1, in the same run; the
+ratio is best-of-N navsym / best-of-N erk (target <= 2).
 """
 
 from __future__ import annotations
@@ -88,6 +94,49 @@ def best_of(fn, repeat: int) -> float:
     return best
 
 
+def erk_comparison(name: str = "diamond", repeat: int = 30) -> float:
+    """navsym.simulate (compiled loop, events on) vs CasADi's 'erk' on the same SX u; prints and returns the ratio."""
+    import casadi as ca
+
+    sc = navsym.load_scenario(name)
+    model = navsym.build_model(sc)
+    nx = sc.n_agents * sc.dim
+    x, p = ca.SX.sym("x", nx), ca.SX.sym("p", 2)
+    integ = ca.integrator("erk_ref", "erk", {"x": x, "p": p, "ode": model.symbolic["u"](x, p)}, 0.0, 20.0,
+                          {"reltol": 1e-6, "abstol": 1e-9, "jit": True, "compiler": "shell",
+                           "jit_options": {"flags": ["-O1"]}})
+    x0, pp = ca.DM(sc.positions.ravel()), ca.DM(model.params)
+    integ(x0=x0, p=pp)
+    navsym.simulate(model, stop_when_converged=False)
+    t_erk, t_nav, t_py = [], [], []
+    for _ in range(repeat):  # interleaved, so both see the same machine load
+        t0 = time.perf_counter()
+        xf = integ(x0=x0, p=pp)["xf"]
+        t_erk.append(time.perf_counter() - t0)
+        t0 = time.perf_counter()
+        tr = navsym.simulate(model, stop_when_converged=False)
+        t_nav.append(time.perf_counter() - t0)
+    for _ in range(max(3, repeat // 5)):
+        t0 = time.perf_counter()
+        navsym.simulate(model, stop_when_converged=False, native_loop=False)
+        t_py.append(time.perf_counter() - t0)
+    # The jit-compiled integrator reports no statistics; an interpreted twin counts the steps.
+    twin = ca.integrator("erk_count", "erk", {"x": x, "p": p, "ode": model.symbolic["u"](x, p)}, 0.0, 20.0,
+                         {"reltol": 1e-6, "abstol": 1e-9})
+    twin(x0=x0, p=pp)
+    stats = twin.stats()
+    dq = float(np.abs(np.asarray(xf).ravel() - tr.final_positions.ravel()).max())
+    ratio = min(t_nav) / min(t_erk)
+    print(f"\n{name}, t in [0, 20], rtol 1e-6, atol 1e-9 (best of {repeat}, interleaved):")
+    n_erk = stats.get("n_steps", 0)
+    print(f"  CasADi erk (no events, final state only)   {1e3 * min(t_erk):8.3f} ms  {n_erk:4d} steps")
+    print(f"  navsym.simulate, compiled loop, events on  {1e3 * min(t_nav):8.3f} ms  {tr.info['n_steps']:4d} steps "
+          f"({tr.info['n_rejected']} rejected), phi/S/distances recorded at every step")
+    print(f"  navsym.simulate, Python loop (before)      {1e3 * min(t_py):8.3f} ms")
+    print(f"  ratio navsym / erk = {ratio:.2f} (target <= 2); |x_final difference| = {dq:.1e}")
+    return ratio
+
+
 def main() -> None:
     rtol, atol, tf = 1e-6, 1e-9, 20.0
     print(f"{'scenario':14s} {'navsym [ms]':>12s} {'steps':>6s} {'scipy+numpy [ms]':>17s} {'nfev':>6s} "
@@ -115,6 +164,7 @@ def main() -> None:
               f"{t_np / t_nav:6.1f}x {dq:11.2e}  {u_err:9.1e}  {1e3 * t_sb:21.2f}  {status}")
     print("target: ratio >= 15x on diamond; |dq_final| < 1e-6 (same final state); "
           "u check = max |u_numpy - u_navsym| at three states")
+    erk_comparison()
 
 
 if __name__ == "__main__":

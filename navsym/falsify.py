@@ -152,6 +152,9 @@ class SearchSpace:
     def sample(self, rng: np.random.Generator, m: int, max_tries: int = 1000) -> np.ndarray:
         """m admissible points, uniform on the box cut to the collision-free set (rejection), shape (m, dim).
 
+        Draws come in batches from ``rng``; the accepted points are the admissible draws in draw order,
+        so the result depends only on the generator's state.
+
         Raises
         ------
         ParameterError
@@ -159,17 +162,19 @@ class SearchSpace:
         """
         lo = np.array([b[0] for b in self._bounds])
         hi = np.array([b[1] for b in self._bounds])
-        out = []
-        tries = 0
+        sc = self.scenario
+        nx = sc.n_agents * sc.dim
+        out: list[np.ndarray] = []
+        drawn = 0
         while len(out) < m:
-            x = rng.uniform(lo, hi)
-            tries += 1
-            if self.violation(self.decode(x)[0]) == 0.0:
-                out.append(x)
-                tries = 0
-            elif tries >= max_tries:
+            batch = max(16, 2 * (m - len(out)))
+            X = rng.uniform(lo, hi, size=(batch, lo.size))
+            ok = _admissible(sc, X[:, :nx].reshape(batch, sc.n_agents, sc.dim), self.clearance)
+            out.extend(X[ok][:m - len(out)])
+            drawn += batch
+            if not out and drawn >= max_tries:
                 raise ParameterError(f"no collision-free start with clearance {self.clearance:g} found in "
-                                     f"{max_tries} draws from the search box")
+                                     f"{drawn} draws from the search box")
         return np.array(out).reshape(m, self.dim)
 
     def to_dict(self) -> dict[str, Any]:
@@ -181,6 +186,18 @@ class SearchSpace:
 def _positive_finite(v) -> bool:
     return isinstance(v, (int, float, np.floating, np.integer)) and not isinstance(v, bool) and \
         math.isfinite(v) and v > 0
+
+
+def _admissible(sc: Scenario, Q: np.ndarray, clear: float) -> np.ndarray:
+    """Which of the configurations Q (M, N, n) keep the clearance (vectorised :func:`_violation` == 0)."""
+    N = sc.n_agents
+    ok = np.all(np.linalg.norm(Q, axis=2) <= sc.R - clear, axis=1)
+    iu, ju = np.triu_indices(N, 1)
+    if iu.size:
+        ok &= np.all(np.linalg.norm(Q[:, iu] - Q[:, ju], axis=2) >= clear, axis=1)
+    if sc.n_obstacles:
+        ok &= np.all(np.linalg.norm(Q[:, :, None, :] - sc.obstacles[None, None], axis=3) >= clear, axis=(1, 2))
+    return ok
 
 
 def _violation(sc: Scenario, q: np.ndarray, clear: float) -> tuple[float, np.ndarray]:
@@ -470,6 +487,7 @@ def falsify(
         ev.stage = "global"
         global_budget = max(1, int(budget) - (local_starts if local else 0) - ev.runs)
         pop = max(5, min(15 * D, global_budget // 4)) if method == "de" else 0
+        ev.budget = ev.runs + global_budget  # the rest is kept for verifying the local stage's optima
         if not ev.done:
             if method == "de":
                 init = space.sample(rng, min(pop, global_budget))
@@ -487,6 +505,7 @@ def falsify(
                                maxfun=global_budget * 4, seed=int(rng.integers(2 ** 31)),
                                no_local_search=True, callback=lambda *a, **kw: ev.done)
         global_best = ev.best[0]
+        ev.budget = int(budget)
         local_best = None
         n_local = 0
         ev.stage = "local"

@@ -13,8 +13,11 @@ Dask.  Each run ends in one outcome:
 * ``failed``: the integration gave up (never seen on the built-ins).
 
 Shares come with Wilson score 95% intervals (evidence: sampling).  Per run it also records the
-time to converge, the smallest agent-agent / agent-obstacle distance and the largest rise of phi,
-both along the integrator's dense output (:mod:`navsym.properties`).
+time to converge, the smallest agent-agent / agent-obstacle distance (the smallest recorded
+distances refined exactly on the adjacent steps' dense output,
+:func:`navsym.properties.recorded_min_distance`; on the step into a contact, the distance below
+the tolerance) and the largest rise of phi over the recorded states (a lower bound of the rise
+along the dense output, which ``navsym falsify --property monotone`` measures in full).
 
 Example
 -------
@@ -38,7 +41,7 @@ from .errors import ParameterError
 from .executor import get_executor, worker_cache
 from .falsify import SearchSpace
 from .model import NavModel, build_model
-from .properties import Collision, Monotone
+from .properties import recorded_min_distance
 from .scenario import Scenario
 from .simulate import simulate
 
@@ -79,18 +82,18 @@ def _run_task(task: tuple[dict, list[list[float]]]) -> list[tuple[str, float, fl
     """Module-level task: (spec, [flat start, ...]) -> [(outcome, t_converged, min distance, phi rise), ...]."""
     spec, starts = task
     m = _model_for(spec)
-    # Coarser sampling than the default (4 and 2 sub-intervals per step): the smallest distance is still
-    # refined exactly on the best steps' polynomials; the phi rise is a lower bound of the dense one.
-    col = Collision(t_final=spec["t_final"], contact_tol=spec["contact_tol"], samples_per_step=4)
-    mono = Monotone(t_final=spec["t_final"], samples_per_step=2)
     out = []
     for q0 in starts:
         tr = simulate(m, np.asarray(q0).reshape(m.n_agents, m.dim), t_final=spec["t_final"],
                       contact_tol=spec["contact_tol"], **spec["simulate"])
         outcome = _REASON.get(tr.stop_reason, "failed")
         t_conv = tr.t_end if outcome == "converged" else math.nan
-        dmin = col.robustness(tr) + spec["contact_tol"]
-        rise = mono.rise(tr, m)[0] if spec["phi_rise"] else math.nan
+        # The cheap measurements (see the module docstring): recorded states refined on the dense output.
+        dmin = recorded_min_distance(tr)
+        if tr.contact is not None and tr.contact["kind"] in ("agent-agent", "agent-obstacle"):
+            dmin = min(dmin, 0.0 if tr.contact.get("u_undefined") else tr.contact["distance"])
+        phi = tr.phi[np.isfinite(tr.phi)]
+        rise = float(np.max(phi - np.minimum.accumulate(phi))) if spec["phi_rise"] and phi.size else math.nan
         out.append((outcome, float(t_conv), float(dmin), float(rise)))
     return out
 

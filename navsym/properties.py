@@ -65,7 +65,7 @@ from .simulate import DEFAULT_CONTACT_TOL, DEFAULT_FORMATION_TOL, simulate
 from .trajectory import Trajectory
 
 __all__ = ["Property", "Collision", "Workspace", "Convergence", "Monotone", "PROPERTIES", "make_property",
-           "evaluate", "dense_states", "fixed_step_robustness"]
+           "evaluate", "dense_states", "fixed_step_robustness", "recorded_min_distance"]
 
 _SAMPLES_PER_STEP = 16
 """Each dense-output step is sampled at theta = j / 16, j = 0..16, before refinement."""
@@ -127,15 +127,15 @@ def _term_poly(sc, C: np.ndarray, term: int, kind: str) -> np.ndarray:
 
 def _poly_extreme_norm(E: np.ndarray, lo: float, hi: float, largest: bool) -> float:
     """min (or max) over theta in [lo, hi] of ||sum_j E[j] theta^j||: roots of the squared norm's derivative."""
-    sq = np.zeros(2 * E.shape[0] - 1)
-    for d in range(E.shape[1]):
-        sq = sq + np.polymul(E[::-1, d], E[::-1, d])  # descending powers
-    der = np.polyder(sq)
+    sq = sum(np.convolve(E[:, d], E[:, d]) for d in range(E.shape[1]))  # ascending powers
+    der = sq[1:] * np.arange(1, sq.size)
     cand = [lo, hi]
-    der = np.trim_zeros(der, "f")
-    if der.size > 1:
-        cand += [float(x.real) for x in np.roots(der) if abs(x.imag) < 1e-9 and lo <= x.real <= hi]
-    vals = np.polyval(sq, np.array(cand))
+    nz = np.flatnonzero(der)
+    if nz.size and nz[-1] > 0:
+        r = np.roots(der[:nz[-1] + 1][::-1])
+        cand += [float(x.real) for x in r if abs(x.imag) < 1e-9 and lo <= x.real <= hi]
+    t = np.array(cand)
+    vals = np.polyval(sq[::-1], t)
     v = float(np.max(vals) if largest else np.min(vals))
     return math.sqrt(max(v, 0.0))
 
@@ -188,6 +188,32 @@ def _min_along(tr: Trajectory, term_fn, kind: str, n_refine: int = 3, per_step: 
         if v < best:
             best, t_best = v, float(times[s, j])
     return best, t_best
+
+
+def recorded_min_distance(tr: Trajectory, n_refine: int = 3) -> float:
+    """Smallest agent-agent / agent-obstacle distance: the recorded states, refined on the dense output.
+
+    A cheaper variant of the ``collision`` measurement for Monte Carlo: the ``n_refine`` smallest
+    recorded distances (state, term) are refined by the exact minimum of that term over both steps
+    adjacent to the state.  It can miss a dip inside a step whose end points are not among the
+    smallest recorded values (the full :class:`Collision` samples every step).
+    """
+    sc = tr.scenario
+    parts = [tr.pair_distances, tr.obstacle_distances.reshape(len(tr.times), -1)]
+    D = np.concatenate([x for x in parts if x.size], axis=1) if any(x.size for x in parts) else None
+    if D is None:
+        return math.inf
+    best = float(D.min())
+    dense = _dense(tr)
+    S = dense.shape[0]
+    flat = D.ravel()
+    picks = np.argpartition(flat, min(n_refine, flat.size) - 1)[:n_refine] if flat.size > n_refine else range(flat.size)
+    for f in picks:
+        k, term = divmod(int(f), D.shape[1])
+        for s in (k - 1, k):
+            if 0 <= s < S:
+                best = min(best, _poly_extreme_norm(_term_poly(sc, dense[s], term, "distance"), 0.0, 1.0, False))
+    return best
 
 
 # -- properties ----------------------------------------------------------------------------------------
