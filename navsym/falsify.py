@@ -491,7 +491,9 @@ def falsify(
         if not ev.done:
             if method == "de":
                 init = space.sample(rng, min(pop, global_budget))
-                maxiter = max(0, (global_budget - init.shape[0]) // init.shape[0])
+                # Generations until the budget is spent (admissibility-penalised points cost no run, so
+                # the count is not known in advance: the evaluator's budget stops DE through the callback).
+                maxiter = max(1, 4 * global_budget // init.shape[0])
             if method == "de" and init.shape[0] < 5:  # too small for DE: the random starts only
                 ev(init)
             elif method == "de":
