@@ -44,6 +44,7 @@ def symmetric_equilibrium() -> float:
     return float(sp.nsolve(f, a, (0.083, 0.091), solver="bisect", prec=30))
 
 
+@pytest.mark.slow
 def test_symmetric_equilibrium_is_found_and_classified(get_model):
     m = get_model(two_agents())
     a = symmetric_equilibrium()
@@ -92,6 +93,7 @@ def test_stable_equilibria_get_a_basin_estimate(get_model):
         assert np.all(e.eigenvalues.real < 0)
 
 
+@pytest.mark.slow
 def test_cli_equilibria_json(tmp_path, cache_dir):
     r = subprocess.run([sys.executable, "-m", "navsym.cli", "equilibria", "triangle", "--starts", "10", "--json",
                         "--out", str(tmp_path / "eq")], capture_output=True, text=True, cwd=tmp_path,

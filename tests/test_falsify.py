@@ -25,6 +25,7 @@ def headon(k: float = 1.2, dy: float = 0.05) -> navsym.Scenario:
                            name="headon")
 
 
+@pytest.mark.slow
 def test_exact_headon_start_makes_contact(get_model):
     m = get_model(headon())
     tr = navsym.simulate(m, [[-0.3, 0.0], [0.3, 0.0]])

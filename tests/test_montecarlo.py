@@ -82,6 +82,7 @@ def test_bad_arguments(get_model):
         montecarlo(m, 3, seed=-1)
 
 
+@pytest.mark.slow
 def test_cli_montecarlo_json(tmp_path, cache_dir):
     import os
 

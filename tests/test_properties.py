@@ -19,6 +19,7 @@ def _reference_run(model, q0, t_end, n=40001):
     return t, sol.sol(t).T.reshape(n, model.n_agents, model.dim)
 
 
+@pytest.mark.slow
 def test_collision_robustness_equals_a_dense_resampling(get_model):
     m = get_model("triangle_k1.2")
     prop = Collision(t_final=20.0)
@@ -31,6 +32,7 @@ def test_collision_robustness_equals_a_dense_resampling(get_model):
     assert rho + prop.contact_tol < tr.pair_distances.min() - 1e-5
 
 
+@pytest.mark.slow
 def test_workspace_and_monotone_robustness_equal_a_dense_resampling(get_model):
     m = get_model("diamond")
     rho_w, tr = evaluate(m, Workspace())
@@ -40,7 +42,7 @@ def test_workspace_and_monotone_robustness_equal_a_dense_resampling(get_model):
     prop = Monotone(tol=0.0)
     rho_m, tr = evaluate(m, prop)
     _, X = _reference_run(m, m.scenario.positions, tr.t_end, n=8001)
-    phi = np.array([m.phi(x) for x in X])
+    phi = np.asarray(m.functions["phi"].map(X.shape[0])(X.reshape(X.shape[0], -1).T, m.params)).ravel()
     rise_ref = float(np.max(phi - np.minimum.accumulate(phi)))
     assert rise_ref > 1e-3  # the diamond's phi rises (documented in the scenario)
     assert -rho_m == pytest.approx(rise_ref, rel=1e-4)

@@ -23,6 +23,7 @@ def _same(a, b):
         assert a.info[k] == b.info[k], k
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("name", ["triangle", "triangle_k1.2", "diamond", "triangle_complete"])
 def test_native_loop_equals_python_loop(get_model, name):
     m = get_model(name)
