@@ -13,6 +13,8 @@ from __future__ import annotations
 import sys
 import time
 
+import numpy as np
+
 import navsym
 
 
@@ -39,6 +41,17 @@ def main(runs: int = 10_000) -> None:
           f"{1e4 * wall_nophi:.1f} s")
     print(f"  one simulate of the scenario's own start measured in this run: {1e3 * one:.2f} ms; a Monte Carlo run "
           f"costs {wall / runs / one:.1f} of those (random starts take more steps; plus the measurements)")
+    # Per-run times of the same tasks (simulate + measurements, as the Monte Carlo task runs them): on a
+    # loaded machine the mean carries scheduling stalls of the whole process; the median does not.
+    from navsym.montecarlo import _run_task
+
+    spec = {"scenario_toml": model.scenario.to_toml(), "backend": model.backend,
+            "cache": str(model.build_info.path.parent.parent), "t_final": 20.0, "contact_tol": 1e-3,
+            "phi_rise": True, "simulate": {}}
+    per = np.array([_timed(lambda q=q: _run_task((spec, [q.ravel().tolist()]))) for q in res.starts[:500]])
+    print(f"  per run over {per.size} of these starts: median {1e3 * np.median(per):.2f} ms, mean "
+          f"{1e3 * per.mean():.2f} ms, max {1e3 * per.max():.1f} ms -> 10^4 runs from the median: "
+          f"{1e4 * np.median(per):.1f} s")
     print("  counts: " + ", ".join(f"{k} {v}" for k, v in res.counts.items()))
 
 
