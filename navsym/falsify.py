@@ -93,14 +93,14 @@ class SearchSpace:
             raise ParameterError(f"SearchSpace needs a Scenario, got {type(sc).__name__}")
         clear = sc.d / 4 if self.clearance is None else self.clearance
         if not _positive_finite(clear) or clear >= sc.R:
-            raise ParameterError(f"--clearance must be a positive number below R = {sc.R:g}, got {clear!r}")
+            raise ParameterError(f"argument --clearance: must be a positive number below R = {sc.R:g}, got {clear!r}")
         object.__setattr__(self, "clearance", float(clear))
         N, n = sc.n_agents, sc.dim
         if self.boxes is not None and self.around is not None:
             raise ParameterError("give boxes or --around, not both")
         if self.around is not None:
             if not _positive_finite(self.around):
-                raise ParameterError(f"--around must be a positive number, got {self.around!r}")
+                raise ParameterError(f"argument --around: must be a positive number, got {self.around!r}")
             lo = sc.positions - self.around
             hi = sc.positions + self.around
         elif self.boxes is not None:
@@ -118,7 +118,7 @@ class SearchSpace:
         if self.k_range is not None:
             a, b = self.k_range
             if not (_positive_finite(a) and _positive_finite(b)) or a > b:
-                raise ParameterError(f"--k-range needs 0 < A <= B, got {a!r} {b!r}")
+                raise ParameterError(f"argument --k-range: needs 0 < A <= B, got {a!r} {b!r}")
             bounds.append((float(a), float(b)))
         object.__setattr__(self, "_bounds", bounds)
 
@@ -462,11 +462,11 @@ def falsify(
     if not isinstance(prop, Property):
         raise ParameterError(f"prop must be a Property or a property name, got {type(prop).__name__}")
     if isinstance(budget, bool) or not isinstance(budget, (int, np.integer)) or budget < 1:
-        raise ParameterError(f"--budget must be a positive integer, got {budget!r}")
+        raise ParameterError(f"argument --budget: must be a positive integer, got {budget!r}")
     if method not in GLOBAL_METHODS:
         raise ParameterError(f"method must be one of {', '.join(GLOBAL_METHODS)}, got {method!r}")
     if isinstance(seed, bool) or not isinstance(seed, (int, np.integer)) or seed < 0:
-        raise ParameterError(f"--seed must be a non-negative integer, got {seed!r}")
+        raise ParameterError(f"argument --seed: must be a non-negative integer, got {seed!r}")
     sc = model.scenario
     space = SearchSpace(sc) if space is None else space
     if space.scenario.content_hash() != sc.content_hash():
@@ -526,7 +526,10 @@ def falsify(
                     break
                 x_loc, n = _local_search(f_fs, space, x0, prop)
                 n_local += n
-                rho_loc = float(ev(x_loc[None, :])[0])
+                if np.array_equal(x_loc, x0):  # no admissible improvement: its run is already known
+                    rho_loc = next(r for x, r, _ in ev.history if np.array_equal(x, x0))
+                else:
+                    rho_loc = float(ev(x_loc[None, :])[0])
                 local_best = rho_loc if local_best is None else min(local_best, rho_loc)
                 if ev.best[0] < 0.0:
                     break
