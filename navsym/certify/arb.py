@@ -1,0 +1,1190 @@
+"""Independent re-check of certificates and witnesses in arb ball arithmetic (python-flint).
+
+This module is the deliberate *second* implementation of navsym's mathematics: it evaluates
+the definitions of ``docs/maths.md`` (the paper's equations (2)-(12)) directly in arb ball
+arithmetic and shares no code with the CasADi model, the potentials, the bounds or the
+certifier (it imports none of them; scenario data come from :class:`navsym.scenario.Scenario`).
+
+What is evaluated, for a box of configurations and an interval of k (as t = 1/k):
+
+* edge labels gamma_ij = ||q_i - q_j - c_ij||^2, gamma_d (3), gamma_di (8) and their gradients
+  grad_i gamma_d = grad_i gamma_di = sum over the edges at i of +-2 (q_i - q_j - c_ij);
+* the proximity function in the paper's printed form beta(r) = 1 - lambda z^2 / (z^2 + 1),
+  z = r^2 - d^2, for r < d, else 1, and its slope dbeta/dz = -2 lambda z / (z^2 + 1)^2; where a
+  ball of r^2 straddles d^2 the enclosure is the union of both branches; for the workspace
+  boundary r = R - ||q_i|| and beta_i0 = 0 on or beyond the boundary (r <= 0);
+* beta (every unordered agent pair once, every agent-obstacle pair, every boundary term),
+  beta_i (the factors involving i) and grad_i beta, grad_i beta_i by the product rule over
+  the factors;
+* grad_i phi   = e^{-beta^t}   [grad_i gamma_d  - gamma_d  t beta^{t-1}   grad_i beta]   (12)
+  grad_i phi_i = e^{-beta_i^t} [grad_i gamma_di - gamma_di t beta_i^{t-1} grad_i beta_i] (10)
+  P_i = <grad_i phi, grad_i phi_i>, S = sum_i P_i.
+
+A box whose beta or beta_i ball is not bounded away from 0 (contact, where beta^{t-1} is
+unbounded for k > 1) is reported as "cannot enclose": the enclosure is [-inf, inf].
+
+Public API
+----------
+enclose(scenario, coordinates, lo, hi, k_lo, k_hi, statement="S")   rigorous float bounds
+evaluate(scenario, coordinates, lo, hi, k_lo, k_hi)                 every quantity, as arb balls
+verify_witness(scenario, region, q, k, statement="S")              -> WitnessCheck
+recheck_certificate(path, executor=None, max_subdivision=10)        -> RecheckResult
+
+Example
+-------
+>>> from navsym import load_scenario
+>>> sc = load_scenario("triangle_complete")
+>>> q = sc.positions.reshape(-1)
+>>> lo, hi = enclose(sc, "absolute", q, q, 2.0, 2.0)
+>>> bool(lo <= hi)
+True
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import math
+import time
+from collections.abc import Sequence
+from fractions import Fraction
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from flint import arb, ctx, fmpq, fmpq_mat
+
+from ..errors import ParameterError
+from ..scenario import Scenario
+
+__all__ = ["enclose", "evaluate", "ArbValues", "verify_witness", "WitnessCheck",
+           "recheck_certificate", "RecheckResult", "PRECISION", "DEFAULT_MAX_SUBDIVISION"]
+
+#: Working precision of every arb evaluation, in bits (inputs are doubles, read exactly).
+PRECISION = 128
+
+#: Default bound on the depth of the bisection of a rule-0 leaf whose natural enclosure is
+#: too wide (at most 2**depth sub-boxes per leaf).
+DEFAULT_MAX_SUBDIVISION = 10
+
+FORMAT = "navsym.certificate/1"
+
+# At most this many failure lines are kept in a RecheckResult (all are counted).
+_MAX_FAILURE_LINES = 10
+
+
+class _CannotEnclose(ArithmeticError):
+    """beta or beta_i is not bounded away from 0 on the box (contact in reach)."""
+
+
+# ---------------------------------------------------------------------------------------------
+# ball helpers
+# ---------------------------------------------------------------------------------------------
+
+_ZERO = arb(0)
+_ONE = arb(1)
+
+
+def _iv(lo: float, hi: float) -> arb:
+    """The ball hull of [lo, hi] (floats read exactly)."""
+    a = arb(float(lo))
+    return a if lo == hi else a.union(arb(float(hi)))
+
+
+def _sq(x: arb) -> arb:
+    """x^2 as a ball of non-negative numbers (x*x of a ball around 0 would go negative)."""
+    lo, hi = x.abs_lower(), x.abs_upper()
+    return (lo * lo).union(hi * hi)
+
+
+def _sqrt(x: arb) -> arb:
+    """sqrt of the non-negative part of x, by monotonicity (arb's sqrt of [0, a] is nan)."""
+    lo, hi = x.lower(), x.upper()
+    if lo < 0:
+        lo = _ZERO
+    return lo.sqrt().union(hi.sqrt())
+
+
+def _pos_pow(b: arb, e: arb) -> arb:
+    """b^e for a ball b > 0 (exp(e log b), tight in each argument separately)."""
+    if e == 0 and e.is_exact():
+        return _ONE
+    return (e * b.log()).exp()
+
+
+def _lower_float(x: arb) -> float:
+    """The largest double <= every point of x (-inf if x is not finite)."""
+    if not x.is_finite():
+        return -math.inf
+    v = x.lower()
+    f = float(v)
+    while arb(f) > v:
+        f = math.nextafter(f, -math.inf)
+    return f
+
+
+def _upper_float(x: arb) -> float:
+    """The smallest double >= every point of x (+inf if x is not finite)."""
+    if not x.is_finite():
+        return math.inf
+    v = x.upper()
+    f = float(v)
+    while arb(f) < v:
+        f = math.nextafter(f, math.inf)
+    return f
+
+
+# ---------------------------------------------------------------------------------------------
+# the proximity function, printed form
+# ---------------------------------------------------------------------------------------------
+
+def _branch_value(zp: arb, lam: arb) -> arb:
+    """1 - lambda z^2 / (z^2 + 1) at (a ball around) one point z."""
+    w = zp * zp
+    return _ONE - lam * w / (w + _ONE)
+
+
+def _branch_slope(z: arb, lam: arb) -> arb:
+    """d/dz of the branch: -2 lambda z / (z^2 + 1)^2 (natural extension)."""
+    w1 = _sq(z) + _ONE
+    return -2 * lam * z / (w1 * w1)
+
+
+_THIRD = arb(1) / 3
+
+
+def _proximity(z: arb, lam: arb) -> tuple[arb, arb]:
+    """(beta, dbeta/dz) over the ball z = r^2 - d^2: branch for z < 0, (1, 0) for z >= 0.
+
+    On z <= 0 the value is increasing in z (z^2/(z^2 + 1) increases with z^2), so it is
+    enclosed by its values at the two ends; the slope -2 lambda z / (z^2 + 1)^2 is decreasing
+    in z where 3 z^2 < 1, so there it is enclosed by its end values too, elsewhere by the
+    natural extension.  A ball straddling z = 0 takes the union with the constant branch
+    (value 1, slope 0); both branches meet at z = 0 with value 1 and slope 0.
+    """
+    zlo, zhi = z.lower(), z.upper()
+    if zlo >= 0:
+        return _ONE, _ZERO
+    straddles = zhi > 0
+    top = _ZERO if straddles else zhi
+    f = _branch_value(zlo, lam).union(_branch_value(top, lam))
+    if 3 * zlo * zlo < 1:
+        g = _branch_slope(zlo, lam).union(_branch_slope(top, lam))
+    else:
+        g = _branch_slope(zlo.union(top), lam)
+    if straddles:
+        f = f.union(_ONE)
+        g = g.union(_ZERO)
+    return f, g
+
+
+def _lambda(sc: Scenario) -> arb:
+    """lambda of (4): (1 + d^4)/d^4 (5) in arb from the double d, or the scenario's override."""
+    if sc.lam_override is None or sc.lam_is_default:
+        d4 = arb(sc.d) ** 4
+        return (_ONE + d4) / d4
+    return arb(sc.lam_override)
+
+
+# ---------------------------------------------------------------------------------------------
+# evaluation over a box
+# ---------------------------------------------------------------------------------------------
+
+@dataclasses.dataclass
+class ArbValues:
+    """Every quantity of the definitions over one box, as arb balls.
+
+    ``grad_phi[i]`` and ``grad_phi_i[i]`` are lists of n balls (gradients with respect to
+    q_i); ``P``, ``S``, the gradients are None when beta or some beta_i is not bounded away
+    from 0 on the box (``reason`` says which).
+    """
+
+    gamma_d: arb
+    gamma_di: list[arb]
+    beta: arb
+    beta_i: list[arb]
+    phi: arb | None
+    phi_i: list[arb | None]
+    grad_phi: list[list[arb]] | None
+    grad_phi_i: list[list[arb]] | None
+    P: list[arb] | None
+    S: arb | None
+    reason: str = ""
+
+
+def _t_ball(k_lo: float, k_hi: float) -> arb:
+    """t = 1/k over k in [k_lo, k_hi] (k_hi may be inf: t reaches 0)."""
+    for name, v in (("k_lo", k_lo), ("k_hi", k_hi)):
+        if isinstance(v, bool) or not isinstance(v, (int, float, np.integer, np.floating)) or math.isnan(v):
+            raise ParameterError(f"argument {name}: expected a number, got {v!r}")
+    k_lo, k_hi = float(k_lo), float(k_hi)
+    if not (0 < k_lo <= k_hi) or math.isinf(k_lo):
+        raise ParameterError(f"arguments k_lo, k_hi: need 0 < k_lo <= k_hi, k_lo finite; got [{k_lo!r}, {k_hi!r}]")
+    t_hi = _ONE / arb(k_lo)
+    t_lo = _ZERO if math.isinf(k_hi) else _ONE / arb(k_hi)
+    return t_lo if k_lo == k_hi else t_lo.union(t_hi)
+
+
+def _t_from_coordinate(t_lo: float, t_hi: float) -> arb:
+    if not (0 <= t_lo <= t_hi) or not math.isfinite(t_hi):
+        raise ParameterError(f"coordinate t = 1/k: need 0 <= t_lo <= t_hi finite, got [{t_lo!r}, {t_hi!r}]")
+    if t_hi == 0:
+        return _ZERO
+    return _iv(t_lo, t_hi)
+
+
+def _positions(sc: Scenario, coordinates: str, lo: np.ndarray, hi: np.ndarray) -> list[list[arb]]:
+    """The q_i balls of the box (relative: q_1 = 0, q_a = x_a)."""
+    N, n = sc.n_agents, sc.dim
+    balls = [_iv(a, b) for a, b in zip(lo, hi)]
+    if coordinates == "absolute":
+        return [balls[i * n:(i + 1) * n] for i in range(N)]
+    return [[_ZERO] * n] + [balls[(a - 1) * n:a * n] for a in range(1, N)]
+
+
+def _check_box(sc: Scenario, coordinates: Any, lo: Any, hi: Any) -> tuple[np.ndarray, np.ndarray, int]:
+    if coordinates not in ("absolute", "relative"):
+        raise ParameterError(f"argument coordinates: 'absolute' or 'relative', got {coordinates!r}")
+    if coordinates == "relative" and sc.n_obstacles:
+        raise ParameterError("argument coordinates: 'relative' needs a scenario without obstacles "
+                             f"(this one has {sc.n_obstacles})")
+    D = (sc.n_agents - (coordinates == "relative")) * sc.dim
+    lo_a = np.asarray(lo, dtype=float).reshape(-1)
+    hi_a = np.asarray(hi, dtype=float).reshape(-1)
+    if lo_a.shape != hi_a.shape or lo_a.size not in (D, D + 1):
+        raise ParameterError(f"arguments lo, hi: expected {D} coordinates ({coordinates}), "
+                             f"or {D + 1} with t = 1/k last; got shapes {lo_a.shape}, {hi_a.shape}")
+    if not (np.all(np.isfinite(lo_a)) and np.all(np.isfinite(hi_a)) and np.all(lo_a <= hi_a)):
+        raise ParameterError("arguments lo, hi: need finite lo <= hi in every coordinate")
+    return lo_a, hi_a, D
+
+
+def _evaluate(sc: Scenario, coordinates: str, lo: np.ndarray, hi: np.ndarray, t: arb,
+              need_gradients: bool = True) -> ArbValues:
+    """Everything over the box (already validated), at the current arb precision."""
+    N, n = sc.n_agents, sc.dim
+    q = _positions(sc, coordinates, lo, hi)
+    lam = _lambda(sc)
+    d = arb(sc.d)
+    d2 = d * d
+
+    # goal function: labels and their gradients
+    gamma_d = _ZERO
+    gamma_di = [_ZERO] * N
+    grad_gamma = [[_ZERO] * n for _ in range(N)]
+    for i, j, c in sc.edges:
+        v = [q[i][m] - q[j][m] - arb(float(c[m])) for m in range(n)]
+        lab = sum((_sq(x) for x in v), _ZERO)
+        gamma_d += lab
+        gamma_di[i] += lab
+        gamma_di[j] += lab
+        for m in range(n):
+            grad_gamma[i][m] += 2 * v[m]
+            grad_gamma[j][m] -= 2 * v[m]
+
+    # proximity factors: (value, {agent: gradient w.r.t. that agent})
+    factors: list[tuple[arb, dict[int, list[arb]]]] = []
+    for i in range(N):
+        for j in range(i + 1, N):
+            e = [q[i][m] - q[j][m] for m in range(n)]
+            f, g = _proximity(sum((_sq(x) for x in e), _ZERO) - d2, lam)
+            gi = [2 * g * x for x in e]
+            factors.append((f, {i: gi, j: [-x for x in gi]}))
+        for p in sc.obstacles:
+            e = [q[i][m] - arb(float(p[m])) for m in range(n)]
+            f, g = _proximity(sum((_sq(x) for x in e), _ZERO) - d2, lam)
+            factors.append((f, {i: [2 * g * x for x in e]}))
+        if coordinates == "absolute":
+            factors.append(_boundary_factor(q[i], arb(sc.R), d, d2, lam, n, i))
+
+    beta = _ONE
+    for f, _ in factors:
+        beta *= f
+    mine = [[F for F in factors if i in F[1]] for i in range(N)]
+    beta_i = []
+    for i in range(N):
+        b = _ONE
+        for f, _ in mine[i]:
+            b *= f
+        beta_i.append(b)
+
+    def power(b: arb, e: arb) -> arb | None:
+        if b > 0:
+            return _pos_pow(b, e)
+        if t > 0 and b >= 0:   # b^t with t > 0 is continuous and increasing at b = 0
+            hi_ = b.upper()
+            return _ZERO.union(_pos_pow(hi_, e)) if hi_ > 0 else _ZERO
+        return None
+
+    bt = power(beta, t)
+    phi = None if bt is None else gamma_d * (-bt).exp()
+    bti = [power(b, t) for b in beta_i]
+    phi_i = [None if x is None else g * (-x).exp() for g, x in zip(gamma_di, bti)]
+    out = ArbValues(gamma_d, gamma_di, beta, beta_i, phi, phi_i, None, None, None, None)
+    if not need_gradients:
+        return out
+    if not beta > 0 or not all(b > 0 for b in beta_i):
+        out.reason = "beta is not bounded away from 0 on the box (contact in reach)"
+        return out
+
+    # product rule: grad_i beta = sum over factors F at i of (prod of all other factors) grad_i F
+    def others(vals: Sequence[arb]) -> list[arb]:
+        m = len(vals)
+        pre = [_ONE] * (m + 1)
+        for a in range(m):
+            pre[a + 1] = pre[a] * vals[a]
+        suf = _ONE
+        res = [_ONE] * m
+        for a in range(m - 1, -1, -1):
+            res[a] = pre[a] * suf
+            suf = suf * vals[a]
+        return res
+
+    all_others = others([f for f, _ in factors])
+    grad_beta = [[_ZERO] * n for _ in range(N)]
+    for (_f, grads), o in zip(factors, all_others):
+        for i, gv in grads.items():
+            for m in range(n):
+                grad_beta[i][m] += o * gv[m]
+    grad_beta_i = []
+    for i in range(N):
+        acc = [_ZERO] * n
+        for (_f, grads), o in zip(mine[i], others([f for f, _ in mine[i]])):
+            for m in range(n):
+                acc[m] += o * grads[i][m]
+        grad_beta_i.append(acc)
+
+    tm1 = t - 1
+    coef = gamma_d * t * _pos_pow(beta, tm1)
+    E = (-bt).exp()
+    grad_phi, grad_phi_i, P = [], [], []
+    S = _ZERO
+    for i in range(N):
+        coef_i = gamma_di[i] * t * _pos_pow(beta_i[i], tm1)
+        E_i = (-bti[i]).exp()
+        a = [grad_gamma[i][m] - coef * grad_beta[i][m] for m in range(n)]
+        b = [grad_gamma[i][m] - coef_i * grad_beta_i[i][m] for m in range(n)]
+        grad_phi.append([E * x for x in a])
+        grad_phi_i.append([E_i * x for x in b])
+        # the positive scalars e^{-beta^t} e^{-beta_i^t} are factored out of the inner product
+        p = (E * E_i) * sum((x * y for x, y in zip(a, b)), _ZERO)
+        P.append(p)
+        S += p
+    out.grad_phi, out.grad_phi_i, out.P, out.S = grad_phi, grad_phi_i, P, S
+    return out
+
+
+def _boundary_factor(qi: list[arb], R: arb, d: arb, d2: arb, lam: arb, n: int, i: int):
+    """beta_i0 with r = R - ||q_i||: 0 for r <= 0, the branch for 0 < r < d, 1 for r >= d."""
+    rho = _sqrt(sum((_sq(x) for x in qi), _ZERO))
+    r = R - rho
+    rlo, rhi = r.lower(), r.upper()
+    if rhi <= 0:
+        return _ZERO, {i: [_ZERO] * n}
+    if rlo >= d:
+        return _ONE, {i: [_ZERO] * n}
+    # the branch on the part of the ball with 0 < r < d
+    a = rlo if rlo > 0 else _ZERO
+    b = rhi if rhi < d else d
+    r_b = a.union(b)
+    f, g = _proximity(_sq(r_b) - d2, lam)
+    rho_b = R - r_b              # ||q_i|| on that part, >= R - d > 0 when R > d
+    if rho_b > 0:
+        u = [x / rho_b for x in qi]
+        u = [x.intersection(_ONE.union(-_ONE)) if x.overlaps(_ONE.union(-_ONE)) else x for x in u]
+    else:
+        u = [_ONE.union(-_ONE)] * n
+    grad = [-(2 * g * r_b) * x for x in u]      # dz/dq_i = 2 r dr/dq_i, dr/dq_i = -q_i/||q_i||
+    if rlo <= 0:                 # on or beyond the boundary: beta_i0 = 0, constant
+        f = f.union(_ZERO)
+        grad = [x.union(_ZERO) for x in grad]
+    if rhi >= d:
+        f = f.union(_ONE)
+        grad = [x.union(_ZERO) for x in grad]
+    return f, {i: grad}
+
+
+def _prepare_t(lo: np.ndarray, hi: np.ndarray, D: int, k_lo: Any, k_hi: Any):
+    if lo.size == D + 1:
+        if k_lo is not None or k_hi is not None:
+            raise ParameterError("arguments k_lo, k_hi: must be None when the box carries t = 1/k as "
+                                 "its last coordinate")
+        return lo[:D], hi[:D], _t_from_coordinate(float(lo[D]), float(hi[D]))
+    if k_lo is None or k_hi is None:
+        raise ParameterError("arguments k_lo, k_hi: required (or give t = 1/k as a last coordinate)")
+    return lo, hi, _t_ball(k_lo, k_hi)
+
+
+def evaluate(scenario: Scenario, coordinates: str, lo: Any, hi: Any, k_lo: float | None,
+             k_hi: float | None, prec: int = PRECISION) -> ArbValues:
+    """Every quantity of the definitions over a box, as arb balls (see :class:`ArbValues`).
+
+    Same arguments as :func:`enclose`.  The balls are valid at ``prec`` bits and can be read
+    after return (arb balls carry their own precision).
+
+    Example
+    -------
+    >>> from navsym import load_scenario
+    >>> sc = load_scenario("triangle")
+    >>> q = sc.positions.reshape(-1)
+    >>> v = evaluate(sc, "absolute", q, q, 2.0, 2.0)
+    >>> bool(v.beta > 0)
+    True
+    """
+    lo_a, hi_a, D = _check_box(scenario, coordinates, lo, hi)
+    with ctx.workprec(prec):
+        lo_a, hi_a, t = _prepare_t(lo_a, hi_a, D, k_lo, k_hi)
+        return _evaluate(scenario, coordinates, lo_a, hi_a, t)
+
+
+def enclose(scenario: Scenario, coordinates: str, lo: Any, hi: Any, k_lo: float | None,
+            k_hi: float | None, statement: str = "S") -> np.ndarray:
+    """Rigorous bounds of S, or of every P_i, over a box of configurations and an interval of k.
+
+    Parameters
+    ----------
+    scenario : Scenario
+    coordinates : {"absolute", "relative"}
+        absolute: x = q.reshape(-1) (N*n numbers); relative: x = (q_2 - q_1, ..., q_N - q_1)
+        flattened, q_1 = 0, and S is evaluated without the boundary term (docs/certificate.md;
+        only meaningful when every agent is at least d inside the workspace).
+    lo, hi : array_like
+        The box lo <= x <= hi.  With one more coordinate than the configuration has, the last
+        is t = 1/k (then k_lo and k_hi must be None).
+    k_lo, k_hi : float or None
+        k in [k_lo, k_hi], 0 < k_lo <= k_hi; k_hi = inf means every k >= k_lo (t in [0, 1/k_lo]).
+    statement : {"S", "P"}
+
+    Returns
+    -------
+    numpy.ndarray
+        Shape (2,) [lower, upper] of S, or (N, 2) for every P_i: doubles rounded outward from the
+        arb enclosure, so the true range lies inside.  [-inf, inf] where the box cannot be
+        enclosed (beta or beta_i not bounded away from 0: a contact in reach).
+
+    Raises
+    ------
+    ParameterError
+        On a bad coordinates name, box shape, k interval or statement.
+
+    Example
+    -------
+    >>> from navsym import load_scenario
+    >>> sc = load_scenario("triangle_complete")
+    >>> x = (sc.positions[1:] - sc.positions[0]).reshape(-1)
+    >>> b = enclose(sc, "relative", x - 1e-3, x + 1e-3, 5.0, 5.0)
+    >>> bool(b[0] <= b[1])
+    True
+    """
+    if statement not in ("S", "P"):
+        raise ParameterError(f"argument statement: 'S' or 'P', got {statement!r}")
+    v = evaluate(scenario, coordinates, lo, hi, k_lo, k_hi)
+    return _bounds(v, statement, scenario.n_agents)
+
+
+def _bounds(v: ArbValues, statement: str, N: int) -> np.ndarray:
+    if statement == "S":
+        if v.S is None:
+            return np.array([-math.inf, math.inf])
+        return np.array([_lower_float(v.S), _upper_float(v.S)])
+    if v.P is None:
+        return np.tile([-math.inf, math.inf], (N, 1))
+    return np.array([[_lower_float(p), _upper_float(p)] for p in v.P])
+
+
+# ---------------------------------------------------------------------------------------------
+# regions and witnesses
+# ---------------------------------------------------------------------------------------------
+
+def _region_dict(region: Any) -> dict[str, Any]:
+    if hasattr(region, "to_dict"):
+        region = region.to_dict()
+    if not isinstance(region, dict):
+        raise ParameterError(f"argument region: a Region or its to_dict(), got {type(region).__name__}")
+    if "epsilon" not in region:
+        raise ParameterError("argument region: field 'epsilon' missing")
+    return region
+
+
+def _number(v: Any, name: str, allow_none: bool = True) -> float | None:
+    if v is None and allow_none:
+        return None
+    if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v) or v < 0:
+        raise ParameterError(f"region field '{name}': expected a finite number >= 0, got {v!r}")
+    return float(v)
+
+
+def _boundary_clearance(region: dict[str, Any]) -> float:
+    b = region.get("boundary_clearance")
+    return _number(region["epsilon"], "epsilon", False) if b is None else _number(b, "boundary_clearance")
+
+
+@dataclasses.dataclass(frozen=True)
+class WitnessCheck:
+    """The arb verdict on one configuration offered as a refutation.
+
+    Attributes
+    ----------
+    ok : bool
+        The configuration is inside the region (proved in arb) and the arb upper end of S (or of
+        some P_i) is < 0: a proved refutation.
+    S_upper : float
+        The arb upper end of S (statement "S") or the smallest upper end among the P_i ("P"),
+        rounded up; nan if it could not be enclosed.
+    in_region : bool
+        Every constraint of the region holds, proved in arb.
+    message : str
+        One line: what was proved, or which check failed.
+    """
+
+    ok: bool
+    S_upper: float
+    in_region: bool
+    message: str
+
+
+def _region_violation(sc: Scenario, region: dict[str, Any], q: list[list[arb]]) -> str | None:
+    """None if q is proved to satisfy every constraint of the region, else the first that is not."""
+    N, n = sc.n_agents, sc.dim
+    names = sc.agent_names
+    eps = arb(_number(region["epsilon"], "epsilon", False))
+    eps2 = eps * eps
+    b = arb(_boundary_clearance(region))
+    Rb = arb(sc.R) - b
+    if not Rb >= 0:
+        return f"boundary clearance {float(b)} >= R: the region is empty"
+    for i in range(N):
+        if not sum((_sq(x) for x in q[i]), _ZERO) <= Rb * Rb:
+            return f"agent {names[i]} not proved within R - boundary clearance of the centre"
+        for j in range(i + 1, N):
+            if not sum((_sq(q[i][m] - q[j][m]) for m in range(n)), _ZERO) >= eps2:
+                return f"agents {names[i]} and {names[j]} not proved at least epsilon apart"
+        for t, p in enumerate(sc.obstacles):
+            if not sum((_sq(q[i][m] - arb(float(p[m]))) for m in range(n)), _ZERO) >= eps2:
+                return f"agent {names[i]} and obstacle p{t + 1} not proved at least epsilon apart"
+    labels = []
+    grads = [[_ZERO] * n for _ in range(N)]
+    for i, j, c in sc.edges:
+        v = [q[i][m] - q[j][m] - arb(float(c[m])) for m in range(n)]
+        labels.append(sum((_sq(x) for x in v), _ZERO))
+        for m in range(n):
+            grads[i][m] += 2 * v[m]
+            grads[j][m] -= 2 * v[m]
+    delta = _number(region.get("delta"), "delta")
+    if delta is not None:
+        for e, lab in enumerate(labels):
+            if not lab >= arb(delta) ** 2:
+                return f"edge label {e} not proved >= delta^2"
+    gfloor = _number(region.get("gamma_floor"), "gamma_floor")
+    if gfloor is not None and not sum(labels, _ZERO) >= arb(gfloor):
+        return "gamma_d not proved >= gamma_floor"
+    grad_floor = _number(region.get("grad_floor"), "grad_floor")
+    if grad_floor is not None:
+        for i in range(N):
+            if sc.degrees[i] and not sum((_sq(x) for x in grads[i]), _ZERO) >= arb(grad_floor) ** 2:
+                return f"||grad gamma_d{names[i]}|| not proved >= grad_floor"
+    box = region.get("box")
+    if box is not None:
+        blo, bhi = (float(x) for x in box)
+        for i in range(N):
+            for m in range(n):
+                if not (arb(blo) <= q[i][m] <= arb(bhi)):
+                    return f"agent {names[i]} coordinate {m} not proved inside the region box"
+    return None
+
+
+def verify_witness(scenario: Scenario, region: Any, q: Any, k: float, statement: str = "S") -> WitnessCheck:
+    """Check a refutation: q inside the region and S(q) < 0 (or some P_i(q) < 0), both in arb.
+
+    Parameters
+    ----------
+    scenario : Scenario
+    region : Region or dict
+        ``Region.to_dict()`` keys: epsilon, delta, gamma_floor, box, grad_floor,
+        boundary_clearance (None or missing means epsilon).
+    q : array_like, shape (N, n)
+        The configuration (absolute positions; the boundary term is evaluated).
+    k : float
+    statement : {"S", "P"}
+
+    Returns
+    -------
+    WitnessCheck
+
+    Example
+    -------
+    >>> from navsym import load_scenario
+    >>> sc = load_scenario("triangle")
+    >>> w = verify_witness(sc, {"epsilon": 0.02}, sc.positions, 2.0)
+    >>> w.in_region, w.ok
+    (True, False)
+    """
+    if statement not in ("S", "P"):
+        raise ParameterError(f"argument statement: 'S' or 'P', got {statement!r}")
+    reg = _region_dict(region)
+    Q = np.asarray(q, dtype=float)
+    if Q.shape != (scenario.n_agents, scenario.dim) or not np.all(np.isfinite(Q)):
+        raise ParameterError(f"argument q: expected finite numbers of shape ({scenario.n_agents}, "
+                             f"{scenario.dim}), got {Q.shape}")
+    x = Q.reshape(-1)
+    with ctx.workprec(PRECISION):
+        t = _t_ball(k, k)
+        inside = _region_violation(scenario, reg, _positions(scenario, "absolute", x, x))
+        v = _evaluate(scenario, "absolute", x, x, t)
+    bounds = _bounds(v, statement, scenario.n_agents)
+    if statement == "S":
+        upper, what = float(bounds[1]), "S"
+    else:
+        i = int(np.argmin(bounds[:, 1]))
+        upper, what = float(bounds[i, 1]), f"P_{scenario.agent_names[i]}"
+    if not math.isfinite(upper):
+        upper = math.nan
+    if inside is not None:
+        return WitnessCheck(False, upper, False, f"not a witness: {inside}")
+    if math.isnan(upper):
+        return WitnessCheck(False, upper, True, f"not a witness: {what} cannot be enclosed ({v.reason})")
+    if upper < 0:
+        return WitnessCheck(True, upper, True, f"refutation proved: the configuration is in the region and "
+                            f"{what} <= {upper:.6g} < 0 (arb, {PRECISION} bits)")
+    return WitnessCheck(False, upper, True, f"not a witness: the arb upper end of {what} is {upper:.6g} >= 0")
+
+
+# ---------------------------------------------------------------------------------------------
+# certificate re-check
+# ---------------------------------------------------------------------------------------------
+
+@dataclasses.dataclass
+class RecheckResult:
+    """The outcome of :func:`recheck_certificate`.
+
+    Attributes
+    ----------
+    ok : bool
+        Every check of "What the re-check verifies" (docs/certificate.md) passed.
+    leaves : int
+        Number of leaves of the certificate (0 if the header or the tree was rejected).
+    failures : list of str
+        The first few failures, one line each.
+    seconds : float
+        Wall time of the re-check.
+    n_failures : int
+        Number of failures in all (leaves and header).
+    rule_counts : dict
+        Leaves per rule code.
+    subdivided : int
+        Rule-0 leaves whose natural enclosure was too wide and that were bisected further.
+    evaluations : int
+        Box enclosures evaluated (leaves, sub-boxes and centre points).
+    max_subdivision : int
+        The bisection depth bound used for rule-0 leaves.
+    """
+
+    ok: bool
+    leaves: int
+    failures: list[str]
+    seconds: float
+    n_failures: int = 0
+    rule_counts: dict[int, int] = dataclasses.field(default_factory=dict)
+    subdivided: int = 0
+    evaluations: int = 0
+    max_subdivision: int = DEFAULT_MAX_SUBDIVISION
+    path: str = ""
+
+    def summary(self) -> str:
+        """One line for the CLI."""
+        rules = ", ".join(f"rule {r}: {c}" for r, c in sorted(self.rule_counts.items()))
+        if self.ok:
+            return (f"re-check passed: {self.leaves} leaves ({rules}) verified in arb, "
+                    f"{self.subdivided} subdivided, {self.seconds:.1f} s")
+        first = self.failures[0] if self.failures else "unknown failure"
+        return f"re-check FAILED: {self.n_failures} failure(s) in {self.leaves} leaves; first: {first}"
+
+
+class _Reject(Exception):
+    """The header or the tree is not acceptable (message: one line)."""
+
+
+def _exact(v: float) -> Fraction:
+    return Fraction(float(v))
+
+
+def _min_gamma_d(sc: Scenario) -> Fraction:
+    """min over q of gamma_d, exactly (the offsets read as rationals).
+
+    gamma_d = ||A q - C||^2 (A the signed incidence matrix): the minimum is attained at a
+    solution of the normal equations L q = A^T C (L = A^T A, the graph Laplacian), solved in
+    rationals with one agent per connected component pinned at 0.
+    """
+    N, n = sc.n_agents, sc.dim
+    if not sc.edges:
+        return Fraction(0)
+    parent = list(range(N))
+
+    def find(a: int) -> int:
+        while parent[a] != a:
+            a = parent[a]
+        return a
+
+    for i, j, _ in sc.edges:
+        parent[find(i)] = find(j)
+    free = [a for a in range(N) if find(a) != a]      # the roots are pinned
+    idx = {a: r for r, a in enumerate(free)}
+    m = len(free)
+    Q = [[Fraction(0)] * n for _ in range(N)]
+    if m:
+        L = [[Fraction(0)] * m for _ in range(m)]
+        rhs = [[Fraction(0)] * n for _ in range(m)]
+        for i, j, c in sc.edges:
+            cc = [_exact(x) for x in c]
+            for a, s in ((i, 1), (j, -1)):
+                if a in idx:
+                    for b, s2 in ((i, 1), (j, -1)):
+                        if b in idx:
+                            L[idx[a]][idx[b]] += s * s2
+                    for mm in range(n):
+                        rhs[idx[a]][mm] += s * cc[mm]
+        Lm = fmpq_mat(m, m, [fmpq(x.numerator, x.denominator) for row in L for x in row])
+        Bm = fmpq_mat(m, n, [fmpq(x.numerator, x.denominator) for row in rhs for x in row])
+        X = Lm.solve(Bm)
+        for a, r in idx.items():
+            for mm in range(n):
+                v = X[r, mm]
+                Q[a][mm] = Fraction(int(v.p), int(v.q))
+    total = Fraction(0)
+    for i, j, c in sc.edges:
+        for mm in range(n):
+            e = Q[i][mm] - Q[j][mm] - _exact(c[mm])
+            total += e * e
+    return total
+
+
+def _parse_header(raw: Any) -> dict[str, Any]:
+    try:
+        text = str(raw[()]) if isinstance(raw, np.ndarray) else str(raw)
+        h = json.loads(text)
+    except (ValueError, TypeError) as exc:
+        raise _Reject(f"header: not one JSON object ({exc})") from None
+    if not isinstance(h, dict):
+        raise _Reject("header: not a JSON object")
+    return h
+
+
+def _context(h: dict[str, Any]) -> dict[str, Any]:
+    """Validate the header (check 1) and return what the leaf checks need."""
+    if h.get("format") != FORMAT:
+        raise _Reject(f"header field 'format': expected {FORMAT!r}, got {h.get('format')!r}")
+    statement = h.get("statement")
+    if statement not in ("S", "P"):
+        raise _Reject(f"header field 'statement': 'S' or 'P', got {statement!r}")
+    try:
+        sc = Scenario.from_dict(h.get("scenario"))
+    except ValueError as exc:
+        raise _Reject(f"header field 'scenario': {exc}") from None
+    if h.get("scenario_hash") != sc.content_hash():
+        raise _Reject("header field 'scenario_hash': does not match the scenario "
+                      f"({h.get('scenario_hash')!r} != {sc.content_hash()!r})")
+    region = h.get("region")
+    try:
+        region = _region_dict(region)
+        eps = _number(region["epsilon"], "epsilon", False)
+        b = _boundary_clearance(region)
+        for key in ("delta", "gamma_floor", "grad_floor"):
+            _number(region.get(key), key)
+    except ParameterError as exc:
+        raise _Reject(f"header field 'region': {exc}") from None
+    if not b < sc.R:
+        raise _Reject(f"header field 'region': boundary clearance {b} >= R = {sc.R}: empty region")
+    coords = h.get("coordinates")
+    if coords not in ("absolute", "relative"):
+        raise _Reject(f"header field 'coordinates': 'absolute' or 'relative', got {coords!r}")
+    if coords == "relative":
+        if sc.n_obstacles:
+            raise _Reject(f"header field 'coordinates': 'relative' is not allowed with obstacles "
+                          f"(the scenario has {sc.n_obstacles})")
+        if not b >= sc.d:
+            raise _Reject(f"header field 'coordinates': 'relative' needs boundary clearance >= d, "
+                          f"got {b} < d = {sc.d}")
+    k = h.get("k")
+    if not isinstance(k, dict) or "lo" not in k:
+        raise _Reject(f"header field 'k': expected {{'lo': float, 'hi': float or null}}, got {k!r}")
+    k_lo, k_hi = k.get("lo"), k.get("hi")
+    if not isinstance(k_lo, (int, float)) or isinstance(k_lo, bool) or not (0 < k_lo < math.inf):
+        raise _Reject(f"header field 'k.lo': a finite number > 0, got {k_lo!r}")
+    if k_hi is not None and (not isinstance(k_hi, (int, float)) or isinstance(k_hi, bool)
+                             or not (k_lo <= k_hi < math.inf)):
+        raise _Reject(f"header field 'k.hi': null or a finite number >= k.lo, got {k_hi!r}")
+    k_coord = h.get("k_coordinate")
+    if k_coord not in (None, "t"):
+        raise _Reject(f"header field 'k_coordinate': null or 't', got {k_coord!r}")
+    D = (sc.n_agents - (coords == "relative")) * sc.dim
+    Dt = D + (k_coord == "t")
+    dom = h.get("domain")
+    try:
+        dlo = np.asarray(dom["lo"], dtype=float)
+        dhi = np.asarray(dom["hi"], dtype=float)
+    except (TypeError, KeyError, ValueError):
+        raise _Reject("header field 'domain': expected {'lo': [floats], 'hi': [floats]}") from None
+    if dlo.shape != (Dt,) or dhi.shape != (Dt,):
+        raise _Reject(f"header field 'domain': expected {Dt} coordinates, got {dlo.shape}, {dhi.shape}")
+    if not (np.all(np.isfinite(dlo)) and np.all(np.isfinite(dhi)) and np.all(dlo < dhi)):
+        raise _Reject("header field 'domain': need finite lo < hi in every coordinate")
+    # the domain must contain the image of the region (exact rational comparisons)
+    half = (_exact(sc.R) - _exact(b)) * (2 if coords == "relative" else 1)
+    for c in range(D):
+        if not (_exact(dlo[c]) <= -half and _exact(dhi[c]) >= half):
+            raise _Reject(f"header field 'domain': coordinate {c} is [{dlo[c]!r}, {dhi[c]!r}], which does "
+                          f"not contain [-{float(half)!r}, {float(half)!r}] (the image of the region)")
+    if k_coord == "t":
+        t_need_lo = Fraction(0) if k_hi is None else 1 / _exact(k_hi)
+        t_need_hi = 1 / _exact(k_lo)
+        if not (0 <= _exact(dlo[D]) <= t_need_lo and _exact(dhi[D]) >= t_need_hi):
+            raise _Reject(f"header field 'domain': the t range [{dlo[D]!r}, {dhi[D]!r}] must lie in t >= 0 "
+                          f"and contain [1/k.hi, 1/k.lo] = [{float(t_need_lo)!r}, {float(t_need_hi)!r}]")
+    gmin = h.get("gamma_min")
+    if not isinstance(gmin, (int, float)) or isinstance(gmin, bool) or not math.isfinite(gmin):
+        raise _Reject(f"header field 'gamma_min': a finite number, got {gmin!r}")
+    true_min = _min_gamma_d(sc)
+    scale = 1 + sum(_exact(x) ** 2 for _, _, c in sc.edges for x in c)
+    if _exact(gmin) < true_min:
+        raise _Reject(f"header field 'gamma_min': {gmin!r} is below min gamma_d = {float(true_min)!r} "
+                      "(the statement would include the minimiser, where S = 0)")
+    if _exact(gmin) > true_min + Fraction(1, 10**12) * scale:
+        raise _Reject(f"header field 'gamma_min': {gmin!r} exceeds min gamma_d = {float(true_min)!r} "
+                      "(the statement would silently exclude configurations)")
+    return {"scenario": sc.to_dict(), "hash": sc.content_hash(), "statement": statement,
+            "coordinates": coords, "epsilon": eps, "boundary_clearance": b,
+            "k_lo": float(k_lo), "k_hi": math.inf if k_hi is None else float(k_hi),
+            "t_coordinate": k_coord == "t", "D": D,
+            "scale": (dhi - dlo).tolist()}
+
+
+def _replay(split: np.ndarray, dlo: np.ndarray, dhi: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Check 2: parse the preorder tree and return the leaf boxes (L, D) in preorder."""
+    Dt = dlo.size
+    if split.ndim != 1:
+        raise _Reject(f"split: expected a 1-d array, got shape {split.shape}")
+    s = split.astype(np.int64)
+    los, his = [], []
+    stack = [(dlo.copy(), dhi.copy())]
+    pos = 0
+    n_nodes = s.size
+    while stack:
+        if pos >= n_nodes:
+            raise _Reject(f"split: the tree is incomplete ({len(stack)} node(s) missing after {n_nodes} entries)")
+        lo, hi = stack.pop()
+        c = int(s[pos])
+        pos += 1
+        if c == -1:
+            los.append(lo)
+            his.append(hi)
+            continue
+        if not 0 <= c < Dt:
+            raise _Reject(f"split[{pos - 1}] = {c}: not -1 and not a coordinate index in 0..{Dt - 1}")
+        m = np.float64(0.5) * (lo[c] + hi[c])
+        first_hi, second_lo = hi.copy(), lo.copy()
+        first_hi[c] = m
+        second_lo[c] = m
+        stack.append((second_lo, hi))   # popped after the whole first subtree: preorder
+        stack.append((lo, first_hi))
+    if pos != n_nodes:
+        raise _Reject(f"split: {n_nodes - pos} entries left over after the tree is complete")
+    if not los:
+        return np.zeros((0, Dt)), np.zeros((0, Dt))
+    return np.array(los), np.array(his)
+
+
+def recheck_certificate(path: str | Path, executor: Any = None,
+                        max_subdivision: int = DEFAULT_MAX_SUBDIVISION,
+                        batch_size: int | None = None) -> RecheckResult:
+    """Re-verify a certificate file with arb: everything of docs/certificate.md, "What the re-check verifies".
+
+    1. The header is well formed, ``scenario_hash`` matches, the coordinates choice is allowed
+       (relative: no obstacles and boundary clearance >= d), the domain contains the region's
+       image (and the t range), ``gamma_min`` is min gamma_d (computed exactly in rationals).
+    2. The tree parses and its leaves, replayed from the domain with the float64 midpoint rule,
+       number L = len(rule) = len(bound) = len(info).
+    3. Every leaf: rule 0, arb proves the statement's function > 0 on the box (subdividing it
+       by bisection of the widest coordinate, relative to the domain, up to ``max_subdivision``
+       levels, where sub-boxes proved outside the region need nothing more) and ``bound`` is not
+       above arb's upper enclosure at the box centre (at k.lo and k.hi, or at the centre t);
+       rule 1, the named constraint is violated on the whole box; rule 2 (statement "S"),
+       every distance is >= d on the box.  Any other code is a failure.
+
+    Parameters
+    ----------
+    path : str or Path
+        The ``certificate.npz``.
+    executor : navsym.executor.Executor, optional
+        Leaves are checked in batches through ``executor.imap``; serial when None.
+    max_subdivision : int
+        Bisection depth bound for rule-0 leaves (at most 2**max_subdivision sub-boxes each).
+    batch_size : int, optional
+        Leaves per task (default: about 4 tasks per worker, between 16 and 2048 leaves).
+
+    Returns
+    -------
+    RecheckResult
+        ``ok`` only if every check passed; a leaf that could not be verified is a failure.
+
+    Raises
+    ------
+    ParameterError
+        If the file cannot be read as an npz archive, or for a bad ``max_subdivision``.
+
+    Example
+    -------
+    >>> r = recheck_certificate("certificate.npz")     # doctest: +SKIP
+    >>> print(r.summary())                              # doctest: +SKIP
+    """
+    if isinstance(max_subdivision, bool) or not isinstance(max_subdivision, int) or not 0 <= max_subdivision <= 30:
+        raise ParameterError(f"argument max_subdivision: an integer in 0..30, got {max_subdivision!r}")
+    t0 = time.perf_counter()
+    p = Path(path)
+    try:
+        with np.load(p, allow_pickle=False) as z:
+            arrays = {key: z[key] for key in z.files}
+    except (OSError, ValueError) as exc:
+        raise ParameterError(f"certificate file {str(p)!r}: cannot read it as an npz archive ({exc})") from None
+
+    def reject(msg: str, leaves: int = 0) -> RecheckResult:
+        return RecheckResult(False, leaves, [msg], time.perf_counter() - t0, 1,
+                             max_subdivision=max_subdivision, path=str(p))
+
+    missing = [key for key in ("header", "split", "rule", "bound", "info") if key not in arrays]
+    if missing:
+        return reject(f"certificate: missing array(s) {', '.join(missing)}")
+    try:
+        h = _parse_header(arrays["header"])
+        cx = _context(h)
+        dom = h["domain"]
+        dlo, dhi = np.asarray(dom["lo"], dtype=float), np.asarray(dom["hi"], dtype=float)
+        split = arrays["split"]
+        if split.dtype.kind not in "iu":
+            raise _Reject(f"split: expected an integer array, got dtype {split.dtype}")
+        LO, HI = _replay(split, dlo, dhi)
+    except _Reject as exc:
+        return reject(str(exc))
+    L = len(LO)
+    rule, bound, info = arrays["rule"], arrays["bound"], arrays["info"]
+    try:
+        if rule.shape != (L,) or bound.shape != (L,) or info.shape != (L, 3):
+            raise _Reject(f"rule/bound/info: shapes {rule.shape}, {bound.shape}, {info.shape} do not match "
+                          f"the {L} leaves of the tree (expected ({L},), ({L},), ({L}, 3))")
+        if rule.dtype.kind not in "iu" or info.dtype.kind not in "iu" or bound.dtype.kind != "f":
+            raise _Reject(f"rule/bound/info: dtypes {rule.dtype}, {bound.dtype}, {info.dtype} (expected "
+                          "integers, float64, integers)")
+    except _Reject as exc:
+        return reject(str(exc), L)
+    cx["max_subdivision"] = max_subdivision
+    workers = 1 if executor is None else max(1, int(getattr(executor, "workers", 1)))
+    if batch_size is None:
+        batch_size = int(min(2048, max(16, math.ceil(L / (4 * workers)))))
+    tasks = ((cx, s, LO[s:s + batch_size], HI[s:s + batch_size], rule[s:s + batch_size].astype(int),
+              bound[s:s + batch_size].astype(float), info[s:s + batch_size].astype(int))
+             for s in range(0, L, batch_size))
+    if executor is None:
+        results = map(_check_batch, tasks)
+    else:
+        results = executor.imap(_check_batch, tasks)
+    failures: list[str] = []
+    n_fail = subdivided = evaluations = 0
+    for res in results:
+        n_fail += len(res["failures"])
+        subdivided += res["subdivided"]
+        evaluations += res["evaluations"]
+        for line in res["failures"]:
+            if len(failures) < _MAX_FAILURE_LINES:
+                failures.append(line)
+    counts = {int(r): int(c) for r, c in zip(*np.unique(rule, return_counts=True))}
+    return RecheckResult(n_fail == 0, L, failures, time.perf_counter() - t0, n_fail, counts,
+                         subdivided, evaluations, max_subdivision, str(p))
+
+
+def _scenario_of(cx: dict[str, Any]) -> Scenario:
+    from ..executor import worker_cache
+
+    return worker_cache(("navsym.certify.arb", cx["hash"]), lambda: Scenario.from_dict(cx["scenario"]))
+
+
+def _check_batch(task: tuple) -> dict[str, Any]:
+    """Task function (module level, for the executor): check a batch of leaves."""
+    cx, start, LO, HI, rules, bounds, infos = task
+    sc = _scenario_of(cx)
+    out = {"failures": [], "subdivided": 0, "evaluations": 0}
+    with ctx.workprec(PRECISION):
+        checker = _LeafChecker(sc, cx)
+        for r in range(len(LO)):
+            msg = checker.check(LO[r], HI[r], int(rules[r]), float(bounds[r]), infos[r])
+            if msg is not None:
+                out["failures"].append(f"leaf {start + r} (rule {int(rules[r])}): {msg}")
+        out["subdivided"] = checker.subdivided
+        out["evaluations"] = checker.evaluations
+    return out
+
+
+class _LeafChecker:
+    """Check 3 for one leaf at a time, at the current arb precision."""
+
+    def __init__(self, sc: Scenario, cx: dict[str, Any]):
+        self.sc = sc
+        self.cx = cx
+        self.D = cx["D"]
+        self.coords = cx["coordinates"]
+        self.statement = cx["statement"]
+        self.eps2 = arb(cx["epsilon"]) ** 2
+        b = arb(cx["boundary_clearance"])
+        Rb = arb(sc.R) - b
+        self.Rb2 = Rb * Rb
+        self.R2b2 = 4 * Rb * Rb                     # relative: ||q_a - q_1|| <= 2 (R - b)
+        self.d2 = arb(sc.d) ** 2
+        self.Rd = arb(sc.R) - arb(sc.d)
+        self.scale = np.asarray(cx["scale"], dtype=float)
+        self.max_depth = cx["max_subdivision"]
+        self.subdivided = 0
+        self.evaluations = 0
+
+    # -- pieces --------------------------------------------------------------------------------
+    def _t(self, lo: np.ndarray, hi: np.ndarray) -> arb:
+        if self.cx["t_coordinate"]:
+            return _t_from_coordinate(float(lo[self.D]), float(hi[self.D]))
+        return _t_ball(self.cx["k_lo"], self.cx["k_hi"])
+
+    def _q(self, lo: np.ndarray, hi: np.ndarray) -> list[list[arb]]:
+        return _positions(self.sc, self.coords, lo[:self.D], hi[:self.D])
+
+    def _lower(self, lo: np.ndarray, hi: np.ndarray, t: arb) -> arb | None:
+        """The arb enclosure whose lower end must be > 0 (S, or min over i of P_i)."""
+        self.evaluations += 1
+        v = _evaluate(self.sc, self.coords, lo[:self.D], hi[:self.D], t)
+        if v.S is None:
+            return None
+        if self.statement == "S":
+            return v.S
+        low = v.P[0]
+        for p in v.P[1:]:
+            low = low.min(p)
+        return low
+
+    def _r2(self, q, a: int, b: int) -> arb:
+        return sum((_sq(q[a][m] - q[b][m]) for m in range(self.sc.dim)), _ZERO)
+
+    def _r2_obstacle(self, q, a: int, t: int) -> arb:
+        p = self.sc.obstacles[t]
+        return sum((_sq(q[a][m] - arb(float(p[m]))) for m in range(self.sc.dim)), _ZERO)
+
+    def _outside(self, q, typ: int, a: int, b: int) -> str | None:
+        """None if constraint (typ, a, b) of rule 1 is proved violated on the whole box."""
+        N, s = self.sc.n_agents, self.sc.n_obstacles
+        if typ == 0:
+            if not (0 <= a < N and 0 <= b < N and a != b):
+                return f"info (0, {a}, {b}) does not name two distinct agents"
+            return None if self._r2(q, a, b) < self.eps2 else f"agents {a}, {b} not proved closer than epsilon"
+        if typ == 1:
+            if not (0 <= a < N and 0 <= b < s):
+                return f"info (1, {a}, {b}) does not name an agent and an obstacle"
+            return None if self._r2_obstacle(q, a, b) < self.eps2 else \
+                f"agent {a} and obstacle {b} not proved closer than epsilon"
+        if typ == 2:
+            if not 0 <= a < N:
+                return f"info (2, {a}, {b}) does not name an agent"
+            rho2 = sum((_sq(x) for x in q[a]), _ZERO)
+            if self.coords == "absolute":
+                return None if rho2 > self.Rb2 else \
+                    f"agent {a} not proved farther than R - boundary clearance from the centre"
+            # relative: q_a - q_1 longer than 2 (R - b) means no placement in the region
+            if a == 0:
+                return "info (2, 0, .) in relative coordinates: agent 1 is the origin"
+            return None if rho2 > self.R2b2 else \
+                f"agent {a} not proved farther than 2 (R - boundary clearance) from agent 1 (relative)"
+        return f"info type {typ} is not 0, 1 or 2"
+
+    def _any_outside(self, q) -> bool:
+        N = self.sc.n_agents
+        for a in range(N):
+            if self._outside(q, 2, a, 0) is None and (self.coords == "absolute" or a > 0):
+                return True
+            for b in range(a + 1, N):
+                if self._r2(q, a, b) < self.eps2:
+                    return True
+            for t in range(self.sc.n_obstacles):
+                if self._r2_obstacle(q, a, t) < self.eps2:
+                    return True
+        return False
+
+    def _far(self, q) -> str | None:
+        N = self.sc.n_agents
+        for a in range(N):
+            for b in range(a + 1, N):
+                if not self._r2(q, a, b) >= self.d2:
+                    return f"agents {a}, {b} not proved at least d apart"
+            for t in range(self.sc.n_obstacles):
+                if not self._r2_obstacle(q, a, t) >= self.d2:
+                    return f"agent {a} and obstacle {t} not proved at least d apart"
+            if self.coords == "absolute":
+                if not (self.Rd >= 0 and sum((_sq(x) for x in q[a]), _ZERO) <= self.Rd * self.Rd):
+                    return f"agent {a} not proved at least d from the boundary"
+        return None
+
+    def _prove(self, lo: np.ndarray, hi: np.ndarray, depth: int) -> str | None:
+        """None if the function is proved > 0 on the box part that meets the region."""
+        t = self._t(lo, hi)
+        low = self._lower(lo, hi, t)
+        if low is not None and low > 0:
+            return None
+        if depth and self._any_outside(self._q(lo, hi)):
+            return None          # a sub-box with no point of the region needs no proof
+        if depth >= self.max_depth:
+            return (f"not proved > 0 within {self.max_depth} bisection levels "
+                    f"(a sub-box at depth {depth} has enclosure lower end "
+                    f"{'-inf' if low is None else repr(_lower_float(low))})")
+        mid = 0.5 * (lo + hi)
+        if depth:
+            cv = self._lower(mid, mid, self._t(mid, mid))
+            if cv is not None and cv.upper() <= 0:
+                return f"the function is <= {_upper_float(cv):.6g} at a point of the box"
+        c = int(np.argmax((hi - lo) / self.scale))
+        m = np.float64(0.5) * (lo[c] + hi[c])
+        if not lo[c] < m < hi[c]:
+            return "the box cannot be bisected further"
+        a_hi, b_lo = hi.copy(), lo.copy()
+        a_hi[c] = m
+        b_lo[c] = m
+        return self._prove(lo, a_hi, depth + 1) or self._prove(b_lo, hi, depth + 1)
+
+    def _bound_at_centre(self, lo: np.ndarray, hi: np.ndarray, bound: float) -> str | None:
+        mid = np.float64(0.5) * (lo + hi)
+        if self.cx["t_coordinate"]:
+            ts = [_t_from_coordinate(float(mid[self.D]), float(mid[self.D]))]
+        else:
+            ks = {self.cx["k_lo"], self.cx["k_hi"]} - {math.inf}
+            ts = [_t_ball(k, k) for k in sorted(ks)]
+        for t in ts:
+            v = self._lower(mid, mid, t)
+            if v is None:
+                return "the claimed bound cannot be checked: no enclosure at the box centre"
+            up = v.upper()
+            if arb(bound) > up:
+                return (f"claimed bound {bound!r} is above the arb upper enclosure {_upper_float(up)!r} "
+                        "at the box centre (a false claim)")
+        return None
+
+    # -- one leaf --------------------------------------------------------------------------------
+    def check(self, lo: np.ndarray, hi: np.ndarray, rule: int, bound: float, info: np.ndarray) -> str | None:
+        if rule == 0:
+            if not (math.isfinite(bound) and bound > 0):
+                return f"bound {bound!r} is not a finite number > 0"
+            msg = self._bound_at_centre(lo, hi, bound)
+            if msg:
+                return msg
+            before = self.evaluations
+            msg = self._prove(lo, hi, 0)
+            if self.evaluations > before + 1:
+                self.subdivided += 1
+            return msg
+        if rule == 1:
+            return self._outside(self._q(lo, hi), int(info[0]), int(info[1]), int(info[2]))
+        if rule == 2:
+            if self.statement != "S":
+                return "rule 2 (far) is valid for statement 'S' only"
+            return self._far(self._q(lo, hi))
+        return f"rule code {rule} is not known to this re-check (codes 0, 1, 2)"
