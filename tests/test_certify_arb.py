@@ -1,0 +1,552 @@
+"""The arb re-check (navsym.certify.arb) against independent references.
+
+References: the CasADi model (interpreted backend) for values; certificates built here by a
+small bisection of our own (not the certifier) and written per docs/certificate.md, then
+corrupted; witnesses found by a seeded search with the model.
+"""
+
+from __future__ import annotations
+
+import json
+from fractions import Fraction
+
+import numpy as np
+import pytest
+
+from navsym import Scenario, build_model, load_scenario
+from navsym.certify import arb as A
+from navsym.errors import ParameterError
+
+BUILTINS = ["triangle", "triangle_k1.2", "diamond", "triangle_complete"]
+RTOL = 1e-12
+
+
+# ---------------------------------------------------------------------------------------------
+# helpers
+# ---------------------------------------------------------------------------------------------
+
+def _model(sc: Scenario, k: float):
+    return build_model(sc, backend="interpreted").with_k(k)
+
+
+def _inside(bounds, value, scale) -> bool:
+    """value in [lo, hi] up to the model's own double rounding, 1e-12 of ``scale``."""
+    tol = RTOL * max(abs(scale), abs(value), 1e-300)
+    return bounds[0] - tol <= value <= bounds[1] + tol
+
+
+def _ball(b) -> tuple[float, float]:
+    return A._lower_float(b), A._upper_float(b)
+
+
+def _terms_scale(v: A.ArbValues) -> list[float]:
+    """|grad_i phi| |grad_i phi_i| per agent: the size of the terms rounded in P_i."""
+    out = []
+    for g, h in zip(v.grad_phi, v.grad_phi_i):
+        a = np.sqrt(sum(float(x.mid()) ** 2 for x in g))
+        b = np.sqrt(sum(float(x.mid()) ** 2 for x in h))
+        out.append(a * b)
+    return out
+
+
+def _check_point(sc: Scenario, q: np.ndarray, k: float, m=None) -> None:
+    """Every arb point enclosure contains the model's value."""
+    m = m or _model(sc, k)
+    x = np.asarray(q, dtype=float).reshape(-1)
+    v = A.evaluate(sc, "absolute", x, x, k, k)
+    assert v.S is not None, v.reason
+    scale = _terms_scale(v)
+    assert _inside(_ball(v.gamma_d), m.gamma_d(x), 0.0)
+    assert _inside(_ball(v.phi), m.phi(x), 0.0)
+    assert _inside(_ball(v.beta), m.beta(x), 0.0), (_ball(v.beta), m.beta(x))
+    P = m.P(x)
+    for i in range(sc.n_agents):
+        assert _inside(_ball(v.P[i]), P[i], scale[i]), (i, _ball(v.P[i]), P[i])
+        assert _inside(_ball(v.phi_i[i]), m.phi_i(x, i), 0.0)
+    assert _inside(_ball(v.S), m.S(x), sum(scale)), (_ball(v.S), m.S(x))
+    # the public API agrees with evaluate and is ordered
+    b = A.enclose(sc, "absolute", x, x, k, k)
+    assert b[0] <= b[1] and _inside(b, m.S(x), sum(scale))
+    bp = A.enclose(sc, "absolute", x, x, k, k, statement="P")
+    assert bp.shape == (sc.n_agents, 2)
+    assert all(_inside(bp[i], P[i], scale[i]) for i in range(sc.n_agents))
+
+
+def _random_configuration(sc: Scenario, rng, radius_frac=0.9, min_sep=0.03) -> np.ndarray:
+    N, n = sc.n_agents, sc.dim
+    while True:
+        u = rng.normal(size=(N, n))
+        u /= np.linalg.norm(u, axis=1, keepdims=True)
+        q = u * (radius_frac * sc.R * rng.random((N, 1)) ** (1.0 / n))
+        pts = np.vstack([q, sc.obstacles])
+        dist = np.linalg.norm(pts[:, None] - pts[None], axis=2)[np.triu_indices(len(pts), 1)]
+        if dist.min() > min_sep:
+            return q
+
+
+def _clustered_configuration(sc: Scenario, rng, spread: float) -> np.ndarray:
+    """Agents within ``spread`` of one point, so that proximity terms are active."""
+    N, n = sc.n_agents, sc.dim
+    c = rng.uniform(-0.4, 0.4, size=n)
+    while True:
+        q = c + rng.uniform(-spread, spread, size=(N, n))
+        dist = np.linalg.norm(q[:, None] - q[None], axis=2)[np.triu_indices(N, 1)]
+        if dist.min() > 0.01:
+            return q
+
+
+def _random_scenario(rng, dim: int, n_agents: int = 4, n_obstacles: int = 1, lam_frac=None) -> Scenario:
+    form = rng.uniform(-0.25, 0.25, size=(n_agents, dim))
+    edges = [(i, i + 1, form[i] - form[i + 1]) for i in range(n_agents - 1)] + [(0, n_agents - 1, form[0] - form[-1])]
+    pos = rng.uniform(-0.5, 0.5, size=(n_agents, dim))
+    obs = rng.uniform(-0.5, 0.5, size=(n_obstacles, dim)) if n_obstacles else None
+    d = 0.2
+    lam = None if lam_frac is None else lam_frac * (1 + d**4) / d**4
+    return Scenario(positions=pos, edges=edges, R=1.0, d=d, k=2.0, obstacles=obs, lam=lam, name="random")
+
+
+# ---------------------------------------------------------------------------------------------
+# (1) point enclosures contain the model's values
+# ---------------------------------------------------------------------------------------------
+
+@pytest.mark.parametrize("name", BUILTINS)
+def test_point_enclosures_contain_model_builtins(name, rng):
+    sc = load_scenario(name)
+    m = _model(sc, sc.k)
+    _check_point(sc, sc.positions, sc.k, m)
+    for _ in range(15):
+        _check_point(sc, _random_configuration(sc, rng), sc.k, m)
+    for _ in range(15):  # proximity terms active: agents within sensing range of each other
+        _check_point(sc, _clustered_configuration(sc, rng, 0.12), sc.k, m)
+
+
+@pytest.mark.parametrize("dim", [2, 3])
+@pytest.mark.parametrize("lam_frac", [None, 0.6])
+def test_point_enclosures_random_scenarios(dim, lam_frac, rng):
+    for s in range(3):
+        sc = _random_scenario(rng, dim, n_obstacles=s % 2 + 1, lam_frac=lam_frac)
+        for k in (0.7, 2.0, 9.0):
+            m = _model(sc, k)
+            for _ in range(4):
+                _check_point(sc, _clustered_configuration(sc, rng, 0.15), k, m)
+            # an agent in the boundary band (R - d < |q_i| < R)
+            q = _random_configuration(sc, rng, radius_frac=0.5)
+            q[0] = q[0] / np.linalg.norm(q[0]) * 0.9
+            _check_point(sc, q, k, m)
+
+
+def test_point_enclosures_near_contact(rng):
+    sc = load_scenario("triangle")
+    for k in (0.8, 2.0, 5.0):
+        m = _model(sc, k)
+        for gap in (1e-3, 1e-5, 1e-7):
+            q = sc.positions.copy()
+            u = rng.normal(size=2)
+            q[2] = q[1] + gap * u / np.linalg.norm(u)
+            _check_point(sc, q, k, m)
+        for gap in (2.0**-10, 2.0**-17, 2.0**-23):
+            # an agent near the boundary, r = R - ||q_0|| = gap exactly in doubles (so the
+            # model's own r = R - sqrt(q.q) is exact and 1e-12 is a fair tolerance)
+            q = sc.positions.copy()
+            q[0] = (0.0, 1.0 - gap)
+            _check_point(sc, q, k, m)
+
+
+def test_point_enclosures_exactly_at_d():
+    sc = load_scenario("triangle_complete")
+    # agents 2 and 3 exactly d = 0.2 apart in exact arithmetic: x-coordinates -0.1 and 0.1
+    q = np.array([[0.0, 0.3], [-0.1, 0.0], [0.1, 0.0]])
+    assert (Fraction(q[2, 0]) - Fraction(q[1, 0])) ** 2 == Fraction(sc.d) ** 2
+    _check_point(sc, q, 2.0)
+    v = A.evaluate(sc, "absolute", q.reshape(-1), q.reshape(-1), 2.0, 2.0)
+    # both agents 2 and 3 see only each other, at exactly r = d: their beta_i are exactly 1
+    assert v.beta_i[1] == 1 and v.beta_i[2] == 1
+    # the boundary at exactly r = d from agent 1: ||q_1|| = R - d = 0.8 exactly
+    q2 = np.array([[0.0, 0.8], [-0.1, 0.0], [0.2, 0.0]])
+    assert Fraction(sc.R) - Fraction(q2[0, 1]) == Fraction(sc.R) - Fraction(0.8)
+    _check_point(sc, q2, 3.0)
+
+
+def test_point_with_k_interval_contains_both_ends():
+    sc = load_scenario("triangle")
+    q = np.array([[0.0, 0.1], [0.05, -0.05], [-0.08, -0.04]])
+    x = q.reshape(-1)
+    both = A.enclose(sc, "absolute", x, x, 2.0, 8.0)
+    for k in (2.0, 3.3, 8.0):
+        assert _inside(both, _model(sc, k).S(x), 1.0)
+    # t = 1/k as a last coordinate is the same interval
+    tb = A.enclose(sc, "absolute", np.append(x, 1 / 8), np.append(x, 0.5), None, None)
+    assert _inside(tb, _model(sc, 4.0).S(x), 1.0)
+    # k up to infinity: the limit t = 0 is S with beta^0 = 1 in the exponent
+    inf = A.enclose(sc, "absolute", x, x, 2.0, np.inf)
+    assert _inside(inf, _model(sc, 1e9).S(x), 1.0)
+
+
+def test_contact_cannot_be_enclosed():
+    sc = load_scenario("triangle")
+    q = sc.positions.copy()
+    q[2] = q[1]
+    x = q.reshape(-1)
+    assert np.array_equal(A.enclose(sc, "absolute", x, x, 2.0, 2.0), [-np.inf, np.inf])
+
+
+def test_bad_arguments():
+    sc = load_scenario("triangle")
+    x = sc.positions.reshape(-1)
+    with pytest.raises(ParameterError, match="coordinates"):
+        A.enclose(sc, "polar", x, x, 2.0, 2.0)
+    with pytest.raises(ParameterError, match="lo, hi"):
+        A.enclose(sc, "absolute", x[:3], x[:3], 2.0, 2.0)
+    with pytest.raises(ParameterError, match="k_lo"):
+        A.enclose(sc, "absolute", x, x, 3.0, 2.0)
+    with pytest.raises(ParameterError, match="statement"):
+        A.enclose(sc, "absolute", x, x, 2.0, 2.0, statement="Q")
+    with pytest.raises(ParameterError, match="relative"):
+        A.enclose(_random_scenario(np.random.default_rng(0), 2), "relative", np.zeros(6), np.zeros(6), 2.0, 2.0)
+
+
+def test_outward_rounding_is_real():
+    """The float ends are rounded outward: a ball around 1/3 gives lo < 1/3 < hi in exact terms."""
+    from flint import arb, ctx
+
+    with ctx.workprec(128):
+        third = arb(1) / 3
+    lo, hi = A._lower_float(third), A._upper_float(third)
+    assert Fraction(lo) < Fraction(1, 3) < Fraction(hi)
+    assert float(third) in (lo, hi)  # round-to-nearest would have given one of them, leaving 1/3 outside
+
+
+# ---------------------------------------------------------------------------------------------
+# (2) box enclosures contain sampled model values
+# ---------------------------------------------------------------------------------------------
+
+def _check_box(sc, centre, width, k_lo, k_hi, rng, samples=40, k_model=None):
+    x = np.asarray(centre, dtype=float).reshape(-1)
+    lo, hi = x - width, x + width
+    b = A.enclose(sc, "absolute", lo, hi, k_lo, k_hi)
+    bp = A.enclose(sc, "absolute", lo, hi, k_lo, k_hi, statement="P")
+    assert np.isfinite(b).all(), "box expected to be enclosable"
+    base = build_model(sc, backend="interpreted")
+    for _ in range(samples):
+        k = rng.uniform(k_lo, k_hi) if k_model is None else k_model
+        m = base.with_k(k)
+        y = rng.uniform(lo, hi)
+        s = m.S(y)
+        assert b[0] - 1e-12 * abs(s) <= s <= b[1] + 1e-12 * abs(s), (b, s)
+        P = m.P(y)
+        assert np.all(bp[:, 0] - 1e-12 * np.abs(P) <= P) and np.all(P <= bp[:, 1] + 1e-12 * np.abs(P))
+    return b
+
+
+def test_box_enclosures_contain_samples(rng):
+    sc = load_scenario("triangle")
+    # a box straddling r = d for agents 2 and 3
+    q = np.array([[0.0, 0.3], [-0.1, -0.1], [0.1, -0.1]])
+    _check_box(sc, q, 0.01, 2.0, 2.0, rng, k_model=2.0)
+    # deep inside the sensing range, k an interval
+    q = np.array([[0.0, 0.3], [-0.04, -0.1], [0.04, -0.1]])
+    _check_box(sc, q, 0.005, 2.0, 3.0, rng)
+    # agent 1 in the boundary band, straddling r = R - ||q_1|| = d
+    q = np.array([[0.0, 0.8], [-0.2, -0.1], [0.2, -0.1]])
+    _check_box(sc, q, 0.01, 4.0, 4.0, rng, k_model=4.0)
+    # agent 1 deep in the band
+    q = np.array([[0.6, 0.7], [-0.2, -0.1], [0.2, -0.1]])
+    _check_box(sc, q, 0.01, 4.0, 4.0, rng, k_model=4.0)
+
+
+@pytest.mark.parametrize("dim", [2, 3])
+def test_box_enclosures_random_scenarios(dim, rng):
+    for _ in range(3):
+        sc = _random_scenario(rng, dim, n_obstacles=1, lam_frac=0.8)
+        q = _clustered_configuration(sc, rng, 0.12)
+        _check_box(sc, q, 0.003, 1.5, 6.0, rng, samples=15)
+
+
+def test_box_straddling_boundary_contains_zero_side():
+    """A box reaching beyond the boundary (beta_i0 = 0 there) cannot be enclosed: it says so."""
+    sc = load_scenario("triangle")
+    q = np.array([[0.0, 1.0], [-0.2, -0.1], [0.2, -0.1]]).reshape(-1)
+    b = A.enclose(sc, "absolute", q - 0.01, q + 0.01, 2.0, 2.0)
+    assert np.array_equal(b, [-np.inf, np.inf])
+
+
+# ---------------------------------------------------------------------------------------------
+# (3) certificates: a bisection of our own, the file format, corruptions
+# ---------------------------------------------------------------------------------------------
+
+def _pair_scenario(obstacles=None) -> Scenario:
+    return Scenario(positions=[[0.3, 0.0], [-0.3, 0.0]], edges=[(0, 1, (0.3, 0.0))], R=1.0, d=0.2, k=2.0,
+                    obstacles=obstacles, name="pair")
+
+
+REGION = {"epsilon": 0.02, "delta": None, "gamma_floor": None, "box": None, "grad_floor": None,
+          "boundary_clearance": 0.2}
+
+
+def _r2_range(lo, hi, a, b):
+    """Range of ||q_a - q_b||^2 over a relative box (q_0 = 0), in doubles with a safety margin."""
+    n = 2
+    qa_lo = np.zeros(n) if a == 0 else lo[(a - 1) * n:a * n]
+    qa_hi = np.zeros(n) if a == 0 else hi[(a - 1) * n:a * n]
+    qb_lo = np.zeros(n) if b == 0 else lo[(b - 1) * n:b * n]
+    qb_hi = np.zeros(n) if b == 0 else hi[(b - 1) * n:b * n]
+    dlo, dhi = qa_lo - qb_hi, qa_hi - qb_lo
+    mn = np.where((dlo <= 0) & (dhi >= 0), 0.0, np.minimum(dlo**2, dhi**2)).sum()
+    mx = np.maximum(dlo**2, dhi**2).sum()
+    return mn * (1 - 1e-9), mx * (1 + 1e-9)
+
+
+def bisect_certificate(sc: Scenario, region: dict, k: float, max_depth: int = 18):
+    """A certificate of S > 0 in relative coordinates by plain bisection (rules 0, 1, 2)."""
+    N, n = sc.n_agents, sc.dim
+    b = region["boundary_clearance"]
+    half = 2 * (sc.R - b)
+    half = np.nextafter(half, np.inf)
+    D = (N - 1) * n
+    dlo, dhi = np.full(D, -half), np.full(D, half)
+    split, rule, bound, info = [], [], [], []
+    eps2, d2 = region["epsilon"] ** 2, sc.d**2
+    pairs = [(a, c) for a in range(N) for c in range(a + 1, N)]
+
+    def node(lo, hi, depth):
+        ranges = {p: _r2_range(lo, hi, *p) for p in pairs}
+        for p, (mn, mx) in ranges.items():
+            if mx < eps2:
+                split.append(-1), rule.append(1), bound.append(np.nan), info.append((0, *p))
+                return
+        if all(mn >= d2 for mn, _ in ranges.values()):
+            split.append(-1), rule.append(2), bound.append(np.nan), info.append((0, 0, 0))
+            return
+        enc = A.enclose(sc, "relative", lo, hi, k, k)
+        if enc[0] > 0:
+            split.append(-1), rule.append(0), bound.append(enc[0]), info.append((0, 0, 0))
+            return
+        if depth >= max_depth:
+            raise AssertionError(f"test bisection did not close box {lo}, {hi}")
+        c = int(np.argmax(hi - lo))
+        m = np.float64(0.5) * (lo[c] + hi[c])
+        split.append(c)
+        a_hi, b_lo = hi.copy(), lo.copy()
+        a_hi[c], b_lo[c] = m, m
+        node(lo, a_hi, depth + 1)
+        node(b_lo, hi, depth + 1)
+
+    node(dlo, dhi, 0)
+    header = {
+        "format": "navsym.certificate/1", "statement": "S", "scenario": sc.to_dict(),
+        "scenario_hash": sc.content_hash(), "region": region, "coordinates": "relative",
+        "k": {"lo": k, "hi": k}, "k_coordinate": None,
+        "domain": {"lo": dlo.tolist(), "hi": dhi.tolist()}, "gamma_min": 0.0,
+        "verdict": "certified", "rules": {"0": "enclosure", "1": "outside", "2": "far"},
+    }
+    arrays = {"split": np.array(split, dtype=np.int16), "rule": np.array(rule, dtype=np.int8),
+              "bound": np.array(bound, dtype=np.float64), "info": np.array(info, dtype=np.int32).reshape(-1, 3)}
+    return header, arrays
+
+
+def write_certificate(path, header, arrays) -> str:
+    np.savez_compressed(path, header=np.array(json.dumps(header)), **arrays)
+    return str(path)
+
+
+@pytest.fixture(scope="module")
+def pair_certificate():
+    sc = _pair_scenario()
+    header, arrays = bisect_certificate(sc, REGION, k=60.0)
+    return sc, header, arrays
+
+
+def test_good_certificate_accepted(pair_certificate, tmp_path):
+    sc, header, arrays = pair_certificate
+    r = A.recheck_certificate(write_certificate(tmp_path / "c.npz", header, arrays))
+    assert r.ok, r.failures
+    assert r.leaves == int((arrays["split"] == -1).sum()) == len(arrays["rule"])
+    assert set(r.rule_counts) == {0, 1, 2}      # every rule is exercised
+    assert "passed" in r.summary()
+
+
+def _subtree_end(split, start):
+    """Index one past the subtree of ``split`` rooted at ``start``, and its leaf count."""
+    need, pos, leaves = 1, start, 0
+    while need:
+        need += -1 if split[pos] == -1 else 1
+        leaves += split[pos] == -1
+        pos += 1
+    return pos, leaves
+
+
+def _leaf_index(split, pos):
+    return int((split[:pos] == -1).sum())
+
+
+def test_raised_bound_rejected(pair_certificate, tmp_path):
+    sc, header, arrays = pair_certificate
+    a = {k: v.copy() for k, v in arrays.items()}
+    leaf = int(np.flatnonzero(a["rule"] == 0)[0])
+    # the true value at the centre, from the model: the claim is raised above it
+    lo, hi = A._replay(a["split"], np.array(header["domain"]["lo"]), np.array(header["domain"]["hi"]))
+    x = 0.5 * (lo[leaf] + hi[leaf])
+    q = np.concatenate([[0.0, 0.0], x])
+    true = _model(sc, 60.0).S(q)
+    a["bound"][leaf] = 1.01 * true
+    r = A.recheck_certificate(write_certificate(tmp_path / "c.npz", header, a))
+    assert not r.ok and r.n_failures == 1
+    assert f"leaf {leaf} " in r.failures[0] and "above" in r.failures[0]
+
+
+def test_removed_subtree_rejected(pair_certificate, tmp_path):
+    sc, header, arrays = pair_certificate
+    split = arrays["split"]
+    inner = [p for p in range(1, len(split)) if split[p] != -1]
+    start = inner[len(inner) // 2]
+    end, n_leaves = _subtree_end(split, start)
+    first = _leaf_index(split, start)
+    a = {"split": np.delete(split, np.s_[start:end])}
+    for key in ("rule", "bound", "info"):
+        a[key] = np.delete(arrays[key], np.s_[first:first + n_leaves], axis=0)
+    r = A.recheck_certificate(write_certificate(tmp_path / "c.npz", header, a))
+    assert not r.ok and r.leaves == 0 and "split" in r.failures[0]
+    # the same subtree replaced by one leaf claiming "far": the tree parses, the claim is false
+    b = {"split": np.concatenate([split[:start], [-1], split[end:]]).astype(np.int16)}
+    b["rule"] = np.concatenate([arrays["rule"][:first], [2], arrays["rule"][first + n_leaves:]]).astype(np.int8)
+    b["bound"] = np.concatenate([arrays["bound"][:first], [np.nan], arrays["bound"][first + n_leaves:]])
+    b["info"] = np.concatenate([arrays["info"][:first], [[0, 0, 0]], arrays["info"][first + n_leaves:]]).astype(np.int32)
+    r = A.recheck_certificate(write_certificate(tmp_path / "d.npz", header, b))
+    assert not r.ok and f"leaf {first} (rule 2)" in r.failures[0], r.failures
+
+
+def test_changed_hash_rejected(pair_certificate, tmp_path):
+    sc, header, arrays = pair_certificate
+    h = dict(header, scenario_hash="0" * 64)
+    r = A.recheck_certificate(write_certificate(tmp_path / "c.npz", h, arrays))
+    assert not r.ok and "scenario_hash" in r.failures[0]
+    # a scenario changed under the same hash is caught too
+    s = dict(header["scenario"], d=0.25)
+    r = A.recheck_certificate(write_certificate(tmp_path / "d.npz", dict(header, scenario=s), arrays))
+    assert not r.ok and "scenario_hash" in r.failures[0]
+
+
+def test_rule1_not_violated_rejected(pair_certificate, tmp_path):
+    sc, header, arrays = pair_certificate
+    a = {k: v.copy() for k, v in arrays.items()}
+    leaf = int(np.flatnonzero(a["rule"] == 2)[0])   # a far box: the agents are >= d apart there
+    a["rule"][leaf] = 1
+    a["info"][leaf] = (0, 0, 1)
+    r = A.recheck_certificate(write_certificate(tmp_path / "c.npz", header, a))
+    assert not r.ok and r.n_failures == 1 and f"leaf {leaf} (rule 1)" in r.failures[0]
+
+
+def test_relative_with_obstacle_rejected(pair_certificate, tmp_path):
+    sc, header, arrays = pair_certificate
+    sc2 = _pair_scenario(obstacles=[[0.0, 0.7]])
+    h = dict(header, scenario=sc2.to_dict(), scenario_hash=sc2.content_hash())
+    r = A.recheck_certificate(write_certificate(tmp_path / "c.npz", h, arrays))
+    assert not r.ok and "relative" in r.failures[0] and "obstacle" in r.failures[0]
+    # relative with boundary clearance below d is refused too
+    h = dict(header, region=dict(REGION, boundary_clearance=0.1))
+    r = A.recheck_certificate(write_certificate(tmp_path / "d.npz", h, arrays))
+    assert not r.ok and "boundary clearance" in r.failures[0]
+
+
+def test_other_header_corruptions_rejected(pair_certificate, tmp_path):
+    sc, header, arrays = pair_certificate
+    cases = {
+        "gamma_min": dict(header, gamma_min=-1e-3),              # would include the formation
+        "domain": dict(header, domain={"lo": [-1.0, -1.0], "hi": [1.0, 1.0]}),   # misses part of the region
+        "format": dict(header, format="navsym.certificate/0"),
+        "k.lo": dict(header, k={"lo": -1.0, "hi": 2.0}),
+    }
+    for field, h in cases.items():
+        r = A.recheck_certificate(write_certificate(tmp_path / f"{field}.npz", h, arrays))
+        assert not r.ok and field in r.failures[0], (field, r.failures)
+    # the certificate is for k = 60; claimed for a smaller k it is false somewhere
+    h = dict(header, k={"lo": 3.0, "hi": 3.0})
+    r = A.recheck_certificate(write_certificate(tmp_path / "k.npz", h, arrays), max_subdivision=3)
+    assert not r.ok
+
+
+def test_min_gamma_d_exact():
+    sc = load_scenario("triangle_complete")
+    assert A._min_gamma_d(sc) == 0
+    inc = Scenario(positions=[[0.3, 0.0], [-0.3, 0.0], [0.0, 0.3]],
+                   edges=[(0, 1, (0.3, 0.0)), (1, 2, (0.0, 0.0)), (2, 0, (0.3, 0.0))],
+                   R=1.0, d=0.2, k=2.0, allow_inconsistent_offsets=True)
+    # by hand: the three x-differences must sum to 0, the offsets sum to 0.6 (as rationals):
+    # the least-squares residual is (sum c)^2 / 3 in x, 0 in y
+    s = Fraction(0.3) + Fraction(0.0) + Fraction(0.3)
+    assert A._min_gamma_d(inc) == s * s / 3
+
+
+# ---------------------------------------------------------------------------------------------
+# (4) witnesses
+# ---------------------------------------------------------------------------------------------
+
+def _find_negative(sc, k, region, seed=3):
+    """A configuration of the region with S < 0, by a seeded search with the model."""
+    m = _model(sc, k)
+    rng = np.random.default_rng(seed)
+    eps, b = region["epsilon"], region["boundary_clearance"]
+    best, best_s = None, np.inf
+    for _ in range(4000):
+        q = _clustered_configuration(sc, rng, 0.08)
+        dist = np.linalg.norm(q[:, None] - q[None], axis=2)[np.triu_indices(sc.n_agents, 1)]
+        if dist.min() < 1.5 * eps or np.linalg.norm(q, axis=1).max() > sc.R - b - 0.01:
+            continue
+        s = m.S(q)
+        if s < best_s:
+            best, best_s = q, s
+        if best_s < -1e-3:
+            break
+    return best, best_s
+
+
+def test_witness_triangle_k2():
+    sc = load_scenario("triangle")
+    region = {"epsilon": 0.02, "boundary_clearance": None}
+    q, s = _find_negative(sc, 2.0, dict(region, boundary_clearance=0.02))
+    assert s < 0, "the seeded search must find S < 0 in triangle at k = 2"
+    w = A.verify_witness(sc, region, q, 2.0)
+    assert w.ok and w.in_region and w.S_upper < 0 and "proved" in w.message
+    assert s <= w.S_upper + 1e-12 * abs(s)          # the arb upper end is above the model's value
+    wp = A.verify_witness(sc, region, q, 2.0, statement="P")
+    assert wp.ok and wp.S_upper <= w.S_upper + 1e-12   # some P_i is below S / N at most ... and < 0
+    # outside the region: the same configuration with a clearance larger than its smallest gap
+    gap = np.linalg.norm(q[:, None] - q[None], axis=2)[np.triu_indices(3, 1)].min()
+    w = A.verify_witness(sc, {"epsilon": 1.01 * gap}, q, 2.0)
+    assert not w.ok and not w.in_region and "epsilon" in w.message
+    # outside through the boundary clearance
+    w = A.verify_witness(sc, dict(region, boundary_clearance=sc.R - 0.5 * np.linalg.norm(q, axis=1).max()), q, 2.0)
+    assert not w.ok and not w.in_region
+    # S > 0: the initial configuration
+    assert _model(sc, 2.0).S(sc.positions) > 0
+    w = A.verify_witness(sc, region, sc.positions, 2.0)
+    assert not w.ok and w.in_region and w.S_upper > 0
+
+
+def test_witness_accepts_region_object():
+    from navsym import Region
+
+    sc = load_scenario("triangle")
+    w = A.verify_witness(sc, Region(epsilon=0.02), sc.positions, 2.0)
+    assert w.in_region and not w.ok
+
+
+# ---------------------------------------------------------------------------------------------
+# (5) executors
+# ---------------------------------------------------------------------------------------------
+
+@pytest.mark.slow
+def test_serial_and_two_processes_agree(pair_certificate, tmp_path):
+    from navsym.executor import get_executor
+
+    sc, header, arrays = pair_certificate
+    a = {k: v.copy() for k, v in arrays.items()}
+    zeros = np.flatnonzero(a["rule"] == 0)
+    a["bound"][zeros[-1]] *= 1e6                    # one failure, so failure lists are compared too
+    path = write_certificate(tmp_path / "c.npz", header, a)
+    serial = A.recheck_certificate(path, batch_size=16)
+    with get_executor(workers=2) as ex:
+        par = A.recheck_certificate(path, executor=ex, batch_size=16)
+    for field in ("ok", "leaves", "failures", "n_failures", "rule_counts", "subdivided", "evaluations"):
+        assert getattr(serial, field) == getattr(par, field), field
+    assert not serial.ok and serial.n_failures == 1
