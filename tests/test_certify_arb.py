@@ -50,10 +50,15 @@ def _terms_scale(v: A.ArbValues) -> list[float]:
 
 
 def _check_point(sc: Scenario, q: np.ndarray, k: float, m=None) -> None:
-    """Every arb point enclosure contains the model's value."""
+    """Every arb point enclosure contains the model's value (both forms of the gradients)."""
     m = m or _model(sc, k)
+    for form in ("product", "ratio"):
+        _check_point_form(sc, q, k, m, form)
+
+
+def _check_point_form(sc: Scenario, q: np.ndarray, k: float, m, form: str) -> None:
     x = np.asarray(q, dtype=float).reshape(-1)
-    v = A.evaluate(sc, "absolute", x, x, k, k)
+    v = A.evaluate(sc, "absolute", x, x, k, k, form=form)
     assert v.S is not None, v.reason
     scale = _terms_scale(v)
     assert _inside(_ball(v.gamma_d), m.gamma_d(x), 0.0)
@@ -310,9 +315,13 @@ def bisect_certificate(sc: Scenario, region: dict, k: float, max_depth: int = 18
 
     def node(lo, hi, depth):
         ranges = {p: _r2_range(lo, hi, *p) for p in pairs}
-        for p, (mn, mx) in ranges.items():
+        for p, (_mn, mx) in ranges.items():
             if mx < eps2:
                 split.append(-1), rule.append(1), bound.append(np.nan), info.append((0, *p))
+                return
+        for a in range(1, N):    # q_a - q_1 longer than 2 (R - b): not placeable in the region
+            if ranges[(0, a)][0] > (2 * (sc.R - b)) ** 2 * (1 + 1e-9):
+                split.append(-1), rule.append(1), bound.append(np.nan), info.append((2, a, 0))
                 return
         if all(mn >= d2 for mn, _ in ranges.values()):
             split.append(-1), rule.append(2), bound.append(np.nan), info.append((0, 0, 0))
@@ -410,7 +419,8 @@ def test_removed_subtree_rejected(pair_certificate, tmp_path):
     b = {"split": np.concatenate([split[:start], [-1], split[end:]]).astype(np.int16)}
     b["rule"] = np.concatenate([arrays["rule"][:first], [2], arrays["rule"][first + n_leaves:]]).astype(np.int8)
     b["bound"] = np.concatenate([arrays["bound"][:first], [np.nan], arrays["bound"][first + n_leaves:]])
-    b["info"] = np.concatenate([arrays["info"][:first], [[0, 0, 0]], arrays["info"][first + n_leaves:]]).astype(np.int32)
+    b["info"] = np.concatenate([arrays["info"][:first], [[0, 0, 0]],
+                                arrays["info"][first + n_leaves:]]).astype(np.int32)
     r = A.recheck_certificate(write_certificate(tmp_path / "d.npz", header, b))
     assert not r.ok and f"leaf {first} (rule 2)" in r.failures[0], r.failures
 

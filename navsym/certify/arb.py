@@ -153,29 +153,37 @@ def _branch_slope(z: arb, lam: arb) -> arb:
 _THIRD = arb(1) / 3
 
 
-def _proximity(z: arb, lam: arb) -> tuple[arb, arb]:
-    """(beta, dbeta/dz) over the ball z = r^2 - d^2: branch for z < 0, (1, 0) for z >= 0.
+def _proximity(z: arb, lam: arb) -> tuple[arb, arb, arb | None]:
+    """(beta, dbeta/dz, (dbeta/dz)/beta) over the ball z = r^2 - d^2.
 
+    The branch 1 - lambda z^2/(z^2 + 1) holds for z < 0, the constant 1 (slope 0) for z >= 0.
     On z <= 0 the value is increasing in z (z^2/(z^2 + 1) increases with z^2), so it is
-    enclosed by its values at the two ends; the slope -2 lambda z / (z^2 + 1)^2 is decreasing
-    in z where 3 z^2 < 1, so there it is enclosed by its end values too, elsewhere by the
-    natural extension.  A ball straddling z = 0 takes the union with the constant branch
-    (value 1, slope 0); both branches meet at z = 0 with value 1 and slope 0.
+    enclosed by its values at the two ends; the slope -2 lambda z / (z^2 + 1)^2 is >= 0 and
+    decreasing in z where 3 z^2 < 1, so there it is enclosed by its end values too (elsewhere
+    by the natural extension), and then so is the ratio slope/value (decreasing over
+    increasing, both positive).  A ball straddling z = 0 takes the union with the constant
+    branch; both branches meet at z = 0 with value 1 and slope 0.  The ratio is None where
+    the value is not bounded away from 0.
     """
     zlo, zhi = z.lower(), z.upper()
     if zlo >= 0:
-        return _ONE, _ZERO
+        return _ONE, _ZERO, _ZERO
     straddles = zhi > 0
     top = _ZERO if straddles else zhi
-    f = _branch_value(zlo, lam).union(_branch_value(top, lam))
+    f_lo, f_top = _branch_value(zlo, lam), _branch_value(top, lam)
+    f = f_lo.union(f_top)
     if 3 * zlo * zlo < 1:
-        g = _branch_slope(zlo, lam).union(_branch_slope(top, lam))
+        g_lo, g_top = _branch_slope(zlo, lam), _branch_slope(top, lam)
+        g = g_lo.union(g_top)
+        h = (g_lo / f_lo).union(g_top / f_top) if f_lo > 0 else None
     else:
         g = _branch_slope(zlo.union(top), lam)
+        h = g / f if f > 0 else None
     if straddles:
         f = f.union(_ONE)
         g = g.union(_ZERO)
-    return f, g
+        h = None if h is None else h.union(_ZERO)
+    return f, g, h
 
 
 def _lambda(sc: Scenario) -> arb:
@@ -260,7 +268,7 @@ def _check_box(sc: Scenario, coordinates: Any, lo: Any, hi: Any) -> tuple[np.nda
 
 
 def _evaluate(sc: Scenario, coordinates: str, lo: np.ndarray, hi: np.ndarray, t: arb,
-              need_gradients: bool = True) -> ArbValues:
+              need_gradients: bool = True, form: str = "product") -> ArbValues:
     """Everything over the box (already validated), at the current arb precision."""
     N, n = sc.n_agents, sc.dim
     q = _positions(sc, coordinates, lo, hi)
@@ -283,29 +291,32 @@ def _evaluate(sc: Scenario, coordinates: str, lo: np.ndarray, hi: np.ndarray, t:
             grad_gamma[j][m] -= 2 * v[m]
 
     # proximity factors: (value, {agent: gradient w.r.t. that agent})
-    factors: list[tuple[arb, dict[int, list[arb]]]] = []
+    # (value, {agent: gradient w.r.t. it}, {agent: gradient / value} or None)
+    factors: list[tuple[arb, dict, dict | None]] = []
     for i in range(N):
         for j in range(i + 1, N):
             e = [q[i][m] - q[j][m] for m in range(n)]
-            f, g = _proximity(sum((_sq(x) for x in e), _ZERO) - d2, lam)
+            f, g, h = _proximity(sum((_sq(x) for x in e), _ZERO) - d2, lam)
             gi = [2 * g * x for x in e]
-            factors.append((f, {i: gi, j: [-x for x in gi]}))
+            ri = None if h is None else [2 * h * x for x in e]
+            factors.append((f, {i: gi, j: [-x for x in gi]},
+                            None if ri is None else {i: ri, j: [-x for x in ri]}))
         for p in sc.obstacles:
             e = [q[i][m] - arb(float(p[m])) for m in range(n)]
-            f, g = _proximity(sum((_sq(x) for x in e), _ZERO) - d2, lam)
-            factors.append((f, {i: [2 * g * x for x in e]}))
+            f, g, h = _proximity(sum((_sq(x) for x in e), _ZERO) - d2, lam)
+            factors.append((f, {i: [2 * g * x for x in e]}, None if h is None else {i: [2 * h * x for x in e]}))
         if coordinates == "absolute":
             factors.append(_boundary_factor(q[i], arb(sc.R), d, d2, lam, n, i))
 
     beta = _ONE
-    for f, _ in factors:
-        beta *= f
+    for F in factors:
+        beta *= F[0]
     mine = [[F for F in factors if i in F[1]] for i in range(N)]
     beta_i = []
     for i in range(N):
         b = _ONE
-        for f, _ in mine[i]:
-            b *= f
+        for F in mine[i]:
+            b *= F[0]
         beta_i.append(b)
 
     def power(b: arb, e: arb) -> arb | None:
@@ -327,7 +338,13 @@ def _evaluate(sc: Scenario, coordinates: str, lo: np.ndarray, hi: np.ndarray, t:
         out.reason = "beta is not bounded away from 0 on the box (contact in reach)"
         return out
 
-    # product rule: grad_i beta = sum over factors F at i of (prod of all other factors) grad_i F
+    if form == "product":
+        return _finish_product(out, factors, mine, grad_gamma, t, N, n)
+    return _finish_ratio(out, factors, grad_gamma, t, N, n)
+
+
+def _finish_product(out: ArbValues, factors, mine, grad_gamma, t: arb, N: int, n: int) -> ArbValues:
+    """grad_i beta, grad_i beta_i by the product rule over the factors, then (12), (10)."""
     def others(vals: Sequence[arb]) -> list[arb]:
         m = len(vals)
         pre = [_ONE] * (m + 1)
@@ -340,28 +357,29 @@ def _evaluate(sc: Scenario, coordinates: str, lo: np.ndarray, hi: np.ndarray, t:
             suf = suf * vals[a]
         return res
 
-    all_others = others([f for f, _ in factors])
+    gamma_d, gamma_di, beta, beta_i = out.gamma_d, out.gamma_di, out.beta, out.beta_i
+    all_others = others([F[0] for F in factors])
     grad_beta = [[_ZERO] * n for _ in range(N)]
-    for (_f, grads), o in zip(factors, all_others):
-        for i, gv in grads.items():
+    for F, o in zip(factors, all_others):
+        for i, gv in F[1].items():
             for m in range(n):
                 grad_beta[i][m] += o * gv[m]
     grad_beta_i = []
     for i in range(N):
         acc = [_ZERO] * n
-        for (_f, grads), o in zip(mine[i], others([f for f, _ in mine[i]])):
+        for F, o in zip(mine[i], others([F[0] for F in mine[i]])):
             for m in range(n):
-                acc[m] += o * grads[i][m]
+                acc[m] += o * F[1][i][m]
         grad_beta_i.append(acc)
 
     tm1 = t - 1
     coef = gamma_d * t * _pos_pow(beta, tm1)
-    E = (-bt).exp()
+    E = (-_pos_pow(beta, t)).exp()
     grad_phi, grad_phi_i, P = [], [], []
     S = _ZERO
     for i in range(N):
         coef_i = gamma_di[i] * t * _pos_pow(beta_i[i], tm1)
-        E_i = (-bti[i]).exp()
+        E_i = (-_pos_pow(beta_i[i], t)).exp()
         a = [grad_gamma[i][m] - coef * grad_beta[i][m] for m in range(n)]
         b = [grad_gamma[i][m] - coef_i * grad_beta_i[i][m] for m in range(n)]
         grad_phi.append([E * x for x in a])
@@ -374,20 +392,65 @@ def _evaluate(sc: Scenario, coordinates: str, lo: np.ndarray, hi: np.ndarray, t:
     return out
 
 
+def _finish_ratio(out: ArbValues, factors, grad_gamma, t: arb, N: int, n: int) -> ArbValues:
+    """The same quantities with the product rule divided through by beta (all factors > 0).
+
+    beta^{t-1} grad_i beta = beta^t sigma_i and beta_i^{t-1} grad_i beta_i = beta_i^t sigma_i with
+    the same sigma_i = sum over the factors F involving i of grad_i F / F (the factors without
+    q_i have zero gradient), and grad_i F / F = (slope/value)(z_F) grad_i z_F with the ratio
+    enclosed as one function of z.  With x_i = grad_i gamma_d (= grad_i gamma_di, (11)),
+    a = gamma_d t beta^t and b = gamma_di t beta_i^t:
+
+        P_i = e^{-beta^t} e^{-beta_i^t} (|x_i|^2 - (a + b) <x_i, sigma_i> + a b |sigma_i|^2).
+
+    Algebraically identical to (10), (12) and the paper's expansion of <grad_i phi, grad_i phi_i>.
+    """
+    if any(F[2] is None for F in factors):
+        out.reason = "a proximity factor is not bounded away from 0 on the box"
+        out.grad_phi = out.grad_phi_i = out.P = out.S = None
+        return out
+    gamma_d, gamma_di, beta, beta_i = out.gamma_d, out.gamma_di, out.beta, out.beta_i
+    sigma = [[_ZERO] * n for _ in range(N)]
+    for F in factors:
+        for i, rv in F[2].items():
+            for m in range(n):
+                sigma[i][m] += rv[m]
+    bt = _pos_pow(beta, t)
+    a = gamma_d * t * bt
+    E = (-bt).exp()
+    grad_phi, grad_phi_i, P = [], [], []
+    S = _ZERO
+    for i in range(N):
+        bti = _pos_pow(beta_i[i], t)
+        b = gamma_di[i] * t * bti
+        E_i = (-bti).exp()
+        x, sg = grad_gamma[i], sigma[i]
+        xx = sum((_sq(v) for v in x), _ZERO)
+        xs = sum((u * v for u, v in zip(x, sg)), _ZERO)
+        ss = sum((_sq(v) for v in sg), _ZERO)
+        p = (E * E_i) * (xx - (a + b) * xs + (a * b) * ss)
+        grad_phi.append([E * (u - a * v) for u, v in zip(x, sg)])
+        grad_phi_i.append([E_i * (u - b * v) for u, v in zip(x, sg)])
+        P.append(p)
+        S += p
+    out.grad_phi, out.grad_phi_i, out.P, out.S = grad_phi, grad_phi_i, P, S
+    return out
+
+
 def _boundary_factor(qi: list[arb], R: arb, d: arb, d2: arb, lam: arb, n: int, i: int):
     """beta_i0 with r = R - ||q_i||: 0 for r <= 0, the branch for 0 < r < d, 1 for r >= d."""
     rho = _sqrt(sum((_sq(x) for x in qi), _ZERO))
     r = R - rho
     rlo, rhi = r.lower(), r.upper()
     if rhi <= 0:
-        return _ZERO, {i: [_ZERO] * n}
+        return _ZERO, {i: [_ZERO] * n}, None
     if rlo >= d:
-        return _ONE, {i: [_ZERO] * n}
+        return _ONE, {i: [_ZERO] * n}, {i: [_ZERO] * n}
     # the branch on the part of the ball with 0 < r < d
     a = rlo if rlo > 0 else _ZERO
     b = rhi if rhi < d else d
     r_b = a.union(b)
-    f, g = _proximity(_sq(r_b) - d2, lam)
+    f, g, h = _proximity(_sq(r_b) - d2, lam)
     rho_b = R - r_b              # ||q_i|| on that part, >= R - d > 0 when R > d
     if rho_b > 0:
         u = [x / rho_b for x in qi]
@@ -395,13 +458,16 @@ def _boundary_factor(qi: list[arb], R: arb, d: arb, d2: arb, lam: arb, n: int, i
     else:
         u = [_ONE.union(-_ONE)] * n
     grad = [-(2 * g * r_b) * x for x in u]      # dz/dq_i = 2 r dr/dq_i, dr/dq_i = -q_i/||q_i||
+    ratio = None if h is None else [-(2 * h * r_b) * x for x in u]
     if rlo <= 0:                 # on or beyond the boundary: beta_i0 = 0, constant
         f = f.union(_ZERO)
         grad = [x.union(_ZERO) for x in grad]
+        ratio = None
     if rhi >= d:
         f = f.union(_ONE)
         grad = [x.union(_ZERO) for x in grad]
-    return f, {i: grad}
+        ratio = None if ratio is None else [x.union(_ZERO) for x in ratio]
+    return f, {i: grad}, None if ratio is None else {i: ratio}
 
 
 def _prepare_t(lo: np.ndarray, hi: np.ndarray, D: int, k_lo: Any, k_hi: Any):
@@ -416,11 +482,16 @@ def _prepare_t(lo: np.ndarray, hi: np.ndarray, D: int, k_lo: Any, k_hi: Any):
 
 
 def evaluate(scenario: Scenario, coordinates: str, lo: Any, hi: Any, k_lo: float | None,
-             k_hi: float | None, prec: int = PRECISION) -> ArbValues:
+             k_hi: float | None, prec: int = PRECISION, form: str = "product") -> ArbValues:
     """Every quantity of the definitions over a box, as arb balls (see :class:`ArbValues`).
 
     Same arguments as :func:`enclose`.  The balls are valid at ``prec`` bits and can be read
-    after return (arb balls carry their own precision).
+    after return (arb balls carry their own precision).  ``form`` chooses how the gradients
+    are assembled: "product" (the default, used by :func:`enclose` and the re-check) is (10)
+    and (12) with grad_i beta, grad_i beta_i by the product rule over the factors, literally;
+    "ratio" divides the product rule through by beta (algebraically identical, see
+    ``_finish_ratio``).  Over boxes neither is tighter in general (measured on 300 random
+    boxes of triangle_complete: the same median width); the tests check both against the model.
 
     Example
     -------
@@ -431,10 +502,12 @@ def evaluate(scenario: Scenario, coordinates: str, lo: Any, hi: Any, k_lo: float
     >>> bool(v.beta > 0)
     True
     """
+    if form not in ("ratio", "product"):
+        raise ParameterError(f"argument form: 'ratio' or 'product', got {form!r}")
     lo_a, hi_a, D = _check_box(scenario, coordinates, lo, hi)
     with ctx.workprec(prec):
         lo_a, hi_a, t = _prepare_t(lo_a, hi_a, D, k_lo, k_hi)
-        return _evaluate(scenario, coordinates, lo_a, hi_a, t)
+        return _evaluate(scenario, coordinates, lo_a, hi_a, t, form=form)
 
 
 def enclose(scenario: Scenario, coordinates: str, lo: Any, hi: Any, k_lo: float | None,
