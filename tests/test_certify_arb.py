@@ -288,51 +288,79 @@ REGION = {"epsilon": 0.02, "delta": None, "gamma_floor": None, "box": None, "gra
           "boundary_clearance": 0.2}
 
 
-def _r2_range(lo, hi, a, b):
-    """Range of ||q_a - q_b||^2 over a relative box (q_0 = 0), in doubles with a safety margin."""
-    n = 2
-    qa_lo = np.zeros(n) if a == 0 else lo[(a - 1) * n:a * n]
-    qa_hi = np.zeros(n) if a == 0 else hi[(a - 1) * n:a * n]
-    qb_lo = np.zeros(n) if b == 0 else lo[(b - 1) * n:b * n]
-    qb_hi = np.zeros(n) if b == 0 else hi[(b - 1) * n:b * n]
-    dlo, dhi = qa_lo - qb_hi, qa_hi - qb_lo
+def _agent_box(lo, hi, a, n, relative):
+    """The box of q_a (relative: q_0 = 0, q_a = x_a)."""
+    if relative:
+        if a == 0:
+            return np.zeros(n), np.zeros(n)
+        return lo[(a - 1) * n:a * n], hi[(a - 1) * n:a * n]
+    return lo[a * n:(a + 1) * n], hi[a * n:(a + 1) * n]
+
+
+def _sq_range(dlo, dhi):
+    """Range of ||v||^2 over the box dlo <= v <= dhi, in doubles with a safety margin."""
     mn = np.where((dlo <= 0) & (dhi >= 0), 0.0, np.minimum(dlo**2, dhi**2)).sum()
     mx = np.maximum(dlo**2, dhi**2).sum()
     return mn * (1 - 1e-9), mx * (1 + 1e-9)
 
 
-def bisect_certificate(sc: Scenario, region: dict, k: float, max_depth: int = 18):
-    """A certificate of S > 0 in relative coordinates by plain bisection (rules 0, 1, 2)."""
+def bisect_certificate(sc: Scenario, region: dict, k: float, max_depth: int = 18, coordinates="relative",
+                       k_hi: float | None = None, t_coordinate: bool = False, statement: str = "S"):
+    """A certificate by plain bisection (rules 0, 1, 2), written here independently of the certifier.
+
+    k in [k, k_hi] (k_hi None: every k >= k); with ``t_coordinate`` the last coordinate is t = 1/k.
+    """
     N, n = sc.n_agents, sc.dim
+    relative = coordinates == "relative"
     b = region["boundary_clearance"]
-    half = 2 * (sc.R - b)
-    half = np.nextafter(half, np.inf)
-    D = (N - 1) * n
+    half = np.nextafter((2 if relative else 1) * (sc.R - b), np.inf)
+    D = (N - relative) * n
     dlo, dhi = np.full(D, -half), np.full(D, half)
+    kk_hi = k if k_hi is None and not t_coordinate else k_hi
+    if t_coordinate:
+        dlo = np.append(dlo, 0.0 if k_hi is None else np.nextafter(1 / k_hi, -np.inf))
+        dhi = np.append(dhi, np.nextafter(1 / k, np.inf))
+    scale = dhi - dlo
     split, rule, bound, info = [], [], [], []
     eps2, d2 = region["epsilon"] ** 2, sc.d**2
+    Rb2, Rd2 = (sc.R - b) ** 2, (sc.R - sc.d) ** 2
     pairs = [(a, c) for a in range(N) for c in range(a + 1, N)]
 
+    def leaf(r, bd=np.nan, inf=(0, 0, 0)):
+        split.append(-1), rule.append(r), bound.append(bd), info.append(inf)
+
     def node(lo, hi, depth):
-        ranges = {p: _r2_range(lo, hi, *p) for p in pairs}
+        boxes = [_agent_box(lo, hi, a, n, relative) for a in range(N)]
+        ranges = {(a, c): _sq_range(boxes[a][0] - boxes[c][1], boxes[a][1] - boxes[c][0]) for a, c in pairs}
+        norms = [_sq_range(*boxes[a]) for a in range(N)]
+        obst = {(a, t): _sq_range(boxes[a][0] - p, boxes[a][1] - p)
+                for a in range(N) for t, p in enumerate(sc.obstacles)}
         for p, (_mn, mx) in ranges.items():
             if mx < eps2:
-                split.append(-1), rule.append(1), bound.append(np.nan), info.append((0, *p))
-                return
-        for a in range(1, N):    # q_a - q_1 longer than 2 (R - b): not placeable in the region
-            if ranges[(0, a)][0] > (2 * (sc.R - b)) ** 2 * (1 + 1e-9):
-                split.append(-1), rule.append(1), bound.append(np.nan), info.append((2, a, 0))
-                return
-        if all(mn >= d2 for mn, _ in ranges.values()):
-            split.append(-1), rule.append(2), bound.append(np.nan), info.append((0, 0, 0))
-            return
-        enc = A.enclose(sc, "relative", lo, hi, k, k)
-        if enc[0] > 0:
-            split.append(-1), rule.append(0), bound.append(enc[0]), info.append((0, 0, 0))
-            return
+                return leaf(1, inf=(0, *p))
+        for p, (_mn, mx) in obst.items():
+            if mx < eps2:
+                return leaf(1, inf=(1, *p))
+        for a in range(N):
+            if relative and a and ranges[(0, a)][0] > 4 * Rb2 * (1 + 1e-9):
+                return leaf(1, inf=(2, a, 0))   # q_a - q_1 longer than 2 (R - b): not placeable
+            if not relative and norms[a][0] > Rb2 * (1 + 1e-9):
+                return leaf(1, inf=(2, a, 0))
+        far = all(mn >= d2 for mn, _ in list(ranges.values()) + list(obst.values()))
+        if not relative:
+            far = far and all(mx <= Rd2 for _, mx in norms)
+        if far and statement == "S":
+            return leaf(2)
+        if t_coordinate:
+            enc = A.enclose(sc, coordinates, lo, hi, None, None, statement=statement)
+        else:
+            enc = A.enclose(sc, coordinates, lo, hi, k, kk_hi, statement=statement)
+        low = enc[0] if statement == "S" else enc[:, 0].min()
+        if low > 0:
+            return leaf(0, low)
         if depth >= max_depth:
             raise AssertionError(f"test bisection did not close box {lo}, {hi}")
-        c = int(np.argmax(hi - lo))
+        c = int(np.argmax((hi - lo) / scale))
         m = np.float64(0.5) * (lo[c] + hi[c])
         split.append(c)
         a_hi, b_lo = hi.copy(), lo.copy()
@@ -342,9 +370,9 @@ def bisect_certificate(sc: Scenario, region: dict, k: float, max_depth: int = 18
 
     node(dlo, dhi, 0)
     header = {
-        "format": "navsym.certificate/1", "statement": "S", "scenario": sc.to_dict(),
-        "scenario_hash": sc.content_hash(), "region": region, "coordinates": "relative",
-        "k": {"lo": k, "hi": k}, "k_coordinate": None,
+        "format": "navsym.certificate/1", "statement": statement, "scenario": sc.to_dict(),
+        "scenario_hash": sc.content_hash(), "region": region, "coordinates": coordinates,
+        "k": {"lo": k, "hi": kk_hi}, "k_coordinate": "t" if t_coordinate else None,
         "domain": {"lo": dlo.tolist(), "hi": dhi.tolist()}, "gamma_min": 0.0,
         "verdict": "certified", "rules": {"0": "enclosure", "1": "outside", "2": "far"},
     }

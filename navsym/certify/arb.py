@@ -97,6 +97,30 @@ def _sq(x: arb) -> arb:
     return (lo * lo).union(hi * hi)
 
 
+def _mul(a: arb, b: arb) -> arb:
+    """a * b as the hull of the four end products (interval multiplication).
+
+    arb's midpoint-radius product overestimates wide balls, most where one touches 0
+    ((m +- r)^2 with r = |m| gives [-3 m^2, 4 m^2] instead of [0, 4 m^2]); an exact factor
+    keeps the native product, which is then tight.
+    """
+    if a.is_exact() or b.is_exact():
+        return a * b
+    al, ah, bl, bh = a.lower(), a.upper(), b.lower(), b.upper()
+    return (al * bl).union(al * bh).union(ah * bl).union(ah * bh)
+
+
+def _dot(a: Sequence[arb], b: Sequence[arb]) -> arb:
+    """<a, b> by polarization, (|a + b|^2 - |a - b|^2) / 4, with tight squares.
+
+    For the nearly parallel vectors of P_i (grad_i phi and grad_i phi_i differ only in their
+    proximity terms) this is far tighter than the sum of ball products.
+    """
+    plus = sum((_sq(x + y) for x, y in zip(a, b)), _ZERO)
+    minus = sum((_sq(x - y) for x, y in zip(a, b)), _ZERO)
+    return (plus - minus) / 4
+
+
 def _sqrt(x: arb) -> arb:
     """sqrt of the non-negative part of x, by monotonicity (arb's sqrt of [0, a] is nan)."""
     lo, hi = x.lower(), x.upper()
@@ -297,26 +321,27 @@ def _evaluate(sc: Scenario, coordinates: str, lo: np.ndarray, hi: np.ndarray, t:
         for j in range(i + 1, N):
             e = [q[i][m] - q[j][m] for m in range(n)]
             f, g, h = _proximity(sum((_sq(x) for x in e), _ZERO) - d2, lam)
-            gi = [2 * g * x for x in e]
-            ri = None if h is None else [2 * h * x for x in e]
+            gi = [2 * _mul(g, x) for x in e]
+            ri = None if h is None else [2 * _mul(h, x) for x in e]
             factors.append((f, {i: gi, j: [-x for x in gi]},
                             None if ri is None else {i: ri, j: [-x for x in ri]}))
         for p in sc.obstacles:
             e = [q[i][m] - arb(float(p[m])) for m in range(n)]
             f, g, h = _proximity(sum((_sq(x) for x in e), _ZERO) - d2, lam)
-            factors.append((f, {i: [2 * g * x for x in e]}, None if h is None else {i: [2 * h * x for x in e]}))
+            factors.append((f, {i: [2 * _mul(g, x) for x in e]},
+                            None if h is None else {i: [2 * _mul(h, x) for x in e]}))
         if coordinates == "absolute":
             factors.append(_boundary_factor(q[i], arb(sc.R), d, d2, lam, n, i))
 
     beta = _ONE
     for F in factors:
-        beta *= F[0]
+        beta = _mul(beta, F[0])
     mine = [[F for F in factors if i in F[1]] for i in range(N)]
     beta_i = []
     for i in range(N):
         b = _ONE
         for F in mine[i]:
-            b *= F[0]
+            b = _mul(b, F[0])
         beta_i.append(b)
 
     def power(b: arb, e: arb) -> arb | None:
@@ -349,12 +374,12 @@ def _finish_product(out: ArbValues, factors, mine, grad_gamma, t: arb, N: int, n
         m = len(vals)
         pre = [_ONE] * (m + 1)
         for a in range(m):
-            pre[a + 1] = pre[a] * vals[a]
+            pre[a + 1] = _mul(pre[a], vals[a])
         suf = _ONE
         res = [_ONE] * m
         for a in range(m - 1, -1, -1):
-            res[a] = pre[a] * suf
-            suf = suf * vals[a]
+            res[a] = _mul(pre[a], suf)
+            suf = _mul(suf, vals[a])
         return res
 
     gamma_d, gamma_di, beta, beta_i = out.gamma_d, out.gamma_di, out.beta, out.beta_i
@@ -363,29 +388,29 @@ def _finish_product(out: ArbValues, factors, mine, grad_gamma, t: arb, N: int, n
     for F, o in zip(factors, all_others):
         for i, gv in F[1].items():
             for m in range(n):
-                grad_beta[i][m] += o * gv[m]
+                grad_beta[i][m] += _mul(o, gv[m])
     grad_beta_i = []
     for i in range(N):
         acc = [_ZERO] * n
         for F, o in zip(mine[i], others([F[0] for F in mine[i]])):
             for m in range(n):
-                acc[m] += o * F[1][i][m]
+                acc[m] += _mul(o, F[1][i][m])
         grad_beta_i.append(acc)
 
     tm1 = t - 1
-    coef = gamma_d * t * _pos_pow(beta, tm1)
+    coef = _mul(_mul(gamma_d, t), _pos_pow(beta, tm1))
     E = (-_pos_pow(beta, t)).exp()
     grad_phi, grad_phi_i, P = [], [], []
     S = _ZERO
     for i in range(N):
-        coef_i = gamma_di[i] * t * _pos_pow(beta_i[i], tm1)
+        coef_i = _mul(_mul(gamma_di[i], t), _pos_pow(beta_i[i], tm1))
         E_i = (-_pos_pow(beta_i[i], t)).exp()
-        a = [grad_gamma[i][m] - coef * grad_beta[i][m] for m in range(n)]
-        b = [grad_gamma[i][m] - coef_i * grad_beta_i[i][m] for m in range(n)]
+        a = [grad_gamma[i][m] - _mul(coef, grad_beta[i][m]) for m in range(n)]
+        b = [grad_gamma[i][m] - _mul(coef_i, grad_beta_i[i][m]) for m in range(n)]
         grad_phi.append([E * x for x in a])
         grad_phi_i.append([E_i * x for x in b])
         # the positive scalars e^{-beta^t} e^{-beta_i^t} are factored out of the inner product
-        p = (E * E_i) * sum((x * y for x, y in zip(a, b)), _ZERO)
+        p = _mul(E * E_i, _dot(a, b))
         P.append(p)
         S += p
     out.grad_phi, out.grad_phi_i, out.P, out.S = grad_phi, grad_phi_i, P, S
@@ -401,7 +426,7 @@ def _finish_ratio(out: ArbValues, factors, grad_gamma, t: arb, N: int, n: int) -
     enclosed as one function of z.  With x_i = grad_i gamma_d (= grad_i gamma_di, (11)),
     a = gamma_d t beta^t and b = gamma_di t beta_i^t:
 
-        P_i = e^{-beta^t} e^{-beta_i^t} (|x_i|^2 - (a + b) <x_i, sigma_i> + a b |sigma_i|^2).
+        P_i = e^{-beta^t} e^{-beta_i^t} <x_i - a sigma_i, x_i - b sigma_i>.
 
     Algebraically identical to (10), (12) and the paper's expansion of <grad_i phi, grad_i phi_i>.
     """
@@ -416,21 +441,20 @@ def _finish_ratio(out: ArbValues, factors, grad_gamma, t: arb, N: int, n: int) -
             for m in range(n):
                 sigma[i][m] += rv[m]
     bt = _pos_pow(beta, t)
-    a = gamma_d * t * bt
+    a = _mul(_mul(gamma_d, t), bt)
     E = (-bt).exp()
     grad_phi, grad_phi_i, P = [], [], []
     S = _ZERO
     for i in range(N):
         bti = _pos_pow(beta_i[i], t)
-        b = gamma_di[i] * t * bti
+        b = _mul(_mul(gamma_di[i], t), bti)
         E_i = (-bti).exp()
         x, sg = grad_gamma[i], sigma[i]
-        xx = sum((_sq(v) for v in x), _ZERO)
-        xs = sum((u * v for u, v in zip(x, sg)), _ZERO)
-        ss = sum((_sq(v) for v in sg), _ZERO)
-        p = (E * E_i) * (xx - (a + b) * xs + (a * b) * ss)
-        grad_phi.append([E * (u - a * v) for u, v in zip(x, sg)])
-        grad_phi_i.append([E_i * (u - b * v) for u, v in zip(x, sg)])
+        ga = [u - _mul(a, v) for u, v in zip(x, sg)]
+        gb = [u - _mul(b, v) for u, v in zip(x, sg)]
+        p = _mul(E * E_i, _dot(ga, gb))
+        grad_phi.append([E * u for u in ga])
+        grad_phi_i.append([E_i * u for u in gb])
         P.append(p)
         S += p
     out.grad_phi, out.grad_phi_i, out.P, out.S = grad_phi, grad_phi_i, P, S
@@ -457,8 +481,8 @@ def _boundary_factor(qi: list[arb], R: arb, d: arb, d2: arb, lam: arb, n: int, i
         u = [x.intersection(_ONE.union(-_ONE)) if x.overlaps(_ONE.union(-_ONE)) else x for x in u]
     else:
         u = [_ONE.union(-_ONE)] * n
-    grad = [-(2 * g * r_b) * x for x in u]      # dz/dq_i = 2 r dr/dq_i, dr/dq_i = -q_i/||q_i||
-    ratio = None if h is None else [-(2 * h * r_b) * x for x in u]
+    grad = [-_mul(2 * _mul(g, r_b), x) for x in u]      # dz/dq_i = 2 r dr/dq_i, dr/dq_i = -q_i/||q_i||
+    ratio = None if h is None else [-_mul(2 * _mul(h, r_b), x) for x in u]
     if rlo <= 0:                 # on or beyond the boundary: beta_i0 = 0, constant
         f = f.union(_ZERO)
         grad = [x.union(_ZERO) for x in grad]
