@@ -503,6 +503,38 @@ def test_other_header_corruptions_rejected(pair_certificate, tmp_path):
     assert not r.ok
 
 
+def test_statement_p_rejects_rule_2(pair_certificate, tmp_path):
+    sc, header, arrays = pair_certificate
+    r = A.recheck_certificate(write_certificate(tmp_path / "c.npz", dict(header, statement="P"), arrays))
+    n_far = int((arrays["rule"] == 2).sum())
+    # every far leaf fails (and rule-0 bounds of S are no bounds of min P_i either)
+    assert not r.ok and r.n_failures >= n_far and "statement 'S' only" in r.failures[0]
+
+
+@pytest.fixture(scope="module")
+def t_certificate():
+    """Every k >= 100 at once: t = 1/k in [0, 1/100] split like the other coordinates."""
+    sc = _pair_scenario()
+    header, arrays = bisect_certificate(sc, REGION, k=100.0, t_coordinate=True, max_depth=40)
+    return sc, header, arrays
+
+
+@pytest.mark.slow
+def test_t_coordinate_certificate(t_certificate, tmp_path):
+    sc, header, arrays = t_certificate
+    assert header["k"] == {"lo": 100.0, "hi": None}
+    r = A.recheck_certificate(write_certificate(tmp_path / "c.npz", header, arrays))
+    assert r.ok, r.failures
+    # the t range must reach 1/k.lo: cut it short and the header is refused
+    dom = {"lo": header["domain"]["lo"], "hi": header["domain"]["hi"][:-1] + [0.009]}
+    r = A.recheck_certificate(write_certificate(tmp_path / "d.npz", dict(header, domain=dom), arrays))
+    assert not r.ok and "t range" in r.failures[0]
+    # claimed for every k >= 20 with the same tree: the t range no longer matches the claim
+    r = A.recheck_certificate(write_certificate(tmp_path / "e.npz", dict(header, k={"lo": 20.0, "hi": None}),
+                                                arrays))
+    assert not r.ok and "t range" in r.failures[0]
+
+
 def test_min_gamma_d_exact():
     sc = load_scenario("triangle_complete")
     assert A._min_gamma_d(sc) == 0
