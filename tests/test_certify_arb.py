@@ -381,6 +381,56 @@ def bisect_certificate(sc: Scenario, region: dict, k: float, max_depth: int = 18
     return header, arrays
 
 
+def coarsen(arrays, levels: int = 1):
+    """Merge every pair of sibling rule-0 leaves into their parent (bound: the smaller one).
+
+    The merged box has S > 0 (both halves were proved), but its natural enclosure need not be
+    positive: this imitates a certifier with a tighter enclosure than the re-check's, whose
+    leaves the re-check must subdivide.
+    """
+    split = [int(x) for x in arrays["split"]]
+    leaves = list(zip(arrays["rule"].tolist(), arrays["bound"].tolist(), arrays["info"].tolist()))
+    for _ in range(levels):
+        pos, lf = 0, 0
+
+        def walk():
+            nonlocal pos, lf
+            c = split[pos]
+            pos += 1
+            if c == -1:
+                lf += 1
+                return ("leaf", leaves[lf - 1])
+            return (c, walk(), walk())
+
+        tree = walk()
+
+        def merge(t):
+            if t[0] == "leaf":
+                return t
+            a, b = merge(t[1]), merge(t[2])
+            if a[0] == "leaf" and b[0] == "leaf" and a[1][0] == 0 and b[1][0] == 0 and t[1][0] == "leaf" \
+                    and t[2][0] == "leaf":
+                return ("leaf", (0, min(a[1][1], b[1][1]), [0, 0, 0]))
+            return (t[0], a, b)
+
+        tree = merge(tree)
+        split, leaves = [], []
+
+        def emit(t):
+            if t[0] == "leaf":
+                split.append(-1)
+                leaves.append(t[1])
+            else:
+                split.append(t[0])
+                emit(t[1])
+                emit(t[2])
+
+        emit(tree)
+    return {"split": np.array(split, dtype=np.int16), "rule": np.array([x[0] for x in leaves], dtype=np.int8),
+            "bound": np.array([x[1] for x in leaves], dtype=np.float64),
+            "info": np.array([x[2] for x in leaves], dtype=np.int32).reshape(-1, 3)}
+
+
 def write_certificate(path, header, arrays) -> str:
     np.savez_compressed(path, header=np.array(json.dumps(header)), **arrays)
     return str(path)
@@ -400,6 +450,17 @@ def test_good_certificate_accepted(pair_certificate, tmp_path):
     assert r.leaves == int((arrays["split"] == -1).sum()) == len(arrays["rule"])
     assert set(r.rule_counts) == {0, 1, 2}      # every rule is exercised
     assert "passed" in r.summary()
+
+
+def test_coarse_leaves_are_subdivided(pair_certificate, tmp_path):
+    sc, header, arrays = pair_certificate
+    coarse = coarsen(arrays, levels=2)
+    assert len(coarse["rule"]) < len(arrays["rule"])
+    r = A.recheck_certificate(write_certificate(tmp_path / "c.npz", header, coarse))
+    assert r.ok and r.subdivided > 0, (r.failures, r.subdivided)
+    # with no subdivision allowed the same certificate cannot be re-verified: a failure, not a pass
+    r0 = A.recheck_certificate(write_certificate(tmp_path / "c.npz", header, coarse), max_subdivision=0)
+    assert not r0.ok and "bisection levels" in r0.failures[0]
 
 
 def _subtree_end(split, start):
@@ -497,6 +558,11 @@ def test_other_header_corruptions_rejected(pair_certificate, tmp_path):
     for field, h in cases.items():
         r = A.recheck_certificate(write_certificate(tmp_path / f"{field}.npz", h, arrays))
         assert not r.ok and field in r.failures[0], (field, r.failures)
+    # a region box shrinks the image: the same small domain is then enough
+    small = {"lo": [-1.0, -1.0], "hi": [1.0, 1.0]}
+    h = dict(header, domain=small, region=dict(REGION, box=[-0.4, 0.4]))
+    r = A.recheck_certificate(write_certificate(tmp_path / "box.npz", h, arrays))
+    assert "domain" not in " ".join(r.failures)
     # the certificate is for k = 60; claimed for a smaller k it is false somewhere
     h = dict(header, k={"lo": 3.0, "hi": 3.0})
     r = A.recheck_certificate(write_certificate(tmp_path / "k.npz", h, arrays), max_subdivision=3)

@@ -927,10 +927,21 @@ def _context(h: dict[str, Any]) -> dict[str, Any]:
         raise _Reject("header field 'domain': need finite lo < hi in every coordinate")
     # the domain must contain the image of the region (exact rational comparisons)
     half = (_exact(sc.R) - _exact(b)) * (2 if coords == "relative" else 1)
+    need_lo, need_hi = -half, half
+    box = region.get("box")
+    if box is not None:     # a region box (every coordinate of every agent) shrinks the image
+        try:
+            blo, bhi = (_exact(float(v)) for v in box)
+        except (TypeError, ValueError):
+            raise _Reject(f"header field 'region': box must be [lo, hi], got {box!r}") from None
+        if coords == "absolute":
+            need_lo, need_hi = max(need_lo, blo), min(need_hi, bhi)
+        else:
+            need_lo, need_hi = max(need_lo, blo - bhi), min(need_hi, bhi - blo)
     for c in range(D):
-        if not (_exact(dlo[c]) <= -half and _exact(dhi[c]) >= half):
+        if not (_exact(dlo[c]) <= need_lo and _exact(dhi[c]) >= need_hi):
             raise _Reject(f"header field 'domain': coordinate {c} is [{dlo[c]!r}, {dhi[c]!r}], which does "
-                          f"not contain [-{float(half)!r}, {float(half)!r}] (the image of the region)")
+                          f"not contain [{float(need_lo)!r}, {float(need_hi)!r}] (the image of the region)")
     if k_coord == "t":
         t_need_lo = Fraction(0) if k_hi is None else 1 / _exact(k_hi)
         t_need_hi = 1 / _exact(k_lo)
