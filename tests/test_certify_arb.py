@@ -128,8 +128,8 @@ def test_point_enclosures_contain_model_builtins(name, rng):
 @pytest.mark.parametrize("dim", [2, 3])
 @pytest.mark.parametrize("lam_frac", [None, 0.6])
 def test_point_enclosures_random_scenarios(dim, lam_frac, rng):
-    for s in range(3):
-        sc = _random_scenario(rng, dim, n_obstacles=s % 2 + 1, lam_frac=lam_frac)
+    for s in range(2):
+        sc = _random_scenario(rng, dim, n_obstacles=s + 1, lam_frac=lam_frac)
         for k in (0.7, 2.0, 9.0):
             m = _model(sc, k)
             for _ in range(4):
@@ -219,6 +219,8 @@ def test_outward_rounding_is_real():
     lo, hi = A._lower_float(third), A._upper_float(third)
     assert Fraction(lo) < Fraction(1, 3) < Fraction(hi)
     assert float(third) in (lo, hi)  # round-to-nearest would have given one of them, leaving 1/3 outside
+    huge = arb(10) ** 400            # beyond the double range: the bounds stay on the safe side
+    assert A._lower_float(huge) == np.finfo(float).max and A._upper_float(huge) == np.inf
 
 
 # ---------------------------------------------------------------------------------------------

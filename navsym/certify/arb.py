@@ -45,6 +45,7 @@ from __future__ import annotations
 import dataclasses
 import json
 import math
+import sys
 import time
 from collections.abc import Sequence
 from fractions import Fraction
@@ -83,6 +84,7 @@ class _CannotEnclose(ArithmeticError):
 
 _ZERO = arb(0)
 _ONE = arb(1)
+_FLOAT_MAX = sys.float_info.max
 
 
 def _iv(lo: float, hi: float) -> arb:
@@ -142,6 +144,8 @@ def _lower_float(x: arb) -> float:
         return -math.inf
     v = x.lower()
     f = float(v)
+    if math.isinf(f):           # beyond the double range: the nearest finite double on the safe side
+        return -math.inf if f < 0 else _FLOAT_MAX
     while arb(f) > v:
         f = math.nextafter(f, -math.inf)
     return f
@@ -153,6 +157,8 @@ def _upper_float(x: arb) -> float:
         return math.inf
     v = x.upper()
     f = float(v)
+    if math.isinf(f):
+        return math.inf if f > 0 else -_FLOAT_MAX
     while arb(f) < v:
         f = math.nextafter(f, math.inf)
     return f
