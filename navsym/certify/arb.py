@@ -798,7 +798,7 @@ class RecheckResult:
         rules = ", ".join(f"rule {r}: {c}" for r, c in sorted(self.rule_counts.items()))
         if self.ok:
             return (f"re-check passed: {self.leaves} leaves ({rules}) verified in arb, "
-                    f"{self.subdivided} subdivided, {self.seconds:.1f} s")
+                    f"{self.subdivided} subdivided (depth <= {self.max_subdivision}), {self.seconds:.1f} s")
         first = self.failures[0] if self.failures else "unknown failure"
         return f"re-check FAILED: {self.n_failures} failure(s) in {self.leaves} leaves; first: {first}"
 
