@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import html
 import importlib
 import json
 from typing import Any
@@ -123,30 +122,7 @@ def to_markdown(records: list[dict], bound_section: str = "", evidence: list[dic
 
 def to_html(records: list[dict], bound_section: str = "", evidence: list[dict] | None = None,
             notes: dict[str, dict[str, str]] | None = None) -> str:
-    """The audit as one HTML page (same content as :func:`to_markdown`)."""
-    esc = lambda s: html.escape(str(s))
-    rows = "\n".join(
-        f"<tr class='{esc(r['verdict'])}'><td>{esc(r['equation'])}</td><td>{esc(r['claim'])}</td>"
-        f"<td><b>{esc(r['verdict'])}</b></td><td>{esc(r.get('strength', ''))}</td><td>{esc(r['paper'])}</td>"
-        f"<td>{esc(r['correct'])}</td>"
-        f"<td>{esc(_short(r['counterexample']))}</td></tr>" for r in records)
-    ev = ""
-    if evidence is not None:
-        parts, dist = [], premise_distance(records)
-        for name, group, same in evidence_groups(evidence):
-            n_ok = sum(1 for r in group if r.get("holds") is True)
-            head = f"<h3>scenario {esc(name)}: {n_ok}/{len(group)} checks hold</h3>"
-            if same is not None:
-                parts.append(head + f"<p>Identical to scenario {esc(same)} "
-                                    f"({esc(_note(notes, name, same))}): not repeated.</p>")
-            else:
-                items = "".join(f"<li>{esc(evidence_line(e, dist))}</li>" for e in group)
-                parts.append(f"{head}<ul>{items}</ul>")
-        ev = "<h2>Numeric evidence (proofs_check)</h2>" + ("".join(parts) or "<p>proofs_check not installed</p>")
-    return ("<!DOCTYPE html><html><head><meta charset='utf-8'><title>navsym audit</title><style>"
-            "td{vertical-align:top;border:1px solid #ccc;padding:4px} .false{background:#fdd} "
-            ".holds_with_correction{background:#ffd} .holds{background:#dfd}</style></head><body>"
-            "<h1>Audit of the paper's "
-            "claims</h1><table><tr><th>equation</th><th>claim</th><th>verdict</th><th>strength</th>"
-            f"<th>paper</th><th>correct</th><th>counterexample</th></tr>{rows}</table>"
-            f"<pre>{esc(bound_section)}</pre>{ev}</body></html>")
+    """The audit as one HTML page: :func:`to_markdown` rendered by navsym's one Markdown-to-HTML path."""
+    from navsym.report import markdown_to_html
+
+    return markdown_to_html(to_markdown(records, bound_section, evidence, notes), "navsym audit")

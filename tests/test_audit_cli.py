@@ -86,7 +86,8 @@ def test_html(tmp_path, monkeypatch):
     out = tmp_path / "a.html"
     assert main(["audit", "--format", "html", "--out", str(out)]) == 0
     text = out.read_text()
-    assert text.startswith("<!DOCTYPE html>") and "<table>" in text and "proofs_check not installed" in text
+    assert text.startswith("<!DOCTYPE html>") and "<table>" in text and "proofs_check is not installed" in text
+    assert "<td><strong>false</strong></td>" in text  # the verdict table rendered from the Markdown
 
 
 def test_refuses_to_clobber(tmp_path, capsys):
