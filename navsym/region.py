@@ -2,8 +2,8 @@
 
 A :class:`Region` is an explicit set of configurations q (N agents in R^n):
 
-* every agent inside the workspace with clearance ``epsilon`` from the
-  boundary: ``||q_i|| <= R - epsilon``;
+* every agent inside the workspace with clearance ``boundary_clearance`` (default
+  ``epsilon``) from the boundary: ``||q_i|| <= R - boundary_clearance``;
 * clearance ``epsilon`` between every pair of agents and between every agent
   and every obstacle: ``||q_i - q_j|| >= epsilon``, ``||q_i - p_t|| >= epsilon``;
 * optionally a floor ``delta^2`` on every edge label, ``gamma_ij >= delta^2``
@@ -62,6 +62,10 @@ class Region:
         If given, every coordinate of every agent lies in [lo, hi].
     grad_floor : float or None
         If given, ||grad_i gamma_di|| >= grad_floor for every agent with edges.
+    boundary_clearance : float or None
+        If given, every agent satisfies ||q_i|| <= R - boundary_clearance; None keeps
+        ||q_i|| <= R - epsilon.  With boundary_clearance >= d the boundary term beta_i0 is
+        identically 1 on the region (used by ``navsym certify``).
 
     Example
     -------
@@ -77,6 +81,7 @@ class Region:
     gamma_floor: float | None = None
     box: tuple[float, float] | None = None
     grad_floor: float | None = None
+    boundary_clearance: float | None = None
 
     def __post_init__(self) -> None:
         def number(name: str, v: Any, allow_zero: bool) -> float:
@@ -95,6 +100,9 @@ class Region:
             object.__setattr__(self, "gamma_floor", number("gamma_floor", self.gamma_floor, False))
         if self.grad_floor is not None:
             object.__setattr__(self, "grad_floor", number("grad_floor", self.grad_floor, False))
+        if self.boundary_clearance is not None:
+            object.__setattr__(self, "boundary_clearance",
+                               number("boundary_clearance", self.boundary_clearance, True))
         if self.box is not None:
             try:
                 lo, hi = (float(x) for x in self.box)
@@ -104,11 +112,17 @@ class Region:
                 raise RegionError(f"region box needs finite lo < hi, got {self.box!r}")
             object.__setattr__(self, "box", (lo, hi))
 
+    @property
+    def boundary_margin(self) -> float:
+        """The clearance b from the boundary: every agent has ||q_i|| <= R - b."""
+        return self.epsilon if self.boundary_clearance is None else self.boundary_clearance
+
     # -- description ------------------------------------------------------------
     def to_dict(self) -> dict[str, Any]:
         """The region as plain JSON-ready values."""
         return {"epsilon": self.epsilon, "delta": self.delta, "gamma_floor": self.gamma_floor,
-                "box": None if self.box is None else list(self.box), "grad_floor": self.grad_floor}
+                "box": None if self.box is None else list(self.box), "grad_floor": self.grad_floor,
+                "boundary_clearance": self.boundary_clearance}
 
     @classmethod
     def from_dict(cls, data: dict[str, Any]) -> Region:
@@ -116,13 +130,15 @@ class Region:
         box = data.get("box")
         return cls(epsilon=data.get("epsilon", 0.02), delta=data.get("delta"),
                    gamma_floor=data.get("gamma_floor"), box=None if box is None else tuple(box),
-                   grad_floor=data.get("grad_floor"))
+                   grad_floor=data.get("grad_floor"),
+                   boundary_clearance=data.get("boundary_clearance"))
 
     def describe(self, scenario: Scenario | None = None) -> str:
         """One line stating every constraint of the region."""
         R = "R" if scenario is None else f"{scenario.R:g}"
         e = f"{self.epsilon:g}"
-        parts = [f"||q_i|| <= {R} - {e}", f"||q_i - q_j|| >= {e}", f"||q_i - p_t|| >= {e}"]
+        parts = [f"||q_i|| <= {R} - {self.boundary_margin:g}", f"||q_i - q_j|| >= {e}",
+                 f"||q_i - p_t|| >= {e}"]
         if self.delta is not None:
             parts.append(f"every edge label >= delta^2 = {self.delta:g}^2")
         if self.gamma_floor is not None:
@@ -146,7 +162,7 @@ class Region:
         """
         Q = _as_batch(scenario, q)
         M, N, _ = Q.shape
-        cols = [(scenario.R - self.epsilon) - np.linalg.norm(Q, axis=2)]
+        cols = [(scenario.R - self.boundary_margin) - np.linalg.norm(Q, axis=2)]
         if N > 1:
             iu, ju = np.triu_indices(N, 1)
             cols.append(np.linalg.norm(Q[:, iu] - Q[:, ju], axis=2) - self.epsilon)
@@ -187,7 +203,7 @@ class Region:
         for i in range(N):
             g.append(ca.sumsqr(qs[i]))
             lb.append(0.0)
-            ub.append((scenario.R - self.epsilon) ** 2)
+            ub.append((scenario.R - self.boundary_margin) ** 2)
         e2 = self.epsilon**2
         for i in range(N):
             for j in range(i + 1, N):
@@ -235,7 +251,7 @@ class Region:
     ) -> np.ndarray:
         """``n_samples`` configurations of the region, shape (n_samples, N, n).
 
-        Each agent is drawn uniformly in the ball ||q_i|| <= R - epsilon (or in
+        Each agent is drawn uniformly in the ball ||q_i|| <= R - b (b the boundary clearance; or in
         the box, when one is set) from a scrambled Sobol sequence or a seeded
         pseudo-random generator; draws that break another constraint are
         rejected.  The same seed gives the same samples.
@@ -250,8 +266,10 @@ class Region:
         if method not in ("sobol", "random"):
             raise RegionError(f"sampling method must be 'sobol' or 'random', got {method!r}")
         _check_seed(seed)
-        if self.epsilon >= scenario.R:
-            raise RegionError(f"epsilon = {self.epsilon:g} leaves no room in a workspace of R = {scenario.R:g}")
+        if self.boundary_margin >= scenario.R:
+            which = "epsilon" if self.boundary_clearance is None else "boundary_clearance"
+            raise RegionError(f"{which} = {self.boundary_margin:g} leaves no room in a workspace of "
+                              f"R = {scenario.R:g}")
         N, n = scenario.n_agents, scenario.dim
         dims = N * n
         chunk = 1 << max(10, int(math.ceil(math.log2(max(n_samples, 2)))))
@@ -298,7 +316,7 @@ class Region:
         for _ in range(max_draws):
             m = max(256, 2 * n_samples)
             radius = lo * (hi / lo) ** rng.random(m)
-            centre = _ball(rng, m, n, max(scenario.R - self.epsilon - radius.min(), 0.0))
+            centre = _ball(rng, m, n, max(scenario.R - self.boundary_margin - radius.min(), 0.0))
             Q = centre[:, None, :] + radius[:, None, None] * _ball(rng, m * N, n, 1.0).reshape(m, N, n)
             Q = Q[self.contains(scenario, Q)]
             kept.append(Q)
@@ -314,7 +332,7 @@ class Region:
         if self.box is not None:
             lo, hi = self.variable_bounds(scenario)
             return lo[0] + (hi[0] - lo[0]) * U
-        rmax = scenario.R - self.epsilon
+        rmax = scenario.R - self.boundary_margin
         if n == 2:
             r = rmax * np.sqrt(U[..., 0])
             t = 2.0 * np.pi * U[..., 1]

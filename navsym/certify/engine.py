@@ -1,0 +1,424 @@
+"""Branch and bound over boxes: :func:`certify` decides S > 0 (or every P_i > 0) on a region.
+
+The domain box (docs/certificate.md) is bisected; every box is closed by a rule of
+:mod:`navsym.certify.problem` or split at its midpoint.  Boxes go to the workers of a
+:mod:`navsym.executor` in batches and the results are folded in task order, so the verdict and
+the witness are the same on every executor (serial, local processes, Dask): the boxes processed
+depend only on the results, never on which worker finished first.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import sys
+import time
+from collections.abc import Callable
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from ..errors import ParameterError
+from ..executor import Executor, get_executor
+from ..region import Region
+from ..scenario import Scenario
+from .problem import (
+    RULES,
+    Spec,
+    check_region,
+    choose_coordinates,
+    classify_batch,
+    domain_of,
+    gamma_min_of,
+)
+
+__all__ = ["CertifyResult", "certify", "CERTIFICATE_FORMAT"]
+
+CERTIFICATE_FORMAT = "navsym.certificate/1"
+#: Boxes per worker task (one vectorised interval evaluation).
+BATCH = 4096
+
+
+@dataclasses.dataclass
+class CertifyResult:
+    """The outcome of :func:`certify`.
+
+    Attributes
+    ----------
+    verdict : {"certified", "refuted", "undecided"}
+        certified is a proof (every leaf closed by a rigorous rule, see ``certificate``);
+        refuted comes with a witness whose sign is proved (interval upper end < 0);
+        undecided means the budget ran out (``undecided_fraction`` of the domain left).
+    statement : {"S", "P"}
+    k_lo, k_hi : float, float or None
+        The k covered: [k_lo, k_hi] (k_hi None = +inf).
+    witness : dict or None
+        ``configuration`` (N lists of n), ``S_upper`` (proved upper end), ``k``.
+    certificate : str or None
+        Path of the certificate file (certified and ``out`` given).
+    """
+
+    verdict: str
+    statement: str
+    k_lo: float
+    k_hi: float | None
+    region: Region
+    scenario: Scenario
+    coordinates: str
+    boxes: int
+    seconds: float
+    leaves: int = 0
+    rule_counts: dict[str, int] = dataclasses.field(default_factory=dict)
+    witness: dict[str, Any] | None = None
+    certificate: str | None = None
+    undecided_fraction: float = 0.0
+    undecided_boxes: int = 0
+    best_lower: float | None = None
+    best_upper: float | None = None
+    interrupted: bool = False
+    reason: str = ""
+    executor: str = "this process"
+    gamma_min: float = 0.0
+
+    @property
+    def k(self) -> float:
+        return self.k_lo
+
+    def to_dict(self) -> dict[str, Any]:
+        """JSON-ready fields (the issue's --json fields and more)."""
+        return {
+            "verdict": self.verdict,
+            "statement": self.statement,
+            "k": self.k_lo if self.k_hi == self.k_lo else {"lo": self.k_lo, "hi": self.k_hi},
+            "region": self.region.to_dict(),
+            "coordinates": self.coordinates,
+            "boxes": self.boxes,
+            "leaves": self.leaves,
+            "rule_counts": dict(self.rule_counts),
+            "seconds": round(self.seconds, 3),
+            "witness": None if self.witness is None else {
+                "configuration": np.asarray(self.witness["configuration"]).tolist(),
+                "S_upper": self.witness["S_upper"], "k": self.witness["k"]},
+            "certificate": self.certificate,
+            "undecided_fraction": self.undecided_fraction,
+            "undecided_boxes": self.undecided_boxes,
+            "best_lower": _finite(self.best_lower),
+            "best_upper": _finite(self.best_upper),
+            "interrupted": self.interrupted,
+            "reason": self.reason,
+            "executor": self.executor,
+            "gamma_min": self.gamma_min,
+            "kind": {"certified": "proof", "refuted": "refutation", "undecided": "undecided"}[self.verdict],
+        }
+
+    def summary(self) -> str:
+        """One line: what was decided and what kind of result it is."""
+        what = "S > 0" if self.statement == "S" else "every P_i > 0"
+        ks = f"k = {self.k_lo:g}" if self.k_hi == self.k_lo else (
+            f"every k >= {self.k_lo:g}" if self.k_hi is None else f"k in [{self.k_lo:g}, {self.k_hi:g}]")
+        if self.verdict == "certified":
+            return (f"certified (proof): {what} on the region for {ks}; {self.leaves} leaf boxes, "
+                    f"{self.boxes} boxes, {self.seconds:.1f} s")
+        if self.verdict == "refuted":
+            return (f"refuted (witness): {what} fails for {ks}: S upper end {self.witness['S_upper']:.4g} < 0 "
+                    f"at k = {self.witness['k']:.6g}; {self.boxes} boxes, {self.seconds:.1f} s")
+        return (f"undecided for {ks}: {self.undecided_fraction:.3g} of the domain volume left "
+                f"({self.undecided_boxes} boxes) after {self.boxes} boxes, {self.seconds:.1f} s ({self.reason})")
+
+
+def _finite(x):
+    return None if x is None or not np.isfinite(x) else float(x)
+
+
+class _Progress:
+    """One status line on stderr, at most every ``every`` seconds."""
+
+    def __init__(self, enabled: bool, label: str, every: float = 1.0):
+        self.enabled, self.label, self.every = enabled, label, every
+        self.last = 0.0
+
+    def __call__(self, boxes, rate, decided, queue, lower, upper, final=False):
+        now = time.monotonic()
+        if not self.enabled or (not final and now - self.last < self.every):
+            return
+        self.last = now
+        lo = "-" if not np.isfinite(lower) else f"{lower:.3g}"
+        up = "-" if not np.isfinite(upper) else f"{upper:.3g}"
+        sys.stderr.write(f"\r{self.label}: {boxes} boxes, {rate:,.0f} boxes/s, decided {100 * decided:.2f}% "
+                         f"of the volume, queue {queue}, bounds on undecided boxes: lower {lo}, "
+                         f"smallest point value {up}   ")
+        if final:
+            sys.stderr.write("\n")
+        sys.stderr.flush()
+
+
+def _check_k(k_lo, k_hi):
+    for name, v in (("k", k_lo), ("k", k_hi)):
+        if v is None:
+            continue
+        if isinstance(v, bool) or not isinstance(v, (int, float, np.floating, np.integer)) or not np.isfinite(v) or v <= 0:
+            raise ParameterError(f"argument --k: k must be a finite number > 0, got {v!r}")
+    if k_hi is not None and k_hi < k_lo:
+        raise ParameterError(f"argument --k: empty k range [{k_lo}, {k_hi}]")
+
+
+def certify(
+    scenario: Scenario,
+    region: Region,
+    k: float | None = None,
+    *,
+    k_all_above: float | None = None,
+    statement: str = "S",
+    time_limit: float | None = None,
+    max_boxes: int | None = None,
+    executor: Executor | None = None,
+    workers: int | None = 1,
+    out: str | Path | None = None,
+    progress: bool | Callable = False,
+    mean_value: bool = True,
+    coordinates: str | None = None,
+) -> CertifyResult:
+    """Decide S(q) > 0 (``statement="S"``) or every P_i(q) > 0 (``"P"``) on ``region``.
+
+    Parameters
+    ----------
+    scenario : Scenario
+    region : Region
+        Only the clearances (``epsilon``, ``boundary_clearance``) are supported.
+    k : float, optional
+        One k (default: the scenario's).  Exclusive with ``k_all_above``.
+    k_all_above : float, optional
+        Certify every k >= this at once (t = 1/k in [0, 1/k_all_above] is a coordinate).
+    time_limit, max_boxes : optional
+        Budget; when exhausted the verdict is ``undecided``.
+    executor : Executor, optional
+        Where the batches run (default: ``get_executor(workers)``).
+    out : path, optional
+        Write ``certificate.npz`` here when certified (a directory, or a file path ending .npz).
+    progress : bool
+        A status line on stderr.
+    mean_value : bool
+        Intersect the natural extension with the mean-value form (and split by gradient-width).
+    coordinates : {"relative", "absolute"}, optional
+        Default: relative whenever allowed (no obstacles, boundary clearance >= d).
+
+    Returns
+    -------
+    CertifyResult
+
+    Example
+    -------
+    >>> from navsym import load_scenario, Region
+    >>> r = certify(load_scenario("triangle"), Region(epsilon=0.02, boundary_clearance=0.2), k=2)
+    >>> r.verdict
+    'refuted'
+    """
+    t0 = time.monotonic()
+    if statement not in ("S", "P"):
+        raise ParameterError(f"statement must be 'S' or 'P', got {statement!r}")
+    if k is not None and k_all_above is not None:
+        raise ParameterError("arguments --k and --all-k-above: give one, not both")
+    check_region(region, scenario)
+    if k_all_above is not None:
+        k_lo, k_hi, tcoord = float(k_all_above), None, True
+    else:
+        k_lo = float(scenario.k if k is None else k)
+        k_hi, tcoord = k_lo, False
+    _check_k(k_lo, k_hi)
+    if time_limit is not None and not (time_limit > 0):
+        raise ParameterError(f"argument --time-limit: must be > 0, got {time_limit!r}")
+    if max_boxes is not None and (isinstance(max_boxes, bool) or int(max_boxes) != max_boxes or max_boxes < 1):
+        raise ParameterError(f"argument --max-boxes: a positive integer, got {max_boxes!r}")
+    allowed = choose_coordinates(scenario, region)
+    if coordinates is None:
+        coordinates = allowed
+    elif coordinates not in ("relative", "absolute") or (coordinates == "relative" and allowed != "relative"):
+        raise ParameterError(f"coordinates {coordinates!r} not allowed here (relative needs no obstacles and "
+                             "boundary clearance >= d)")
+    spec = Spec(json.dumps(scenario.to_dict(), sort_keys=True), json.dumps(region.to_dict(), sort_keys=True),
+                statement, coordinates, tcoord, mean_value)
+    dom_lo, dom_hi = domain_of(scenario, region, coordinates, k_lo, k_hi, tcoord)
+    dom_w = dom_hi - dom_lo
+    gamma_min = gamma_min_of(scenario)
+    own = executor is None
+    ex = get_executor(workers) if own else executor
+    show = progress if callable(progress) else _Progress(bool(progress), f"certify {scenario.name} k={k_lo:g}"
+                                                         + ("+" if tcoord else ""))
+    # the tree: per node its split coordinate (-1 leaf) and first child; per leaf its rule data
+    split_of: list[np.ndarray] = []
+    node_of: list[np.ndarray] = []
+    child_of: list[np.ndarray] = []
+    leaf_ids: list[np.ndarray] = []
+    leaf_rule: list[np.ndarray] = []
+    leaf_bound: list[np.ndarray] = []
+    leaf_info: list[np.ndarray] = []
+    rule_counts = {name: 0 for name in RULES.values()}
+    # pending boxes: a stack of blocks (lo, hi, ids, parent lower bound)
+    stack = [(dom_lo[None].copy(), dom_hi[None].copy(), np.zeros(1, np.int64), np.full(1, -np.inf))]
+    next_id = 1
+    boxes = 0
+    decided = 0.0
+    best_upper = np.inf
+    witness = None
+    reason = ""
+    interrupted = False
+    chunk = BATCH * max(1, ex.workers) * 2
+    try:
+        while stack:
+            if time_limit is not None and time.monotonic() - t0 > time_limit:
+                reason = f"time limit {time_limit:g} s"
+                break
+            if max_boxes is not None and boxes >= max_boxes:
+                reason = f"box limit {max_boxes}"
+                break
+            lo, hi, ids, plb = stack.pop()
+            if len(lo) > chunk:
+                stack.append((lo[:-chunk], hi[:-chunk], ids[:-chunk], plb[:-chunk]))
+                lo, hi, ids, plb = lo[-chunk:], hi[-chunk:], ids[-chunk:], plb[-chunk:]
+            if max_boxes is not None and boxes + len(lo) > max_boxes:
+                take = max(1, max_boxes - boxes)
+                stack.append((lo[:-take], hi[:-take], ids[:-take], plb[:-take]))
+                lo, hi, ids, plb = lo[-take:], hi[-take:], ids[-take:], plb[-take:]
+            tasks = [(spec, lo[s:s + BATCH], hi[s:s + BATCH], k_lo, k_hi, dom_w)
+                     for s in range(0, len(lo), BATCH)]
+            results = list(ex.imap(classify_batch, tasks))
+            rule = np.concatenate([r["rule"] for r in results])
+            bound = np.concatenate([r["bound"] for r in results])
+            info = np.concatenate([r["info"] for r in results])
+            split = np.concatenate([r["split"] for r in results])
+            flo = np.concatenate([r["flo"] for r in results])
+            best_upper = min([best_upper] + [r["point_min"] for r in results])
+            boxes += len(lo)
+            for s, r in zip(range(0, len(lo), BATCH), results):
+                if r["witness"] is not None:
+                    witness = dict(r["witness"])
+                    witness["box"] += s
+                    break
+            if witness is not None:
+                break
+            leaf = rule >= 0
+            vol = np.prod((hi - lo) / dom_w, axis=1)
+            decided += float(vol[leaf].sum())
+            for code, name in RULES.items():
+                rule_counts[name] += int(np.count_nonzero(rule == code))
+            node_of.append(ids)
+            split_of.append(np.where(leaf, -1, split).astype(np.int16))
+            leaf_ids.append(ids[leaf])
+            leaf_rule.append(rule[leaf])
+            leaf_bound.append(bound[leaf])
+            leaf_info.append(info[leaf])
+            sp = np.flatnonzero(~leaf)
+            m = len(sp)
+            first = next_id + 2 * np.arange(m, dtype=np.int64)
+            ch = np.full(len(ids), -1, np.int64)
+            ch[sp] = first
+            child_of.append(ch)
+            next_id += 2 * m
+            if m:
+                j = split[sp].astype(np.intp)
+                l, h = lo[sp], hi[sp]
+                r_ = np.arange(m)
+                mid = 0.5 * (l[r_, j] + h[r_, j])
+                l2, h1 = l.copy(), h.copy()
+                h1[r_, j] = mid
+                l2[r_, j] = mid
+                f = np.maximum(flo[sp], plb[sp])
+                # second children below the first ones: the first child is processed first
+                stack.append((np.concatenate([l2, l]), np.concatenate([h, h1]),
+                              np.concatenate([first + 1, first]), np.concatenate([f, f])))
+            el = time.monotonic() - t0
+            queue = sum(len(b[0]) for b in stack)
+            lower = min((float(b[3].min()) for b in stack if len(b[3])), default=np.inf)
+            show(boxes, boxes / max(el, 1e-9), decided, queue, lower, best_upper)
+    except KeyboardInterrupt:
+        interrupted = True
+        reason = "interrupted"
+    finally:
+        if own:
+            ex.close()
+    seconds = time.monotonic() - t0
+    queue = sum(len(b[0]) for b in stack)
+    lower = min((float(b[3].min()) for b in stack if len(b[3])), default=np.inf)
+    show(boxes, boxes / max(seconds, 1e-9), decided, queue, lower, best_upper, final=True)
+    common = dict(statement=statement, k_lo=k_lo, k_hi=k_hi, region=region, scenario=scenario,
+                  coordinates=coordinates, boxes=boxes, rule_counts=rule_counts,
+                  executor=ex.describe(), gamma_min=gamma_min, best_upper=best_upper)
+    if witness is not None:
+        return CertifyResult("refuted", seconds=seconds, best_lower=None,
+                             witness={"configuration": witness["configuration"], "S_upper": witness["upper"],
+                                      "k": witness["k"]}, **common)
+    if stack and (interrupted or reason):
+        vol = sum(float(np.prod((b[1] - b[0]) / dom_w, axis=1).sum()) for b in stack)
+        return CertifyResult("undecided", seconds=seconds, undecided_fraction=vol, undecided_boxes=queue,
+                             best_lower=lower, interrupted=interrupted, reason=reason, **common)
+    # certified: serialise the tree in preorder
+    nodes = np.concatenate(node_of)
+    n_nodes = next_id
+    split_arr = np.full(n_nodes, -2, np.int16)
+    split_arr[nodes] = np.concatenate(split_of)
+    child_arr = np.full(n_nodes, -1, np.int64)
+    child_arr[nodes] = np.concatenate(child_of)
+    lid = np.concatenate(leaf_ids)
+    rule_arr = np.zeros(n_nodes, np.int8)
+    bound_arr = np.full(n_nodes, np.nan)
+    info_arr = np.zeros((n_nodes, 3), np.int32)
+    rule_arr[lid] = np.concatenate(leaf_rule)
+    bound_arr[lid] = np.concatenate(leaf_bound)
+    info_arr[lid] = np.concatenate(leaf_info)
+    order = _preorder(split_arr, child_arr)
+    pre_split = split_arr[order]
+    assert (pre_split >= -1).all()
+    leaves = order[pre_split == -1]
+    res = CertifyResult("certified", seconds=seconds, leaves=int(len(leaves)), best_lower=None, **common)
+    if out is not None:
+        path = Path(out)
+        if path.suffix != ".npz":
+            path = path / "certificate.npz"
+        header = {
+            "format": CERTIFICATE_FORMAT, "statement": statement,
+            "scenario": scenario.to_dict(), "scenario_hash": scenario.content_hash(),
+            "region": region.to_dict(), "coordinates": coordinates,
+            "k": {"lo": k_lo, "hi": k_hi}, "k_coordinate": "t" if tcoord else None,
+            "domain": {"lo": dom_lo.tolist(), "hi": dom_hi.tolist()},
+            "gamma_min": gamma_min, "verdict": "certified", "seconds": seconds, "boxes": boxes,
+            "created": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()),
+            "navsym_version": _version(), "rules": {str(c): n for c, n in RULES.items()},
+        }
+        write_certificate(path, header, pre_split, rule_arr[leaves], bound_arr[leaves], info_arr[leaves])
+        res.certificate = str(path)
+    return res
+
+
+def _preorder(split: np.ndarray, child: np.ndarray) -> np.ndarray:
+    """Node ids in preorder (first child before second)."""
+    out = np.empty(len(split), np.int64)
+    n = 0
+    st = [0]
+    sp = split.tolist()
+    chl = child.tolist()
+    while st:
+        v = st.pop()
+        out[n] = v
+        n += 1
+        if sp[v] >= 0:
+            c = chl[v]
+            st.append(c + 1)
+            st.append(c)
+    return out[:n]
+
+
+def write_certificate(path: Path, header: dict, split: np.ndarray, rule: np.ndarray, bound: np.ndarray,
+                      info: np.ndarray) -> None:
+    """Write the npz of docs/certificate.md (written to a temporary name, then renamed)."""
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_name(path.name + ".tmp.npz")
+    np.savez_compressed(tmp, header=np.array(json.dumps(header, allow_nan=False)), split=split.astype(np.int16),
+                        rule=rule.astype(np.int8), bound=bound.astype(np.float64), info=info.astype(np.int32))
+    tmp.replace(path)
+
+
+def _version() -> str:
+    from .. import __version__
+
+    return __version__

@@ -1,0 +1,379 @@
+"""Interval evaluation of a CasADi SX graph, vectorised over many boxes, outward rounded.
+
+:class:`IntervalFunction` reads the instructions of an SX ``casadi.Function`` (``n_instructions``,
+``instruction_id``, ``instruction_input``, ``instruction_output``, ``instruction_constant``),
+renames the reused work registers into single-assignment values, and evaluates the same graph
+on intervals ``[lo, hi]`` held as numpy arrays of shape (B,), one entry per box.
+
+Soundness
+---------
+Each operation has an interval rule that contains the exact real result of the operation on
+every pair of real arguments in its input intervals, and every computed bound is then moved
+outward:
+
+* ``+ - * / sqrt`` (IEEE 754 correctly rounded): one ``np.nextafter`` step on each bound;
+* ``exp log`` (numpy's SIMD kernels, documented error a few ulp): a relative widening of
+  2^-40 (about 4000 ulp) plus one ``nextafter`` step;
+* ``pow`` through ``exp(y log x)`` with the two rules above;
+* comparisons give [0, 0], [1, 1] or [0, 1]; ``if_else_zero(c, x)`` is x, 0 or hull(x, 0);
+  the pattern ``if_else_zero(c, x) + if_else_zero(!c, y)`` (CasADi's ``if_else``) is fused
+  into hull(x, y) when c is undecided, instead of hull(x, 0) + hull(y, 0).
+
+Infinite bounds are allowed (``k = 1/t`` with t -> 0); a NaN bound never survives an
+operation: it becomes -inf (lower) or +inf (upper), except for the product 0 * inf in
+multiplication and inf / inf in division, which ``fmin``/``fmax`` skip because the other
+endpoint products already bound the real products.
+
+Domain convention: sqrt, log and pow are enclosed on the part of their argument interval where
+they are real (``sqrt([-1e-300, 4]) = [0, 2]``).  In navsym's graphs those arguments are squared
+norms and proximity values, which are >= 0 at every real configuration, so the enclosure holds
+at every point of the box where the function is defined (everywhere but exact contact).
+
+Example
+-------
+>>> import casadi as ca, numpy as np
+>>> x = ca.SX.sym("x")
+>>> f = IntervalFunction(ca.Function("f", [x], [x * x - 2 * x]))
+>>> lo, hi = f([np.array([[0.0]])], [np.array([[1.0]])])[0]
+>>> bool(lo[0] <= -1.0 <= hi[0])
+True
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+
+import casadi as ca
+import numpy as np
+
+__all__ = ["IntervalFunction", "down", "up", "LIB_REL"]
+
+_INF = np.inf
+#: Relative widening applied to numpy's exp and log (their error is a few ulp).
+LIB_REL = 2.0**-40
+
+
+def down(x: np.ndarray) -> np.ndarray:
+    """One ulp towards -inf (a sound lower bound of a correctly rounded result)."""
+    return np.nextafter(x, -_INF)
+
+
+def up(x: np.ndarray) -> np.ndarray:
+    """One ulp towards +inf."""
+    return np.nextafter(x, _INF)
+
+
+def _lib_down(x: np.ndarray) -> np.ndarray:
+    with np.errstate(invalid="ignore"):
+        y = np.nextafter(x - np.abs(x) * LIB_REL, -_INF)
+    return np.where(np.isnan(y), -_INF, y)
+
+
+def _lib_up(x: np.ndarray) -> np.ndarray:
+    with np.errstate(invalid="ignore"):
+        y = np.nextafter(x + np.abs(x) * LIB_REL, _INF)
+    return np.where(np.isnan(y), _INF, y)
+
+
+# --- interval rules: each takes and returns (lo, hi) pairs of arrays ------------------------
+
+def i_add(a, b):
+    with np.errstate(invalid="ignore"):
+        lo, hi = a[0] + b[0], a[1] + b[1]
+    # -inf + inf is NaN: the real sums are unbounded on that side
+    return np.where(np.isnan(lo), -_INF, down(lo)), np.where(np.isnan(hi), _INF, up(hi))
+
+
+def i_neg(a):
+    return -a[1], -a[0]
+
+
+def i_sub(a, b):
+    return i_add(a, i_neg(b))
+
+
+def i_mul(a, b):
+    with np.errstate(invalid="ignore"):
+        p1, p2, p3, p4 = a[0] * b[0], a[0] * b[1], a[1] * b[0], a[1] * b[1]
+    lo = np.fmin(np.fmin(p1, p2), np.fmin(p3, p4))
+    hi = np.fmax(np.fmax(p1, p2), np.fmax(p3, p4))
+    # only 0 * inf gives NaN (inputs carry no NaN); all four NaN means [0,0] * [inf, inf]
+    lo = np.where(np.isnan(lo), -_INF, lo)
+    hi = np.where(np.isnan(hi), _INF, hi)
+    return down(lo), up(hi)
+
+
+def i_sq(a):
+    l2, h2 = a[0] * a[0], a[1] * a[1]
+    straddle = (a[0] < 0) & (a[1] > 0)
+    lo = np.where(straddle, 0.0, np.minimum(l2, h2))
+    hi = np.maximum(l2, h2)
+    return np.maximum(down(lo), 0.0), up(hi)
+
+
+def i_twice(a):
+    return a[0] * 2.0, a[1] * 2.0  # exact (overflow goes to inf, still a bound)
+
+
+def i_div(a, b):
+    zero_in = (b[0] <= 0) & (b[1] >= 0)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        q1, q2, q3, q4 = a[0] / b[0], a[0] / b[1], a[1] / b[0], a[1] / b[1]
+    lo = np.fmin(np.fmin(q1, q2), np.fmin(q3, q4))
+    hi = np.fmax(np.fmax(q1, q2), np.fmax(q3, q4))
+    lo = np.where(zero_in | np.isnan(lo), -_INF, down(lo))
+    hi = np.where(zero_in | np.isnan(hi), _INF, up(hi))
+    return lo, hi
+
+
+def i_inv(a):
+    one = np.ones_like(a[0])
+    return i_div((one, one), a)
+
+
+def i_sqrt(a):
+    lo = np.sqrt(np.maximum(a[0], 0.0))
+    hi = np.sqrt(np.maximum(a[1], 0.0))
+    return np.maximum(down(lo), 0.0), up(hi)
+
+
+def i_exp(a):
+    with np.errstate(over="ignore"):
+        lo, hi = np.exp(a[0]), np.exp(a[1])
+    return np.maximum(_lib_down(lo), 0.0), _lib_up(hi)
+
+
+def i_log(a):
+    with np.errstate(divide="ignore", invalid="ignore"):
+        lo = np.log(np.maximum(a[0], 0.0))
+        hi = np.log(np.maximum(a[1], 0.0))
+    return _lib_down(lo), _lib_up(hi)
+
+
+def i_pow(a, b):
+    """x^y for x >= 0 (the real domain of a non-integer power): exp(y log x) and its limits at 0."""
+    xl = np.maximum(a[0], 0.0)
+    xh = np.maximum(a[1], 0.0)
+    tiny = np.finfo(float).tiny
+    pos = xl > 0
+    lg = i_log((np.where(pos, xl, tiny), np.maximum(xh, tiny)))
+    lo, hi = i_exp(i_mul(b, lg))
+    # x = 0 in the interval: 0^y is 0 (y > 0), 1 (y = 0), inf (y < 0); as x -> 0+ the values
+    # on [tiny, xh] already approach these except for the lower piece [0, tiny)
+    at0 = ~pos
+    lo = np.where(at0 & (b[1] > 0), 0.0, lo)
+    lo = np.where(at0 & (b[0] <= 0) & (b[1] >= 0), np.minimum(lo, 0.0), lo)
+    hi = np.where(at0 & (b[0] < 0), _INF, hi)
+    hi = np.where(at0 & (b[0] <= 0), np.maximum(hi, 1.0), hi)
+    return lo, hi
+
+
+def i_fabs(a):
+    straddle = (a[0] < 0) & (a[1] > 0)
+    la, ha = np.abs(a[0]), np.abs(a[1])
+    return np.where(straddle, 0.0, np.minimum(la, ha)), np.maximum(la, ha)
+
+
+def i_fmin(a, b):
+    return np.minimum(a[0], b[0]), np.minimum(a[1], b[1])
+
+
+def i_fmax(a, b):
+    return np.maximum(a[0], b[0]), np.maximum(a[1], b[1])
+
+
+def _bool(true_all, false_all):
+    lo = np.where(true_all, 1.0, 0.0)
+    hi = np.where(false_all, 0.0, 1.0)
+    return lo, hi
+
+
+def i_lt(a, b):
+    return _bool(a[1] < b[0], a[0] >= b[1])
+
+
+def i_le(a, b):
+    return _bool(a[1] <= b[0], a[0] > b[1])
+
+
+def i_eq(a, b):
+    point = (a[0] == a[1]) & (b[0] == b[1]) & (a[0] == b[0])
+    return _bool(point, (a[1] < b[0]) | (a[0] > b[1]))
+
+
+def i_ne(a, b):
+    lo, hi = i_eq(a, b)
+    return 1.0 - hi, 1.0 - lo
+
+
+def i_not(a):
+    # a is a truth interval with bounds in {0, 1} (CasADi's not: x == 0)
+    return _bool(a[1] == 0, a[0] != 0)
+
+
+def i_and(a, b):
+    return _bool((a[0] != 0) & (b[0] != 0), ((a[0] == 0) & (a[1] == 0)) | ((b[0] == 0) & (b[1] == 0)))
+
+
+def i_or(a, b):
+    return _bool((a[0] != 0) | (b[0] != 0), (a[0] == 0) & (a[1] == 0) & (b[0] == 0) & (b[1] == 0))
+
+
+def i_if_else_zero(c, x):
+    true_all = c[0] != 0  # every point takes the branch
+    false_all = (c[0] == 0) & (c[1] == 0)
+    lo = np.where(true_all, x[0], np.where(false_all, 0.0, np.minimum(x[0], 0.0)))
+    hi = np.where(true_all, x[1], np.where(false_all, 0.0, np.maximum(x[1], 0.0)))
+    return lo, hi
+
+
+def i_if_else(c, x, y):
+    """Fused ``if_else_zero(c, x) + if_else_zero(!c, y)``: x, y or hull(x, y)."""
+    true_all = c[0] != 0
+    false_all = (c[0] == 0) & (c[1] == 0)
+    lo = np.where(true_all, x[0], np.where(false_all, y[0], np.minimum(x[0], y[0])))
+    hi = np.where(true_all, x[1], np.where(false_all, y[1], np.maximum(x[1], y[1])))
+    return lo, hi
+
+
+_BINARY = {
+    ca.OP_ADD: i_add, ca.OP_SUB: i_sub, ca.OP_MUL: i_mul, ca.OP_DIV: i_div, ca.OP_POW: i_pow,
+    ca.OP_LT: i_lt, ca.OP_LE: i_le, ca.OP_EQ: i_eq, ca.OP_NE: i_ne, ca.OP_AND: i_and,
+    ca.OP_OR: i_or, ca.OP_IF_ELSE_ZERO: i_if_else_zero, ca.OP_FMIN: i_fmin, ca.OP_FMAX: i_fmax,
+}
+_UNARY = {
+    ca.OP_NEG: i_neg, ca.OP_SQ: i_sq, ca.OP_TWICE: i_twice, ca.OP_SQRT: i_sqrt, ca.OP_EXP: i_exp,
+    ca.OP_LOG: i_log, ca.OP_INV: i_inv, ca.OP_NOT: i_not, ca.OP_FABS: i_fabs,
+}
+#: Every SX operation this module has a rule for (besides input, output, constant).
+SUPPORTED_OPS = frozenset(_BINARY) | frozenset(_UNARY) | {ca.OP_CONST, ca.OP_INPUT, ca.OP_OUTPUT}
+_IF_ELSE = -1  # fused pseudo-op
+
+
+def op_name(op: int) -> str:
+    """CasADi's name of an SX operation code (``OP_ADD`` ...)."""
+    for name in dir(ca):
+        if name.startswith("OP_") and getattr(ca, name) == op:
+            return name
+    return str(op)
+
+
+class IntervalFunction:
+    """An SX ``casadi.Function`` evaluated on boxes in outward-rounded interval arithmetic.
+
+    Parameters
+    ----------
+    f : casadi.Function
+        An SX function (``f.is_a("SXFunction")``); every input and output dense.
+
+    Example
+    -------
+    >>> import casadi as ca, numpy as np
+    >>> x = ca.SX.sym("x", 2)
+    >>> f = IntervalFunction(ca.Function("f", [x], [ca.exp(x[0]) * x[1]]))
+    >>> lo, hi = f([np.array([[0.0, 1.0]])], [np.array([[1.0, 2.0]])])[0]
+    >>> bool(lo[0] <= 0.0 and hi[0] >= 2 * np.e)
+    True
+    """
+
+    def __init__(self, f: ca.Function):
+        if not f.is_a("SXFunction"):
+            raise TypeError("IntervalFunction needs an SX casadi.Function")
+        self.name = f.name()
+        self.n_in = f.n_in()
+        self.n_out = f.n_out()
+        self.sizes_in = [f.nnz_in(i) for i in range(self.n_in)]
+        self.sizes_out = [f.nnz_out(i) for i in range(self.n_out)]
+        reg: dict[int, int] = {}  # work register -> current SSA value
+        prog: list[tuple] = []    # (op, out_value, args)
+        producer: dict[int, tuple] = {}
+        nval = 0
+        self.ops_used: set[int] = set()
+        for k in range(f.n_instructions()):
+            op = f.instruction_id(k)
+            ins = f.instruction_input(k)
+            outs = f.instruction_output(k)
+            if op == ca.OP_OUTPUT:
+                prog.append((op, None, (reg[ins[0]], outs[0], outs[1])))
+                continue
+            self.ops_used.add(op)
+            if op == ca.OP_CONST:
+                args = (float(f.instruction_constant(k)),)
+            elif op == ca.OP_INPUT:
+                args = (ins[0], ins[1])
+            elif op in _UNARY:
+                args = (reg[ins[0]],)
+            elif op in _BINARY:
+                args = (reg[ins[0]], reg[ins[1]])
+            else:
+                raise NotImplementedError(f"no interval rule for SX operation {op_name(op)}")
+            v = nval
+            nval += 1
+            # fuse CasADi's if_else: if_else_zero(c, x) + if_else_zero(not c, y)
+            if op == ca.OP_ADD:
+                pa, pb = producer.get(args[0]), producer.get(args[1])
+                if pa and pb and pa[0] == ca.OP_IF_ELSE_ZERO and pb[0] == ca.OP_IF_ELSE_ZERO:
+                    ca_, cb = pa[1][0], pb[1][0]
+                    na, nb = producer.get(ca_), producer.get(cb)
+                    if nb and nb[0] == ca.OP_NOT and nb[1][0] == ca_:
+                        op, args = _IF_ELSE, (ca_, pa[1][1], pb[1][1])
+                    elif na and na[0] == ca.OP_NOT and na[1][0] == cb:
+                        op, args = _IF_ELSE, (cb, pb[1][1], pa[1][1])
+            producer[v] = (op, args)
+            prog.append((op, v, args))
+            reg[outs[0]] = v
+        # last use of every value, so that arrays are released as soon as possible
+        last: dict[int, int] = {}
+        for pos, (op, v, args) in enumerate(prog):
+            if op in (ca.OP_CONST, ca.OP_INPUT):
+                continue
+            used = args[:1] if op == ca.OP_OUTPUT else args
+            for a in used:
+                last[a] = pos
+        self._prog = [(op, v, args, [a for a in ((args[:1] if op == ca.OP_OUTPUT else args)
+                                                   if op not in (ca.OP_CONST, ca.OP_INPUT) else ())
+                                     if last.get(a) == pos])
+                      for pos, (op, v, args) in enumerate(prog)]
+        self.n_values = nval
+
+    def __call__(self, lo: Sequence[np.ndarray], hi: Sequence[np.ndarray]) -> list[tuple[np.ndarray, np.ndarray]]:
+        """Enclose every output over B boxes.
+
+        Parameters
+        ----------
+        lo, hi : sequence of arrays
+            Per input, arrays of shape (B, nnz_in) (or (nnz_in,) for the same interval in
+            every box) with lo <= hi.
+
+        Returns
+        -------
+        list of (lo, hi)
+            Per output, two arrays of shape (B, nnz_out).
+        """
+        B = max(np.atleast_2d(a).shape[0] for a in lo)
+        ins_lo = [np.broadcast_to(np.atleast_2d(np.asarray(a, dtype=float)), (B, s))
+                  for a, s in zip(lo, self.sizes_in)]
+        ins_hi = [np.broadcast_to(np.atleast_2d(np.asarray(a, dtype=float)), (B, s))
+                  for a, s in zip(hi, self.sizes_in)]
+        out_lo = [np.empty((B, s)) for s in self.sizes_out]
+        out_hi = [np.empty((B, s)) for s in self.sizes_out]
+        val: dict[int, tuple] = {}
+        for op, v, args, dead in self._prog:
+            if op == ca.OP_INPUT:
+                val[v] = (ins_lo[args[0]][:, args[1]], ins_hi[args[0]][:, args[1]])
+            elif op == ca.OP_CONST:
+                c = np.full(B, args[0])
+                val[v] = (c, c)
+            elif op == ca.OP_OUTPUT:
+                a = val[args[0]]
+                out_lo[args[1]][:, args[2]] = a[0]
+                out_hi[args[1]][:, args[2]] = a[1]
+            elif op == _IF_ELSE:
+                val[v] = i_if_else(val[args[0]], val[args[1]], val[args[2]])
+            elif op in _UNARY:
+                val[v] = _UNARY[op](val[args[0]])
+            else:
+                val[v] = _BINARY[op](val[args[0]], val[args[1]])
+            for a in dead:
+                del val[a]
+        return list(zip(out_lo, out_hi))

@@ -1,0 +1,386 @@
+"""The certification problem: coordinates, domain, the closing rules and the per-batch evaluator.
+
+A :class:`Problem` is everything a worker needs to classify a batch of boxes (it is rebuilt once
+per process from a small picklable :class:`Spec`).  Each box of the domain is closed by one rule
+of ``docs/certificate.md``:
+
+* rule 1 (outside): no point of the region in the box (every clearance test done with bounds
+  rounded outward);
+* rule 2 (far, statement "S"): every distance >= d on the box;
+* rule 0 (enclosure): the interval walk of the model's S (or of every P_i) has a lower end > 0,
+  with the natural extension intersected with the mean-value form (gradient enclosure from
+  CasADi AD of the same graph).
+
+Otherwise the box is split (widest scaled coordinate, or the largest gradient-width product
+when the mean-value form is on) and its centre is tried as a witness.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+from fractions import Fraction
+from typing import Any
+
+import casadi as ca
+import numpy as np
+
+from ..errors import ParameterError
+from ..model import symbolic_functions
+from ..region import Region
+from ..scenario import Scenario
+from .interval import IntervalFunction, down, up
+
+__all__ = ["Spec", "Problem", "RULES", "problem_for", "gamma_min_of"]
+
+#: Rule codes of docs/certificate.md.
+RULES = {0: "enclosure", 1: "outside", 2: "far"}
+
+# classification codes returned by Problem.classify
+CLOSED, SPLIT = 0, 1
+
+
+@dataclasses.dataclass(frozen=True)
+class Spec:
+    """A picklable description of one certification problem (scenario and region as JSON)."""
+
+    scenario_json: str
+    region_json: str
+    statement: str          # "S" or "P"
+    coordinates: str        # "absolute" or "relative"
+    k_coordinate: bool      # last coordinate is t = 1/k
+    mean_value: bool = True
+
+    @property
+    def key(self) -> tuple:
+        return ("navsym.certify", self.scenario_json, self.region_json, self.statement,
+                self.coordinates, self.k_coordinate, self.mean_value)
+
+
+def gamma_min_of(sc: Scenario) -> float:
+    """0 when the offsets are exactly consistent (as rationals), else an upper bound of min gamma_d.
+
+    Any configuration gives an upper bound of the minimum; the least-squares one is used and
+    gamma_d there is rounded up, so gamma_d > gamma_min excludes every minimiser.
+    """
+    N, n = sc.n_agents, sc.dim
+    pos: list[list[Fraction] | None] = [None] * N
+    adj: dict[int, list[tuple[int, np.ndarray, int]]] = {i: [] for i in range(N)}
+    for i, j, c in sc.edges:
+        adj[i].append((j, c, -1))  # q_j = q_i - c
+        adj[j].append((i, c, +1))  # q_i = q_j + c
+    consistent = True
+    for root in range(N):
+        if pos[root] is not None:
+            continue
+        pos[root] = [Fraction(0)] * n
+        stack = [root]
+        while stack:
+            a = stack.pop()
+            for b, c, sgn in adj[a]:
+                want = [pa + sgn * Fraction(float(x)) for pa, x in zip(pos[a], c)]
+                if pos[b] is None:
+                    pos[b] = want
+                    stack.append(b)
+                elif pos[b] != want:
+                    consistent = False
+    if consistent:
+        return 0.0
+    # least squares: gamma_d is a quadratic; any point bounds the minimum from above
+    A = np.zeros((len(sc.edges) * n, N * n))
+    rhs = np.zeros(len(sc.edges) * n)
+    for e, (i, j, c) in enumerate(sc.edges):
+        for a in range(n):
+            A[e * n + a, i * n + a] = 1.0
+            A[e * n + a, j * n + a] = -1.0
+            rhs[e * n + a] = c[a]
+    q = np.linalg.lstsq(A, rhs, rcond=None)[0]
+    g = IntervalFunction(symbolic_functions(sc)["gamma_d"])
+    (lo, hi), = g([q, np.array([1.0, 1.0])], [q, np.array([1.0, 1.0])])
+    return float(hi[0, 0])
+
+
+def check_region(region: Region, sc: Scenario) -> None:
+    """The certifier handles the clearance constraints of a region (rules 1/2 are stated for them)."""
+    extra = [name for name in ("delta", "gamma_floor", "box", "grad_floor") if getattr(region, name) is not None]
+    if extra:
+        raise ParameterError(f"certify: region option(s) {', '.join(extra)} are not supported (the certificate "
+                             "format states only the clearance constraints)")
+    if region.epsilon <= 0:
+        raise ParameterError("argument --epsilon: certify needs a clearance epsilon > 0 (S is undefined at contact)")
+    if region.boundary_margin >= sc.R:
+        raise ParameterError(f"argument --boundary-clearance: {region.boundary_margin:g} leaves no room "
+                             f"in a workspace of R = {sc.R:g}")
+
+
+def choose_coordinates(sc: Scenario, region: Region) -> str:
+    """'relative' when there are no obstacles and the boundary clearance is >= d, else 'absolute'."""
+    if sc.n_obstacles == 0 and region.boundary_margin >= sc.d and sc.n_agents > 1:
+        return "relative"
+    return "absolute"
+
+
+def domain_of(sc: Scenario, region: Region, coordinates: str,
+              k_lo: float, k_hi: float | None, k_coordinate: bool) -> tuple[np.ndarray, np.ndarray]:
+    """The domain box of docs/certificate.md, bounds rounded outward."""
+    N, n = sc.n_agents, sc.dim
+    rb = float(up(np.float64(sc.R - region.boundary_margin)))
+    if coordinates == "absolute":
+        D, w = N * n, rb
+    else:
+        D, w = (N - 1) * n, float(up(np.float64(2.0 * rb)))
+    lo, hi = np.full(D, -w), np.full(D, w)
+    if k_coordinate:
+        t_lo = 0.0 if k_hi is None else float(down(np.float64(1.0 / k_hi)))
+        t_hi = float(up(np.float64(1.0 / k_lo)))
+        lo, hi = np.append(lo, max(t_lo, 0.0)), np.append(hi, t_hi)
+    return lo, hi
+
+
+class Problem:
+    """The evaluator of one :class:`Spec` (built once per worker process)."""
+
+    def __init__(self, spec: Spec):
+        self.spec = spec
+        sc = self.scenario = Scenario.from_dict(json.loads(spec.scenario_json))
+        region = self.region = Region.from_dict(json.loads(spec.region_json))
+        self.N, self.n = sc.n_agents, sc.dim
+        self.relative = spec.coordinates == "relative"
+        self.tcoord = spec.k_coordinate
+        self.Dq = (self.N - 1) * self.n if self.relative else self.N * self.n
+        sym = symbolic_functions(sc)
+        name = "S" if spec.statement == "S" else "P"
+        x = ca.SX.sym("x", self.Dq)
+        kk = ca.SX.sym("k")
+        q = ca.vertcat(ca.DM.zeros(self.n), x) if self.relative else x
+        out = sym[name](q, ca.vertcat(kk, sc.K))
+        outs = [out]
+        if spec.mean_value:
+            outs.append(ca.densify(ca.jacobian(out, x)))
+        self.f_box = IntervalFunction(ca.Function("cert_box", [x, kk], outs, {"cse": True}))
+        self.f_point = IntervalFunction(ca.Function("cert_point", [x, kk], [out], {"cse": True}))
+        self.f_abs = IntervalFunction(sym[name])  # witnesses are proved in absolute coordinates
+        self.n_out = out.numel()
+        eps = region.epsilon
+        self.eps2_lo = float(down(np.float64(eps * eps)))
+        self.eps2_hi = float(up(np.float64(eps * eps)))
+        rb = np.float64(sc.R - region.boundary_margin)
+        self.rb2_hi = float(up(up(rb) * up(rb)))
+        self.rb2_lo = float(down(down(rb) * down(rb)))
+        self.d2_hi = float(up(np.float64(sc.d * sc.d)))
+        rd = down(np.float64(sc.R - sc.d))
+        self.rd2_lo = float(down(rd * rd)) if sc.R > sc.d else -1.0
+        self.obst = np.asarray(sc.obstacles, dtype=float).reshape(-1, self.n)
+
+    # -- geometry on boxes (interval arithmetic in numpy) ---------------------------------
+    def positions(self, lo: np.ndarray, hi: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Agent position boxes (B, N, n) from coordinate boxes (B, D)."""
+        B = len(lo)
+        ql, qh = lo[:, :self.Dq].reshape(B, -1, self.n), hi[:, :self.Dq].reshape(B, -1, self.n)
+        if self.relative:
+            z = np.zeros((B, 1, self.n))
+            ql, qh = np.concatenate([z, ql], 1), np.concatenate([z, qh], 1)
+        return ql, qh
+
+    @staticmethod
+    def _sqdist(al, ah, bl, bh) -> tuple[np.ndarray, np.ndarray]:
+        """Enclosure of ||a - b||^2 over boxes (last axis summed), outward rounded."""
+        dl, dh = down(al - bh), up(ah - bl)
+        m = np.maximum(np.abs(dl), np.abs(dh))
+        straddle = (dl < 0) & (dh > 0)
+        mn = np.where(straddle, 0.0, np.minimum(np.abs(dl), np.abs(dh)))
+        lo = down(mn * mn)
+        hi = up(m * m)
+        slo, shi = lo[..., 0], hi[..., 0]
+        for a in range(1, lo.shape[-1]):
+            slo, shi = down(slo + lo[..., a]), up(shi + hi[..., a])
+        return np.maximum(slo, 0.0), shi
+
+    def geometry(self, lo: np.ndarray, hi: np.ndarray):
+        """Rule 1 and rule 2 tests: (outside (B,), info (B, 3), far (B,))."""
+        B = len(lo)
+        ql, qh = self.positions(lo, hi)
+        N = self.N
+        outside = np.zeros(B, bool)
+        info = np.zeros((B, 3), np.int32)
+        far = np.ones(B, bool)
+        for a in range(N):
+            for b in range(a + 1, N):
+                sl, sh = self._sqdist(ql[:, a], qh[:, a], ql[:, b], qh[:, b])
+                new = ~outside & (sh < self.eps2_lo)
+                info[new] = (0, a, b)
+                outside |= new
+                far &= sl >= self.d2_hi
+            for t in range(len(self.obst)):
+                p = self.obst[t]
+                sl, sh = self._sqdist(ql[:, a], qh[:, a], p, p)
+                new = ~outside & (sh < self.eps2_lo)
+                info[new] = (1, a, t)
+                outside |= new
+                far &= sl >= self.d2_hi
+            if not self.relative:
+                z = np.zeros(self.n)
+                sl, sh = self._sqdist(ql[:, a], qh[:, a], z, z)
+                new = ~outside & (sl > self.rb2_hi)
+                info[new] = (2, a, 0)
+                outside |= new
+                far &= sh <= self.rd2_lo
+        return outside, info, far
+
+    def k_interval(self, lo: np.ndarray, hi: np.ndarray, k_lo: float, k_hi: float | None):
+        """The interval of k on each box: [1/t_hi, 1/t_lo] outward (t-coordinate), else [k_lo, k_hi]."""
+        B = len(lo)
+        if not self.tcoord:
+            kh = np.inf if k_hi is None else k_hi
+            return np.full((B, 1), k_lo), np.full((B, 1), kh)
+        tl, th = lo[:, -1], hi[:, -1]
+        with np.errstate(divide="ignore"):
+            kl = down(1.0 / th)
+            kh = np.where(tl > 0, up(1.0 / np.where(tl > 0, tl, 1.0)), np.inf)
+        return kl[:, None], kh[:, None]
+
+    # -- enclosure -------------------------------------------------------------------------
+    def enclose(self, lo: np.ndarray, hi: np.ndarray, kl: np.ndarray, kh: np.ndarray):
+        """Lower and upper bounds of the statement's function(s) on boxes: (B, n_out) each, and a
+        split score per coordinate (B, D)."""
+        xl, xh = lo[:, :self.Dq], hi[:, :self.Dq]
+        res = self.f_box([xl, kl], [xh, kh])
+        flo, fhi = res[0]
+        w = xh - xl
+        if self.spec.mean_value:
+            c = 0.5 * (xl + xh)
+            (clo, chi), = self.f_point([c, kl], [c, kh])
+            glo, ghi = res[1]  # (B, n_out * Dq), column-major jacobian nonzeros: dense (n_out, Dq)
+            B = len(lo)
+            glo = glo.reshape(B, self.Dq, self.n_out).transpose(0, 2, 1)
+            ghi = ghi.reshape(B, self.Dq, self.n_out).transpose(0, 2, 1)
+            # sum_j G_j * (X_j - c_j), X_j - c_j in [-(c - xl), xh - c] rounded outward
+            dl, dh = down(xl - c)[:, None, :], up(xh - c)[:, None, :]
+            with np.errstate(invalid="ignore"):
+                p = np.stack([glo * dl, glo * dh, ghi * dl, ghi * dh])
+            plo = np.where(np.isnan(p), -np.inf, p).min(0)
+            phi_ = np.where(np.isnan(p), np.inf, p).max(0)
+            slo, shi = clo, chi
+            for j in range(self.Dq):
+                slo, shi = down(slo + down(plo[:, :, j])), up(shi + up(phi_[:, :, j]))
+            flo, fhi = np.maximum(flo, slo), np.minimum(fhi, shi)
+            mag = np.maximum(np.abs(glo), np.abs(ghi)).max(1)  # (B, Dq)
+            score = np.where(np.isfinite(mag), mag, 1e300) * w
+        else:
+            score = w
+        return flo, fhi, score
+
+    def point_upper(self, x: np.ndarray, k: np.ndarray) -> np.ndarray:
+        """Outward-rounded upper end of the function(s) at points x (B, Dq), k (B, 1): max over outputs."""
+        (lo, hi), = self.f_point([x, k], [x, k])
+        return hi.max(1) if self.spec.statement == "S" else hi.min(1)
+
+    def witness_config(self, x: np.ndarray) -> np.ndarray:
+        """The absolute configuration (N, n) of coordinates x (relative: centred on the mean)."""
+        if not self.relative:
+            return x.reshape(self.N, self.n).copy()
+        q = np.vstack([np.zeros(self.n), x.reshape(self.N - 1, self.n)])
+        return q - 0.5 * (q.max(0) + q.min(0))
+
+    def prove_witness(self, q: np.ndarray, k: float) -> tuple[bool, float, bool]:
+        """(ok, upper end of S (statement "S") or of the most negative P_i, in_region), outward rounded."""
+        q = np.asarray(q, dtype=float).reshape(self.N, self.n)
+        x = q.reshape(1, -1)
+        p = np.array([[k, self.scenario.K]])
+        (lo, hi), = self.f_abs([x, p], [x, p])
+        upper = float(hi.max()) if self.spec.statement == "S" else float(hi.min())
+        inside = self.in_region(q)
+        return bool(inside and upper < 0), upper, inside
+
+    def in_region(self, q: np.ndarray) -> bool:
+        """Region membership of a point configuration, every test with outward rounding."""
+        q = np.asarray(q, dtype=float).reshape(1, self.N, self.n)
+        for a in range(self.N):
+            sl, sh = self._sqdist(q[:, a], q[:, a], np.zeros(self.n), np.zeros(self.n))
+            if not sh[0] <= self.rb2_lo:
+                return False
+            for b in range(a + 1, self.N):
+                sl, sh = self._sqdist(q[:, a], q[:, a], q[:, b], q[:, b])
+                if not sl[0] >= self.eps2_hi:
+                    return False
+            for t in range(len(self.obst)):
+                p = self.obst[t]
+                sl, sh = self._sqdist(q[:, a], q[:, a], p, p)
+                if not sl[0] >= self.eps2_hi:
+                    return False
+        return True
+
+
+def problem_for(spec: Spec) -> Problem:
+    """The :class:`Problem` of ``spec``, built once per process."""
+    from ..executor import worker_cache
+
+    return worker_cache(spec.key, lambda: Problem(spec))
+
+
+def classify_batch(task: tuple) -> dict[str, Any]:
+    """Worker task: classify boxes ``(spec, lo, hi, k_lo, k_hi, dom_w, gamma_min)``.
+
+    Returns arrays: ``code`` (CLOSED / SPLIT), ``rule``, ``bound``, ``info``, ``split``,
+    ``flo`` (lower bound of the function on the box, NaN if not evaluated), and the best
+    witness candidate of the batch (index of the box, or -1).
+    """
+    spec, lo, hi, k_lo, k_hi, dom_w = task
+    pb = problem_for(spec)
+    B, D = lo.shape
+    rule = np.full(B, -1, np.int8)
+    bound = np.full(B, np.nan)
+    flo_all = np.full(B, np.nan)
+    outside, info, far = pb.geometry(lo, hi)
+    rule[outside] = 1
+    if spec.statement == "S":
+        far &= ~outside
+        rule[far] = 2
+    info[rule != 1] = 0
+    todo = np.flatnonzero(rule < 0)
+    split = np.full(B, -1, np.int16)
+    cand_x = np.zeros((0, pb.Dq))
+    cand_k = np.zeros((0, 1))
+    cand_i = np.zeros(0, int)
+    if len(todo):
+        l, h = lo[todo], hi[todo]
+        kl, kh = pb.k_interval(l, h, k_lo, k_hi)
+        flo, fhi, score = pb.enclose(l, h, kl, kh)
+        fmin = flo.min(1)
+        flo_all[todo] = fmin
+        ok = fmin > 0
+        rule[todo[ok]] = 0
+        bound[todo[ok]] = fmin[ok]
+        rest = ~ok
+        # split coordinate: largest score among the spatial ones; t when it is much wider (scaled)
+        scaled = (h - l) / dom_w
+        sc_ = np.where(np.isfinite(score), score, 1e300)
+        j = np.argmax(sc_, axis=1) if spec.mean_value else np.argmax(scaled[:, :pb.Dq], axis=1)
+        if pb.tcoord:
+            tbig = scaled[:, -1] > 4.0 * scaled[:, :pb.Dq].max(1)
+            j = np.where(tbig, D - 1, j)
+        split[todo[rest]] = j[rest]
+        # witness candidates: centres of the boxes whose enclosure is not positive
+        cand = np.flatnonzero(rest & (fmin <= 0))
+        if len(cand):
+            c = 0.5 * (l[cand] + h[cand])
+            if pb.tcoord:
+                ck = 1.0 / np.maximum(c[:, -1:], 1e-300)
+            else:
+                ck = np.full((len(cand), 1), k_lo)
+            cand_x, cand_k, cand_i = c[:, :pb.Dq], ck, todo[cand]
+    witness = None
+    pt_min = np.inf
+    if len(cand_i):
+        u = pb.point_upper(cand_x, cand_k)
+        pt_min = float(u.min())
+        neg = np.flatnonzero(u < 0)
+        for m in neg:  # first in box order: deterministic
+            q = pb.witness_config(cand_x[m])
+            kw = float(cand_k[m, 0])
+            ok, upper, inside = pb.prove_witness(q, kw)
+            if ok:
+                witness = {"box": int(cand_i[m]), "configuration": q, "k": kw, "upper": upper}
+                break
+    return {"rule": rule, "bound": bound, "info": info, "split": split, "flo": flo_all, "witness": witness,
+            "point_min": pt_min}
