@@ -36,6 +36,7 @@ from .problem import (
 __all__ = ["CertifyResult", "certify", "CERTIFICATE_FORMAT"]
 
 CERTIFICATE_FORMAT = "navsym.certificate/1"
+_LAST_PENDING: list = []  # the undecided boxes of the last undecided run (for diagnostics)
 #: Boxes per worker task (one vectorised interval evaluation).
 BATCH = 4096
 
@@ -177,7 +178,10 @@ def certify(
     out: str | Path | None = None,
     progress: bool | Callable = False,
     mean_value: bool = True,
+    monotone: bool = True,
     coordinates: str | None = None,
+    witness_samples: int = 4096,
+    seed: int = 0,
 ) -> CertifyResult:
     """Decide S(q) > 0 (``statement="S"``) or every P_i(q) > 0 (``"P"``) on ``region``.
 
@@ -200,8 +204,17 @@ def certify(
         A status line on stderr.
     mean_value : bool
         Intersect the natural extension with the mean-value form (and split by gradient-width).
+    monotone : bool
+        Monotone enclosures of univariate chains of the graph (the proximity terms and their
+        derivatives in the squared distance), intersected with the natural ones.
     coordinates : {"relative", "absolute"}, optional
         Default: relative whenever allowed (no obstacles, boundary clearance >= d).
+    witness_samples : int
+        Before the search, this many configurations of the region (half uniform, half
+        clustered, seeded) are evaluated with the model's S and the most negative ones are
+        tried as witnesses (each sign proved by the interval walk).  0 skips this.
+    seed : int
+        Seed of that sampling.
 
     Returns
     -------
@@ -237,10 +250,18 @@ def certify(
         raise ParameterError(f"coordinates {coordinates!r} not allowed here (relative needs no obstacles and "
                              "boundary clearance >= d)")
     spec = Spec(json.dumps(scenario.to_dict(), sort_keys=True), json.dumps(region.to_dict(), sort_keys=True),
-                statement, coordinates, tcoord, mean_value)
+                statement, coordinates, tcoord, mean_value, monotone)
     dom_lo, dom_hi = domain_of(scenario, region, coordinates, k_lo, k_hi, tcoord)
     dom_w = dom_hi - dom_lo
     gamma_min = gamma_min_of(scenario)
+    if witness_samples:
+        w = search_witness(spec, k_lo, witness_samples, seed)
+        if w is not None:
+            return CertifyResult("refuted", statement=statement, k_lo=k_lo, k_hi=k_hi, region=region,
+                                 scenario=scenario, coordinates=coordinates, boxes=0,
+                                 seconds=time.monotonic() - t0, witness=w, gamma_min=gamma_min,
+                                 best_upper=w["S_upper"], reason="witness found by sampling, sign proved",
+                                 executor="this process")
     own = executor is None
     ex = get_executor(workers) if own else executor
     show = progress if callable(progress) else _Progress(bool(progress), f"certify {scenario.name} k={k_lo:g}"
@@ -350,6 +371,8 @@ def certify(
                                       "k": witness["k"]}, **common)
     if stack and (interrupted or reason):
         vol = sum(float(np.prod((b[1] - b[0]) / dom_w, axis=1).sum()) for b in stack)
+        global _LAST_PENDING
+        _LAST_PENDING = stack
         return CertifyResult("undecided", seconds=seconds, undecided_fraction=vol, undecided_boxes=queue,
                              best_lower=lower, interrupted=interrupted, reason=reason, **common)
     # certified: serialise the tree in preorder
@@ -422,3 +445,34 @@ def _version() -> str:
     from .. import __version__
 
     return __version__
+
+
+def search_witness(spec: Spec, k: float, samples: int, seed: int = 0, tries: int = 16) -> dict[str, Any] | None:
+    """Sample the region, evaluate S (or P) with CasADi, prove the sign of the most negative points.
+
+    Sampling only proposes; a configuration is returned only when it lies in the region and the
+    outward-rounded interval enclosure of S (or of some P_i) at it has an upper end < 0.
+    """
+    from .problem import problem_for
+
+    pb = problem_for(spec)
+    sc, region = pb.scenario, pb.region
+    try:
+        Q = np.concatenate([region.sample(sc, max(1, samples // 2), method="random", seed=seed),
+                            region.sample_clustered(sc, max(1, samples - samples // 2), seed=seed)])
+    except ParameterError:
+        return None
+    from ..model import symbolic_functions
+
+    f = symbolic_functions(sc)["S" if spec.statement == "S" else "P"]
+    X = Q.reshape(len(Q), -1)
+    vals = np.asarray(f.map(len(Q))(X.T, np.tile([[k], [sc.K]], (1, len(Q)))))
+    v = vals.min(axis=0)
+    v = np.where(np.isnan(v), np.inf, v)
+    for m in np.argsort(v, kind="stable")[:tries]:
+        if not v[m] < 0:
+            break
+        ok, upper, inside = pb.prove_witness(Q[m], k)
+        if ok:
+            return {"configuration": Q[m].copy(), "S_upper": upper, "k": float(k)}
+    return None

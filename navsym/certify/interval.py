@@ -78,7 +78,7 @@ def _lib_up(x: np.ndarray) -> np.ndarray:
 # --- interval rules: each takes and returns (lo, hi) pairs of arrays ------------------------
 
 def i_add(a, b):
-    with np.errstate(invalid="ignore"):
+    with np.errstate(invalid="ignore", over="ignore"):
         lo, hi = a[0] + b[0], a[1] + b[1]
     # -inf + inf is NaN: the real sums are unbounded on that side
     return np.where(np.isnan(lo), -_INF, down(lo)), np.where(np.isnan(hi), _INF, up(hi))
@@ -93,7 +93,7 @@ def i_sub(a, b):
 
 
 def i_mul(a, b):
-    with np.errstate(invalid="ignore"):
+    with np.errstate(invalid="ignore", over="ignore"):
         p1, p2, p3, p4 = a[0] * b[0], a[0] * b[1], a[1] * b[0], a[1] * b[1]
     lo = np.fmin(np.fmin(p1, p2), np.fmin(p3, p4))
     hi = np.fmax(np.fmax(p1, p2), np.fmax(p3, p4))
@@ -104,7 +104,8 @@ def i_mul(a, b):
 
 
 def i_sq(a):
-    l2, h2 = a[0] * a[0], a[1] * a[1]
+    with np.errstate(over="ignore"):
+        l2, h2 = a[0] * a[0], a[1] * a[1]
     straddle = (a[0] < 0) & (a[1] > 0)
     lo = np.where(straddle, 0.0, np.minimum(l2, h2))
     hi = np.maximum(l2, h2)
@@ -117,7 +118,7 @@ def i_twice(a):
 
 def i_div(a, b):
     zero_in = (b[0] <= 0) & (b[1] >= 0)
-    with np.errstate(invalid="ignore", divide="ignore"):
+    with np.errstate(invalid="ignore", divide="ignore", over="ignore"):
         q1, q2, q3, q4 = a[0] / b[0], a[0] / b[1], a[1] / b[0], a[1] / b[1]
     lo = np.fmin(np.fmin(q1, q2), np.fmin(q3, q4))
     hi = np.fmax(np.fmax(q1, q2), np.fmax(q3, q4))
@@ -276,7 +277,7 @@ class IntervalFunction:
     True
     """
 
-    def __init__(self, f: ca.Function):
+    def __init__(self, f: ca.Function, monotone: bool = False):
         if not f.is_a("SXFunction"):
             raise TypeError("IntervalFunction needs an SX casadi.Function")
         self.name = f.name()
@@ -322,6 +323,7 @@ class IntervalFunction:
             producer[v] = (op, args)
             prog.append((op, v, args))
             reg[outs[0]] = v
+        self.chains: dict[int, _Chain] = _univariate_chains(prog) if monotone else {}
         # last use of every value, so that arrays are released as soon as possible
         last: dict[int, int] = {}
         for pos, (op, v, args) in enumerate(prog):
@@ -330,6 +332,8 @@ class IntervalFunction:
             used = args[:1] if op == ca.OP_OUTPUT else args
             for a in used:
                 last[a] = pos
+            if v in self.chains:  # a chain head needs its root's interval
+                last[self.chains[v].root] = pos
         self._prog = [(op, v, args, [a for a in ((args[:1] if op == ca.OP_OUTPUT else args)
                                                    if op not in (ca.OP_CONST, ca.OP_INPUT) else ())
                                      if last.get(a) == pos])
@@ -374,6 +378,162 @@ class IntervalFunction:
                 val[v] = _UNARY[op](val[args[0]])
             else:
                 val[v] = _BINARY[op](val[args[0]], val[args[1]])
+            if v in self.chains:
+                val[v] = self.chains[v].tighten(val[self.chains[v].root], val[v])
             for a in dead:
                 del val[a]
         return list(zip(out_lo, out_hi))
+
+
+def _args_of(op: int, args: tuple) -> tuple:
+    if op in (ca.OP_CONST, ca.OP_INPUT):
+        return ()
+    if op == ca.OP_OUTPUT:
+        return args[:1]
+    return args
+
+
+_COMPARE = (ca.OP_LT, ca.OP_LE)
+
+
+class _Chain:
+    """A value f(r) that depends on a single other value r through a chain of operations.
+
+    On each piece of r's interval between the constants r is compared with, the comparisons
+    are fixed, so f is a composition of continuous operations there.  Its derivative is
+    enclosed on the piece (CasADi AD of the replayed chain); where the enclosure has one sign,
+    f is monotone on the piece and its range is the hull of its enclosures at the two
+    endpoints (point intervals, outward rounded).  The union over the pieces contains f on
+    r's interval; it is intersected with the natural enclosure.
+    """
+
+    def __init__(self, root: int, breaks: list[float], pieces: list["IntervalFunction"]):
+        self.root = root
+        self.breaks = breaks
+        self.pieces = pieces
+
+    def tighten(self, r: tuple, nat: tuple) -> tuple:
+        a, b = r
+        edges = [-_INF, *self.breaks, _INF]
+        lo = np.full(a.shape, _INF)
+        hi = np.full(a.shape, -_INF)
+        for j, F in enumerate(self.pieces):
+            sl, sh = np.maximum(a, edges[j]), np.minimum(b, edges[j + 1])
+            idx = np.flatnonzero(sl <= sh)
+            if not len(idx):
+                continue
+            l, h = sl[idx], sh[idx]
+            m = len(idx)
+            (flo, fhi), (dlo, dhi) = F([np.concatenate([l, l, h])[:, None]],
+                                       [np.concatenate([h, l, h])[:, None]])
+            flo, fhi, dlo, dhi = flo[:, 0], fhi[:, 0], dlo[:m, 0], dhi[:m, 0]
+            nl, nh = flo[:m], fhi[:m]
+            al, ah, bl, bh = flo[m:2 * m], fhi[m:2 * m], flo[2 * m:], fhi[2 * m:]
+            inc, dec = dlo >= 0, dhi <= 0
+            pl = np.where(inc, np.maximum(nl, al), np.where(dec, np.maximum(nl, bl), nl))
+            ph = np.where(inc, np.minimum(nh, bh), np.where(dec, np.minimum(nh, ah), nh))
+            lo[idx] = np.minimum(lo[idx], pl)
+            hi[idx] = np.maximum(hi[idx], ph)
+        return np.maximum(nat[0], lo), np.minimum(nat[1], hi)
+
+
+def _univariate_chains(prog: list[tuple], min_ops: int = 4) -> dict[int, _Chain]:
+    """Find the heads of maximal univariate chains (see :class:`_Chain`) and build their pieces."""
+    CONST = -2
+    U: dict[int, int] = {}
+    defs: dict[int, tuple] = {}
+    consumers: dict[int, list[int]] = {}
+    outputs: set[int] = set()
+    for op, v, args in prog:
+        if op == ca.OP_OUTPUT:
+            outputs.add(args[0])
+            continue
+        defs[v] = (op, args)
+        if op == ca.OP_CONST:
+            U[v] = CONST
+            continue
+        if op == ca.OP_INPUT:
+            U[v] = v
+            continue
+        for a in _args_of(op, args):
+            consumers.setdefault(a, []).append(v)
+        roots = {U[a] for a in _args_of(op, args)} - {CONST}
+        U[v] = CONST if not roots else (roots.pop() if len(roots) == 1 else v)
+    chains: dict[int, _Chain] = {}
+    for v, (op, args) in defs.items():
+        r = U[v]
+        if r in (CONST, v):
+            continue
+        if not (v in outputs or any(U[w] != r for w in consumers.get(v, []))):
+            continue  # not the end of its chain
+        # collect the chain: ancestors of v with root r (and constants)
+        members, stack, ok = set(), [v], True
+        breaks: set[float] = set()
+        while stack:
+            u = stack.pop()
+            if u in members or u == r:
+                continue
+            members.add(u)
+            uop, uargs = defs[u]
+            if uop in _COMPARE or uop in (ca.OP_EQ, ca.OP_NE):
+                x, y = uargs
+                if uop in _COMPARE and x == r and defs[y][0] == ca.OP_CONST:
+                    breaks.add(defs[y][1][0])
+                elif uop in _COMPARE and y == r and defs[x][0] == ca.OP_CONST:
+                    breaks.add(defs[x][1][0])
+                else:
+                    ok = False
+                    break
+            stack.extend(a for a in _args_of(uop, uargs) if a != r)
+        n_ops = sum(1 for u in members if defs[u][0] != ca.OP_CONST)
+        if not ok or n_ops < min_ops:
+            continue
+        bl = sorted(breaks)
+        pieces = []
+        for j in range(len(bl) + 1):
+            lo_e = -_INF if j == 0 else bl[j - 1]
+            hi_e = _INF if j == len(bl) else bl[j]
+            pieces.append(_replay(v, r, defs, members, lo_e, hi_e))
+        chains[v] = _Chain(r, bl, pieces)
+    return chains
+
+
+def _replay(v: int, r: int, defs: dict, members: set, lo_e: float, hi_e: float) -> IntervalFunction:
+    """The chain v(r) as an SX function of r on the piece [lo_e, hi_e], comparisons fixed, with
+    its derivative."""
+    x = ca.SX.sym("r")
+    memo: dict[int, ca.SX] = {r: x}
+
+    def side(c: float, r_first: bool) -> float:
+        # on [lo_e, hi_e] with c a break point, the piece lies left of c (hi_e <= c) or right
+        left = hi_e <= c
+        return 1.0 if (left == r_first) else 0.0
+
+    def get(u: int) -> ca.SX:
+        if u in memo:
+            return memo[u]
+        op, args = defs[u]
+        if op == ca.OP_CONST:
+            e = ca.SX(args[0])
+        elif op in _COMPARE:
+            a, b = args
+            if a == r:
+                e = ca.SX(side(defs[b][1][0], True))
+            else:
+                e = ca.SX(side(defs[a][1][0], False))
+        elif op == _IF_ELSE:
+            c, p, q = (get(a) for a in args)
+            e = ca.SX.binary(ca.OP_IF_ELSE_ZERO, c, p) + ca.SX.binary(
+                ca.OP_IF_ELSE_ZERO, ca.SX.unary(ca.OP_NOT, c), q)
+        elif op in _UNARY:
+            e = ca.SX.unary(op, get(args[0]))
+        else:
+            e = ca.SX.binary(op, get(args[0]), get(args[1]))
+        memo[u] = e
+        return e
+
+    # iterative warm-up of the memo in definition order keeps the recursion shallow
+    for u in sorted(members):
+        get(u)
+    f = get(v)
+    return IntervalFunction(ca.Function("chain", [x], [f, ca.gradient(f, x)]))

@@ -50,11 +50,12 @@ class Spec:
     coordinates: str        # "absolute" or "relative"
     k_coordinate: bool      # last coordinate is t = 1/k
     mean_value: bool = True
+    monotone: bool = True   # monotone enclosures of univariate chains (the proximity terms)
 
     @property
     def key(self) -> tuple:
         return ("navsym.certify", self.scenario_json, self.region_json, self.statement,
-                self.coordinates, self.k_coordinate, self.mean_value)
+                self.coordinates, self.k_coordinate, self.mean_value, self.monotone)
 
 
 def gamma_min_of(sc: Scenario) -> float:
@@ -149,15 +150,22 @@ class Problem:
         self.tcoord = spec.k_coordinate
         self.Dq = (self.N - 1) * self.n if self.relative else self.N * self.n
         sym = symbolic_functions(sc)
+        # Relative coordinates: S of the configuration (0, x) with the boundary term switched
+        # off.  On the region every beta_i0 = 1 (boundary clearance >= d), and S depends on
+        # differences only; the model of the same scenario with a workspace radius so large that
+        # every beta_i0 is exactly 1 on the whole domain (||q_j|| <= 2 (R - b) < R' - d) is
+        # that function.  Witnesses are still proved with the true scenario (f_abs below).
+        sym_box = symbolic_functions(sc.replace(R=4.0 * sc.R + 4.0 * sc.d + 1.0)) if self.relative else sym
         name = "S" if spec.statement == "S" else "P"
         x = ca.SX.sym("x", self.Dq)
         kk = ca.SX.sym("k")
         q = ca.vertcat(ca.DM.zeros(self.n), x) if self.relative else x
-        out = sym[name](q, ca.vertcat(kk, sc.K))
+        out = sym_box[name](q, ca.vertcat(kk, sc.K))
         outs = [out]
         if spec.mean_value:
             outs.append(ca.densify(ca.jacobian(out, x)))
-        self.f_box = IntervalFunction(ca.Function("cert_box", [x, kk], outs, {"cse": True}))
+        self.f_box = IntervalFunction(ca.Function("cert_box", [x, kk], outs, {"cse": True}),
+                                      monotone=spec.monotone)
         self.f_point = IntervalFunction(ca.Function("cert_point", [x, kk], [out], {"cse": True}))
         self.f_abs = IntervalFunction(sym[name])  # witnesses are proved in absolute coordinates
         self.n_out = out.numel()

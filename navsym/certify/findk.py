@@ -1,0 +1,255 @@
+"""The certified k of a scenario: a bracket [largest refuted k, smallest certified k].
+
+:func:`find_k` walks a geometric grid of k upwards until a k is certified, then bisects
+(geometrically) between the largest refuted and the smallest certified k until their ratio is at
+most ``1 + rel_width``.  Each end is backed by its own evidence of proof strength: the refuted end
+by a witness whose sign is proved, the certified end by a certificate.  :func:`certified_k` is the
+budgeted form used by ``navsym kbound`` and ``navsym verify``.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import time
+from pathlib import Path
+from typing import Any
+
+from ..errors import ParameterError
+from ..executor import Executor, get_executor
+from ..region import Region
+from ..scenario import Scenario
+from .engine import CertifyResult, certify
+
+__all__ = ["CertifiedK", "find_k", "certified_k", "DEFAULT_K_GRID"]
+
+#: The geometric grid tried first (ascending).
+DEFAULT_K_GRID = (1.0, 2.0, 4.0, 8.0, 16.0, 32.0, 64.0, 128.0, 256.0, 512.0, 1024.0, 4096.0, 16384.0)
+
+
+@dataclasses.dataclass
+class CertifiedK:
+    """The outcome of :func:`find_k` / :func:`certified_k`.
+
+    Attributes
+    ----------
+    k_refuted : float or None
+        The largest k with a proved witness (S < 0 at a configuration of the region).
+    k_certified : float or None
+        The smallest k with a certificate (S > 0 proved on the region).
+    witness : dict or None
+        The witness at ``k_refuted`` (configuration, S_upper, k).
+    certificate : str or None
+        The certificate file of ``k_certified`` (when an output directory was given).
+    undecided : dict or None
+        The first k the budget did not decide: ``{"k", "fraction"}`` (share of the domain left).
+    monotone : bool or None
+        False when a k above a certified one was refuted (the answer is not monotone in k);
+        None when nothing was tested above the smallest certified k.
+    runs : list of dict
+        Every k tried, in order: k, verdict, boxes, seconds, undecided_fraction.
+    """
+
+    k_refuted: float | None
+    k_certified: float | None
+    witness: dict[str, Any] | None
+    certificate: str | None
+    undecided: dict[str, Any] | None
+    monotone: bool | None
+    runs: list[dict[str, Any]]
+    seconds: float
+    region: Region
+    rel_width: float
+    statement: str = "S"
+
+    @property
+    def status(self) -> str:
+        """``bracket`` (both ends), ``certified`` (no refuted k below), ``refuted`` (no certified k),
+        or ``undecided`` (neither)."""
+        if self.k_refuted is not None and self.k_certified is not None:
+            return "bracket"
+        if self.k_certified is not None:
+            return "certified"
+        if self.k_refuted is not None:
+            return "refuted"
+        return "undecided"
+
+    @property
+    def relative_width(self) -> float | None:
+        if self.k_refuted is None or self.k_certified is None:
+            return None
+        return self.k_certified / self.k_refuted - 1.0
+
+    def to_dict(self) -> dict[str, Any]:
+        """JSON-ready fields."""
+        w = None
+        if self.witness is not None:
+            import numpy as np
+
+            w = {"configuration": np.asarray(self.witness["configuration"]).tolist(),
+                 "S_upper": self.witness["S_upper"], "k": self.witness["k"]}
+        return {"status": self.status, "k_refuted": self.k_refuted, "k_certified": self.k_certified,
+                "relative_width": self.relative_width, "target_relative_width": self.rel_width,
+                "witness": w, "certificate": self.certificate, "undecided": self.undecided,
+                "monotone": self.monotone, "runs": self.runs, "seconds": round(self.seconds, 3),
+                "region": self.region.to_dict(), "statement": self.statement,
+                "kind": {"bracket": "proof and refutation", "certified": "proof", "refuted": "refutation",
+                         "undecided": "undecided"}[self.status]}
+
+    def summary(self) -> str:
+        """One line: the certified k with what each end is (proof / refutation / undecided)."""
+        parts = []
+        if self.k_certified is not None:
+            parts.append(f"S > 0 proved for k = {self.k_certified:.4g} (proof, certificate)")
+        if self.k_refuted is not None:
+            parts.append(f"refuted at k = {self.k_refuted:.4g} (witness, S < 0 proved)")
+        if self.undecided is not None:
+            parts.append(f"undecided at k = {self.undecided['k']:.4g} ({self.undecided['fraction']:.2g} of the "
+                         "domain left)")
+        if not parts:
+            parts.append("nothing decided")
+        head = "certified k"
+        if self.status == "bracket":
+            head += f" in ({self.k_refuted:.4g}, {self.k_certified:.4g}]"
+        if self.monotone is False:
+            parts.append("NOT monotone in k")
+        return f"{head}: " + "; ".join(parts) + f" [{self.seconds:.1f} s]"
+
+
+def find_k(
+    scenario: Scenario,
+    region: Region,
+    *,
+    rel_width: float = 0.15,
+    k_grid: tuple[float, ...] = DEFAULT_K_GRID,
+    time_limit: float | None = None,
+    max_boxes: int | None = None,
+    statement: str = "S",
+    executor: Executor | None = None,
+    workers: int | None = 1,
+    out: str | Path | None = None,
+    progress: bool = False,
+) -> CertifiedK:
+    """Bracket the threshold k on ``region``: largest refuted and smallest certified k.
+
+    Parameters
+    ----------
+    rel_width : float
+        Stop when k_certified / k_refuted - 1 <= rel_width.
+    k_grid : tuple of float
+        Ascending grid tried first.
+    time_limit : float, optional
+        Total budget in seconds (each certify call gets what is left).
+    out : path, optional
+        Directory for the certificate of the smallest certified k (``certificate.npz``).
+
+    Example
+    -------
+    >>> from navsym import load_scenario, Region
+    >>> r = find_k(load_scenario("triangle_complete"), Region(epsilon=0.02, boundary_clearance=0.2),
+    ...            time_limit=5)  # doctest: +SKIP
+    """
+    if not (isinstance(rel_width, (int, float)) and 0 < rel_width < 10):
+        raise ParameterError(f"argument --rel-width: a number in (0, 10), got {rel_width!r}")
+    grid = sorted(float(k) for k in k_grid)
+    if not grid or grid[0] <= 0:
+        raise ParameterError("k grid: positive values needed")
+    t0 = time.monotonic()
+    own = executor is None
+    ex = get_executor(workers) if own else executor
+    runs: list[dict[str, Any]] = []
+    best_ref: CertifyResult | None = None
+    best_cert: CertifyResult | None = None
+    cert_path: str | None = None
+    undecided: dict[str, Any] | None = None
+    monotone: bool | None = None
+
+    def left() -> float | None:
+        return None if time_limit is None else max(time_limit - (time.monotonic() - t0), 1e-3)
+
+    def run(k: float) -> CertifyResult:
+        nonlocal cert_path
+        target = None
+        if out is not None:
+            target = Path(out) / f"certificate_k{len(runs)}.npz"
+        r = certify(scenario, region, k=k, statement=statement, time_limit=left(), max_boxes=max_boxes,
+                    executor=ex, out=target, progress=progress)
+        runs.append({"k": k, "verdict": r.verdict, "boxes": r.boxes, "seconds": round(r.seconds, 3),
+                     "undecided_fraction": r.undecided_fraction})
+        return r
+
+    try:
+        for k in grid:
+            if time_limit is not None and time.monotonic() - t0 >= time_limit:
+                break
+            r = run(k)
+            if r.verdict == "refuted":
+                best_ref = r
+                continue
+            if r.verdict == "certified":
+                best_cert = r
+            else:
+                undecided = {"k": k, "fraction": r.undecided_fraction, "reason": r.reason}
+            break
+        # geometric bisection between the two ends
+        while (best_ref is not None and best_cert is not None and undecided is None
+               and best_cert.k_lo / best_ref.k_lo - 1.0 > rel_width):
+            if time_limit is not None and time.monotonic() - t0 >= time_limit:
+                break
+            k = math.sqrt(best_ref.k_lo * best_cert.k_lo)
+            r = run(k)
+            if r.verdict == "refuted":
+                best_ref = r
+            elif r.verdict == "certified":
+                best_cert = r
+            else:
+                undecided = {"k": k, "fraction": r.undecided_fraction, "reason": r.reason}
+    finally:
+        if own:
+            ex.close()
+    if best_cert is not None and best_cert.certificate is not None:
+        final = Path(out) / "certificate.npz"
+        Path(best_cert.certificate).replace(final)
+        cert_path = str(final)
+        for p in Path(out).glob("certificate_k*.npz"):  # certificates of larger k are superseded
+            p.unlink()
+    if best_ref is not None and best_cert is not None and best_ref.k_lo > best_cert.k_lo:
+        monotone = False
+    return CertifiedK(
+        k_refuted=None if best_ref is None else best_ref.k_lo,
+        k_certified=None if best_cert is None else best_cert.k_lo,
+        witness=None if best_ref is None else best_ref.witness,
+        certificate=cert_path, undecided=undecided, monotone=monotone, runs=runs,
+        seconds=time.monotonic() - t0, region=region, rel_width=rel_width, statement=statement)
+
+
+def certified_k(model: Any, region: Region, time_limit: float = 20.0, executor: Executor | None = None,
+                rel_width: float = 0.15, out: str | Path | None = None) -> CertifiedK:
+    """The certified k of a model's scenario within ``time_limit`` seconds (for kbound / verify).
+
+    Parameters
+    ----------
+    model : NavModel or Scenario
+    region : Region
+        Only the clearances are used: ``epsilon`` and ``boundary_clearance`` (other options of the
+        region, such as delta, are dropped, and the returned ``region`` says so by its value).
+    time_limit : float
+        Total budget; what is not decided in it is reported as undecided with the fraction left.
+    executor : Executor, optional
+        Default: this process.
+
+    Returns
+    -------
+    CertifiedK
+        ``.summary()`` is one line for reports; ``.to_dict()`` for JSON.
+
+    Example
+    -------
+    >>> from navsym import load_scenario, Region
+    >>> ck = certified_k(load_scenario("triangle_complete"), Region(epsilon=0.02, boundary_clearance=0.2),
+    ...                  time_limit=10)  # doctest: +SKIP
+    >>> ck.summary()  # doctest: +SKIP
+    """
+    sc = model if isinstance(model, Scenario) else model.scenario
+    reg = Region(epsilon=region.epsilon, boundary_clearance=region.boundary_clearance)
+    return find_k(sc, reg, rel_width=rel_width, time_limit=time_limit, executor=executor, workers=1, out=out)

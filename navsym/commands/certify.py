@@ -1,0 +1,165 @@
+"""``navsym certify SCENARIO``: prove or refute S > 0 on a region (rigorous), or re-check a certificate.
+
+Exit status: 0 certified (for ``--find-k``: a certified k was found), 1 refuted (no certified k),
+3 undecided, 2 bad input.  ``--recheck FILE``: 0 accepted, 1 rejected, 2 bad file.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import sys
+from pathlib import Path
+
+from ..errors import ParameterError
+from ..executor import get_executor
+from ..region import Region
+from ..scenario import load_scenario
+from . import _common
+
+EXIT = {"certified": 0, "refuted": 1, "undecided": 3}
+FILES = ("certificate.npz", "certify.json")
+
+
+def register(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser("certify", help="prove (certificate) or refute (witness) S > 0 on a region, rigorously")
+    p.add_argument("scenario", metavar="SCENARIO", nargs="?", default=None,
+                   help="built-in name or path to a .toml file")
+    mode = p.add_mutually_exclusive_group()
+    mode.add_argument("--k", type=float, default=None, help="the k to decide (default: the scenario's)")
+    mode.add_argument("--find-k", action="store_true",
+                      help="bracket the threshold: largest refuted and smallest certified k")
+    mode.add_argument("--all-k-above", type=float, default=None, metavar="K",
+                      help="certify every k >= K at once (t = 1/k is a coordinate)")
+    mode.add_argument("--recheck", default=None, metavar="FILE",
+                      help="re-verify a certificate with the independent arb evaluator")
+    p.add_argument("--epsilon", type=float, default=None, help="clearance between agents and obstacles (default d/10)")
+    p.add_argument("--delta", type=float, default=None,
+                   help="floor delta^2 on every edge label (not supported by certificate format 1)")
+    p.add_argument("--boundary-clearance", type=float, default=None, metavar="B",
+                   help="every agent at least B inside the workspace boundary (default epsilon); "
+                        "B >= d with no obstacles lets the search run in relative coordinates")
+    p.add_argument("--per-agent", action="store_true", help="decide P_i > 0 for every agent instead of S > 0")
+    p.add_argument("--time-limit", type=float, default=600.0, metavar="S", help="budget in seconds (default 600)")
+    p.add_argument("--max-boxes", type=int, default=None, metavar="M", help="budget in boxes")
+    p.add_argument("--rel-width", type=float, default=0.15, help="--find-k: relative bracket width (default 0.15)")
+    ex = p.add_mutually_exclusive_group()
+    ex.add_argument("--workers", type=int, default=None, metavar="W",
+                    help="local worker processes (default: the number of cores; 1 = this process)")
+    ex.add_argument("--scheduler", default=None, metavar="ADDR",
+                    help="a Dask scheduler address (start one with `dask scheduler`, workers with "
+                         "`dask worker ADDR`)")
+    p.add_argument("--out", default=None, metavar="DIR",
+                   help="write certificate.npz and certify.json here (default certificates/SCENARIO)")
+    p.add_argument("--force", action="store_true", help="overwrite files in --out")
+    p.add_argument("--json", action="store_true", help="print one JSON object on stdout; progress on stderr")
+    p.add_argument("--quiet", action="store_true", help="no progress line on stderr")
+    p.set_defaults(func=run)
+
+
+def _positive(flag: str, v: float | None, allow_zero: bool = False) -> None:
+    if v is None:
+        return
+    if not math.isfinite(v) or v < 0 or (v == 0 and not allow_zero):
+        raise ParameterError(f"argument {flag}: must be a finite number {'>=' if allow_zero else '>'} 0, got {v:g}")
+
+
+def run(args: argparse.Namespace) -> int:
+    if args.recheck is not None:
+        return recheck(args)
+    if args.scenario is None:
+        raise ParameterError("argument SCENARIO: required (or give --recheck FILE)")
+    sc = load_scenario(args.scenario)
+    _positive("--k", args.k)
+    _positive("--all-k-above", args.all_k_above)
+    _positive("--epsilon", args.epsilon)
+    _positive("--boundary-clearance", args.boundary_clearance, allow_zero=True)
+    _positive("--time-limit", args.time_limit)
+    _positive("--rel-width", args.rel_width)
+    if args.max_boxes is not None and args.max_boxes < 1:
+        raise ParameterError(f"argument --max-boxes: a positive integer, got {args.max_boxes}")
+    if args.delta is not None:
+        raise ParameterError("argument --delta: an edge-label floor is not supported by the certifier "
+                             "(certificate format 1 states clearance constraints only)")
+    if args.per_agent and args.find_k:
+        pass  # allowed: the bracket of the per-agent statement
+    eps = sc.d / 10 if args.epsilon is None else args.epsilon
+    if eps >= sc.R:
+        raise ParameterError(f"argument --epsilon: must be < R = {sc.R:g}, got {eps:g}")
+    if args.boundary_clearance is not None and args.boundary_clearance >= sc.R:
+        raise ParameterError(f"argument --boundary-clearance: must be < R = {sc.R:g}, got {args.boundary_clearance:g}")
+    region = Region(epsilon=eps, boundary_clearance=args.boundary_clearance)
+    out = Path(args.out) if args.out is not None else Path("certificates") / sc.name
+    out_dir = _common.prepare_out_dir(out, FILES, args.force)
+    executor = get_executor(args.workers, args.scheduler)
+    statement = "P" if args.per_agent else "S"
+    progress = not args.quiet
+    from ..certify import certify, find_k
+
+    try:
+        if args.find_k:
+            res = find_k(sc, region, rel_width=args.rel_width, time_limit=args.time_limit,
+                         max_boxes=args.max_boxes, statement=statement, executor=executor, out=out_dir,
+                         progress=progress)
+            data = res.to_dict()
+            verdict = {"bracket": "certified", "certified": "certified", "refuted": "refuted",
+                       "undecided": "undecided"}[res.status]
+            und = res.undecided["fraction"] if res.undecided else 0.0
+            data.update({"verdict": verdict, "boxes": sum(r["boxes"] for r in res.runs),
+                         "undecided_fraction": und, "scenario": sc.name})
+            if data["witness"] is not None:
+                data["witness"] = {"configuration": data["witness"]["configuration"],
+                                   "S_upper": data["witness"]["S_upper"], "k": data["witness"]["k"]}
+            line = res.summary()
+        else:
+            r = certify(sc, region, k=args.k, k_all_above=args.all_k_above, statement=statement,
+                        time_limit=args.time_limit, max_boxes=args.max_boxes, executor=executor,
+                        out=out_dir, progress=progress)
+            data = r.to_dict()
+            data["scenario"] = sc.name
+            verdict = r.verdict
+            line = r.summary()
+    finally:
+        executor.close()
+    (out_dir / "certify.json").write_text(json.dumps(data, indent=1, allow_nan=False) + "\n")
+    if args.json:
+        _common.print_json(data)
+    else:
+        out_c = _common.console()
+        out_c.print(f"[bold]{sc.name}[/bold]: region {region.describe(sc)}")
+        out_c.print(line)
+        if data.get("witness"):
+            w = data["witness"]
+            out_c.print("witness configuration: " + " ".join(
+                "(" + ", ".join(f"{x:.17g}" for x in row) + ")" for row in w["configuration"]))
+        if data.get("certificate"):
+            out_c.print(f"certificate: {data['certificate']} (re-check: navsym certify --recheck "
+                        f"{data['certificate']})")
+        out_c.print(f"wrote {out_dir / 'certify.json'}")
+    return EXIT[verdict]
+
+
+def recheck(args: argparse.Namespace) -> int:
+    path = Path(args.recheck)
+    if not path.is_file():
+        raise ParameterError(f"argument --recheck: no such file {str(path)!r}")
+    try:
+        from ..certify import arb
+    except ImportError:
+        raise ParameterError("argument --recheck: the arb re-checker (navsym.certify.arb) is not part "
+                             "of this build") from None
+    executor = get_executor(args.workers, args.scheduler)
+    try:
+        res = arb.recheck_certificate(path, executor=executor)
+    except (ValueError, KeyError, OSError) as exc:
+        print(f"navsym: error: --recheck {str(path)!r}: {exc}", file=sys.stderr)
+        return 2
+    finally:
+        executor.close()
+    if args.json:
+        _common.print_json({"ok": res.ok, "leaves": res.leaves, "failures": list(res.failures),
+                            "seconds": res.seconds, "certificate": str(path)})
+    else:
+        _common.console().print(res.summary())
+    return 0 if res.ok else 1
