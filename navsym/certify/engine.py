@@ -39,6 +39,10 @@ CERTIFICATE_FORMAT = "navsym.certificate/1"
 _LAST_PENDING: list = []  # the undecided boxes of the last undecided run (for diagnostics)
 #: Boxes per worker task (one vectorised interval evaluation).
 BATCH = 4096
+#: Boxes narrower than this (relative to the domain, every coordinate) are not split further.
+MIN_WIDTH = 2.0**-36
+#: Boxes taken from the stack per round (split into BATCH-sized tasks).
+CHUNK = 4 * BATCH
 
 
 @dataclasses.dataclass
@@ -277,6 +281,7 @@ def certify(
     rule_counts = {name: 0 for name in RULES.values()}
     # pending boxes: a stack of blocks (lo, hi, ids, parent lower bound)
     stack = [(dom_lo[None].copy(), dom_hi[None].copy(), np.zeros(1, np.int64), np.full(1, -np.inf))]
+    stuck: list[tuple] = []
     next_id = 1
     boxes = 0
     decided = 0.0
@@ -284,7 +289,7 @@ def certify(
     witness = None
     reason = ""
     interrupted = False
-    chunk = BATCH * max(1, ex.workers) * 2
+    chunk = CHUNK  # independent of the executor: the same boxes in the same order everywhere
     try:
         while stack:
             if time_limit is not None and time.monotonic() - t0 > time_limit:
@@ -330,6 +335,11 @@ def certify(
             leaf_bound.append(bound[leaf])
             leaf_info.append(info[leaf])
             sp = np.flatnonzero(~leaf)
+            # boxes too small to split further (a zero of S, e.g. a critical point) stay undecided
+            tiny = ((hi[sp] - lo[sp]) / dom_w).max(axis=1) < MIN_WIDTH
+            if tiny.any():
+                stuck.append((lo[sp[tiny]], hi[sp[tiny]], ids[sp[tiny]], np.maximum(flo[sp[tiny]], plb[sp[tiny]])))
+                sp = sp[~tiny]
             m = len(sp)
             first = next_id + 2 * np.arange(m, dtype=np.int64)
             ch = np.full(len(ids), -1, np.int64)
@@ -369,6 +379,11 @@ def certify(
         return CertifyResult("refuted", seconds=seconds, best_lower=None,
                              witness={"configuration": witness["configuration"], "S_upper": witness["upper"],
                                       "k": witness["k"]}, **common)
+    if stuck and not stack and not reason:
+        reason = f"{sum(len(b[0]) for b in stuck)} boxes narrower than {MIN_WIDTH:g} of the domain not decided"
+    stack = stack + stuck
+    queue = sum(len(b[0]) for b in stack)
+    lower = min((float(b[3].min()) for b in stack if len(b[3])), default=np.inf)
     if stack and (interrupted or reason):
         vol = sum(float(np.prod((b[1] - b[0]) / dom_w, axis=1).sum()) for b in stack)
         global _LAST_PENDING
