@@ -9,10 +9,12 @@ GeneratedController, generate_controller    -- standalone per-agent controller C
 Region, check_condition, CheckResult        -- the decrease condition S > 0 on a region
 k_bounds, empirical_k, KBoundResult         -- k for a scenario: (23), corrected, empirical
 paper_k_bound, corrected_k_bound            -- (23) as printed; the corrected sufficient bound
+certify, find_k, certified_k                -- rigorous proof / refutation of S > 0 (navsym.certify)
 """
 
 from . import plot
 from .bounds import corrected_k_bound, paper_k_bound
+from .certify import CertifiedK, CertifyResult, certified_k, certify, find_k
 from .check import CheckResult, check_condition
 from .embedded import GeneratedController, generate_controller
 from .errors import BuildError, NavsymError, ParameterError, ScenarioError, SingularityError
@@ -32,4 +34,5 @@ __all__ = [
     "GeneratedController", "generate_controller",
     "Region", "CheckResult", "check_condition", "KBoundResult", "empirical_k", "k_bounds",
     "paper_k_bound", "corrected_k_bound",
+    "certify", "CertifyResult", "find_k", "certified_k", "CertifiedK",
 ]

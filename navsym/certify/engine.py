@@ -139,9 +139,12 @@ def _finite(x):
 class _Progress:
     """One status line on stderr, at most every ``every`` seconds."""
 
-    def __init__(self, enabled: bool, label: str, every: float = 1.0):
-        self.enabled, self.label, self.every = enabled, label, every
-        self.last = 0.0
+    def __init__(self, enabled: bool, label: str, every: float | None = None):
+        self.enabled, self.label = enabled, label
+        self.tty = sys.stderr.isatty()
+        # a terminal gets one line rewritten every second; a log file a new line every 10 s
+        self.every = every if every is not None else (1.0 if self.tty else 10.0)
+        self.last = time.monotonic()
 
     def __call__(self, boxes, rate, decided, queue, lower, upper, final=False):
         now = time.monotonic()
@@ -150,19 +153,21 @@ class _Progress:
         self.last = now
         lo = "-" if not np.isfinite(lower) else f"{lower:.3g}"
         up = "-" if not np.isfinite(upper) else f"{upper:.3g}"
-        sys.stderr.write(f"\r{self.label}: {boxes} boxes, {rate:,.0f} boxes/s, decided {100 * decided:.2f}% "
+        cr = "\r" if self.tty else ""
+        sys.stderr.write(f"{cr}{self.label}: {boxes} boxes, {rate:,.0f} boxes/s, decided {100 * decided:.2f}% "
                          f"of the volume, queue {queue}, bounds on undecided boxes: lower {lo}, "
                          f"smallest point value {up}   ")
-        if final:
+        if final or not self.tty:
             sys.stderr.write("\n")
         sys.stderr.flush()
 
 
 def _check_k(k_lo, k_hi):
-    for name, v in (("k", k_lo), ("k", k_hi)):
+    for v in (k_lo, k_hi):
         if v is None:
             continue
-        if isinstance(v, bool) or not isinstance(v, (int, float, np.floating, np.integer)) or not np.isfinite(v) or v <= 0:
+        number = isinstance(v, (int, float, np.floating, np.integer)) and not isinstance(v, bool)
+        if not number or not np.isfinite(v) or v <= 0:
             raise ParameterError(f"argument --k: k must be a finite number > 0, got {v!r}")
     if k_hi is not None and k_hi < k_lo:
         raise ParameterError(f"argument --k: empty k range [{k_lo}, {k_hi}]")

@@ -407,7 +407,7 @@ class _Chain:
     r's interval; it is intersected with the natural enclosure.
     """
 
-    def __init__(self, root: int, breaks: list[float], pieces: list["IntervalFunction"]):
+    def __init__(self, root: int, breaks: list[float], pieces: list[IntervalFunction]):
         self.root = root
         self.breaks = breaks
         self.pieces = pieces
@@ -460,7 +460,7 @@ def _univariate_chains(prog: list[tuple], min_ops: int = 4) -> dict[int, _Chain]
         roots = {U[a] for a in _args_of(op, args)} - {CONST}
         U[v] = CONST if not roots else (roots.pop() if len(roots) == 1 else v)
     chains: dict[int, _Chain] = {}
-    for v, (op, args) in defs.items():
+    for v in defs:
         r = U[v]
         if r in (CONST, v):
             continue

@@ -1,0 +1,90 @@
+"""Benchmark of ``navsym certify`` against the targets of issue 9 (one core, this process).
+
+Prints, per case: verdict, boxes, boxes/s, wall seconds and CPU seconds of this process, and the
+target.  The machine may be shared: CPU seconds (``time.process_time``) are what one core spent;
+wall seconds include waiting for the CPU.  Each case has a time cap (``--cap`` seconds, wall);
+a capped case reports ``undecided`` with the share of the domain left.
+
+Cases
+-----
+1. ``triangle_complete``, k = 100, epsilon 0.02, boundary clearance 0.2 (4 relative coordinates);
+   target <= 3 s.
+2. ``triangle_complete --find-k`` bracket to 15 %; target <= 60 s.
+3. one obstacle, full 6-D: ``triangle_complete`` with an obstacle at (0, -0.45) (navsym's choice,
+   the prototype's position is not recorded), boundary clearance 0.2, k = 300; target <= 60 s.
+4. ``triangle`` and ``diamond`` at epsilon 0.02 with the boundary term active (boundary clearance
+   = epsilon, absolute coordinates), k = the scenario's, within the cap.
+
+Run: ``python benchmarks/bench_certify.py [--cap 120] [--cases 1 2 3 4]``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import time
+
+import navsym
+from navsym import Region
+from navsym.certify import certify, find_k
+
+
+def _row(name, verdict, boxes, wall, cpu, target, extra=""):
+    rate = boxes / cpu if cpu > 0 else float("nan")
+    t = "-" if target is None else f"{target:g} s"
+    ok = "" if target is None else ("meets" if cpu <= target and verdict != "undecided" else "MISSES")
+    print(f"{name:<44} {verdict:<10} {boxes:>9} {rate:>10,.0f} {wall:>8.1f} {cpu:>8.1f} {t:>7} {ok:<7} {extra}",
+          flush=True)
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--cap", type=float, default=120.0, help="wall-clock cap per case (s)")
+    ap.add_argument("--cases", type=int, nargs="*", default=[1, 2, 3, 4])
+    args = ap.parse_args()
+    print(f"bench_certify: {time.strftime('%Y-%m-%d %H:%M:%S UTC', time.gmtime())}, cap {args.cap:g} s per case")
+    print(f"{'case':<44} {'verdict':<10} {'boxes':>9} {'boxes/s':>10} {'wall s':>8} {'cpu s':>8} "
+          f"{'target':>7} {'':<7} notes")
+    tc = navsym.load_scenario("triangle_complete")
+    inactive = Region(epsilon=0.02, boundary_clearance=0.2)
+    if 1 in args.cases:
+        c0, t0 = time.process_time(), time.monotonic()
+        r = certify(tc, inactive, k=100, time_limit=args.cap)
+        _row("triangle_complete k=100 (4-D relative)", r.verdict, r.boxes, time.monotonic() - t0,
+             time.process_time() - c0, 3.0, _note(r))
+    if 2 in args.cases:
+        c0, t0 = time.process_time(), time.monotonic()
+        fk = find_k(tc, inactive, rel_width=0.15, time_limit=args.cap)
+        boxes = sum(x["boxes"] for x in fk.runs)
+        _row("triangle_complete --find-k (15 %)", fk.status, boxes, time.monotonic() - t0,
+             time.process_time() - c0, 60.0, fk.summary())
+        for x in fk.runs:
+            print(f"    k = {x['k']:<10.4g} {x['verdict']:<10} {x['boxes']:>9} boxes {x['seconds']:>8.1f} s "
+                  f"(left {x['undecided_fraction']:.3g})")
+    if 3 in args.cases:
+        d = tc.to_dict()
+        d["name"] = "triangle_complete_obstacle"
+        d["obstacles"] = [[0.0, -0.45]]
+        sc = navsym.Scenario.from_dict(d)
+        c0, t0 = time.process_time(), time.monotonic()
+        r = certify(sc, inactive, k=300, time_limit=args.cap)
+        _row("one obstacle, 6-D, k=300", r.verdict, r.boxes, time.monotonic() - t0,
+             time.process_time() - c0, 60.0, _note(r))
+    if 4 in args.cases:
+        for name in ("triangle", "diamond"):
+            sc = navsym.load_scenario(name)
+            c0, t0 = time.process_time(), time.monotonic()
+            r = certify(sc, Region(epsilon=0.02), k=sc.k, time_limit=args.cap)
+            _row(f"{name} k={sc.k:g}, boundary active ({sc.n_agents * sc.dim}-D)", r.verdict, r.boxes,
+                 time.monotonic() - t0, time.process_time() - c0, None, _note(r))
+
+
+def _note(r) -> str:
+    if r.verdict == "undecided":
+        return f"{r.undecided_fraction:.3g} of the domain left ({r.undecided_boxes} boxes): {r.reason}"
+    if r.verdict == "refuted":
+        return f"witness S <= {r.witness['S_upper']:.3g} ({r.reason or 'box search'})"
+    return f"{r.leaves} leaves, rules {r.rule_counts}"
+
+
+if __name__ == "__main__":
+    main()
