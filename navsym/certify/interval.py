@@ -11,9 +11,10 @@ Each operation has an interval rule that contains the exact real result of the o
 every pair of real arguments in its input intervals, and every computed bound is then moved
 outward:
 
-* ``+ - * / sqrt`` (IEEE 754 correctly rounded): one ``np.nextafter`` step on each bound;
+* ``+ - * / sqrt`` (IEEE 754 correctly rounded): each bound moved outward by |x| 2^-51 + 2^-1074
+  (at least one ulp, see :func:`down`);
 * ``exp log`` (numpy's SIMD kernels, documented error a few ulp): a relative widening of
-  2^-40 (about 4000 ulp) plus one ``nextafter`` step;
+  2^-40 (about 4000 ulp) plus the step above;
 * ``pow`` through ``exp(y log x)`` with the two rules above;
 * comparisons give [0, 0], [1, 1] or [0, 1]; ``if_else_zero(c, x)`` is x, 0 or hull(x, 0);
   the pattern ``if_else_zero(c, x) + if_else_zero(!c, y)`` (CasADi's ``if_else``) is fused
@@ -53,25 +54,45 @@ _INF = np.inf
 LIB_REL = 2.0**-40
 
 
+_REL = 2.0**-51   # >= 2 ulp relative to |x| for normal numbers
+_ABS = 2.0**-1074  # the smallest subnormal: covers the absolute error of results near underflow
+
+
 def down(x: np.ndarray) -> np.ndarray:
-    """One ulp towards -inf (a sound lower bound of a correctly rounded result)."""
-    return np.nextafter(x, -_INF)
+    """A lower bound of every real whose round-to-nearest result is x.
+
+    For a correctly rounded operation with result x the exact value v satisfies
+    |v - x| <= |x| 2^-53 (normal range) or <= 2^-1075 (subnormal range).  Then
+    fl(x - (|x| 2^-51 + 2^-1074)) <= x - |x| 2^-51 + |x| (1 + 2^-50) 2^-53 < x - 2 |x| 2^-53 <= v
+    (and x - 2^-1074 <= v in the subnormal range, where that subtraction is exact).  Written with
+    plain arithmetic because ``np.nextafter`` is not vectorised (about 20x slower).  -inf stays;
+    +inf (a result that overflowed) gets the largest finite double as its lower bound.
+    """
+    with np.errstate(invalid="ignore", over="ignore"):
+        r = x - (np.abs(x) * _REL + _ABS)
+    if np.isnan(r).any():  # x = +inf: inf - inf
+        r = np.where(np.isnan(r), np.finfo(float).max, r)
+    return r
 
 
 def up(x: np.ndarray) -> np.ndarray:
-    """One ulp towards +inf."""
-    return np.nextafter(x, _INF)
+    """An upper bound of every real whose round-to-nearest result is x (see :func:`down`)."""
+    with np.errstate(invalid="ignore", over="ignore"):
+        r = x + (np.abs(x) * _REL + _ABS)
+    if np.isnan(r).any():  # x = -inf
+        r = np.where(np.isnan(r), -np.finfo(float).max, r)
+    return r
 
 
 def _lib_down(x: np.ndarray) -> np.ndarray:
-    with np.errstate(invalid="ignore"):
-        y = np.nextafter(x - np.abs(x) * LIB_REL, -_INF)
+    with np.errstate(invalid="ignore", over="ignore"):
+        y = down(x - np.abs(x) * LIB_REL)
     return np.where(np.isnan(y), -_INF, y)
 
 
 def _lib_up(x: np.ndarray) -> np.ndarray:
-    with np.errstate(invalid="ignore"):
-        y = np.nextafter(x + np.abs(x) * LIB_REL, _INF)
+    with np.errstate(invalid="ignore", over="ignore"):
+        y = up(x + np.abs(x) * LIB_REL)
     return np.where(np.isnan(y), _INF, y)
 
 
@@ -93,6 +114,17 @@ def i_sub(a, b):
 
 
 def i_mul(a, b):
+    # fast paths by sign (checked on the whole batch): 2 products instead of 4 and no min/max
+    if a[0].min() >= 0 and b[0].min() >= 0:
+        with np.errstate(invalid="ignore", over="ignore"):
+            lo, hi = a[0] * b[0], a[1] * b[1]
+        if np.isnan(lo).any() or np.isnan(hi).any():  # 0 * inf: fall back to the general rule
+            return _mul_general(a, b)
+        return down(lo), up(hi)
+    return _mul_general(a, b)
+
+
+def _mul_general(a, b):
     with np.errstate(invalid="ignore", over="ignore"):
         p1, p2, p3, p4 = a[0] * b[0], a[0] * b[1], a[1] * b[0], a[1] * b[1]
     lo = np.fmin(np.fmin(p1, p2), np.fmin(p3, p4))
@@ -117,6 +149,15 @@ def i_twice(a):
 
 
 def i_div(a, b):
+    if b[0].min() > 0 and a[0].min() >= 0:  # both non-negative, divisor positive
+        with np.errstate(invalid="ignore", divide="ignore", over="ignore"):
+            lo, hi = a[0] / b[1], a[1] / b[0]
+        if not (np.isnan(lo).any() or np.isnan(hi).any()):
+            return np.maximum(down(lo), 0.0), up(hi)
+    return _div_general(a, b)
+
+
+def _div_general(a, b):
     zero_in = (b[0] <= 0) & (b[1] >= 0)
     with np.errstate(invalid="ignore", divide="ignore", over="ignore"):
         q1, q2, q3, q4 = a[0] / b[0], a[0] / b[1], a[1] / b[0], a[1] / b[1]
