@@ -127,6 +127,10 @@ def i_mul(a, b):
 def _mul_general(a, b):
     with np.errstate(invalid="ignore", over="ignore"):
         p1, p2, p3, p4 = a[0] * b[0], a[0] * b[1], a[1] * b[0], a[1] * b[1]
+    lo = np.minimum(np.minimum(p1, p2), np.minimum(p3, p4))
+    hi = np.maximum(np.maximum(p1, p2), np.maximum(p3, p4))
+    if not (np.isnan(lo).any() or np.isnan(hi).any()):  # the usual case: no 0 * inf
+        return down(lo), up(hi)
     lo = np.fmin(np.fmin(p1, p2), np.fmin(p3, p4))
     hi = np.fmax(np.fmax(p1, p2), np.fmax(p3, p4))
     # only 0 * inf gives NaN (inputs carry no NaN); all four NaN means [0,0] * [inf, inf]
@@ -136,11 +140,11 @@ def _mul_general(a, b):
 
 
 def i_sq(a):
+    # the smallest |x| on [lo, hi]: lo (lo >= 0), -hi (hi <= 0), 0 (straddling)
+    m = np.maximum(np.maximum(a[0], -a[1]), 0.0)
+    M = np.maximum(-a[0], a[1])
     with np.errstate(over="ignore"):
-        l2, h2 = a[0] * a[0], a[1] * a[1]
-    straddle = (a[0] < 0) & (a[1] > 0)
-    lo = np.where(straddle, 0.0, np.minimum(l2, h2))
-    hi = np.maximum(l2, h2)
+        lo, hi = m * m, M * M
     return np.maximum(down(lo), 0.0), up(hi)
 
 
@@ -161,6 +165,11 @@ def _div_general(a, b):
     zero_in = (b[0] <= 0) & (b[1] >= 0)
     with np.errstate(invalid="ignore", divide="ignore", over="ignore"):
         q1, q2, q3, q4 = a[0] / b[0], a[0] / b[1], a[1] / b[0], a[1] / b[1]
+    if not zero_in.any():
+        lo = np.minimum(np.minimum(q1, q2), np.minimum(q3, q4))
+        hi = np.maximum(np.maximum(q1, q2), np.maximum(q3, q4))
+        if not (np.isnan(lo).any() or np.isnan(hi).any()):  # no inf / inf
+            return down(lo), up(hi)
     lo = np.fmin(np.fmin(q1, q2), np.fmin(q3, q4))
     hi = np.fmax(np.fmax(q1, q2), np.fmax(q3, q4))
     lo = np.where(zero_in | np.isnan(lo), -_INF, down(lo))
