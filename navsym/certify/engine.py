@@ -287,6 +287,7 @@ def certify(
     # pending boxes: a stack of blocks (lo, hi, ids, parent lower bound)
     stack = [(dom_lo[None].copy(), dom_hi[None].copy(), np.zeros(1, np.int64), np.full(1, -np.inf))]
     stuck: list[tuple] = []
+    current = None
     next_id = 1
     boxes = 0
     decided = 0.0
@@ -303,7 +304,7 @@ def certify(
             if max_boxes is not None and boxes >= max_boxes:
                 reason = f"box limit {max_boxes}"
                 break
-            lo, hi, ids, plb = stack.pop()
+            lo, hi, ids, plb = current = stack.pop()
             if len(lo) > chunk:
                 stack.append((lo[:-chunk], hi[:-chunk], ids[:-chunk], plb[:-chunk]))
                 lo, hi, ids, plb = lo[-chunk:], hi[-chunk:], ids[-chunk:], plb[-chunk:]
@@ -311,6 +312,7 @@ def certify(
                 take = max(1, max_boxes - boxes)
                 stack.append((lo[:-take], hi[:-take], ids[:-take], plb[:-take]))
                 lo, hi, ids, plb = lo[-take:], hi[-take:], ids[-take:], plb[-take:]
+            current = (lo, hi, ids, plb)
             tasks = [(spec, lo[s:s + BATCH], hi[s:s + BATCH], k_lo, k_hi, dom_w)
                      for s in range(0, len(lo), BATCH)]
             results = list(ex.imap(classify_batch, tasks))
@@ -363,6 +365,7 @@ def certify(
                 # second children below the first ones: the first child is processed first
                 stack.append((np.concatenate([l2, l]), np.concatenate([h, h1]),
                               np.concatenate([first + 1, first]), np.concatenate([f, f])))
+            current = None
             el = time.monotonic() - t0
             queue = sum(len(b[0]) for b in stack)
             lower = min((float(b[3].min()) for b in stack if len(b[3])), default=np.inf)
@@ -370,6 +373,8 @@ def certify(
     except KeyboardInterrupt:
         interrupted = True
         reason = "interrupted"
+        if current is not None:  # the boxes in flight are still undecided
+            stack.append(current)
     finally:
         if own:
             ex.close()

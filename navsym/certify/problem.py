@@ -323,7 +323,23 @@ def problem_for(spec: Spec) -> Problem:
     """The :class:`Problem` of ``spec``, built once per process."""
     from ..executor import worker_cache
 
+    worker_cache("navsym.certify.sigint", _ignore_sigint_in_workers)
     return worker_cache(spec.key, lambda: Problem(spec))
+
+
+def _ignore_sigint_in_workers() -> bool:
+    """In a worker process, Ctrl-C is the parent's business (it stops the search and reports
+    ``undecided``); the workers ignore SIGINT instead of printing tracebacks."""
+    import multiprocessing
+    import signal
+
+    if multiprocessing.parent_process() is None:
+        return False
+    try:
+        signal.signal(signal.SIGINT, signal.SIG_IGN)
+    except ValueError:  # not the main thread (a Dask worker thread)
+        return False
+    return True
 
 
 def classify_batch(task: tuple) -> dict[str, Any]:
