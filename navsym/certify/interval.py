@@ -219,6 +219,13 @@ def i_pow(a, b):
     return lo, hi
 
 
+def i_powmul(x, e):
+    """x * x^e for x >= 0, enclosed as x^(e + 1) (equal for x > 0; at x = 0 the product is
+    0 * 0^e, undefined for e < 0, and x^(e + 1) is its continuous extension there)."""
+    one = np.ones_like(e[0])
+    return i_pow(x, i_add(e, (one, one)))
+
+
 def i_fabs(a):
     straddle = (a[0] < 0) & (a[1] > 0)
     la, ha = np.abs(a[0]), np.abs(a[1])
@@ -299,6 +306,7 @@ _UNARY = {
 #: Every SX operation this module has a rule for (besides input, output, constant).
 SUPPORTED_OPS = frozenset(_BINARY) | frozenset(_UNARY) | {ca.OP_CONST, ca.OP_INPUT, ca.OP_OUTPUT}
 _IF_ELSE = -1  # fused pseudo-op
+_POWMUL = -3   # x * x^e, fused
 
 
 def op_name(op: int) -> str:
@@ -370,6 +378,14 @@ class IntervalFunction:
                         op, args = _IF_ELSE, (ca_, pa[1][1], pb[1][1])
                     elif na and na[0] == ca.OP_NOT and na[1][0] == cb:
                         op, args = _IF_ELSE, (cb, pb[1][1], pa[1][1])
+            # x * x^e (navsym computes beta^(1/k) as beta * beta^(1/k - 1), finite at contact
+            # for k <= 1): enclose it as x^(e + 1), free of the dependency between the factors
+            if op == ca.OP_MUL:
+                pa, pb = producer.get(args[0]), producer.get(args[1])
+                if pb and pb[0] == ca.OP_POW and pb[1][0] == args[0]:
+                    op, args = _POWMUL, (args[0], pb[1][1])
+                elif pa and pa[0] == ca.OP_POW and pa[1][0] == args[1]:
+                    op, args = _POWMUL, (args[1], pa[1][1])
             producer[v] = (op, args)
             prog.append((op, v, args))
             reg[outs[0]] = v
@@ -424,6 +440,8 @@ class IntervalFunction:
                 out_hi[args[1]][:, args[2]] = a[1]
             elif op == _IF_ELSE:
                 val[v] = i_if_else(val[args[0]], val[args[1]], val[args[2]])
+            elif op == _POWMUL:
+                val[v] = i_powmul(val[args[0]], val[args[1]])
             elif op in _UNARY:
                 val[v] = _UNARY[op](val[args[0]])
             else:
@@ -575,6 +593,9 @@ def _replay(v: int, r: int, defs: dict, members: set, lo_e: float, hi_e: float) 
             c, p, q = (get(a) for a in args)
             e = ca.SX.binary(ca.OP_IF_ELSE_ZERO, c, p) + ca.SX.binary(
                 ca.OP_IF_ELSE_ZERO, ca.SX.unary(ca.OP_NOT, c), q)
+        elif op == _POWMUL:
+            base = get(args[0])
+            e = base * ca.SX.binary(ca.OP_POW, base, get(args[1]))
         elif op in _UNARY:
             e = ca.SX.unary(op, get(args[0]))
         else:
