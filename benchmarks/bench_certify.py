@@ -2,7 +2,7 @@
 
 Prints, per case: verdict, boxes, boxes/s, wall seconds and CPU seconds of this process, and the
 target.  The machine may be shared: CPU seconds (``time.process_time``) are what one core spent;
-wall seconds include waiting for the CPU.  Each case has a time cap (``--cap`` seconds, wall);
+wall seconds include waiting for the CPU.  Each case has a cap in CPU seconds of this process (``--cap``, ``--cap-find-k``);
 a capped case reports ``undecided`` with the share of the domain left.
 
 Cases
@@ -38,22 +38,24 @@ def _row(name, verdict, boxes, wall, cpu, target, extra=""):
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--cap", type=float, default=120.0, help="wall-clock cap per case (s)")
+    ap.add_argument("--cap", type=float, default=120.0, help="CPU-seconds cap per case")
+    ap.add_argument("--cap-find-k", type=float, default=300.0, help="CPU-seconds cap of the --find-k case")
     ap.add_argument("--cases", type=int, nargs="*", default=[1, 2, 3, 4])
     args = ap.parse_args()
-    print(f"bench_certify: {time.strftime('%Y-%m-%d %H:%M:%S UTC', time.gmtime())}, cap {args.cap:g} s per case")
+    print(f"bench_certify: {time.strftime('%Y-%m-%d %H:%M:%S UTC', time.gmtime())}, cap {args.cap:g} CPU s per case, "
+          f"{args.cap_find_k:g} CPU s for --find-k")
     print(f"{'case':<44} {'verdict':<10} {'boxes':>9} {'boxes/s':>10} {'wall s':>8} {'cpu s':>8} "
           f"{'target':>7} {'':<7} notes")
     tc = navsym.load_scenario("triangle_complete")
     inactive = Region(epsilon=0.02, boundary_clearance=0.2)
     if 1 in args.cases:
         c0, t0 = time.process_time(), time.monotonic()
-        r = certify(tc, inactive, k=100, time_limit=args.cap)
+        r = certify(tc, inactive, k=100, time_limit=args.cap, clock="cpu")
         _row("triangle_complete k=100 (4-D relative)", r.verdict, r.boxes, time.monotonic() - t0,
              time.process_time() - c0, 3.0, _note(r))
     if 2 in args.cases:
         c0, t0 = time.process_time(), time.monotonic()
-        fk = find_k(tc, inactive, rel_width=0.15, time_limit=args.cap)
+        fk = find_k(tc, inactive, rel_width=0.15, time_limit=args.cap_find_k, clock="cpu")
         boxes = sum(x["boxes"] for x in fk.runs)
         _row("triangle_complete --find-k (15 %)", fk.status, boxes, time.monotonic() - t0,
              time.process_time() - c0, 60.0, fk.summary())
@@ -66,14 +68,14 @@ def main() -> None:
         d["obstacles"] = [[0.0, -0.45]]
         sc = navsym.Scenario.from_dict(d)
         c0, t0 = time.process_time(), time.monotonic()
-        r = certify(sc, inactive, k=300, time_limit=args.cap)
+        r = certify(sc, inactive, k=300, time_limit=args.cap, clock="cpu")
         _row("one obstacle, 6-D, k=300", r.verdict, r.boxes, time.monotonic() - t0,
              time.process_time() - c0, 60.0, _note(r))
     if 4 in args.cases:
         for name in ("triangle", "diamond"):
             sc = navsym.load_scenario(name)
             c0, t0 = time.process_time(), time.monotonic()
-            r = certify(sc, Region(epsilon=0.02), k=sc.k, time_limit=args.cap)
+            r = certify(sc, Region(epsilon=0.02), k=sc.k, time_limit=args.cap, clock="cpu")
             _row(f"{name} k={sc.k:g}, boundary active ({sc.n_agents * sc.dim}-D)", r.verdict, r.boxes,
                  time.monotonic() - t0, time.process_time() - c0, None, _note(r))
 

@@ -191,6 +191,7 @@ def certify(
     coordinates: str | None = None,
     witness_samples: int = 4096,
     seed: int = 0,
+    clock: str = "wall",
 ) -> CertifyResult:
     """Decide S(q) > 0 (``statement="S"``) or every P_i(q) > 0 (``"P"``) on ``region``.
 
@@ -224,6 +225,9 @@ def certify(
         tried as witnesses (each sign proved by the interval walk).  0 skips this.
     seed : int
         Seed of that sampling.
+    clock : {"wall", "cpu"}
+        What ``time_limit`` counts: wall-clock seconds, or CPU seconds of this process (for
+        single-process benchmarks on a shared machine).
 
     Returns
     -------
@@ -236,7 +240,10 @@ def certify(
     >>> r.verdict
     'refuted'
     """
-    t0 = time.monotonic()
+    if clock not in ("wall", "cpu"):
+        raise ParameterError(f"clock must be 'wall' or 'cpu', got {clock!r}")
+    now = time.monotonic if clock == "wall" else time.process_time
+    t0 = now()
     if statement not in ("S", "P"):
         raise ParameterError(f"statement must be 'S' or 'P', got {statement!r}")
     if k is not None and k_all_above is not None:
@@ -268,7 +275,7 @@ def certify(
         if w is not None:
             return CertifyResult("refuted", statement=statement, k_lo=k_lo, k_hi=k_hi, region=region,
                                  scenario=scenario, coordinates=coordinates, boxes=0,
-                                 seconds=time.monotonic() - t0, witness=w, gamma_min=gamma_min,
+                                 seconds=now() - t0, witness=w, gamma_min=gamma_min,
                                  best_upper=w["S_upper"], reason="witness found by sampling, sign proved",
                                  executor="this process")
     own = executor is None
@@ -298,7 +305,7 @@ def certify(
     chunk = CHUNK  # independent of the executor: the same boxes in the same order everywhere
     try:
         while stack:
-            if time_limit is not None and time.monotonic() - t0 > time_limit:
+            if time_limit is not None and now() - t0 > time_limit:
                 reason = f"time limit {time_limit:g} s"
                 break
             if max_boxes is not None and boxes >= max_boxes:
@@ -366,7 +373,7 @@ def certify(
                 stack.append((np.concatenate([l2, l]), np.concatenate([h, h1]),
                               np.concatenate([first + 1, first]), np.concatenate([f, f])))
             current = None
-            el = time.monotonic() - t0
+            el = now() - t0
             queue = sum(len(b[0]) for b in stack)
             lower = min((float(b[3].min()) for b in stack if len(b[3])), default=np.inf)
             show(boxes, boxes / max(el, 1e-9), decided, queue, lower, best_upper)
@@ -378,7 +385,7 @@ def certify(
     finally:
         if own:
             ex.close()
-    seconds = time.monotonic() - t0
+    seconds = now() - t0
     queue = sum(len(b[0]) for b in stack)
     lower = min((float(b[3].min()) for b in stack if len(b[3])), default=np.inf)
     show(boxes, boxes / max(seconds, 1e-9), decided, queue, lower, best_upper, final=True)

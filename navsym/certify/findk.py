@@ -129,6 +129,7 @@ def find_k(
     workers: int | None = 1,
     out: str | Path | None = None,
     progress: bool = False,
+    clock: str = "wall",
 ) -> CertifiedK:
     """Bracket the threshold k on ``region``: largest refuted and smallest certified k.
 
@@ -142,6 +143,8 @@ def find_k(
         Total budget in seconds (each certify call gets what is left).
     out : path, optional
         Directory for the certificate of the smallest certified k (``certificate.npz``).
+    clock : {"wall", "cpu"}
+        What ``time_limit`` counts (see :func:`~navsym.certify.certify`).
 
     Example
     -------
@@ -154,7 +157,8 @@ def find_k(
     grid = sorted(float(k) for k in k_grid)
     if not grid or grid[0] <= 0:
         raise ParameterError("k grid: positive values needed")
-    t0 = time.monotonic()
+    now = time.monotonic if clock == "wall" else time.process_time
+    t0 = now()
     own = executor is None
     ex = get_executor(workers) if own else executor
     runs: list[dict[str, Any]] = []
@@ -165,7 +169,7 @@ def find_k(
     monotone: bool | None = None
 
     def left() -> float | None:
-        return None if time_limit is None else max(time_limit - (time.monotonic() - t0), 1e-3)
+        return None if time_limit is None else max(time_limit - (now() - t0), 1e-3)
 
     def run(k: float) -> CertifyResult:
         nonlocal cert_path
@@ -173,14 +177,14 @@ def find_k(
         if out is not None:
             target = Path(out) / f"certificate_k{len(runs)}.npz"
         r = certify(scenario, region, k=k, statement=statement, time_limit=left(), max_boxes=max_boxes,
-                    executor=ex, out=target, progress=progress)
+                    executor=ex, out=target, progress=progress, clock=clock)
         runs.append({"k": k, "verdict": r.verdict, "boxes": r.boxes, "seconds": round(r.seconds, 3),
                      "undecided_fraction": r.undecided_fraction})
         return r
 
     try:
         for k in grid:
-            if time_limit is not None and time.monotonic() - t0 >= time_limit:
+            if time_limit is not None and now() - t0 >= time_limit:
                 break
             r = run(k)
             if r.verdict == "refuted":
@@ -194,7 +198,7 @@ def find_k(
         # geometric bisection between the two ends
         while (best_ref is not None and best_cert is not None and undecided is None
                and best_cert.k_lo / best_ref.k_lo - 1.0 > rel_width):
-            if time_limit is not None and time.monotonic() - t0 >= time_limit:
+            if time_limit is not None and now() - t0 >= time_limit:
                 break
             k = math.sqrt(best_ref.k_lo * best_cert.k_lo)
             r = run(k)
@@ -220,7 +224,7 @@ def find_k(
         k_certified=None if best_cert is None else best_cert.k_lo,
         witness=None if best_ref is None else best_ref.witness,
         certificate=cert_path, undecided=undecided, monotone=monotone, runs=runs,
-        seconds=time.monotonic() - t0, region=region, rel_width=rel_width, statement=statement)
+        seconds=now() - t0, region=region, rel_width=rel_width, statement=statement)
 
 
 def certified_k(model: Any, region: Region, time_limit: float = 20.0, executor: Executor | None = None,

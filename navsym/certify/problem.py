@@ -273,7 +273,7 @@ class Problem:
                 slo, shi = down(slo + down(plo[:, :, j])), up(shi + up(phi_[:, :, j]))
             flo, fhi = np.maximum(flo, slo), np.minimum(fhi, shi)
             mag = np.maximum(np.abs(glo), np.abs(ghi)).max(1)  # (B, Dq)
-            score = np.where(np.isfinite(mag), mag, 1e300) * w
+            score = mag * w
         else:
             score = w
         return flo, fhi, score
@@ -378,8 +378,14 @@ def classify_batch(task: tuple) -> dict[str, Any]:
         rest = ~ok
         # split coordinate: largest score among the spatial ones; t when it is much wider (scaled)
         scaled = (h - l) / dom_w
-        sc_ = np.where(np.isfinite(score), score, 1e300)
-        j = np.argmax(sc_, axis=1) if spec.mean_value else np.argmax(scaled[:, :pb.Dq], axis=1)
+        # an unbounded gradient enclosure says nothing about which coordinate matters: widest
+        # scaled coordinate there (else one coordinate would be split forever)
+        j_wide = np.argmax(scaled[:, :pb.Dq], axis=1)
+        if spec.mean_value:
+            finite = np.isfinite(score).all(axis=1)
+            j = np.where(finite, np.argmax(np.where(np.isfinite(score), score, 0.0), axis=1), j_wide)
+        else:
+            j = j_wide
         if pb.tcoord:
             tbig = scaled[:, -1] > 4.0 * scaled[:, :pb.Dq].max(1)
             j = np.where(tbig, D - 1, j)
