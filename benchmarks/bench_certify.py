@@ -2,8 +2,8 @@
 
 Prints, per case: verdict, boxes, boxes/s, wall seconds and CPU seconds of this process, and the
 target.  The machine may be shared: CPU seconds (``time.process_time``) are what one core spent;
-wall seconds include waiting for the CPU.  Each case has a cap in CPU seconds of this process (``--cap``, ``--cap-find-k``);
-a capped case reports ``undecided`` with the share of the domain left.
+wall seconds include waiting for the CPU.  Each case has a cap in CPU seconds of this process
+(``--cap``, ``--cap-find-k``); a capped case reports ``undecided`` with the share of the domain left.
 
 Cases
 -----
