@@ -233,3 +233,41 @@ def test_cli_bad_flags_one_line_exit_2(argv, flag, tmp_path, capsys):
 def test_cli_recheck_missing_file(tmp_path, capsys):
     assert main(["certify", "--recheck", str(tmp_path / "nope.npz")]) == 2
     assert "--recheck" in capsys.readouterr().err
+
+
+def test_certified_k_api_for_kbound_and_verify(monkeypatch, pair):
+    from navsym.certify import certified_k
+
+    def fake(scenario, region, k, **kw):
+        if k < 10:
+            return CertifyResult("refuted", "S", k, k, region, scenario, "relative", 3, 0.1,
+                                 witness={"configuration": np.zeros((2, 2)), "S_upper": -0.5, "k": k})
+        return CertifyResult("undecided", "S", k, k, region, scenario, "relative", 9, 0.1,
+                             undecided_fraction=0.25, reason="time limit")
+
+    monkeypatch.setattr(findk_mod, "certify", fake)
+    # a region with a delta: certified_k keeps only the clearances
+    ck = certified_k(build_model(pair, backend="interpreted"), Region(epsilon=0.02, delta=0.05,
+                                                                          boundary_clearance=0.2), time_limit=5)
+    assert ck.status == "refuted" and ck.k_refuted == 8.0 and ck.k_certified is None
+    assert ck.undecided == {"k": 16.0, "fraction": 0.25, "reason": "time limit"}
+    line = ck.summary()
+    assert "\n" not in line and "refuted at k = 8" in line and "undecided at k = 16" in line
+    assert "0.25 of the" in line
+    d = ck.to_dict()
+    assert d["k_refuted"] == 8.0 and d["k_certified"] is None and d["kind"] == "refutation"
+    assert d["region"]["delta"] is None and d["region"]["boundary_clearance"] == 0.2
+    json.dumps(d, allow_nan=False)
+
+
+def test_certified_k_real_run_small_budget():
+    from navsym.certify import certified_k
+
+    sc = navsym.load_scenario("triangle")
+    ck = certified_k(sc, REGION, time_limit=8)
+    # k = 1 and k = 2 are refuted by proved witnesses; larger k need more than the budget
+    assert ck.k_refuted is not None and ck.k_refuted >= 2
+    assert ck.witness["S_upper"] < 0
+    q = np.asarray(ck.witness["configuration"])
+    assert REGION.contains(sc, q)
+    assert build_model(sc.replace(k=ck.k_refuted), backend="interpreted").S(q) < 0
