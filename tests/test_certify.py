@@ -271,3 +271,16 @@ def test_certified_k_real_run_small_budget():
     q = np.asarray(ck.witness["configuration"])
     assert REGION.contains(sc, q)
     assert build_model(sc.replace(k=ck.k_refuted), backend="interpreted").S(q) < 0
+
+
+def test_per_agent_statement_refuted_and_undecided_near_the_formation(pair):
+    sc = navsym.load_scenario("triangle")
+    r = certify(sc, REGION, k=2, statement="P", time_limit=60)
+    assert r.verdict == "refuted" and r.statement == "P"
+    q = np.asarray(r.witness["configuration"])
+    P = build_model(sc.replace(k=2.0), backend="interpreted").P(q)
+    assert P.min() < 0 and r.witness["S_upper"] < 0 and P.min() <= r.witness["S_upper"]
+    # P_i -> 0 at the formation and rule 2 is for S only: the per-agent statement cannot close
+    # the boxes around the formation, so a small budget ends undecided, never certified
+    r = certify(pair, REGION, k=600, statement="P", max_boxes=3000)
+    assert r.verdict == "undecided"
