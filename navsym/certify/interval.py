@@ -331,7 +331,7 @@ class IntervalFunction:
     >>> x = ca.SX.sym("x", 2)
     >>> f = IntervalFunction(ca.Function("f", [x], [ca.exp(x[0]) * x[1]]))
     >>> lo, hi = f([np.array([[0.0, 1.0]])], [np.array([[1.0, 2.0]])])[0]
-    >>> bool(lo[0] <= 0.0 and hi[0] >= 2 * np.e)
+    >>> bool(lo[0, 0] <= 1.0 <= 2 * np.e <= hi[0, 0])
     True
     """
 
