@@ -171,12 +171,14 @@ def find_k(
     def left() -> float | None:
         return None if time_limit is None else max(time_limit - (now() - t0), 1e-3)
 
-    def run(k: float) -> CertifyResult:
-        nonlocal cert_path
+    def run(k: float, share: float = 1.0) -> CertifyResult:
         target = None
         if out is not None:
             target = Path(out) / f"certificate_k{len(runs)}.npz"
-        r = certify(scenario, region, k=k, statement=statement, time_limit=left(), max_boxes=max_boxes,
+        budget = left()
+        if budget is not None:
+            budget = max(budget * share, 1e-3)
+        r = certify(scenario, region, k=k, statement=statement, time_limit=budget, max_boxes=max_boxes,
                     executor=ex, out=target, progress=progress, clock=clock)
         runs.append({"k": k, "verdict": r.verdict, "boxes": r.boxes, "seconds": round(r.seconds, 3),
                      "undecided_fraction": r.undecided_fraction})
@@ -186,17 +188,19 @@ def find_k(
         for k in grid:
             if time_limit is not None and now() - t0 >= time_limit:
                 break
-            r = run(k)
+            # each grid k gets half of what is left (refutations by sampling take a fraction of a
+            # second); an undecided k does not end the search: a larger k is usually easier
+            r = run(k, 0.5)
             if r.verdict == "refuted":
                 best_ref = r
                 continue
             if r.verdict == "certified":
                 best_cert = r
-            else:
+                break
+            if undecided is None:
                 undecided = {"k": k, "fraction": r.undecided_fraction, "reason": r.reason}
-            break
         # geometric bisection between the two ends
-        while (best_ref is not None and best_cert is not None and undecided is None
+        while (best_ref is not None and best_cert is not None
                and best_cert.k_lo / best_ref.k_lo - 1.0 > rel_width):
             if time_limit is not None and now() - t0 >= time_limit:
                 break
@@ -208,6 +212,7 @@ def find_k(
                 best_cert = r
             else:
                 undecided = {"k": k, "fraction": r.undecided_fraction, "reason": r.reason}
+                break
     finally:
         if own:
             ex.close()
