@@ -47,7 +47,7 @@ def test_check_cli_json_and_files(tmp_path, capsys, cache_dir, monkeypatch):
     for key in ("holds", "worst_value", "worst_configuration", "k", "region"):
         assert key in data
     assert data["k"] == 2.0 and data["region"] == {"epsilon": 0.03, "delta": 0.05, "gamma_floor": None,
-                                                   "box": None, "grad_floor": None}
+                                                   "box": None, "grad_floor": None, "boundary_clearance": None}
     assert len(data["worst_configuration"]) == 3
     assert (tmp_path / "c" / "check.json").exists() and (tmp_path / "c" / "worst_configuration.png").exists()
 
