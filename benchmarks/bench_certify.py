@@ -13,7 +13,8 @@ Cases
 3. one obstacle, full 6-D: ``triangle_complete`` with an obstacle at (0, -0.45) (navsym's choice,
    the prototype's position is not recorded), boundary clearance 0.2, k = 300; target <= 60 s.
 4. ``triangle`` and ``diamond`` at epsilon 0.02 with the boundary term active (boundary clearance
-   = epsilon, absolute coordinates), k = the scenario's, within the cap.
+   = epsilon, absolute coordinates), k = the scenario's and ``--k-active`` (default 25.3, 100),
+   within the cap.
 
 Run: ``python benchmarks/bench_certify.py [--cap 120] [--cases 1 2 3 4]``.
 """
@@ -41,6 +42,8 @@ def main() -> None:
     ap.add_argument("--cap", type=float, default=120.0, help="CPU-seconds cap per case")
     ap.add_argument("--cap-find-k", type=float, default=300.0, help="CPU-seconds cap of the --find-k case")
     ap.add_argument("--cases", type=int, nargs="*", default=[1, 2, 3, 4])
+    ap.add_argument("--k-active", type=float, nargs="*", default=[25.3, 100.0],
+                    help="case 4: k tried besides the scenario's (default 25.3 100)")
     args = ap.parse_args()
     print(f"bench_certify: {time.strftime('%Y-%m-%d %H:%M:%S UTC', time.gmtime())}, cap {args.cap:g} CPU s per case, "
           f"{args.cap_find_k:g} CPU s for --find-k")
@@ -74,10 +77,11 @@ def main() -> None:
     if 4 in args.cases:
         for name in ("triangle", "diamond"):
             sc = navsym.load_scenario(name)
-            c0, t0 = time.process_time(), time.monotonic()
-            r = certify(sc, Region(epsilon=0.02), k=sc.k, time_limit=args.cap, clock="cpu")
-            _row(f"{name} k={sc.k:g}, boundary active ({sc.n_agents * sc.dim}-D)", r.verdict, r.boxes,
-                 time.monotonic() - t0, time.process_time() - c0, None, _note(r))
+            for k in [sc.k, *args.k_active]:
+                c0, t0 = time.process_time(), time.monotonic()
+                r = certify(sc, Region(epsilon=0.02), k=k, time_limit=args.cap, clock="cpu")
+                _row(f"{name} k={k:g}, boundary active ({sc.n_agents * sc.dim}-D)", r.verdict, r.boxes,
+                     time.monotonic() - t0, time.process_time() - c0, None, _note(r))
 
 
 def _note(r) -> str:
