@@ -11,10 +11,12 @@ k_bounds, empirical_k, KBoundResult         -- k for a scenario: (23), corrected
 paper_k_bound, corrected_k_bound            -- (23) as printed; the corrected sufficient bound
 make_property, falsify, SearchSpace         -- closed-loop properties with robustness; falsification
 find_equilibria, montecarlo                 -- equilibria other than the formation; outcome shares
+certify, find_k, certified_k                -- rigorous proof / refutation of S > 0 (navsym.certify)
 """
 
 from . import plot
 from .bounds import corrected_k_bound, paper_k_bound
+from .certify import CertifiedK, CertifyResult, certified_k, certify, find_k
 from .check import CheckResult, check_condition
 from .embedded import GeneratedController, generate_controller
 from .equilibria import EquilibriaResult, find_equilibria
@@ -40,4 +42,5 @@ __all__ = [
     "paper_k_bound", "corrected_k_bound",
     "Property", "make_property", "SearchSpace", "FalsificationResult", "falsify",
     "EquilibriaResult", "find_equilibria", "MonteCarloResult", "montecarlo",
+    "certify", "CertifyResult", "find_k", "certified_k", "CertifiedK",
 ]
