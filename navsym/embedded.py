@@ -31,6 +31,7 @@ function is exactly 1 there, as in the model.
 from __future__ import annotations
 
 import dataclasses
+import functools
 import re
 from pathlib import Path
 from types import SimpleNamespace
@@ -39,8 +40,8 @@ from typing import Literal
 import casadi as ca
 import numpy as np
 
-from . import potentials as pot
 from .errors import NavsymError
+from .kernel import agent_terms
 from .scenario import Scenario
 
 __all__ = [
@@ -147,29 +148,9 @@ def controller_function(
     else:
         raise NavsymError(f"constants must be 'baked' or 'runtime', got {constants!r}")
 
-    def slot(v: ca.SX, m: int, active: ca.SX) -> ca.SX:
-        # Inputs of an unused slot are replaced by 0 so that nothing read there (not even
-        # NaN) reaches the result, also through the chain rule.
-        return ca.if_else(active, v[m * n:(m + 1) * n], 0.0)
-
-    # gamma_di: the model's edge_label with the offset as an input, in slot order.
-    gamma = ca.SX(0)
-    for m in range(M):
-        active = m < cnt[0]
-        e = q - slot(nb, m, active) - slot(off, m, active)
-        gamma += ca.if_else(active, ca.dot(e, e), 0.0)
-    # beta_i in the model's order: boundary, obstacles, then agents.  An obstacle term is
-    # the same proximity of ||q_i - p|| as an agent term, so b_ij serves both.
-    beta = pot.beta_boundary(q, env)
-    for m in range(B):
-        active = m < cnt[2]
-        beta *= ca.if_else(active, pot.b_ij(q, slot(so, m, active), env), 1.0)
-    for m in range(A):
-        active = m < cnt[1]
-        beta *= ca.if_else(active, pot.b_ij(q, slot(sa, m, active), env), 1.0)
-    phi_i = pot.nav(gamma, beta, k)
-    g = ca.gradient(phi_i, q)
-    u = -K * g
+    # The one definition of the per-agent terms, shared with the sparse model's kernel.
+    t = agent_terms(q, nb, off, sa, so, (cnt[0], cnt[1], cnt[2]), env, k, K, M, A, B, with_own=False)
+    u, g = t["u"], t["g"]
     return ca.Function("ctrl", ins, [u, g], names, ["u", "g"], {"cse": True})
 
 
@@ -441,6 +422,66 @@ def _kernel_source(f: ca.Function, prefix: str, precision: Precision,
     return code, int(f.sz_w()) if scratch == "caller" else 0
 
 
+# -- templates and untrusted text --------------------------------------------------------------
+class _Safe(str):
+    """Text cleared for C: navsym's own tokens, numbers it formatted, or sanitised user text."""
+
+
+_UNSAFE_C_CHARS = re.compile(r"[^A-Za-z0-9 _.,:;+=()\[\]-]")
+_MAX_NAMES_LISTED = 16
+
+
+def c_comment_text(text: str, limit: int = 64) -> str:
+    """A form of untrusted text (a scenario or agent name) that is safe inside a C comment.
+
+    Every character outside ``A-Z a-z 0-9 space _ . , : ; + = ( ) [ ] -`` becomes ``_`` (so no
+    ``*/``, ``/*``, newline, ``#``, quote, backslash, ``?`` (trigraphs) or non-ASCII character
+    survives), and text longer than ``limit`` is cut with ``...``.
+
+    Example
+    -------
+    >>> c_comment_text('*/ int injected = 1; /*')
+    '__ int injected = 1; __'
+    """
+    t = _UNSAFE_C_CHARS.sub("_", str(text))
+    if len(t) > limit:
+        t = t[:limit - 3] + "..."
+    return _Safe(t)
+
+
+def _finalize(value):
+    import jinja2
+
+    if isinstance(value, jinja2.Undefined):
+        return value  # StrictUndefined raises when printed
+    # Every value a template prints must be cleared: numbers, or _Safe text.  A plain str
+    # here is a bug (it could carry a scenario's name raw into the C).
+    if isinstance(value, bool) or not isinstance(value, (int, float, _Safe)):
+        raise NavsymError(f"internal error: uncleared value {type(value).__name__} in a C template")
+    return value
+
+
+@functools.lru_cache(maxsize=1)
+def _environment():
+    import jinja2
+
+    return jinja2.Environment(loader=jinja2.PackageLoader("navsym", "templates"), autoescape=False,
+                              keep_trailing_newline=True, undefined=jinja2.StrictUndefined,
+                              finalize=_finalize)
+
+
+def _render(template: str, context: dict, **values) -> str:
+    return _environment().get_template(template).render(**context, **values)
+
+
+def _common_context(prefix: str, constants: str, scratch: str, param_names: tuple[str, ...]) -> dict:
+    runtime = constants == "runtime"
+    return {"prefix": _Safe(prefix), "P": _Safe(_macros(prefix)), "runtime": runtime,
+            "scratch": _Safe(scratch), "param_list": _Safe(", ".join(param_names)),
+            "n_params": len(param_names), "has_lam": "lam" in param_names, "lbrace": _Safe("{"),
+            "work_arg": _Safe("work" if scratch == "caller" else "0")}
+
+
 def _macros(prefix: str) -> str:
     return prefix.upper()
 
@@ -448,183 +489,23 @@ def _macros(prefix: str) -> str:
 def _header(sc: Scenario, f: ca.Function, *, prefix: str, precision: str, constants: str,
             scratch: str, dim: int, max_neighbours: int, max_sensed_agents: int,
             max_sensed_obstacles: int, work_size: int, param_names: tuple[str, ...]) -> str:
-    P = _macros(prefix)
-    guard = f"{P}_H"
     counts = operation_counts(f)
-    if constants == "baked":
-        consts = (f"R = {sc.R!r}, d = {sc.d!r}, k = {sc.k!r}, K = {sc.K!r}, "
-                  f"lambda = {sc.lam!r}{' (default (1+d^4)/d^4)' if sc.lam_is_default else ''}")
-        params_doc = " *   (none: R, d, k, K and lambda are compiled in, see above)"
-        params_arg = ""
-        params_macro = ""
-    else:
-        consts = "passed at run time in params[], see " + f"{P}_N_PARAMS"
-        lam_note = ("" if "lam" in param_names else
-                    "\n *   lambda is not an input: this controller implements the default "
-                    "lambda = (1 + d^4)/d^4\n *   (in a cancellation-free form), so it follows d.")
-        params_doc = (f" * params      [{P}_N_PARAMS] = {{" + ", ".join(param_names) + "}: workspace "
-                      "radius R,\n *             sensing radius d, tuning k > 0, gain K > 0"
-                      + (", lambda" if "lam" in param_names else "") + "." + lam_note)
-        params_arg = f"\n             const {prefix}_real params[{P}_N_PARAMS],"
-        params_macro = (f"/** Number of run-time parameters (params[]: "
-                        f"{', '.join(param_names)}). */\n#define {P}_N_PARAMS {len(param_names)}\n")
-    scratch_doc = (
-        f" * work        Unused ({P}_WORK_SIZE is 0: temporaries are C locals); pass NULL."
-        if scratch == "stack" else
-        f" * work        Scratch memory of {P}_WORK_SIZE reals (required: the kernel's temporaries\n"
-        " *             live there, not on the stack).  One per concurrent caller."
-    )
-    return f"""\
-/*
- * {prefix}.h -- decentralized navigation-function controller of one agent.
- *
- * Generated by navsym from scenario "{sc.name}" (content hash {sc.content_hash()[:16]})
- * with CasADi {ca.__version__}.  Do not edit; regenerate with
- *   navsym codegen {sc.name} --precision {precision} --prefix {prefix}
- *     --max-neighbours {max_neighbours} --max-sensed-agents {max_sensed_agents}
- *     --max-sensed-obstacles {max_sensed_obstacles} --constants {constants} --scratch {scratch}
- *
- * Computes, for the agent that calls it, u_i = -K grad_i phi_i with
- *   phi_i = gamma_di exp(-beta_i^(1/k)),
- *   gamma_di = sum over neighbour slots of ||q_i - q_l - o_l||^2,
- *   beta_i   = beta_i0(boundary) * prod(sensed obstacles) * prod(sensed agents),
- * each proximity factor 1 - lambda z^2/(z^2 + 1), z = r^2 - d^2, for r < d, else 1.
- * One function serves every agent: each robot passes its own data.
- *
- * Constants: {consts}.
- * Arithmetic: {precision} throughout.  C99, libm only, no allocation, no static
- * mutable state: the function is reentrant.  Kernel: {counts['total']} CasADi operations
- * ({counts['div']} divisions, {counts['sqrt']} square roots, {counts['exp']} exp, {counts['pow']} pow).
- */
-#ifndef {guard}
-#define {guard}
-
-#ifdef __cplusplus
-extern "C" {{
-#endif
-
-/** The real type of every argument. */
-typedef {precision} {prefix}_real;
-
-/** Dimension n of positions (metres, or the scenario's length unit). */
-#define {P}_DIM {dim}
-/** Capacity of the neighbour slots: one slot per formation edge at the agent. */
-#define {P}_MAX_NEIGHBOURS {max_neighbours}
-/** Capacity of the sensed-agent slots (other agents closer than d). */
-#define {P}_MAX_SENSED_AGENTS {max_sensed_agents}
-/** Capacity of the sensed-obstacle slots (point obstacles closer than d). */
-#define {P}_MAX_SENSED_OBSTACLES {max_sensed_obstacles}
-/** Reals of scratch memory the controller needs in work[] (0: none). */
-#define {P}_WORK_SIZE {work_size}
-{params_macro}
-/** Return codes. */
-#define {P}_OK 0
-#define {P}_EBADCOUNT (-1)  /* a count is negative or above its capacity */
-#define {P}_ENULL (-2)      /* a required pointer is NULL */
-#define {P}_ENONFINITE (-3) /* the result is not finite (exact contact, beta_i = 0) */
-
-/*
- * {prefix}_u -- the control input u_i of the calling agent.
- *
- * All arrays are row-major: slot s, coordinate c at [s * {P}_DIM + c].
- * Positions are in one common frame whose origin is the workspace centre.
- *
- * q           [{P}_DIM] the agent's own position q_i.
- * n_neighbours number of neighbour slots in use, 0..{P}_MAX_NEIGHBOURS.
- * neighbours  [{P}_MAX_NEIGHBOURS * {P}_DIM] neighbour positions q_l, one slot per
- *             formation edge at the agent (a neighbour joined by two edges fills two).
- * offsets     [{P}_MAX_NEIGHBOURS * {P}_DIM] the matching offsets o_l, so that the edge
- *             label is ||q_i - q_l - o_l||^2: o_l = c_il for an edge i->l and
- *             o_l = -c_li for an edge l->i.
- * n_agents    number of sensed-agent slots in use, 0..{P}_MAX_SENSED_AGENTS.
- * agents      [{P}_MAX_SENSED_AGENTS * {P}_DIM] positions of sensed agents.
- * n_obstacles number of sensed-obstacle slots in use, 0..{P}_MAX_SENSED_OBSTACLES.
- * obstacles   [{P}_MAX_SENSED_OBSTACLES * {P}_DIM] positions of sensed obstacles.
-{params_doc}
- * u           [{P}_DIM] output: u_i = -K grad_i phi_i (velocity command, length/time).
- * grad        [{P}_DIM] output: grad_i phi_i, or NULL if not wanted.
-{scratch_doc}
- *
- * Slots at and beyond their count are ignored: any content, even NaN, gives the same
- * result.  An array may be NULL when its count is 0.  Listing an agent or obstacle
- * at distance >= d is harmless (its factor is exactly 1).
- *
- * Returns {P}_OK, or a negative code (then u and grad are unspecified).
- */
-int {prefix}_u(const {prefix}_real q[{P}_DIM],
-             int n_neighbours, const {prefix}_real *neighbours, const {prefix}_real *offsets,
-             int n_agents, const {prefix}_real *agents,
-             int n_obstacles, const {prefix}_real *obstacles,{params_arg}
-             {prefix}_real u[{P}_DIM], {prefix}_real grad[{P}_DIM],
-             {prefix}_real *work);
-
-#ifdef __cplusplus
-}}
-#endif
-
-#endif /* {guard} */
-"""
+    consts = (f"R = {sc.R!r}, d = {sc.d!r}, k = {sc.k!r}, K = {sc.K!r}, "
+              f"lambda = {sc.lam!r}{' (default (1+d^4)/d^4)' if sc.lam_is_default else ''}")
+    return _render("controller.h.j2", _common_context(prefix, constants, scratch, param_names),
+                   scenario_name=c_comment_text(sc.name), content_hash=_Safe(sc.content_hash()[:16]),
+                   casadi_version=c_comment_text(ca.__version__), precision=_Safe(precision),
+                   constants=_Safe(constants), dim=dim, max_neighbours=max_neighbours,
+                   max_sensed_agents=max_sensed_agents, max_sensed_obstacles=max_sensed_obstacles,
+                   work_size=work_size, counts=counts, consts=_Safe(consts))
 
 
 def _source(kernel: str, *, prefix: str, precision: str, constants: str, scratch: str, dim: int,
             max_neighbours: int, max_sensed_agents: int, max_sensed_obstacles: int,
             work_size: int, param_names: tuple[str, ...]) -> str:
-    P = _macros(prefix)
-    runtime = constants == "runtime"
-    n_in = 7 if runtime else 6
-    params_arg = f"\n             const {prefix}_real params[{P}_N_PARAMS]," if runtime else ""
-    params_set = "  arg[6] = params;\n" if runtime else ""
-    params_check = " || params == 0" if runtime else ""
-    if scratch == "caller":
-        params_check += " || work == 0"
-    fin = "isfinite"
-    if scratch == "caller":
-        work_decl = ""
-    else:
-        work_decl = "  (void)work;\n"
-    return f"""\
-/*
- * {prefix}.c -- generated by navsym (see {prefix}.h).  The kernel below is CasADi's
- * straight-line C for the controller's gradient, renamed and made static.
- */
-#include <math.h>
-#include "{prefix}.h"
-
-{kernel}
-int {prefix}_u(const {prefix}_real q[{P}_DIM],
-             int n_neighbours, const {prefix}_real *neighbours, const {prefix}_real *offsets,
-             int n_agents, const {prefix}_real *agents,
-             int n_obstacles, const {prefix}_real *obstacles,{params_arg}
-             {prefix}_real u[{P}_DIM], {prefix}_real grad[{P}_DIM],
-             {prefix}_real *work) {{
-  const {prefix}_real *arg[{n_in}];
-  {prefix}_real *res[2];
-  {prefix}_real cnt[3];
-  int c;
-{work_decl}  if (n_neighbours < 0 || n_neighbours > {P}_MAX_NEIGHBOURS
-      || n_agents < 0 || n_agents > {P}_MAX_SENSED_AGENTS
-      || n_obstacles < 0 || n_obstacles > {P}_MAX_SENSED_OBSTACLES) return {P}_EBADCOUNT;
-  if (q == 0 || u == 0{params_check}
-      || (n_neighbours > 0 && (neighbours == 0 || offsets == 0))
-      || (n_agents > 0 && agents == 0) || (n_obstacles > 0 && obstacles == 0)) return {P}_ENULL;
-  cnt[0] = ({prefix}_real)n_neighbours;
-  cnt[1] = ({prefix}_real)n_agents;
-  cnt[2] = ({prefix}_real)n_obstacles;
-  arg[0] = q;
-  arg[1] = neighbours;
-  arg[2] = offsets;
-  arg[3] = agents;
-  arg[4] = obstacles;
-  arg[5] = cnt;
-{params_set}  res[0] = u;
-  res[1] = grad;
-  {prefix}_kernel(arg, res, 0, {"work" if scratch == "caller" else "0"}, 0);
-  for (c = 0; c < {P}_DIM; ++c) {{
-    if (!{fin}(u[c])) return {P}_ENONFINITE;
-  }}
-  return {P}_OK;
-}}
-"""
+    # The kernel is CasADi's generated C (no scenario text reaches it).
+    return _render("controller.c.j2", _common_context(prefix, constants, scratch, param_names),
+                   kernel=_Safe(kernel))
 
 
 def _c_num(x: float, precision: str) -> str:
@@ -636,55 +517,25 @@ def _c_num(x: float, precision: str) -> str:
 
 def _scenario_header(sc: Scenario, prefix: str, precision: str) -> str:
     """The scenario's data as C tables, for firmware set-up and the example loop."""
-    P = _macros(prefix)
     n = sc.dim
 
-    def rows(a: np.ndarray) -> str:
+    def rows(a: np.ndarray) -> _Safe:
         if len(a) == 0:
-            return "  {" + ", ".join(["0"] * n) + "}  /* none: one placeholder row */"
-        return ",\n".join("  {" + ", ".join(_c_num(v, precision) for v in row) + "}" for row in a)
+            return _Safe("  {" + ", ".join(["0"] * n) + "}  /* none: one placeholder row */")
+        return _Safe(",\n".join("  {" + ", ".join(_c_num(v, precision) for v in row) + "}" for row in a))
 
     edges = sc.edges
-    pairs = ",\n".join(f"  {{{i}, {j}}}" for i, j, _ in edges) or "  {0, 0}  /* none */"
+    pairs = ",\n".join(f"  {{{int(i)}, {int(j)}}}" for i, j, _ in edges) or "  {0, 0}  /* none */"
     offs = np.array([c for _, _, c in edges]).reshape(len(edges), n)
-    return f"""\
-/*
- * {prefix}_scenario.h -- the data of scenario "{sc.name}" as C tables (generated by navsym).
- * Agents are 0-based here; the paper's agent names are {", ".join(sc.agent_names)}.
- * Include it in one translation unit only (the tables are static).
- */
-#ifndef {P}_SCENARIO_H
-#define {P}_SCENARIO_H
-
-#include "{prefix}.h"
-
-#define {P}_N_AGENTS {sc.n_agents}
-#define {P}_N_EDGES {len(edges)}
-#define {P}_N_OBSTACLES {sc.n_obstacles}
-#define {P}_SC_R {_c_num(sc.R, precision)}
-#define {P}_SC_D {_c_num(sc.d, precision)}
-#define {P}_SC_K_TUNING {_c_num(sc.k, precision)}
-#define {P}_SC_K_GAIN {_c_num(sc.K, precision)}
-#define {P}_SC_LAMBDA {_c_num(sc.lam, precision)}
-
-/** Initial positions q_i(0). */
-static const {prefix}_real {prefix}_sc_positions[{max(sc.n_agents, 1)}][{n}] = {{
-{rows(sc.positions)}
-}};
-/** Formation edges (i, j): label ||q_i - q_j - c_ij||^2 with c_ij below. */
-static const int {prefix}_sc_edges[{max(len(edges), 1)}][2] = {{
-{pairs}
-}};
-static const {prefix}_real {prefix}_sc_offsets[{max(len(edges), 1)}][{n}] = {{
-{rows(offs)}
-}};
-/** Point obstacles p_t. */
-static const {prefix}_real {prefix}_sc_obstacles[{max(sc.n_obstacles, 1)}][{n}] = {{
-{rows(sc.obstacles)}
-}};
-
-#endif /* {P}_SCENARIO_H */
-"""
+    names = [c_comment_text(nm, 24) for nm in sc.agent_names[:_MAX_NAMES_LISTED]]
+    listed = ", ".join(names) + (f", ... ({sc.n_agents} agents)" if sc.n_agents > _MAX_NAMES_LISTED else "")
+    return _render("scenario.h.j2", {"prefix": _Safe(prefix), "P": _Safe(_macros(prefix))},
+                   scenario_name=c_comment_text(sc.name), agent_names=_Safe(listed),
+                   n_agents=sc.n_agents, n_edges=len(edges), n_obstacles=sc.n_obstacles, n=n,
+                   R=_Safe(_c_num(sc.R, precision)), d=_Safe(_c_num(sc.d, precision)),
+                   k=_Safe(_c_num(sc.k, precision)), K=_Safe(_c_num(sc.K, precision)),
+                   lam=_Safe(_c_num(sc.lam, precision)), positions=rows(sc.positions), pairs=_Safe(pairs),
+                   offsets=rows(offs), obstacles=rows(sc.obstacles))
 
 
 # -- compiling and calling the generated C from Python (tests, benchmarks) -------------------

@@ -24,6 +24,7 @@ Example
 from __future__ import annotations
 
 import math
+
 import numpy as np
 from scipy.spatial import cKDTree
 

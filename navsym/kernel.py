@@ -47,10 +47,19 @@ from . import potentials as pot
 from .build import BuildInfo, compile_functions
 from .errors import NavsymError
 
-__all__ = ["agent_terms", "agent_function", "KernelBuild", "compiled_kernel", "CHUNK", "OUTPUTS"]
+__all__ = ["agent_terms", "agent_function", "KernelBuild", "compiled_kernel", "CHUNK", "OUTPUTS", "chunk_for"]
 
 CHUNK = 512
-"""Agents per call of the mapped kernel (a fixed width: the compiled map is reused for every N)."""
+"""Agents per call of the mapped kernel for N >= CHUNK (one compiled map reused for every such N);
+smaller scenarios use the next power of two >= N (at least 8), so padding never dominates."""
+
+
+def chunk_for(n_agents: int) -> int:
+    """The map width used for ``n_agents`` agents (see :data:`CHUNK`)."""
+    c = 8
+    while c < n_agents and c < CHUNK:
+        c *= 2
+    return c
 
 OUTPUTS = ("u", "g", "x", "gb", "loc")
 
@@ -177,17 +186,20 @@ class KernelBuild:
     lam_is_default : bool
     function : casadi.Function
         The per-agent SX function (:func:`agent_function`).
+    chunk : int
     mapped : casadi.Function
-        ``function`` mapped over CHUNK agents (``par`` shared): compiled C or the SX VM.
+        ``function`` mapped over ``chunk`` agents (``par`` shared): compiled C or the SX VM.
     build_info : BuildInfo or None
     """
 
     def __init__(self, dim: int, M: int, A: int, B: int, lam_is_default: bool,
-                 backend: Literal["compiled", "interpreted"], cache: str | os.PathLike | None):
+                 backend: Literal["compiled", "interpreted"], cache: str | os.PathLike | None,
+                 chunk: int = CHUNK):
         self.dim, self.M, self.A, self.B = dim, M, A, B
+        self.chunk = chunk
         self.lam_is_default = lam_is_default
         self.function = agent_function(dim, M, A, B, lam_is_default)
-        mapped = self.function.map(self.function.name() + "_map", "serial", CHUNK, [6], [])
+        mapped = self.function.map(f"{self.function.name()}_map{chunk}", "serial", chunk, [6], [])
         self.build_info: BuildInfo | None = None
         if backend == "compiled":
             funcs, self.build_info = compile_functions([mapped], cache, name="navsym_kernel")
@@ -202,17 +214,17 @@ _KERNELS: dict[tuple, KernelBuild] = {}
 
 def compiled_kernel(dim: int, M: int, A: int, B: int, lam_is_default: bool = True,
                     backend: Literal["compiled", "interpreted"] = "compiled",
-                    cache: str | os.PathLike | None = None) -> KernelBuild:
+                    cache: str | os.PathLike | None = None, chunk: int = CHUNK) -> KernelBuild:
     """The mapped kernel for these capacities, built once per process (and compiled once per cache).
 
     Example
     -------
     >>> kb = compiled_kernel(2, 2, 4, 0, backend="interpreted")
-    >>> kb.mapped.size1_in(0), kb.mapped.size2_in(0)
+    >>> kb.mapped.size1_in(0), kb.mapped.size2_in(0)  # (n, chunk)
     (2, 512)
     """
-    key = (dim, M, A, B, bool(lam_is_default), backend, None if cache is None else os.fspath(cache))
+    key = (dim, M, A, B, bool(lam_is_default), backend, None if cache is None else os.fspath(cache), chunk)
     kb = _KERNELS.get(key)
     if kb is None:
-        kb = _KERNELS[key] = KernelBuild(dim, M, A, B, bool(lam_is_default), backend, cache)
+        kb = _KERNELS[key] = KernelBuild(dim, M, A, B, bool(lam_is_default), backend, cache, chunk)
     return kb

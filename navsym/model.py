@@ -354,6 +354,7 @@ def build_model(
     backend: Backend = "compiled",
     cache: str | os.PathLike | None = None,
     names: Iterable[str] = COMPILED_BY_DEFAULT,
+    form: Literal["auto", "dense", "sparse"] = "auto",
 ) -> NavModel:
     """Build the CasADi model of ``scenario``.
 
@@ -368,10 +369,15 @@ def build_model(
     names : iterable of str
         Which functions to compile (default :data:`COMPILED_BY_DEFAULT`: all but
         ``jac_u``); the others are evaluated by the SX VM.
+    form : {"auto", "dense", "sparse"}
+        ``dense``: this module's whole-scenario functions.  ``sparse``: a
+        :class:`navsym.sparse.SparseModel` (one per-agent kernel on neighbour lists, the same
+        numpy methods, no whole-model ``casadi.Function``s).  ``auto`` (default): sparse for
+        more than ``navsym.sparse.SPARSE_ABOVE`` agents (``benchmarks/bench_crossover.py``), else dense.
 
     Returns
     -------
-    NavModel
+    NavModel (or SparseModel)
 
     Raises
     ------
@@ -387,6 +393,12 @@ def build_model(
     """
     if not isinstance(scenario, Scenario):
         raise NavsymError(f"build_model needs a Scenario, got {type(scenario).__name__}")
+    if form not in ("auto", "dense", "sparse"):
+        raise NavsymError(f"form must be 'auto', 'dense' or 'sparse', got {form!r}")
+    from .sparse import SPARSE_ABOVE, SparseModel  # the two forms agree to 1e-12 (tests/test_sparse.py)
+
+    if form == "sparse" or (form == "auto" and scenario.n_agents > SPARSE_ABOVE):
+        return SparseModel(scenario, backend, cache)
     sym = symbolic_functions(scenario)
     names = list(names)
     unknown = [n for n in names if n not in sym]

@@ -74,6 +74,8 @@ def plot_trajectories(tr: Trajectory, ax: Axes | None = None, *, sensing: str = 
     sc = tr.scenario
     if sc.dim != 2:
         raise NavsymError(f"plot_trajectories draws planar scenarios; this one has dim = {sc.dim}")
+    if sc.n_agents > LARGE_N:
+        return _trajectories_large(tr, ax, title)
     names = sc.agent_names
     X = tr.positions
     colors = agent_colors(sc.n_agents)
@@ -129,6 +131,34 @@ def plot_trajectories(tr: Trajectory, ax: Axes | None = None, *, sensing: str = 
     return ax
 
 
+LARGE_N = 30
+"""Above this many agents the figures draw collections without per-agent labels or legends."""
+
+
+def _trajectories_large(tr: Trajectory, ax: Axes, title: str | None) -> Axes:
+    """Paths, start and final points and formation edges of many agents (no labels, no legend)."""
+    from matplotlib.collections import LineCollection
+
+    sc, X = tr.scenario, tr.positions
+    ax.add_collection(LineCollection(X.transpose(1, 0, 2), colors="C0", lw=0.6, alpha=0.7))
+    E = np.array([(i, j) for i, j, _ in sc.edges], dtype=int).reshape(-1, 2)
+    ax.add_collection(LineCollection(X[-1][E], colors="0.15", lw=0.5))
+    ax.plot(X[0, :, 0], X[0, :, 1], "o", mfc="white", mec="C0", ms=2)
+    ax.plot(X[-1, :, 0], X[-1, :, 1], "o", color="C0", ms=2)
+    if sc.n_obstacles:
+        ax.plot(sc.obstacles[:, 0], sc.obstacles[:, 1], "ks", ms=3)
+    pts = X.reshape(-1, 2)
+    lo, hi = pts.min(axis=0) - sc.d, pts.max(axis=0) + sc.d
+    ax.set_xlim(lo[0], hi[0])
+    ax.set_ylim(lo[1], hi[1])
+    ax.set_aspect("equal")
+    ax.set_xlabel("x")
+    ax.set_ylabel("y")
+    ax.set_title(title if title is not None else f"{sc.name}: {sc.n_agents} agents, k = {sc.k:g} "
+                 f"({tr.stop_reason} at t = {tr.t_end:.3g})")
+    return ax
+
+
 def plot_distances(tr: Trajectory, ax: Axes | None = None, *, obstacles: bool = False,
                    title: str | None = None) -> Axes:
     """Every inter-agent distance over time, with lines at d and at the contact tolerance.
@@ -147,7 +177,10 @@ def plot_distances(tr: Trajectory, ax: Axes | None = None, *, obstacles: bool = 
     sc = tr.scenario
     names = sc.agent_names
     edge_pairs = {frozenset((i, j)) for i, j, _ in sc.edges}
-    for p, (i, j) in enumerate(tr.pairs):
+    if sc.n_agents > LARGE_N:  # one line per pair and a legend are unreadable: the minimum instead
+        if tr.pair_distances.size:
+            ax.plot(tr.times, tr.pair_distances.min(axis=1), lw=1.5, label="min agent-agent distance")
+    for p, (i, j) in enumerate(tr.pairs if sc.n_agents <= LARGE_N else ()):
         style = "-" if frozenset((i, j)) in edge_pairs else ":"
         (ln,) = ax.plot(tr.times, tr.pair_distances[:, p], ls=style, lw=1.5,
                         label=f"d{names[i]}{names[j]}" if max(len(names[i]), len(names[j])) == 1

@@ -538,6 +538,14 @@ def simulate(
     n_rk4 = check_arguments(t_final, method=method, dt=dt, rtol=rtol, atol=atol, contact_tol=contact_tol,
                             formation_tol=formation_tol, speed_tol=speed_tol, max_step=max_step,
                             max_displacement=max_displacement, max_steps=max_steps)
+    from .sparse import SparseModel  # large formations: neighbour lists (navsym.sparse_sim)
+
+    if isinstance(model, SparseModel):
+        from .sparse_sim import simulate_sparse
+        return simulate_sparse(model, q0, t_final, method=method, dt=dt, n_rk4=n_rk4, rtol=rtol, atol=atol,
+                               stop_when_converged=stop_when_converged, contact_tol=contact_tol,
+                               formation_tol=formation_tol, speed_tol=speed_tol, max_step=max_step,
+                               max_displacement=max_displacement, max_steps=max_steps, progress=progress)
     if not isinstance(model, NavModel):
         raise ParameterError(f"simulate needs a NavModel (navsym.build_model), got {type(model).__name__}")
     sc = model.scenario

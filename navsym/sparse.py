@@ -49,10 +49,18 @@ import numpy as np
 from scipy.spatial import cKDTree
 
 from .errors import NavsymError, SingularityError
-from .kernel import CHUNK, compiled_kernel
+from .kernel import chunk_for, compiled_kernel
 from .scenario import Scenario
 
-__all__ = ["SparseModel", "build_sparse_model", "SEARCH_RTOL", "SPARSE_NAMES"]
+__all__ = ["SparseModel", "build_sparse_model", "SEARCH_RTOL", "SPARSE_NAMES", "SPARSE_ABOVE"]
+
+SPARSE_ABOVE = 12
+"""``build_model(form="auto")`` builds the sparse form above this many agents.
+
+From ``benchmarks/bench_crossover.py``: the dense build (symbolic model + C compile) grows like
+N^3 and passes ~10 s around N = 12 while the sparse build stays below 1 s; the dense u is
+faster per call (~1 us against ~50-100 us of numpy and search overhead), which matters less
+than the build for every command navsym runs at that size."""
 
 SEARCH_RTOL = 1e-9
 """Relative widening of the search radius d (the kernel's own r^2 < d^2 test decides)."""
@@ -112,7 +120,8 @@ class SparseModel:
         self.params = np.array([sc.k, sc.K], dtype=float)
         N, n = sc.n_agents, sc.dim
         self._shape = (N, n)
-        self._npad = int(math.ceil(N / CHUNK)) * CHUNK
+        self._chunk = chunk_for(N)
+        self._npad = int(math.ceil(N / self._chunk)) * self._chunk
         par = [sc.R, sc.d, sc.k, sc.K] + ([] if sc.lam_is_default else [sc.lam])
         self._par = np.array(par, dtype=float)
         self._r_search = sc.d * (1.0 + SEARCH_RTOL)
@@ -161,13 +170,14 @@ class SparseModel:
         self._otree = cKDTree(self._obs) if len(self._obs) else None
 
     def _shared_state(self) -> dict:
-        keys = ("_EI", "_EJ", "_EC", "_M", "_nb_idx", "_off", "_deg", "_obs", "_otree")
+        keys = ("_chunk", "_npad", "_EI", "_EJ", "_EC", "_M", "_nb_idx", "_off", "_deg", "_obs", "_otree")
         return {k: self.__dict__[k] for k in keys}
 
     def _set_capacities(self, M: int, A: int, B: int) -> None:
         sc = self.scenario
         n = sc.dim
-        self._kernel = compiled_kernel(n, M, A, B, sc.lam_is_default, self.backend, self.cache)
+        self._kernel = compiled_kernel(n, M, A, B, sc.lam_is_default, self.backend, self.cache,
+                                       self._chunk)
         self.capacities = (M, A, B)
         P = self._npad
         self._in = {
@@ -295,8 +305,9 @@ class SparseModel:
             pass
         buf, inp, out = self._buf, self._in, self._out
         names_in = ("q", "nb", "off", "sa", "so", "cnt")
-        for c in range(self._npad // CHUNK):
-            sl = slice(c * CHUNK, (c + 1) * CHUNK)
+        ch = self._chunk
+        for c in range(self._npad // ch):
+            sl = slice(c * ch, (c + 1) * ch)
             for a, nm in enumerate(names_in):
                 buf.set_arg(a, memoryview(inp[nm][sl]))
             for r, nm in enumerate(("u", "g", "x", "gb", "loc")):
