@@ -303,3 +303,52 @@ def test_operation_counts_add_up():
     c = operation_counts(f)
     assert c["total"] == f.n_instructions() == sum(v for k, v in c.items() if k != "total")
     assert c["other"] == 0 and c["exp"] == 1 and c["div"] > 0
+
+
+HOSTILE_NAMES = (
+    "*/ int injected = 1; /*",
+    "line1\n#define NAVCTRL_DIM 99\nint injected2;",
+    'quote " and \' and \\ backslash ??/',
+    "non-ASCII: agent \u00e9\u4e2d\u2028 // end",
+)
+
+
+@pytest.mark.parametrize("precision", ["double", "float"])
+def test_hostile_names_never_reach_the_c_raw(precision, tmp_path):
+    """Scenario and agent names are untrusted: the generated C must compile under -Wall -Wextra
+    -Werror, declare nothing of theirs, and contain none of the raw text anywhere."""
+    base = navsym.load_scenario("triangle")
+    sc = base.replace(name=HOSTILE_NAMES[0] + HOSTILE_NAMES[1], notes=HOSTILE_NAMES[2],
+                      agent_names=[HOSTILE_NAMES[1], HOSTILE_NAMES[2], HOSTILE_NAMES[3]])
+    gc = generate_controller(sc, precision=precision)
+    text = "\n".join(gc.files.values())
+    for raw in HOSTILE_NAMES:
+        for piece in (raw, "*/ int", "#define NAVCTRL_DIM 99", "injected2;", 'quote "', "\u00e9", "\u2028", "??/"):
+            if piece in raw:
+                assert piece not in text, piece
+    assert all(ord(c) < 128 for c in text)
+    gc.write(tmp_path)
+    main_c = tmp_path / "main.c"
+    main_c.write_text('#include "navctrl_scenario.h"\nint main(void) { return NAVCTRL_DIM == 2 ? 0 : 1; }\n')
+    exe = tmp_path / "a.out"
+    res = subprocess.run(["cc", *strict_flags(precision), str(main_c), str(tmp_path / "navctrl.c"), "-o",
+                          str(exe), "-lm"], capture_output=True, text=True)
+    assert res.returncode == 0, res.stderr
+    assert subprocess.run([str(exe)]).returncode == 0  # NAVCTRL_DIM was not redefined
+    # after preprocessing (comments removed) no trace of the names' code remains
+    pre = subprocess.run(["cc", "-E", "-P", str(tmp_path / "navctrl.c"), "-I", str(tmp_path)],
+                         capture_output=True, text=True, check=True).stdout
+    assert "injected" not in pre
+    syms = subprocess.run(["nm", str(exe)], capture_output=True, text=True).stdout
+    assert "injected" not in syms
+
+
+def test_c_comment_text_sanitiser():
+    from navsym.embedded import c_comment_text
+    for raw in HOSTILE_NAMES:
+        safe = c_comment_text(raw)
+        assert "*/" not in safe and "/*" not in safe and "\n" not in safe and "#" not in safe
+        assert '"' not in safe and "'" not in safe and "\\" not in safe and "?" not in safe
+        assert all(ord(c) < 128 for c in safe)
+    assert c_comment_text("triangle_k1.2") == "triangle_k1.2"  # ordinary names unchanged
+    assert len(c_comment_text("x" * 500)) == 64

@@ -62,9 +62,11 @@ def run(args: argparse.Namespace) -> int:
         _common.print_json(summary)
         return 0
     con = _common.console()
-    con.print(f"wrote {', '.join(p.name for p in paths)} to {out}")
+    # Names are untrusted text: printed literally (no rich markup).
+    con.print(f"wrote {', '.join(p.name for p in paths)} to {out}", markup=False, highlight=False)
     con.print(f"controller {gc.prefix}_u for scenario {sc.name}: {gc.precision}, n = {gc.dim}, "
               f"slots: {gc.max_neighbours} neighbours, {gc.max_sensed_agents} agents, "
               f"{gc.max_sensed_obstacles} obstacles; {counts['total']} operations "
-              f"({counts['div']} div, {counts['sqrt']} sqrt, {counts['exp']} exp, {counts['pow']} pow)")
+              f"({counts['div']} div, {counts['sqrt']} sqrt, {counts['exp']} exp, {counts['pow']} pow)",
+              markup=False, highlight=False)
     return 0
