@@ -192,3 +192,60 @@ def test_with_k_and_interpreted(cache_dir):
     m3 = m.with_k(3.0)
     ref = dense_reference(sc.replace(k=3.0))
     assert _rel(m3.S(q), ref(q)["S"]) <= RTOL
+
+
+def test_build_model_chooses_the_form(cache_dir):
+    from navsym import formations
+    from navsym.sparse import SPARSE_ABOVE
+    small = formations.ring(SPARSE_ABOVE, seed=1)
+    big = formations.ring(SPARSE_ABOVE + 1, seed=1)
+    assert isinstance(navsym.build_model(small, backend="interpreted"), navsym.NavModel)
+    assert isinstance(navsym.build_model(big, cache=cache_dir), SparseModel)
+    assert isinstance(navsym.build_model(small, form="sparse", cache=cache_dir), SparseModel)
+    with pytest.raises(navsym.NavsymError, match="form"):
+        navsym.build_model(small, form="banded")
+
+
+def test_simulate_rk4_sparse_equals_dense(get_model, cache_dir):
+    """Same RK4 steps on both forms: the recorded states agree to round-off."""
+    dm = get_model("diamond")
+    sm = SparseModel(dm.scenario, cache=cache_dir)
+    a = navsym.simulate(dm, t_final=3.0, method="rk4", dt=0.01)
+    b = navsym.simulate(sm, t_final=3.0, method="rk4", dt=0.01)
+    assert a.stop_reason == b.stop_reason == "time_limit" and len(a.times) == len(b.times) == 301
+    np.testing.assert_allclose(b.positions, a.positions, rtol=0, atol=1e-11)
+    np.testing.assert_allclose(b.phi, a.phi, rtol=1e-9)
+    np.testing.assert_allclose(b.S, a.S, rtol=1e-8, atol=1e-14)
+    assert b.info["events"] == "chord"
+
+
+def test_simulate_sparse_ring_converges(cache_dir):
+    from navsym import formations
+    sc = formations.ring(40, seed=4)
+    m = navsym.build_model(sc, cache=cache_dir)
+    assert isinstance(m, SparseModel)
+    seen = []
+    tr = navsym.simulate(m, t_final=2000.0, progress=lambda t, T: seen.append(t))
+    assert tr.stop_reason == "converged"
+    assert np.max(tr.edge_errors[-1]) < 1e-4 and np.max(tr.speeds[-1]) < 1e-4
+    # phi decreased overall and the recorded gamma_d is the edge errors' sum of squares
+    assert tr.phi[-1] < 1e-3 * tr.phi[0]
+    np.testing.assert_allclose(tr.gamma_d, np.sum(tr.edge_errors ** 2, axis=1), rtol=1e-9, atol=1e-300)
+    summary = tr.summary()
+    assert summary["stop_reason"] == "converged"
+
+
+def test_chord_event_detects_a_crossing_between_recorded_states():
+    """Two agents that swap places in one step are never close at the step's ends, yet the
+    chord between the ends passes through contact."""
+    from navsym.sparse_sim import _Events
+    sc = navsym.load_scenario("triangle")
+    ev = _Events(SparseModel(sc, backend="interpreted"), contact_tol=1e-3)
+    Q0 = np.array(sc.positions)
+    Q1 = Q0.copy()
+    Q0[1], Q0[2] = [0.0, -0.3], [0.05, -0.3]
+    Q1[1], Q1[2] = [0.05, -0.3], [0.0, -0.3]
+    hit = ev.check(Q0, Q1, ev.near(Q0), ev.near(Q1))
+    assert hit is not None and hit["kind"] == "agent-agent" and hit["agents"] == [1, 2]
+    assert hit["distance"] < 1e-12
+    assert ev.check(Q0, Q0, ev.near(Q0), ev.near(Q0)) is None
