@@ -9,9 +9,10 @@ GeneratedController, generate_controller    -- standalone per-agent controller C
 Region, check_condition, CheckResult        -- the decrease condition S > 0 on a region
 k_bounds, empirical_k, KBoundResult         -- k for a scenario: (23), corrected, empirical
 paper_k_bound, corrected_k_bound            -- (23) as printed; the corrected sufficient bound
+SparseModel, formations                     -- large formations: per-agent kernel, generators
 """
 
-from . import plot
+from . import formations, plot
 from .bounds import corrected_k_bound, paper_k_bound
 from .check import CheckResult, check_condition
 from .embedded import GeneratedController, generate_controller
@@ -21,6 +22,7 @@ from .model import FUNCTION_NAMES, NavModel, build_model
 from .region import Region
 from .scenario import Scenario, builtin_scenarios, default_lambda, load_scenario
 from .simulate import Trajectory, simulate
+from .sparse import SparseModel
 
 __version__ = "0.1.0"
 
@@ -32,4 +34,5 @@ __all__ = [
     "GeneratedController", "generate_controller",
     "Region", "CheckResult", "check_condition", "KBoundResult", "empirical_k", "k_bounds",
     "paper_k_bound", "corrected_k_bound",
+    "SparseModel", "formations",
 ]

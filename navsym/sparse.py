@@ -260,6 +260,7 @@ class SparseModel:
             self._grow(need_a, need_b)
             return False
         cnt[:, 1:] = 0.0
+        self._sa_idx = np.full((self._npad, A), -1, dtype=np.intp)
         if need_a:
             # Owned pairs (j > i) first, then the others: own_i multiplies the first cnt[3].
             owned = np.concatenate([np.zeros(len(p0), np.int8), np.ones(len(p1), np.int8)])
@@ -269,6 +270,8 @@ class SparseModel:
             rank = np.arange(len(s_sorted)) - start[s_sorted]
             sa = inp["sa"].reshape(self._npad, A, n)
             sa[s_sorted, rank] = Q[d_sorted]
+            self._sa_idx = np.full((self._npad, A), -1, dtype=np.intp)
+            self._sa_idx[s_sorted, rank] = d_sorted
             cnt[:N, 1] = count
             cnt[:N, 3] = np.bincount(p0, minlength=N)
         if need_b:
@@ -449,6 +452,61 @@ class SparseModel:
         if isinstance(i, bool) or not isinstance(i, (int, np.integer)) or not 0 <= i < self.n_agents:
             raise NavsymError(f"agent index must be an integer in 0..{self.n_agents - 1}, got {i!r}")
         return int(i)
+
+    @property
+    def symbolic(self) -> dict:
+        """The dense model's SX functions of this scenario, built on first use (O(N^2) pairs).
+
+        For consumers written against the dense model's symbolic functions (the checker's
+        batches and IPOPT worst cases): correct, but as costly as the dense form.
+        """
+        if self._symbolic is None:
+            from .model import symbolic_functions
+
+            self._symbolic = symbolic_functions(self.scenario)
+        return self._symbolic
+
+    _symbolic = None
+
+    def allowed_dependencies(self, q: np.ndarray) -> list[set[int]]:
+        """For each agent i: {i} | N_i | {j : ||q_i - q_j|| < d} (what MATH.md lets u_i use)."""
+        N = self.n_agents
+        out = [{i} | set(self.scenario.neighbours(i)) for i in range(N)]
+        for i, j in self.close_pairs(q).tolist():
+            out[i].add(j)
+            out[j].add(i)
+        return out
+
+    def dependencies(self, q: np.ndarray) -> list[set[int]]:
+        """For each agent i, the agents whose position u_i depends on at q.
+
+        Read off the kernel's Jacobian of u_i with respect to its neighbour and sensed-agent
+        slots at the packed inputs (a slot with a nonzero block names its agent); i itself is
+        always listed.  (The kernel sees nothing else, so nothing else can enter.)
+        """
+        import casadi as ca
+
+        qf = self.flat(q)
+        self._kernel_pass(qf)
+        f = self._kernel.function
+        ins = [ca.SX.sym(nm, f.size1_in(a)) for a, nm in enumerate(f.name_in())]
+        u = f(*ins)[0]
+        jac = ca.Function("jac_slots", ins, [ca.jacobian(u, ins[1]), ca.jacobian(u, ins[3])])
+        N, n = self._shape
+        M, A, _ = self.capacities
+        out = []
+        for i in range(N):
+            args = [self._in[nm][i] for nm in ("q", "nb", "off", "sa", "so", "cnt")] + [self._par]
+            Jn, Ja = (np.array(v) for v in jac(*args))
+            deps = {i}
+            for m in range(M):
+                if np.any(Jn[:, m * n:(m + 1) * n] != 0.0):
+                    deps.add(int(self._nb_idx[i, m]))
+            for m in range(A):
+                if np.any(Ja[:, m * n:(m + 1) * n] != 0.0):
+                    deps.add(int(self._sa_idx[i, m]))
+            out.append(deps)
+        return out
 
     def close_pairs(self, q: np.ndarray) -> np.ndarray:
         """Agent pairs (i < j) closer than d at q, shape (P, 2) (the kernel's r^2 < d^2 test)."""

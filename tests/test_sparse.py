@@ -249,3 +249,17 @@ def test_chord_event_detects_a_crossing_between_recorded_states():
     assert hit is not None and hit["kind"] == "agent-agent" and hit["agents"] == [1, 2]
     assert hit["distance"] < 1e-12
     assert ev.check(Q0, Q0, ev.near(Q0), ev.near(Q0)) is None
+
+
+def test_dependencies_and_symbolic_fallback(cache_dir, get_model):
+    dm = get_model("diamond")
+    sc = dm.scenario
+    m = SparseModel(sc, cache=cache_dir)
+    q = np.array(sc.positions)
+    q[3] = q[0] + [0.1, 0.05]  # agents 1 and 4 (not neighbours) within d of each other
+    assert len(m.close_pairs(q)) >= 1 and 3 in m.dependencies(q)[0] and 3 not in sc.neighbours(0)
+    assert m.dependencies(q) == dm.dependencies(q)
+    assert m.allowed_dependencies(q) == dm.allowed_dependencies(q)
+    # the lazily built dense SX functions evaluate to the sparse values
+    S = float(m.symbolic["S"](np.asarray(q).ravel(), m.params))
+    assert abs(S - m.S(q)) <= RTOL * abs(S)
