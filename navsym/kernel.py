@@ -47,7 +47,8 @@ from . import potentials as pot
 from .build import BuildInfo, compile_functions
 from .errors import NavsymError
 
-__all__ = ["agent_terms", "agent_function", "KernelBuild", "compiled_kernel", "CHUNK", "OUTPUTS", "chunk_for"]
+__all__ = ["agent_terms", "agent_function", "agent_u_function", "KernelBuild", "compiled_kernel", "CHUNK",
+           "OUTPUTS", "chunk_for"]
 
 CHUNK = 512
 """Agents per call of the mapped kernel for N >= CHUNK (one compiled map reused for every such N);
@@ -177,6 +178,14 @@ def agent_function(dim: int, M: int, A: int, B: int, lam_is_default: bool = True
                        ["q", "nb", "off", "sa", "so", "cnt", "par"], list(OUTPUTS), {"cse": True})
 
 
+@functools.lru_cache(maxsize=32)
+def agent_u_function(dim: int, M: int, A: int, B: int, lam_is_default: bool = True) -> ca.Function:
+    """Only the ``u`` output of :func:`agent_function` (the same inputs; the simulator's hot path)."""
+    f = agent_function(dim, M, A, B, lam_is_default)
+    ins = [ca.SX.sym(nm, f.size1_in(a)) for a, nm in enumerate(f.name_in())]
+    return ca.Function(f.name() + "_u", ins, [f(*ins)[0]], f.name_in(), ["u"], {"cse": True})
+
+
 class KernelBuild:
     """The kernel mapped over :data:`CHUNK` agents, interpreted or compiled (cached by content).
 
@@ -187,8 +196,9 @@ class KernelBuild:
     function : casadi.Function
         The per-agent SX function (:func:`agent_function`).
     chunk : int
-    mapped : casadi.Function
-        ``function`` mapped over ``chunk`` agents (``par`` shared): compiled C or the SX VM.
+    mapped, mapped_u : casadi.Function
+        ``function`` (all outputs) and its ``u`` alone, mapped over ``chunk`` agents (``par``
+        shared): compiled C or the SX VM.
     build_info : BuildInfo or None
     """
 
@@ -199,14 +209,17 @@ class KernelBuild:
         self.chunk = chunk
         self.lam_is_default = lam_is_default
         self.function = agent_function(dim, M, A, B, lam_is_default)
+        self.u_function = agent_u_function(dim, M, A, B, lam_is_default)
         mapped = self.function.map(f"{self.function.name()}_map{chunk}", "serial", chunk, [6], [])
+        mapped_u = self.u_function.map(f"{self.u_function.name()}_map{chunk}", "serial", chunk, [6], [])
         self.build_info: BuildInfo | None = None
         if backend == "compiled":
-            funcs, self.build_info = compile_functions([mapped], cache, name="navsym_kernel")
-            mapped = funcs[mapped.name()]
+            funcs, self.build_info = compile_functions([mapped, mapped_u], cache, name="navsym_kernel")
+            mapped, mapped_u = funcs[mapped.name()], funcs[mapped_u.name()]
         elif backend != "interpreted":
             raise NavsymError(f"backend must be 'compiled' or 'interpreted', got {backend!r}")
         self.mapped = mapped
+        self.mapped_u = mapped_u
 
 
 _KERNELS: dict[tuple, KernelBuild] = {}

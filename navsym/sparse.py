@@ -134,7 +134,9 @@ class SparseModel:
         self._last: dict | None = None
         if slots is None:
             need = self._needs(np.asarray(sc.positions, dtype=float))
-            slots = (_round_up(need[0] + 1, 4), _round_up(need[1] + 1, 2))
+            # Every slot is evaluated (both branches of if_else), so capacities stay tight;
+            # they grow when needed.  No obstacle slots when the scenario has none.
+            slots = (_round_up(need[0], 2), _round_up(need[1], 2) if len(self._obs) else 0)
         self._set_capacities(self._M, int(slots[0]), int(slots[1]))
 
     # -- static data ---------------------------------------------------------------------
@@ -187,10 +189,13 @@ class SparseModel:
         self._in["cnt"][:, 0] = self._deg
         self._out = {"u": np.zeros((P, n)), "g": np.zeros((P, n)), "x": np.zeros((P, n)),
                      "gb": np.zeros((P, n)), "loc": np.zeros((P, 4))}
-        buf, trig = self._kernel.mapped.buffer()
-        self._buf, self._trigger = buf, trig
-        buf.set_arg(6, memoryview(self._par))
+        self._bufs = {}
+        for kind, f in (("full", self._kernel.mapped), ("u", self._kernel.mapped_u)):
+            buf, trig = f.buffer()
+            buf.set_arg(6, memoryview(self._par))
+            self._bufs[kind] = (buf, trig)
         self._last_q = None
+        self._last_kind = None
 
     @property
     def build_info(self):
@@ -260,18 +265,19 @@ class SparseModel:
             self._grow(need_a, need_b)
             return False
         cnt[:, 1:] = 0.0
-        self._sa_idx = np.full((self._npad, A), -1, dtype=np.intp)
+        self._slots_a = None
         if need_a:
             # Owned pairs (j > i) first, then the others: own_i multiplies the first cnt[3].
-            owned = np.concatenate([np.zeros(len(p0), np.int8), np.ones(len(p1), np.int8)])
-            order = np.lexsort((dst, owned, src))
+            # key 2 src + 1 (not owned): one stable argsort groups by agent, owned pairs first.
+            key = 2 * src
+            key[len(p0):] += 1
+            order = np.argsort(key, kind="stable")
             s_sorted, d_sorted = src[order], dst[order]
             start = np.concatenate([[0], np.cumsum(count)[:-1]])
             rank = np.arange(len(s_sorted)) - start[s_sorted]
             sa = inp["sa"].reshape(self._npad, A, n)
             sa[s_sorted, rank] = Q[d_sorted]
-            self._sa_idx = np.full((self._npad, A), -1, dtype=np.intp)
-            self._sa_idx[s_sorted, rank] = d_sorted
+            self._slots_a = (s_sorted, rank, d_sorted)
             cnt[:N, 1] = count
             cnt[:N, 3] = np.bincount(p0, minlength=N)
         if need_b:
@@ -289,14 +295,15 @@ class SparseModel:
 
     def _grow(self, need_a: int, need_b: int) -> None:
         M, A, B = self.capacities
-        A2 = max(A, _round_up(need_a, 4)) if need_a <= A else max(_round_up(need_a, 4), 2 * A)
-        B2 = max(B, _round_up(need_b, 2)) if need_b <= B else max(_round_up(need_b, 2), 2 * B)
+        A2 = A if need_a <= A else _round_up(max(need_a, int(1.25 * A)), 2)
+        B2 = B if need_b <= B else _round_up(max(need_b, int(1.25 * B)), 2)
         self.rebuilds += 1
         self._set_capacities(M, A2, B2)
 
     # -- evaluation ----------------------------------------------------------------------
-    def _kernel_pass(self, qf: np.ndarray) -> dict:
-        if self._last_q is not None and np.array_equal(qf, self._last_q):
+    def _kernel_pass(self, qf: np.ndarray, kind: str = "full") -> dict:
+        if (self._last_q is not None and (self._last_kind == "full" or kind == "u")
+                and np.array_equal(qf, self._last_q)):
             return self._last
         N, n = self._shape
         Q = qf.reshape(N, n)
@@ -306,19 +313,21 @@ class SparseModel:
                                    f"{', '.join(self.scenario.agent_names[i] for i in bad)} are not finite")
         while not self._pack(Q):
             pass
-        buf, inp, out = self._buf, self._in, self._out
+        (buf, trigger), inp, out = self._bufs[kind], self._in, self._out
         names_in = ("q", "nb", "off", "sa", "so", "cnt")
+        names_out = ("u", "g", "x", "gb", "loc") if kind == "full" else ("u",)
         ch = self._chunk
         for c in range(self._npad // ch):
             sl = slice(c * ch, (c + 1) * ch)
             for a, nm in enumerate(names_in):
                 buf.set_arg(a, memoryview(inp[nm][sl]))
-            for r, nm in enumerate(("u", "g", "x", "gb", "loc")):
+            for r, nm in enumerate(names_out):
                 buf.set_res(r, memoryview(out[nm][sl]))
-            self._trigger()
-        res = {k: v[:N] for k, v in out.items()}
+            trigger()
+        res = {k: out[k][:N] for k in names_out}
         self._last_q = qf.copy()
         self._last = res
+        self._last_kind = kind
         return res
 
     def _local(self, q: np.ndarray) -> dict:
@@ -385,7 +394,7 @@ class SparseModel:
     # -- the NavModel numpy interface ----------------------------------------------------
     def u(self, q: np.ndarray) -> np.ndarray:
         """The stacked controller u = -K [grad_i phi_i]_i, shape (N, n)."""
-        return self._checked("u", self._local(q)["u"], q).copy()
+        return self._checked("u", self._kernel_pass(self.flat(q), "u")["u"], q).copy()
 
     def grad_phi_i(self, q: np.ndarray, i: int) -> np.ndarray:
         """grad_i phi_i(q), shape (n,)."""
@@ -494,6 +503,10 @@ class SparseModel:
         jac = ca.Function("jac_slots", ins, [ca.jacobian(u, ins[1]), ca.jacobian(u, ins[3])])
         N, n = self._shape
         M, A, _ = self.capacities
+        sa_idx = np.full((N, A), -1, dtype=np.intp)
+        if self._slots_a is not None:
+            s_sorted, rank, d_sorted = self._slots_a
+            sa_idx[s_sorted, rank] = d_sorted
         out = []
         for i in range(N):
             args = [self._in[nm][i] for nm in ("q", "nb", "off", "sa", "so", "cnt")] + [self._par]
@@ -504,7 +517,7 @@ class SparseModel:
                     deps.add(int(self._nb_idx[i, m]))
             for m in range(A):
                 if np.any(Ja[:, m * n:(m + 1) * n] != 0.0):
-                    deps.add(int(self._sa_idx[i, m]))
+                    deps.add(int(sa_idx[i, m]))
             out.append(deps)
         return out
 
