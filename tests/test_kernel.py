@@ -74,6 +74,7 @@ def test_slot_at_exactly_d_contributes_exactly_one():
     assert float(with_in[4][3]) == pytest.approx(float(base[4][3]) * b, rel=1e-13)  # an owned pair
 
 
+@pytest.mark.slow
 def test_kernel_reused_across_n_and_cached_on_disk(tmp_path):
     cache = tmp_path / "c"
     a = SparseModel(formations.ring(600, seed=1), cache=cache)

@@ -194,6 +194,7 @@ def test_with_k_and_interpreted(cache_dir):
     assert _rel(m3.S(q), ref(q)["S"]) <= RTOL
 
 
+@pytest.mark.slow
 def test_build_model_chooses_the_form(cache_dir):
     from navsym import formations
     from navsym.sparse import SPARSE_ABOVE
