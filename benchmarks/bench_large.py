@@ -25,14 +25,17 @@ from navsym import formations
 from navsym.sparse import SparseModel
 
 
-def median_time(f, q, min_time: float = 0.5, max_reps: int = 200) -> float:
-    ts = []
+def min_times(f, q, min_time: float = 1.0, min_reps: int = 10, max_reps: int = 300) -> tuple[float, float]:
+    """(wall, CPU) seconds of one call: the minimum over repeats (the machine is shared, and CPU
+    time of this process is not inflated by waiting for a core)."""
+    wall, cpu = [], []
     t_start = time.perf_counter()
-    while len(ts) < 3 or (time.perf_counter() - t_start < min_time and len(ts) < max_reps):
-        t0 = time.perf_counter()
+    while len(wall) < min_reps or (time.perf_counter() - t_start < min_time and len(wall) < max_reps):
+        t0, c0 = time.perf_counter(), time.process_time()
         f(q)
-        ts.append(time.perf_counter() - t0)
-    return float(np.min(ts))  # the least disturbed run (the machine is shared)
+        wall.append(time.perf_counter() - t0)
+        cpu.append(time.process_time() - c0)
+    return float(np.min(wall)), float(np.min(cpu))
 
 
 def main() -> None:
@@ -46,9 +49,10 @@ def main() -> None:
     cache = tempfile.mkdtemp(prefix="navsym-bench-large-")
     d = 0.2
     print(f"cache {cache} (fresh: the first build compiles the kernel)")
-    print(f"{'N':>7} {'scenario s':>10} {'build s':>8} {'reused':>6} {'slots':>10} {'within d':>8} "
-          f"{'u ms':>8} {'u us/agent':>10} {'S ms':>8}")
+    print(f"{'N':>7} {'scenario s':>10} {'build s':>8} {'kernel':>8} {'slots':>10} {'within d':>8} "
+          f"{'u ms':>8} {'u cpu ms':>9} {'us/agent':>8} {'S ms':>8}")
     rows = []
+    seen: set[int] = set()
     for N in Ns:
         t0 = time.perf_counter()
         sc = formations.ring(N, spacing=0.5 * d, d=d, perturbation=0.1, seed=1)
@@ -59,19 +63,24 @@ def main() -> None:
         q = np.array(sc.positions)
         within = 2 * len(m.close_pairs(q)) / N
         m.u(q)
-        t_u = median_time(lambda x: (setattr(m, "_last_q", None), m.u(x)), q)
-        t_S = median_time(lambda x: (setattr(m, "_last_q", None), m.S(x)), q, min_time=0.3)
-        reused = m.build_info.reused
+        w_u, c_u = min_times(lambda x: (setattr(m, "_last_q", None), m.u(x)), q)
+        w_S, _ = min_times(lambda x: (setattr(m, "_last_q", None), m.S(x)), q, min_time=0.3, min_reps=3)
+        # "compiled": built here; "reused": the same kernel object as a smaller N (one compiled
+        # kernel per map width, 512 agents for every N >= 512).
+        how = "reused" if id(m._kernel) in seen else ("cached" if m.build_info.reused else "compiled")
+        seen.add(id(m._kernel))
+        t_u = c_u if c_u > 0 else w_u
         rows.append((N, t_u))
-        print(f"{N:>7} {t_sc:>10.2f} {t_build:>8.2f} {str(reused):>6} {str(m.capacities):>10} {within:>8.2f} "
-              f"{t_u * 1e3:>8.3f} {t_u / N * 1e6:>10.3f} {t_S * 1e3:>8.3f}")
+        print(f"{N:>7} {t_sc:>10.2f} {t_build:>8.2f} {how:>8} {str(m.capacities):>10} {within:>8.2f} "
+              f"{w_u * 1e3:>8.3f} {c_u * 1e3:>9.3f} {t_u / N * 1e6:>8.3f} {w_S * 1e3:>8.3f}")
     big = [(N, t) for N, t in rows if 1000 <= N <= 100_000]
     if len(big) >= 2:
         slope = np.polyfit(np.log([N for N, _ in big]), np.log([t for _, t in big]), 1)[0]
-        print(f"fitted exponent of t_u(N) for {big[0][0]} <= N <= {big[-1][0]}: {slope:.3f} (target <= 1.1)")
+        print(f"fitted exponent of the u CPU time for {big[0][0]} <= N <= {big[-1][0]}: {slope:.3f} (target <= 1.1)")
     t4 = dict(rows).get(10_000)
     if t4 is not None:
-        print(f"u at N = 10^4: {t4 * 1e3:.2f} ms (target <= 10 ms; measured under the machine's current load)")
+        print(f"u at N = 10^4: {t4 * 1e3:.2f} ms CPU (target <= 10 ms on one core); load average now "
+              f"{os.getloadavg()[0]:.1f} on {os.cpu_count()} cores")
 
 
 if __name__ == "__main__":
