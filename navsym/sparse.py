@@ -21,9 +21,12 @@ widened by a relative 1e-9, so no pair with r < d can be missed by the tree's ow
 the kernel's proximity branch ``r^2 < d^2`` (the same test as the dense model's) then decides,
 so a pair at exactly d, or a candidate just beyond, contributes exactly 1.  Obstacles: one
 static tree, ``sparse_distance_matrix`` against the agents' tree.  Formation neighbours are
-static.  Slots are packed with vectorised numpy (sort by agent, rank within agent).  When a
-configuration needs more sensed-agent or obstacle slots than the kernel has, a wider kernel is
-built (compiled once per capacity and cached) and the evaluation repeats.
+static.  Slots are packed with vectorised numpy (one stable argsort by agent, rank within
+agent).  Every slot is evaluated (both branches of each ``if_else``), so the capacities are
+kept tight: what the initial configuration needs, rounded up to even; when a configuration
+needs more sensed-agent or obstacle slots, a wider kernel (by at least 25 %) is built (compiled
+once per capacity and cached) and the evaluation repeats.  ``u`` alone goes through a u-only
+map of the same kernel (about half the instructions); everything else through the full one.
 
 Singularity.  At exact contact (some beta_i = 0) the numpy methods raise
 :class:`~navsym.errors.SingularityError` where the dense model does (k > 1), and also for
