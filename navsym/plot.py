@@ -140,7 +140,9 @@ def _trajectories_large(tr: Trajectory, ax: Axes, title: str | None) -> Axes:
     from matplotlib.collections import LineCollection
 
     sc, X = tr.scenario, tr.positions
-    ax.add_collection(LineCollection(X.transpose(1, 0, 2), colors="C0", lw=0.6, alpha=0.7))
+    # At most ~200 points per path (the figure's resolution), always with both ends.
+    keep = np.unique(np.r_[np.linspace(0, len(X) - 1, min(len(X), 200)).astype(int), len(X) - 1])
+    ax.add_collection(LineCollection(X[keep].transpose(1, 0, 2), colors="C0", lw=0.6, alpha=0.7))
     E = np.array([(i, j) for i, j, _ in sc.edges], dtype=int).reshape(-1, 2)
     ax.add_collection(LineCollection(X[-1][E], colors="0.15", lw=0.5))
     ax.plot(X[0, :, 0], X[0, :, 1], "o", mfc="white", mec="C0", ms=2)

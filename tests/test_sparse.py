@@ -234,6 +234,15 @@ def test_simulate_sparse_ring_converges(cache_dir):
     np.testing.assert_allclose(tr.gamma_d, np.sum(tr.edge_errors ** 2, axis=1), rtol=1e-9, atol=1e-300)
     summary = tr.summary()
     assert summary["stop_reason"] == "converged"
+    # large-N figures: no per-agent legend or labels
+    import matplotlib.pyplot as plt
+
+    from navsym import plot
+    for fn in (plot.plot_trajectories, plot.plot_distances):
+        ax = fn(tr)
+        assert ax.get_legend() is None or len(ax.get_legend().get_texts()) <= 3
+        assert len(ax.texts) == 0 and len(ax.lines) <= 4
+        plt.close(ax.figure)
 
 
 def test_chord_event_detects_a_crossing_between_recorded_states():
