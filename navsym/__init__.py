@@ -12,9 +12,10 @@ paper_k_bound, corrected_k_bound            -- (23) as printed; the corrected su
 make_property, falsify, SearchSpace         -- closed-loop properties with robustness; falsification
 find_equilibria, montecarlo                 -- equilibria other than the formation; outcome shares
 certify, find_k, certified_k                -- rigorous proof / refutation of S > 0 (navsym.certify)
+SparseModel, formations                     -- large formations: per-agent kernel, generators
 """
 
-from . import plot
+from . import formations, plot
 from .bounds import corrected_k_bound, paper_k_bound
 from .certify import CertifiedK, CertifyResult, certified_k, certify, find_k
 from .check import CheckResult, check_condition
@@ -29,6 +30,7 @@ from .properties import Property, make_property
 from .region import Region
 from .scenario import Scenario, builtin_scenarios, default_lambda, load_scenario
 from .simulate import Trajectory, simulate
+from .sparse import SparseModel
 
 __version__ = "0.1.0"
 
@@ -43,4 +45,5 @@ __all__ = [
     "Property", "make_property", "SearchSpace", "FalsificationResult", "falsify",
     "EquilibriaResult", "find_equilibria", "MonteCarloResult", "montecarlo",
     "certify", "CertifyResult", "find_k", "certified_k", "CertifiedK",
+    "SparseModel", "formations",
 ]

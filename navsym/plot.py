@@ -84,6 +84,8 @@ def plot_trajectories(tr: Trajectory, ax: Axes | None = None, *, sensing: str = 
     a0, a1 = plane
     if not (0 <= a0 < sc.dim and 0 <= a1 < sc.dim and a0 != a1):
         raise NavsymError(f"plane must name two different coordinates of a {sc.dim}-D scenario, got {plane}")
+    if sc.n_agents > LARGE_N and sc.dim == 2:
+        return _trajectories_large(tr, ax, title)
     names = [mpl_text(nm) for nm in sc.agent_names]  # untrusted: no mathtext
     X = tr.positions[..., [a0, a1]]
     obstacles = sc.obstacles[:, [a0, a1]] if sc.n_obstacles else np.zeros((0, 2))
@@ -177,6 +179,36 @@ def plot_projections(tr: Trajectory, title: str | None = None):
     return fig
 
 
+LARGE_N = 30
+"""Above this many agents the figures draw collections without per-agent labels or legends."""
+
+
+def _trajectories_large(tr: Trajectory, ax: Axes, title: str | None) -> Axes:
+    """Paths, start and final points and formation edges of many agents (no labels, no legend)."""
+    from matplotlib.collections import LineCollection
+
+    sc, X = tr.scenario, tr.positions
+    # At most ~200 points per path (the figure's resolution), always with both ends.
+    keep = np.unique(np.r_[np.linspace(0, len(X) - 1, min(len(X), 200)).astype(int), len(X) - 1])
+    ax.add_collection(LineCollection(X[keep].transpose(1, 0, 2), colors="C0", lw=0.6, alpha=0.7))
+    E = np.array([(i, j) for i, j, _ in sc.edges], dtype=int).reshape(-1, 2)
+    ax.add_collection(LineCollection(X[-1][E], colors="0.15", lw=0.5))
+    ax.plot(X[0, :, 0], X[0, :, 1], "o", mfc="white", mec="C0", ms=2)
+    ax.plot(X[-1, :, 0], X[-1, :, 1], "o", color="C0", ms=2)
+    if sc.n_obstacles:
+        ax.plot(sc.obstacles[:, 0], sc.obstacles[:, 1], "ks", ms=3)
+    pts = X.reshape(-1, 2)
+    lo, hi = pts.min(axis=0) - sc.d, pts.max(axis=0) + sc.d
+    ax.set_xlim(lo[0], hi[0])
+    ax.set_ylim(lo[1], hi[1])
+    ax.set_aspect("equal")
+    ax.set_xlabel("x")
+    ax.set_ylabel("y")
+    ax.set_title(title if title is not None else f"{mpl_text(sc.name)}: {sc.n_agents} agents, k = {sc.k:g} "
+                 f"({tr.stop_reason} at t = {tr.t_end:.3g})")
+    return ax
+
+
 def plot_distances(tr: Trajectory, ax: Axes | None = None, *, obstacles: bool = False,
                    title: str | None = None) -> Axes:
     """Every inter-agent distance over time, with lines at d and at the contact tolerance.
@@ -195,7 +227,10 @@ def plot_distances(tr: Trajectory, ax: Axes | None = None, *, obstacles: bool = 
     sc = tr.scenario
     names = [mpl_text(nm) for nm in sc.agent_names]  # untrusted: no mathtext
     edge_pairs = {frozenset((i, j)) for i, j, _ in sc.edges}
-    for p, (i, j) in enumerate(tr.pairs):
+    if sc.n_agents > LARGE_N:  # one line per pair and a legend are unreadable: the minimum instead
+        if tr.pair_distances.size:
+            ax.plot(tr.times, tr.pair_distances.min(axis=1), lw=1.5, label="min agent-agent distance")
+    for p, (i, j) in enumerate(tr.pairs if sc.n_agents <= LARGE_N else ()):
         style = "-" if frozenset((i, j)) in edge_pairs else ":"
         (ln,) = ax.plot(tr.times, tr.pair_distances[:, p], ls=style, lw=1.5,
                         label=f"d{names[i]}{names[j]}" if max(len(names[i]), len(names[j])) == 1

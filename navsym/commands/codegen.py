@@ -6,7 +6,7 @@ import argparse
 
 from ..embedded import generate_controller, operation_counts
 from ..errors import NavsymError
-from ..textsafe import escape_markup
+from ..validate import LIMITS, check_count
 from . import _common
 
 
@@ -23,24 +23,27 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--out", required=True, metavar="DIR", help="output directory")
     p.add_argument("--precision", choices=("double", "float"), default="double",
                    help="arithmetic of the generated code (default: double)")
-    p.add_argument("--max-neighbours", type=int, default=None, metavar="M",
+    p.add_argument("--max-neighbours", type=_common.count, default=None, metavar="M",
                    help="neighbour-slot capacity (default: the most edges at one agent)")
-    p.add_argument("--max-sensed-agents", type=int, default=None, metavar="A",
+    p.add_argument("--max-sensed-agents", type=_common.count, default=None, metavar="A",
                    help="sensed-agent capacity (default: N - 1)")
-    p.add_argument("--max-sensed-obstacles", type=int, default=None, metavar="B",
+    p.add_argument("--max-sensed-obstacles", type=_common.count, default=None, metavar="B",
                    help="sensed-obstacle capacity (default: the number of obstacles)")
     p.add_argument("--prefix", default="navctrl", help="prefix of C identifiers and file names")
     p.add_argument("--constants", choices=("baked", "runtime"), default="baked",
                    help="compile R, d, k, K, lambda in, or pass them at run time (default: baked)")
     p.add_argument("--scratch", choices=("stack", "caller"), default="stack",
                    help="kernel temporaries as C locals, or in a caller-provided work array")
-    p.add_argument("--force", action="store_true", help="overwrite existing files in --out")
-    p.add_argument("--json", action="store_true", help="print a JSON summary instead of text")
+    p.add_argument("--force", action="store_true", help="replace files of an earlier run in --out")
+    _common.add_json_option(p)
     p.set_defaults(func=run)
 
 
 def run(args: argparse.Namespace) -> int:
     sc = _common.scenario_from_args(args)
+    for flag in ("max_neighbours", "max_sensed_agents", "max_sensed_obstacles"):
+        if getattr(args, flag) is not None:  # bounded: every slot is a fixed table row of the C code
+            check_count("--" + flag.replace("_", "-"), getattr(args, flag), LIMITS["slots"])
     try:
         gc = generate_controller(
             sc, precision=args.precision, max_neighbours=args.max_neighbours,
@@ -65,9 +68,11 @@ def run(args: argparse.Namespace) -> int:
         _common.print_json(summary)
         return 0
     con = _common.console()
-    con.print(f"wrote {', '.join(p.name for p in paths)} to {out}", markup=False)
-    con.print(f"controller {gc.prefix}_u for scenario {escape_markup(sc.name)}: {gc.precision}, n = {gc.dim}, "
+    # Names are untrusted text: printed literally (no rich markup).
+    con.print(f"wrote {', '.join(p.name for p in paths)} to {out}", markup=False, highlight=False)
+    con.print(f"controller {gc.prefix}_u for scenario {sc.name}: {gc.precision}, n = {gc.dim}, "
               f"slots: {gc.max_neighbours} neighbours, {gc.max_sensed_agents} agents, "
               f"{gc.max_sensed_obstacles} obstacles; {counts['total']} operations "
-              f"({counts['div']} div, {counts['sqrt']} sqrt, {counts['exp']} exp, {counts['pow']} pow)")
+              f"({counts['div']} div, {counts['sqrt']} sqrt, {counts['exp']} exp, {counts['pow']} pow)",
+              markup=False, highlight=False)
     return 0
