@@ -24,11 +24,11 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--precision", choices=("double", "float"), default="double",
                    help="arithmetic of the generated code (default: double)")
     p.add_argument("--max-neighbours", type=_common.count, default=None, metavar="M",
-                   help="neighbour-slot capacity (default: the most edges at one agent)")
+                   help="neighbour-slot capacity (default: the most edges at one agent; at most 4096)")
     p.add_argument("--max-sensed-agents", type=_common.count, default=None, metavar="A",
-                   help="sensed-agent capacity (default: N - 1)")
+                   help="sensed-agent capacity (default: N - 1; at most 4096)")
     p.add_argument("--max-sensed-obstacles", type=_common.count, default=None, metavar="B",
-                   help="sensed-obstacle capacity (default: the number of obstacles)")
+                   help="sensed-obstacle capacity (default: the number of obstacles; at most 4096)")
     p.add_argument("--prefix", default="navctrl", help="prefix of C identifiers and file names")
     p.add_argument("--constants", choices=("baked", "runtime"), default="baked",
                    help="compile R, d, k, K, lambda in, or pass them at run time (default: baked)")
