@@ -10,6 +10,8 @@ from collections.abc import Sequence
 
 import mpmath as mp
 
+from navsym import proximity
+
 
 def _v(p):
     return [mp.mpf(x) for x in p]
@@ -20,15 +22,8 @@ def _norm(v):
 
 
 def _prox(r, d, lam):
-    z = r * r - d * d
-    if lam is None:
-        w = r * r / (d * d)
-        b = w * (2 - w) / (1 + z * z)
-        lam = (1 + d**4) / d**4
-    else:
-        b = 1 - lam * z * z / (1 + z * z)
-    slope = 4 * lam * r * (-z) / (1 + z * z) ** 2
-    return b, slope
+    """beta and d beta / dr (r < d branch) from navsym.proximity, the one definition; lam None: (5)."""
+    return proximity.inside_value(r * r, d, lam), proximity.inside_slope(r, d, lam)
 
 
 def evaluate(positions: Sequence, edges: Sequence, obstacles: Sequence, R, d, k, dps: int = 60) -> dict:

@@ -65,6 +65,7 @@ from typing import Literal
 
 import numpy as np
 
+from . import proximity as _proximity
 from .errors import ParameterError
 from .scenario import Scenario, default_lambda
 
@@ -108,23 +109,16 @@ def grad_beta_max(d: float, lam: float | None = None) -> float:
 
 
 def proximity_value(r: np.ndarray | float, d: float, lam: float | None = None) -> np.ndarray:
-    """beta(r) of (4)/(6): 1 - lam z^2 / (1 + z^2) for r < d (z = r^2 - d^2), else 1."""
+    """beta(r) of (4)/(6): 1 - lam z^2 / (1 + z^2) for r < d (z = r^2 - d^2), else 1 (navsym.proximity)."""
     r = np.asarray(r, dtype=float)
-    z = r * r - d * d
-    if lam is None or lam == default_lambda(d):  # cancellation-free form, exact 0 at r = 0
-        w = r * r / (d * d)
-        inside = w * (2.0 - w) / (1.0 + z * z)
-    else:
-        inside = (1.0 - (lam - 1.0) * z * z) / (1.0 + z * z)
-    return np.where(r < d, inside, 1.0)
+    paper = lam is None or lam == default_lambda(d)  # the cancellation-free form, exact 0 at r = 0
+    return np.asarray(_proximity.value(r * r, d, None if paper else lam), dtype=float)
 
 
 def proximity_slope(r: np.ndarray | float, d: float, lam: float | None = None) -> np.ndarray:
-    """|d beta / d r| = 4 lam r |z| / (1 + z^2)^2 for r < d, else 0 (= |grad_i beta_it|)."""
+    """|d beta / d r| = 4 lam r |z| / (1 + z^2)^2 for r < d, else 0 (= |grad_i beta_it|; navsym.proximity)."""
     lam = default_lambda(d) if lam is None else lam
-    r = np.asarray(r, dtype=float)
-    z = r * r - d * d
-    return np.where(r < d, 4.0 * lam * r * np.abs(z) / (1.0 + z * z) ** 2, 0.0)
+    return np.asarray(_proximity.slope(np.asarray(r, dtype=float), d, lam), dtype=float)
 
 
 def repulsion(r: np.ndarray | float, k: float, d: float, lam: float | None = None) -> np.ndarray:

@@ -22,6 +22,7 @@ from collections.abc import Sequence
 import casadi as ca
 import numpy as np
 
+from . import proximity as _proximity
 from .scenario import Scenario
 
 __all__ = [
@@ -36,12 +37,8 @@ def agent_columns(q: ca.SX, n_agents: int, dim: int) -> list[ca.SX]:
 
 
 def proximity_inside(r2: ca.SX, d: float, lam: float, lam_is_default: bool) -> ca.SX:
-    """1 - lam z^2/(z^2+1) with z = r^2 - d^2, given r2 = r^2 (the r < d branch)."""
-    z = r2 - d * d
-    if lam_is_default:
-        w = r2 / (d * d)
-        return w * (2.0 - w) / (1.0 + z * z)
-    return (1.0 - (lam - 1.0) * z * z) / (1.0 + z * z)
+    """1 - lam z^2/(z^2+1) with z = r^2 - d^2, given r2 = r^2 (the r < d branch; navsym.proximity)."""
+    return _proximity.inside_value(r2, d, None if lam_is_default else lam)
 
 
 def proximity(r2: ca.SX, d: float, lam: float, lam_is_default: bool) -> ca.SX:
