@@ -60,8 +60,8 @@ P_i = 0 identically and are skipped (for ``i`` given, such an agent gives ``inf`
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
-from typing import Literal
+from dataclasses import dataclass, field
+from typing import Any, Literal
 
 import numpy as np
 
@@ -72,7 +72,8 @@ from .scenario import Scenario, default_lambda
 __all__ = [
     "paper_grad_bound", "max_F", "grad_beta_max", "proximity_value", "proximity_slope",
     "repulsion", "repulsion_max", "paper_k_bound", "corrected_k_bound", "corrected_k_details",
-    "CorrectedBound", "default_gamma_max", "edge_gradient_floor",
+    "CorrectedBound", "default_gamma_max", "edge_gradient_floor", "incidence_matrix", "formation_laplacian",
+    "is_psd_exact", "laplacian_floor", "AggregateBound", "aggregate_k_bound", "AGGREGATE_STATEMENT",
 ]
 
 _SQRT3 = math.sqrt(3.0)
@@ -441,3 +442,342 @@ def _agent(sc: Scenario, i: int) -> int:
     if isinstance(i, bool) or not isinstance(i, (int, np.integer)) or not 0 <= int(i) < sc.n_agents:
         raise ParameterError(f"agent index must be an integer in 0..{sc.n_agents - 1}, got {i!r}")
     return int(i)
+
+
+# -- the aggregate bound: a finite k for every formation graph with consistent offsets ------------------
+
+_CONSISTENT_GAMMA_RTOL = 1e-18  # min gamma_d below this (relative to sum |c|^2 + 1) counts as rounding
+
+
+def incidence_matrix(scenario: Scenario) -> np.ndarray:
+    """B (N x |E|): column e of the stored edge (i, j) has +1 at i and -1 at j.
+
+    Every stored edge is a column, so an edge stored twice, or in both directions, appears twice.
+
+    Example
+    -------
+    >>> from navsym import load_scenario
+    >>> incidence_matrix(load_scenario("triangle")).astype(int).tolist()
+    [[1, 1], [-1, 0], [0, -1]]
+    """
+    B = np.zeros((scenario.n_agents, len(scenario.edges)))
+    for e, (i, j, _) in enumerate(scenario.edges):
+        B[i, e] += 1.0
+        B[j, e] -= 1.0
+    return B
+
+
+def formation_laplacian(scenario: Scenario) -> np.ndarray:
+    """L = B B^T: the Laplacian of the formation graph counted with the stored edges.
+
+    L_ij = -w_ij for i != j, w_ij = the number of stored edges between i and j in either
+    direction ((i, j) and (j, i) both count), L_ii = sum_j w_ij.  Integer entries.
+
+    Example
+    -------
+    >>> from navsym import load_scenario
+    >>> formation_laplacian(load_scenario("triangle")).astype(int).tolist()
+    [[2, -1, -1], [-1, 1, 0], [-1, 0, 1]]
+    """
+    B = incidence_matrix(scenario)
+    return B @ B.T
+
+
+def _fmpq(x: Any):
+    from fractions import Fraction
+
+    import flint
+
+    if isinstance(x, flint.fmpq):
+        return x
+    f = Fraction(x) if not isinstance(x, Fraction) else x  # floats convert exactly
+    return flint.fmpq(f.numerator, f.denominator)
+
+
+def is_psd_exact(M: Any) -> bool:
+    """Whether a symmetric matrix of exact rationals is positive semidefinite, decided exactly.
+
+    Symmetric Gaussian elimination in python-flint ``fmpq``: a negative pivot refutes PSD; a zero
+    pivot is allowed only with a zero remaining row (for PSD M, M_pp = 0 forces row p = 0); every
+    Schur complement of a PSD matrix is PSD.  Entries may be int, Fraction, fmpq, or float (taken
+    exactly).  No rounding anywhere.
+
+    Example
+    -------
+    >>> is_psd_exact([[1, 1], [1, 1]]), is_psd_exact([[1, 2], [2, 1]])
+    (True, False)
+    """
+    A = [[_fmpq(x) for x in row] for row in np.asarray(M, dtype=object).tolist()]
+    n = len(A)
+    if any(len(row) != n for row in A):
+        raise ParameterError("is_psd_exact needs a square matrix")
+    if any(A[i][j] != A[j][i] for i in range(n) for j in range(i)):
+        raise ParameterError("is_psd_exact needs a symmetric matrix")
+    for p in range(n):
+        piv = A[p][p]
+        if piv < 0:
+            return False
+        if piv == 0:
+            if any(A[p][j] != 0 for j in range(p + 1, n)):
+                return False
+            continue
+        for i in range(p + 1, n):
+            if A[i][p] == 0:
+                continue
+            f = A[i][p] / piv
+            for j in range(p + 1, n):
+                A[i][j] -= f * A[p][j]
+            A[i][p] = 0
+    return True
+
+
+def laplacian_floor(scenario: Scenario) -> tuple[float, dict]:
+    """A proved lower bound lambda of lambda_min^+(L), the smallest nonzero eigenvalue of L = B B^T.
+
+    lambda is a rational just below numpy's eigenvalue for which L^2 - lambda L >= 0 is verified
+    exactly (:func:`is_psd_exact`); that matrix inequality holds iff lambda <= every nonzero
+    eigenvalue mu of L (its eigenvalues are mu (mu - lambda)).  For a connected graph
+    lambda_min^+ = lambda_2(L), the algebraic connectivity.  ``(0.0, info)`` without edges.
+
+    Returns
+    -------
+    (float, dict)
+        lambda (a float exactly equal to the verified rational) and details: ``numeric``
+        (numpy's eigenvalue), ``rational`` (p/q as a string), ``components`` with edges,
+        ``connected``.
+
+    Example
+    -------
+    >>> from navsym import load_scenario
+    >>> lam, info = laplacian_floor(load_scenario("diamond"))
+    >>> round(lam, 9), info["connected"]
+    (2.0, True)
+    """
+    from fractions import Fraction
+
+    L = formation_laplacian(scenario)
+    if not scenario.edges:
+        return 0.0, {"numeric": 0.0, "rational": "0", "connected": scenario.n_agents == 1, "components": 0}
+    ev = np.linalg.eigvalsh(L)
+    scale = max(1.0, float(np.max(np.abs(ev))))
+    nonzero = ev[ev > 1e-9 * scale]
+    n_zero = len(ev) - len(nonzero)
+    mu = float(nonzero.min())
+    Li = [[int(round(v)) for v in row] for row in L]
+    L2 = (np.array(Li, dtype=object) @ np.array(Li, dtype=object))
+    for rel in (1e-12, 1e-9, 1e-6, 1e-3):
+        # a float just below mu, exactly representable as a rational: verify L^2 - lam L >= 0 exactly
+        lam = math.nextafter(mu * (1.0 - rel), 0.0)
+        q = Fraction(lam)
+        M = [[Fraction(int(L2[i][j])) - q * Li[i][j] for j in range(len(Li))] for i in range(len(Li))]
+        if is_psd_exact(M):
+            return lam, {"numeric": mu, "rational": f"{q.numerator}/{q.denominator}", "margin": rel,
+                         "connected": n_zero == 1, "zero_eigenvalues": n_zero}
+    raise ArithmeticError(f"could not verify a lower bound of lambda_min^+ near {mu!r}")  # pragma: no cover
+
+
+@dataclass(frozen=True)
+class AggregateBound:
+    """The aggregate bound on k for S > 0 (see :func:`aggregate_k_bound`).
+
+    Attributes
+    ----------
+    k : float
+        Every k > ``k`` gives S > 0 on the region (``inf``: none certified, see ``reason``).
+    epsilon : float
+        The clearance.
+    laplacian : float
+        lambda, a proved lower bound of lambda_min^+(L) (lambda_2 for a connected graph).
+    c : float
+        The constant of ||grad gamma_d||^2 >= c (gamma_d - gamma_min): 4 lambda.
+    gamma_max, terms, agents : float, int, int
+        The bound of gamma_d on the region, the proximity terms per agent, the agents with edges.
+    gamma_min : float
+        An upper bound of min gamma_d (0 in exact arithmetic for consistent offsets).
+    rho : float
+        exp(1 - beta(epsilon)^(terms / k)): the ratio of the largest to the smallest agent weight
+        exp(-beta_i^(1/k)) at k.
+    C_inf : float
+        The k-free sufficient bound e sqrt(gamma_max agents / lambda) terms sup |beta'| / beta >= k.
+    assumptions : tuple of str
+        What the region must satisfy for the statement (each checked or stated).
+    reason : str
+        Why ``k`` is inf ("" when finite).
+    details : dict
+        Everything else (Laplacian, formulas, per-k iteration).
+    """
+
+    k: float
+    epsilon: float
+    laplacian: float
+    c: float
+    gamma_max: float
+    terms: int
+    agents: int
+    gamma_min: float
+    rho: float
+    C_inf: float
+    assumptions: tuple[str, ...]
+    reason: str = ""
+    details: dict = field(default_factory=dict)
+
+    def to_dict(self) -> dict:
+        """JSON-ready values (``inf`` as the string "inf")."""
+        fix = lambda v: v if not isinstance(v, float) or math.isfinite(v) else str(v)
+        return {"k": fix(self.k), "epsilon": self.epsilon, "laplacian": self.laplacian, "c": self.c,
+                "gamma_max": self.gamma_max, "terms": self.terms, "agents": self.agents,
+                "gamma_min": self.gamma_min, "rho": fix(self.rho), "C_inf": fix(self.C_inf),
+                "assumptions": list(self.assumptions), "reason": self.reason,
+                "details": {key: fix(v) for key, v in self.details.items()}, "statement": AGGREGATE_STATEMENT}
+
+    def __str__(self) -> str:
+        k = "none" if not math.isfinite(self.k) else f"{self.k:.6g}"
+        return (f"aggregate bound k > {k} on clearance >= {self.epsilon:g} (lambda = {self.laplacian:.6g}, "
+                f"gamma_max = {self.gamma_max:.4g}, terms = {self.terms})"
+                + (f": {self.reason}" if self.reason else ""))
+
+
+#: The statement proved by derivations/aggregate_bound.py and evaluated by :func:`aggregate_k_bound`.
+AGGREGATE_STATEMENT = (
+    "On {clearance >= epsilon (agents, obstacles, boundary), gamma_d > 0}, for consistent offsets: "
+    "S > 0 whenever k > rho(k) sqrt(gamma_max n_e / lambda) m H_k(epsilon), where lambda <= lambda_min^+(B B^T) "
+    "(the smallest nonzero eigenvalue of the Laplacian counted with the stored edges), n_e the agents with "
+    "edges, m the proximity terms per agent, H_k(epsilon) = sup_{epsilon <= r < d} beta^(1/k-1) |beta'|, "
+    "rho(k) = exp(1 - beta(epsilon)^(m/k)); from ||grad gamma_d||^2 >= 4 lambda gamma_d.")
+
+
+def aggregate_k_bound(
+    scenario: Scenario,
+    region_or_epsilon: Any,
+    *,
+    gamma_max: float | None = None,
+    terms: int | None = None,
+) -> AggregateBound:
+    """A finite sound k for S > 0 for every formation graph with edges and consistent offsets.
+
+    The statement (proved step by step in ``derivations/aggregate_bound.py``): with e the stacked
+    edge errors q_i - q_j - c_ij and B the incidence matrix of the stored edges,
+    gamma_d = ||e||^2, grad gamma_d = 2 (B x I) e and, for consistent offsets, e lies in the range
+    of B^T x I, so
+
+        ||grad gamma_d||^2 = 4 e^T (B^T B x I) e >= 4 lambda gamma_d,   lambda = lambda_min^+(B B^T).
+
+    With x_i = grad_i gamma_di, a_i, b_i as in the per-agent bound and v_i = exp(-beta_i^(1/k)),
+    S exp(beta^(1/k)) = sum_i v_i <x_i - a_i/k, x_i - b_i/k>
+                      >= e^-1 X^2 - (v_max/k) sum_i |x_i| (|a_i| + |b_i|)       (a_i = mu_i b_i, mu_i >= 0)
+                      >= e^-1 X [X - 2 rho gamma_d sqrt(n_e) m H_k(epsilon) / k] (Cauchy-Schwarz)
+    with X = ||grad gamma_d|| >= 2 sqrt(lambda gamma_d), which is > 0 when
+    k > rho sqrt(gamma_d n_e / lambda) m H_k(epsilon).  No label floor, no gradient floor.
+
+    Parameters
+    ----------
+    scenario : Scenario
+    region_or_epsilon : Region or float
+        The clearance epsilon, or a Region (its epsilon; further constraints of the region only
+        shrink the set, and its ``gamma_floor``, if given, admits inconsistent offsets with
+        min gamma_d < gamma_floor, using c = 4 lambda (1 - gamma_min / gamma_floor)).
+    gamma_max : float, optional
+        An upper bound of gamma_d on the region (default :func:`default_gamma_max`).
+    terms : int, optional
+        Proximity terms active at once per agent (default s + N).
+
+    Returns
+    -------
+    AggregateBound
+
+    Example
+    -------
+    >>> from navsym import load_scenario
+    >>> b = aggregate_k_bound(load_scenario("triangle"), 0.02)
+    >>> math.isfinite(b.k) and b.k > 1
+    True
+    """
+    sc = scenario
+    if hasattr(region_or_epsilon, "epsilon"):
+        region = region_or_epsilon
+        epsilon = float(region.epsilon)
+        gamma_floor = getattr(region, "gamma_floor", None)
+    else:
+        region, gamma_floor = None, None
+        try:
+            epsilon = float(region_or_epsilon)
+        except (TypeError, ValueError):
+            raise ParameterError(f"region_or_epsilon must be a Region or a number, got {region_or_epsilon!r}") from None
+    if not 0.0 < epsilon < sc.R:
+        raise ParameterError(f"epsilon must be in (0, R = {sc.R:g}), got {epsilon!r}")
+    if gamma_max is not None and not (float(gamma_max) > 0.0 and math.isfinite(float(gamma_max))):
+        raise ParameterError(f"gamma_max must be a positive finite number, got {gamma_max!r}")
+    if terms is not None and (isinstance(terms, bool) or not isinstance(terms, (int, np.integer)) or terms < 1):
+        raise ParameterError(f"terms must be an integer >= 1, got {terms!r}")
+    gmax = default_gamma_max(sc, epsilon) if gamma_max is None else float(gamma_max)
+    m = sc.n_obstacles + sc.n_agents if terms is None else int(terms)
+    n_e = int(np.sum(sc.degrees > 0))
+    lam, lap = laplacian_floor(sc)
+    assumptions = [
+        f"clearance >= {epsilon:g} between agents, to every obstacle and to the boundary (R - |q_i|)",
+        "gamma_d > 0 (on the formation set S = 0)",
+        f"gamma_d <= gamma_max = {gmax:.6g}" + (" (implied by the clearance to the boundary)" if gamma_max is None
+                                                else " (given)"),
+        f"at most m = {m} proximity terms active per agent" + (" (boundary, obstacles, other agents)"
+                                                              if terms is None else " (given)"),
+        "lambda <= (1 + d^4)/d^4, so every proximity factor lies in (0, 1] (validated by the scenario)",
+    ]
+    scale = 1.0 + sum(float(np.dot(c, c)) for _, _, c in sc.edges)
+    gamma_min = 0.0
+    if sc.edges:
+        from .region import edge_labels
+
+        gamma_min = float(edge_labels(sc, sc.formation()[None]).sum()) * (1.0 + 1e-12)  # >= min gamma_d
+    details: dict[str, Any] = {"laplacian_numeric": lap.get("numeric"), "laplacian_rational": lap.get("rational"),
+                               "connected": lap.get("connected"), "statement": AGGREGATE_STATEMENT}
+    reason = ""
+    lam_eff = lam
+    if not sc.edges:
+        reason = "no formation edges: S = 0 identically"
+    elif gamma_min > _CONSISTENT_GAMMA_RTOL * scale:
+        if gamma_floor is not None and gamma_floor > gamma_min:
+            lam_eff = lam * (1.0 - gamma_min / gamma_floor)
+            assumptions.append(f"gamma_d >= gamma_floor = {gamma_floor:g} > min gamma_d (<= {gamma_min:.6g}; "
+                               "inconsistent offsets): c = 4 lambda (1 - gamma_min / gamma_floor)")
+        else:
+            reason = (f"inconsistent offsets (min gamma_d <= {gamma_min:.6g} > 0): grad gamma_d vanishes where "
+                      "gamma_d is minimal; give a region gamma_floor above it")
+    else:
+        assumptions.append(f"offsets consistent: some configuration has every label 0 (the stored floats satisfy "
+                           f"this up to rounding: min gamma_d <= {gamma_min:.3g})")
+        gamma_min = 0.0
+    if lap.get("connected") is False and sc.edges:
+        assumptions.append("the graph is disconnected: lambda is the smallest nonzero Laplacian eigenvalue")
+    assumptions = tuple(assumptions)
+    c = 4.0 * lam_eff
+    if reason:
+        return AggregateBound(math.inf, epsilon, lam, c, gmax, m, n_e, gamma_min, math.nan, math.inf,
+                              assumptions, reason, details)
+    coef = math.sqrt(gmax * n_e / lam_eff) * m * (1.0 + _ROUND_UP)
+    beta_eps = float(proximity_value(epsilon, sc.d, sc.lam)) ** m   # beta_i >= this on the region
+    rho = lambda k0: math.e if k0 <= 0.0 else math.exp(1.0 - beta_eps ** (1.0 / k0))
+    h_inf = repulsion_max(math.inf, epsilon, sc.d, sc.lam)
+    c_inf = math.e * coef * h_inf
+
+    def k_of(k0: float) -> float:
+        # largest fixed point of k = rho(k0) coef H_k (increasing in k); sound for k >= k0 (rho decreases)
+        r0 = rho(k0)
+        return _largest_fixed_point(lambda k: r0 * coef * repulsion_max(k, epsilon, sc.d, sc.lam), r0 * coef * h_inf)
+
+    hi = k_of(0.0)  # rho <= e everywhere: every k > hi is certified
+    if hi > 0.0:
+        lo = 0.0
+        # the least k0 with k_of(k0) <= k0 (k_of decreases in k0): every k > k0 satisfies the condition
+        for _ in range(60):
+            mid = 0.5 * (lo + hi)
+            if k_of(mid) <= mid:
+                hi = mid
+            else:
+                lo = mid
+            if hi - lo <= 1e-10 * hi:
+                break
+    k_star = hi
+    details.update({"H_k(epsilon)": repulsion_max(k_star, epsilon, sc.d, sc.lam) if k_star > 0 else 0.0,
+                    "coefficient sqrt(gamma_max n_e / lambda) m": coef, "beta(epsilon)^m": beta_eps})
+    return AggregateBound(k_star, epsilon, lam, c, gmax, m, n_e, gamma_min, rho(k_star), c_inf, assumptions, "",
+                          details)
