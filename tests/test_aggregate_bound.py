@@ -131,3 +131,18 @@ def test_tightness_on_a_constructed_case(capsys):
     with capsys.disabled():
         print(f"\naggregate bound {agg.k:.4g}, empirical k {emp.k:.4g}, ratio {ratio:.3g}")
     assert 1.0 <= ratio < 200.0
+
+
+@pytest.mark.slow
+def test_derivation_steps_are_earned():
+    from derivations import aggregate_bound as ab
+
+    assert all(ab.graph_steps().values())
+    assert all(ab.repulsion_steps().values())
+    spec = ab.builtin_spectra()
+    assert spec["diamond"]["spectrum"] == ["0", "2", "2", "4"]          # C4, by hand
+    assert all(v["L^2 - lambda_2 L psd"] and v["fails above lambda_2"] for v in spec.values())
+    worst = ab.numeric_stress(cases=2, samples=8)
+    assert set(worst) == {"G", "R2", "R4", "R5", "R6", "final"}
+    assert all(v <= 1 + 1e-9 for v in worst.values()), worst
+    assert worst["G"] > 0.5      # the stress test reaches the graph inequality's regime (tight at 1)
