@@ -39,7 +39,8 @@ from navsym import bounds
 from navsym.bounds import is_psd_exact
 
 __all__ = ["solver", "Quadratic", "lemma_iv1_certificate", "lemma_iv2_certificate", "aggregate_certificate",
-           "verify_quadratic_certificate", "verify_univariate_certificate", "rows"]
+           "verify_quadratic_certificate", "verify_univariate_certificate", "univariate_upper_certificate",
+           "repulsion_inf_certificate", "rows", "markdown_table"]
 
 
 def solver() -> str:
@@ -253,8 +254,17 @@ def lemma_iv2_polys(d: float, lam: float | None) -> tuple[list[Fraction], list[F
     return D, N
 
 
-def _univariate_sdp(D: list[float], N: list[float], t_fixed: float | None = None):
-    """min t (or max eta at fixed t): t D - N = m0^T G0 m0 + s (1 - s) m1^T G1 m1 on [0, 1]."""
+def _pair_terms(h1: int, w: list, kk: int):
+    """(i, j, coefficient) with coefficient of s^kk in w(s) s^(i + j)."""
+    for i in range(h1):
+        for j in range(h1):
+            e = kk - i - j
+            if 0 <= e < len(w) and w[e] != 0:
+                yield i, j, w[e]
+
+
+def _univariate_sdp(D: list[float], N: list[float], w: list[float], t_fixed: float | None = None):
+    """min t (or max eta at fixed t): t D - N = m0^T G0 m0 + w(s) m1^T G1 m1, w = (s - a)(b - s)."""
     deg = len(D) - 1
     h0, h1 = deg // 2 + 1, (deg - 2) // 2 + 1
     G0 = cp.Variable((h0, h0), symmetric=True)
@@ -264,13 +274,7 @@ def _univariate_sdp(D: list[float], N: list[float], t_fixed: float | None = None
     eqs = []
     for kk in range(deg + 1):
         s0 = sum(G0[i, kk - i] for i in range(h0) if 0 <= kk - i < h0)
-        s1 = 0
-        for i in range(h1):
-            for j in range(h1):
-                if i + j + 1 == kk:
-                    s1 = s1 + G1[i, j]
-                if i + j + 2 == kk:
-                    s1 = s1 - G1[i, j]
+        s1 = sum((c * G1[i, j] for i, j, c in _pair_terms(h1, w, kk)), 0)
         eqs.append(s0 + s1 == t * D[kk] - N[kk])
     if t_fixed is None:
         prob = cp.Problem(cp.Minimize(t), eqs + [G0 >> 0, G1 >> 0])
@@ -283,64 +287,93 @@ def _univariate_sdp(D: list[float], N: list[float], t_fixed: float | None = None
         None if t_fixed is None else float(eta.value))
 
 
-def verify_univariate_certificate(D: list[Fraction], N: list[Fraction], t: Fraction, G0, G1) -> bool:
-    """Exactly: t D - N == m0^T G0 m0 + s (1 - s) m1^T G1 m1 coefficientwise and G0, G1 PSD (so N/D <= t on [0, 1])."""
+def verify_univariate_certificate(D: list[Fraction], N: list[Fraction], t: Fraction, G0, G1,
+                                  interval: tuple[Any, Any] = (0, 1)) -> bool:
+    """Exactly: t D - N == m0^T G0 m0 + (s - a)(b - s) m1^T G1 m1 coefficientwise and G0, G1 PSD.
+
+    Then t D - N >= 0 on [a, b], i.e. N / D <= t there (D > 0).
+    """
+    a, b = (_F(x) for x in interval)
+    w = [-a * b, a + b, Fraction(-1)]
     h0, h1 = len(G0), len(G1)
-    deg = len(D) - 1
-    for kk in range(deg + 1):
+    for kk in range(len(D)):
         s = sum((G0[i][kk - i] for i in range(h0) if 0 <= kk - i < h0), Fraction(0))
-        for i in range(h1):
-            for j in range(h1):
-                if i + j + 1 == kk:
-                    s += G1[i][j]
-                if i + j + 2 == kk:
-                    s -= G1[i][j]
+        s += sum((c * G1[i][j] for i, j, c in _pair_terms(h1, w, kk)), Fraction(0))
         if s != t * D[kk] - N[kk]:
             return False
     return is_psd_exact(G0) and is_psd_exact(G1)
 
 
-def lemma_iv2_certificate(d: float, lam: float | None = None, margin: float = 1e-7) -> dict:
-    """A proved upper bound of max_{0 <= r <= d} |grad beta_it| = |beta'(r)| (SOS on [0, 1], exact)."""
-    Dq, Nq = lemma_iv2_polys(d, lam)
-    Df, Nf = [float(x) for x in Dq], [float(x) for x in Nq]
-    t_opt, _, _, status, moments, _ = _univariate_sdp(Df, Nf)
+def univariate_upper_certificate(D: list[Fraction], N: list[Fraction], interval: tuple[Any, Any] = (0, 1),
+                                 margin: float = 1e-7) -> dict:
+    """A proved upper bound t of N(s)/D(s) on [a, b] (D > 0 there): SDP, then an exact certificate at t.
+
+    The optimum t* of the SOS relaxation; t = t* (1 + margin) rounded to a rational; a strictly feasible
+    certificate re-solved at t; sigma_1's Gram rounded, sigma_0's rounded and projected exactly onto the
+    coefficient equations; :func:`verify_univariate_certificate` decides.  The maximiser is read from the
+    moments (the duals of the coefficient equations): s* = y_1 / y_0.
+    """
+    a, b = (_F(x) for x in interval)
+    wq = [-a * b, a + b, Fraction(-1)]
+    wf = [float(x) for x in wq]
+    Df, Nf = [float(x) for x in D], [float(x) for x in N]
+    t_opt, _, _, status, moments, _ = _univariate_sdp(Df, Nf, wf)
     t_up = Fraction(t_opt * (1 + margin)).limit_denominator(10**12)
     if t_up < Fraction(t_opt):  # pragma: no cover - limit_denominator may round down
         t_up += Fraction(1, 10**12)
-    _, G0, G1, status2, _, eta = _univariate_sdp(Df, Nf, float(t_up))
-    h0 = G0.shape[0]
-    deg = len(Dq) - 1
-    verified = False
+    _, G0, G1, _, _, eta = _univariate_sdp(Df, Nf, wf, float(t_up))
+    h0, h1 = G0.shape[0], G1.shape[0]
+    verified, G0q, G1q = False, None, None
     for den in (10**8, 10**10, 10**12, 10**14):
-        G1q = [[_round(G1[i][j], den) for j in range(len(G1))] for i in range(len(G1))]
-        G1q = [[G1q[min(i, j)][max(i, j)] for j in range(len(G1))] for i in range(len(G1))]  # exactly symmetric
-        G0q = [[_round(G0[i][j], den) for j in range(h0)] for i in range(h0)]
-        G0q = [[G0q[min(i, j)][max(i, j)] for j in range(h0)] for i in range(h0)]
+        G1q = [[_round(G1[min(i, j)][max(i, j)], den) for j in range(h1)] for i in range(h1)]
+        G0q = [[_round(G0[min(i, j)][max(i, j)], den) for j in range(h0)] for i in range(h0)]
         # exact projection of G0 onto the coefficient equations: spread each residual over its anti-diagonal
-        for kk in range(deg + 1):
+        for kk in range(len(D)):
             cells = [(i, kk - i) for i in range(h0) if 0 <= kk - i < h0]
             s = sum((G0q[i][j] for i, j in cells), Fraction(0))
-            for i in range(len(G1q)):
-                for j in range(len(G1q)):
-                    if i + j + 1 == kk:
-                        s += G1q[i][j]
-                    if i + j + 2 == kk:
-                        s -= G1q[i][j]
-            corr = (t_up * Dq[kk] - Nq[kk] - s) / len(cells)
+            s += sum((c * G1q[i][j] for i, j, c in _pair_terms(h1, wq, kk)), Fraction(0))
+            corr = (t_up * D[kk] - N[kk] - s) / len(cells)
             for i, j in cells:
                 G0q[i][j] += corr
-        if verify_univariate_certificate(Dq, Nq, t_up, G0q, G1q):
+        if verify_univariate_certificate(D, N, t_up, G0q, G1q, (a, b)):
             verified = True
             break
-    # the maximiser from the moments (dual of the coefficient equations): s* = y_1 / y_0
-    s_star = None
-    if moments is not None and abs(moments[0]) > 1e-12:
-        s_star = moments[1] / moments[0]
+    s_star = moments[1] / moments[0] if moments is not None and abs(moments[0]) > 1e-12 else None
     return {"sdp_value": t_opt, "status": status, "solver": solver(), "t": t_up if verified else None,
             "certified": _float_up(t_up) if verified else None, "verified": verified, "margin_eta": eta,
-            "r_star": None if s_star is None else abs(s_star) * d, "G0": G0q if verified else None,
-            "G1": G1q if verified else None, "D": Dq, "N": Nq}
+            "s_star": s_star, "G0": G0q if verified else None, "G1": G1q if verified else None, "D": D, "N": N,
+            "interval": (a, b)}
+
+
+def lemma_iv2_certificate(d: float, lam: float | None = None, margin: float = 1e-7) -> dict:
+    """A proved upper bound of max_{0 <= r <= d} |grad beta_it| = |beta'(r)| (SOS on [0, 1], exact)."""
+    D, N = lemma_iv2_polys(d, lam)
+    out = univariate_upper_certificate(D, N, (0, 1), margin)
+    out["r_star"] = None if out["s_star"] is None else abs(out["s_star"]) * d
+    return out
+
+
+def repulsion_inf_polys(d: float) -> tuple[list[Fraction], list[Fraction]]:
+    """(D, N) in s = r/d with |beta'|/beta = N/D, paper's lambda (5): N = 4 lam d^3 s (1 - s^2),
+    D = s^2 (2 - s^2)(1 + d^4 (s^2 - 1)^2)  (beta = s^2 (2 - s^2) / (1 + z^2); numerator and denominator
+    multiplied by s > 0 for an even degree)."""
+    dq = _F(d)
+    lq = (1 + dq**4) / dq**4
+    one_z2 = [1 + dq**4, 0, -2 * dq**4, 0, dq**4]
+    D = _poly_mul([0, 0, 2, 0, -1], one_z2)              # both sides times s > 0: even degree 8
+    N = [0, 4 * lq * dq**3, 0, -4 * lq * dq**3] + [0] * (len(D) - 4)
+    return D, N
+
+
+def repulsion_inf_certificate(epsilon: float, d: float, margin: float = 1e-7) -> dict:
+    """A proved upper bound of H_oo(epsilon) = sup_{epsilon <= r <= d} |beta'(r)| / beta(r) (paper's lambda).
+
+    It cross-checks :func:`navsym.bounds.repulsion_max` at k = inf (which enters every bound's C_inf).
+    """
+    D, N = repulsion_inf_polys(d)
+    out = univariate_upper_certificate(D, N, (Fraction(epsilon) / Fraction(d), 1), margin)
+    out["r_star"] = None if out["s_star"] is None else out["s_star"] * d
+    return out
 
 
 # ------------------------------------------------------------------------------------------------
@@ -476,6 +509,17 @@ def rows(scenario, model=None, delta: float | None = None, epsilon: float | None
                 "details": {"sdp_value": cert["sdp_value"], "r_star_from_moments": cert["r_star"],
                             "r_star_ipopt": optimised.get("(18) distance"),
                             "closed_form_max": bounds.grad_beta_max(sc.d, sc.lam)}})
+    # the repulsion supremum at k = inf (enters C_inf of both corrected bounds), paper's lambda only
+    if sc.lam_is_default and epsilon < sc.d:
+        hc = repulsion_inf_certificate(epsilon, sc.d)
+        h_num = bounds.repulsion_max(math.inf, epsilon, sc.d, sc.lam)
+        out.append({"claim": f"H_oo(epsilon) = sup over [{epsilon:g}, d) of |beta'| / beta", "equation": "H_oo",
+                    "scenario": sc.name, "agent": None, "sense": "upper", "certified": hc["certified"],
+                    "optimised": h_num, "paper_bound": None, "gap": gap(hc["certified"], h_num),
+                    "verified": hc["verified"], "status": "proved" if hc["verified"] else "unclear",
+                    "method": f"SOS on [epsilon, d] ({hc['solver']}), exact Gram matrices",
+                    "details": {"sdp_value": hc["sdp_value"], "r_star_from_moments": hc["r_star"],
+                                "epsilon": epsilon, "optimised_by": "navsym.bounds.repulsion_max (grid + golden)"}})
     # the aggregate inequality
     agg = aggregate_certificate(sc)
     opt, q = _ipopt_ratio(model, epsilon, samples, seed)

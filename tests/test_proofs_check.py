@@ -104,3 +104,17 @@ def test_extreme_ignores_undefined_samples():
                                inside=lambda xo: 0.0 <= xo[0] <= 1.0, maximise=False)
     assert np.isfinite(value) and value < 1e-12 and abs(arg[0] - 0.5) < 1e-6
     assert info["undefined_samples"] == 2
+
+
+def test_rows_carry_certified_bounds_on_the_right_side(triangle_rows):
+    _, _, rows = triangle_rows
+    lem = [r for r in rows if r["equation"] == "(14)"]
+    assert lem and all(r["sdp"]["verified"] for r in lem)
+    for r in lem:   # a proved lower bound of the minimum cannot exceed a value attained by IPOPT
+        assert r["certified"] <= r["value"] * (1 + 1e-9) + 1e-12 and r["gap"] >= 0
+    by = {r["agent"]: r for r in lem}
+    assert by["1"]["certified_status"] == "refuted" and by["2"]["certified_status"] == "proved"
+    (r18,) = [r for r in rows if r["equation"] == "(18)"]
+    assert r18["certified"] >= r18["value"] and r18["certified_status"] == "proved"
+    (agg,) = [r for r in rows if r["equation"] == "aggregate"]
+    assert agg["certified"] == pytest.approx(4.0, rel=1e-9) and agg["holds"]   # 4 lambda_2(P3) = 4

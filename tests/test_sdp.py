@@ -98,3 +98,17 @@ def test_certified_bounds_are_on_the_right_side_of_the_ipopt_optima():
             assert r["gap"] >= 0
         agg = [r for r in sdp.rows(name, samples=128) if r["equation"] == "aggregate"][0]
         assert agg["optimised"] == pytest.approx(agg["certified"], rel=1e-6)   # tight: the infimum 4 lambda_2
+
+
+def test_repulsion_supremum_certificate_bounds_the_mpmath_supremum():
+    from derivations.corrected_bound import H_max
+
+    for eps in (0.02, 0.07):
+        cert = sdp.repulsion_inf_certificate(eps, 0.2)
+        exact = H_max(float("inf"), eps, 0.2, dps=30)                  # mpmath, independent
+        assert cert["verified"] and exact <= cert["certified"] <= exact * (1 + 1e-6)
+        assert bounds.repulsion_max(math.inf, eps, 0.2) <= cert["certified"]
+        D, N, t = cert["D"], cert["N"], cert["t"]
+        assert sdp.verify_univariate_certificate(D, N, t, cert["G0"], cert["G1"], cert["interval"])
+        # the same Gram matrices on a wider interval are not a certificate (the identity changes)
+        assert not sdp.verify_univariate_certificate(D, N, t, cert["G0"], cert["G1"], (0, 1))
