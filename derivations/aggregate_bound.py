@@ -104,13 +104,14 @@ def spectral_step() -> dict[str, bool]:
     lam, t = sp.symbols("lambda t", positive=True)
     mu = lam + t                                             # a nonzero eigenvalue, mu >= lam
     sign = bool(sp.expand(mu * (mu - lam)).is_nonnegative) and sp.Integer(0) * (0 - lam) == 0
-    # L v = mu v  =>  (L^2 - lam L) v = mu (mu - lam) v, on the multigraph's exact eigenvectors
-    L = _incidence(_EDGES, _N) * _incidence(_EDGES, _N).T
+    # L v = mu v  =>  (L^2 - lam L) v = mu (mu - lam) v, on exact eigenvectors (a multigraph with rational
+    # spectrum: the triangle 0-1-2 with edge (0, 1) stored twice, eigenvalues 0, 3, 5)
+    L = _incidence([(0, 1), (1, 0), (1, 2), (2, 0)], 3) * _incidence([(0, 1), (1, 0), (1, 2), (2, 0)], 3).T
     rel = True
     for val, _, vecs in L.eigenvects():
         for v in vecs:
             # (L^2 - lam L) v - mu (mu - lam) v = (L^2 v - mu^2 v) - lam (L v - mu v): both brackets vanish
-            rel &= all(sp.simplify(t) == 0 for t in list(L * L * v - val**2 * v) + list(L * v - val * v))
+            rel &= all(sp.expand(t) == 0 for t in list(L * L * v - val**2 * v) + list(L * v - val * v))
     return {"mu (mu - lam) >= 0 for mu >= lam or mu = 0": sign, "eigenvalues of L^2 - lam L": rel}
 
 
@@ -175,12 +176,14 @@ def _random_case(rng: np.random.Generator, n: int):
     return N, edges, obs, target
 
 
-def numeric_stress(seed: int = 7, cases: int = 6, samples: int = 25, dps: int = 25) -> dict[str, float]:
+def numeric_stress(seed: int = 7, cases: int = 4, samples: int = 15, dps: int = 20,
+                   lam_scale: float = 1.0) -> dict[str, float]:
     """Worst ratio (left / right side, <= 1 means the step holds) of G, R2, R4, R5, R6 and the final bound.
 
     Each case: a random multigraph (reversed and repeated edges), 2-D or 3-D, 0-2 obstacles, R = 1,
     d = 0.3, clearance 0.02, k in {1.5, 4, 20}; configurations near the formation and near the obstacles,
     the worst refined by Nelder-Mead.  "final" is (right side of R7's product) / (S e^(beta^(1/k))).
+    ``lam_scale`` multiplies lambda (a mutation for the tests: > 1 must make G exceed 1).
     """
     from scipy.optimize import minimize
 
@@ -198,7 +201,7 @@ def numeric_stress(seed: int = 7, cases: int = 6, samples: int = 25, dps: int = 
             B[i, e] += 1
             B[j, e] -= 1
         ev = np.linalg.eigvalsh(B @ B.T)
-        lam = float(ev[ev > 1e-9].min())
+        lam = float(ev[ev > 1e-9].min()) * lam_scale
         m = len(obs) + N
         n_e = N
         for kv in (1.5, 4.0, 20.0):

@@ -146,3 +146,27 @@ def test_derivation_steps_are_earned():
     assert set(worst) == {"G", "R2", "R4", "R5", "R6", "final"}
     assert all(v <= 1 + 1e-9 for v in worst.values()), worst
     assert worst["G"] > 0.5      # the stress test reaches the graph inequality's regime (tight at 1)
+
+
+def test_the_stress_test_sees_a_wrong_constant():
+    from derivations import aggregate_bound as ab
+
+    worst = ab.numeric_stress(cases=2, samples=6, lam_scale=1.1)
+    assert worst["G"] > 1.05          # 4.4 lambda_2 gamma_d > ||grad||^2 along a Fiedler direction
+
+
+def test_verdict_is_unclear_when_a_step_fails(monkeypatch):
+    from derivations import aggregate_bound as ab
+
+    monkeypatch.setattr(ab, "numeric_stress", lambda: {"G": 1.0, "R2": 1.0, "R4": 1.0, "R5": 1.0, "R6": 0.3,
+                                                       "final": 0.99})
+    for name, broken in (("graph_steps", lambda: {"G5": False}), ("repulsion_steps", lambda: {"R7 sign": False})):
+        ab.verdicts.cache_clear()
+        with monkeypatch.context() as m:
+            m.setattr(ab, name, broken)
+            assert ab.verdicts()[0].status == "unclear"
+    ab.verdicts.cache_clear()
+    monkeypatch.setattr(ab, "numeric_stress", lambda: {"G": 1.2, "R2": 1.0, "R4": 1.0, "R5": 1.0, "R6": 0.3,
+                                                       "final": 0.99})
+    assert ab.verdicts()[0].status == "unclear"
+    ab.verdicts.cache_clear()
