@@ -292,3 +292,35 @@ def verdicts() -> tuple[Verdict, ...]:
         evidence={"graph steps": gs, "spectral step": sp_, "built-in spectra": spec, "repulsion steps": rs,
                   "numeric worst ratios": num, "k at epsilon 0.02": ks},
     ),)
+
+
+def table(epsilon: float = 0.02, empirical: dict[str, float] | None = None,
+          names: tuple[str, ...] = ("triangle", "diamond", "triangle_complete")) -> list[dict]:
+    """Per built-in: (23) as printed (delta = d/4), the per-agent corrected bound (edge floor d/4), the
+    aggregate bound, and (given) the empirical k with the ratio aggregate / empirical."""
+    import navsym
+    from navsym import bounds
+
+    out = []
+    for name in names:
+        sc = navsym.load_scenario(name)
+        delta = sc.d / 4
+        agg = bounds.aggregate_k_bound(sc, epsilon)
+        emp = (empirical or {}).get(name)
+        out.append({"scenario": name, "epsilon": epsilon, "paper_23": bounds.paper_k_bound(sc, delta),
+                    "per_agent": bounds.corrected_k_bound(sc, epsilon, delta, floor="edge"),
+                    "aggregate": agg.k, "lambda": agg.laplacian, "empirical": emp,
+                    "aggregate_over_empirical": None if emp is None else agg.k / emp})
+    return out
+
+
+if __name__ == "__main__":  # python -m derivations.aggregate_bound [name=empirical_k ...]
+    import sys
+
+    emp = {a.split("=")[0]: float(a.split("=")[1]) for a in sys.argv[1:] if "=" in a}
+    fmt = lambda v: "-" if v is None else f"{v:.6g}"
+    print("| scenario | (23) printed | per-agent corrected | aggregate | lambda | empirical | aggregate/empirical |")
+    print("|---|---|---|---|---|---|---|")
+    for r in table(empirical=emp):
+        print(f"| {r['scenario']} | {fmt(r['paper_23'])} | {fmt(r['per_agent'])} | {fmt(r['aggregate'])} | "
+              f"{fmt(r['lambda'])} | {fmt(r['empirical'])} | {fmt(r['aggregate_over_empirical'])} |")

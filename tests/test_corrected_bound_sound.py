@@ -53,3 +53,17 @@ def _scan_near_obstacle(sc, m, region) -> tuple[float, int]:
                         inside += 1
                         worst = min(worst, float(m.call("P", q)[0]))
     return worst, inside
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("name", ["triangle", "diamond", "triangle_complete"])
+def test_checker_finds_no_violation_at_the_aggregate_bound_on_the_builtins(get_model, name):
+    """No label floor, no gradient floor: the aggregate bound at epsilon = 0.02 (the checker is independent)."""
+    m = get_model(name, "compiled")
+    agg = bounds.aggregate_k_bound(m.scenario, 0.02)
+    res = check_condition(m, Region(epsilon=0.02), k=agg.k * 1.0001, samples=2048, n_starts=4, agents=False,
+                          seed=3)
+    assert res.holds and res.n_violating == 0, res.worst.to_dict()
+    # the same search at the empirical scale of k does find violations (kbound on main: 25 to 88)
+    low = check_condition(m, Region(epsilon=0.02), k=4.0, samples=2048, n_starts=4, agents=False, seed=3)
+    assert not low.holds
