@@ -1,4 +1,8 @@
-"""The corrected sufficient condition on k (what navsym.bounds evaluates numerically).
+"""The corrected per-agent sufficient condition on k (what navsym.bounds.corrected_k_bound evaluates).
+
+This is the second, per-agent statement (P_i > 0 for each agent, given a goal-gradient floor); the
+first statement, finite for every formation without any floor, is derivations/aggregate_bound.py
+(navsym.bounds.aggregate_k_bound).
 
 Region (assumptions): clearance >= epsilon for agent-agent, agent-obstacle, agent-boundary;
 |grad_i gamma_di| >= g_i; gamma_d <= gamma_max; at most m proximity terms per agent;

@@ -1,4 +1,13 @@
-"""The k-bounds of Proposition IV.3: the paper's (23) as printed, and a corrected, sound one.
+"""The k-bounds of Proposition IV.3: the paper's (23) as printed, and two corrected, sound ones.
+
+* :func:`aggregate_k_bound` (first statement): finite for every formation graph with edges and
+  consistent offsets, on {clearance >= epsilon, gamma_d > 0}, with no label floor and no gradient
+  floor.  The missing step of the paper's proof is replaced by ||grad gamma_d||^2 >= 4 lambda gamma_d,
+  lambda the smallest nonzero eigenvalue of the stored-edge Laplacian B B^T (lambda_2 when connected;
+  proved by derivations/aggregate_bound.py, lambda verified exactly here), and the sum S is bounded
+  as a whole instead of each P_i.
+* :func:`corrected_k_bound` (second, per-agent statement): P_i > 0 for each agent, which needs a
+  floor on |grad_i gamma_di| (given, or derived from edge labels where that is possible); below.
 
 numpy/math only (no sympy, no CasADi): the symbolic derivation of everything here lives in
 ``derivations/`` (``derivations/corrected_bound.py``), and ``derivations/test_bounds_match.py``
