@@ -544,3 +544,10 @@ def markdown_table(rows_: list[dict]) -> str:
         lines.append(f"| {r['scenario']} | {r['equation']} {r['agent'] or ''} | {r['sense']} | {fmt(r['certified'])} "
                      f"| {fmt(r['optimised'])} | {fmt(r['paper_bound'])} | {fmt(r['gap'])} | {r['status']} |")
     return "\n".join(lines)
+
+
+if __name__ == "__main__":  # python -m proofs_check.sdp [SCENARIO ...]: the certified-bounds table
+    import sys
+
+    for _name in sys.argv[1:] or ["triangle", "diamond", "triangle_complete"]:
+        print(markdown_table(rows(_name)))

@@ -99,9 +99,15 @@ def test_checker_finds_no_violation_at_the_aggregate_bound_on_random_scenarios(m
     rng = np.random.default_rng(5)
     eps = 0.05
     violated_small_k = 0
-    for t in range(6):
-        sc = make_random_scenario(rng, n_agents=int(rng.integers(2, 5)), dim=2 + t % 2,
-                                  n_obstacles=int(rng.integers(0, 3)))
+    scenarios = [make_random_scenario(rng, n_agents=int(rng.integers(2, 5)), dim=2 + t % 2,
+                                      n_obstacles=int(rng.integers(0, 3))) for t in range(9)]
+    # and a 3-D multigraph: (0, 1) stored in both directions, a cycle 0-1-2, two obstacles
+    tgt = np.array([[0.0, 0.0, 0.0], [0.2, 0.1, 0.0], [0.1, -0.2, 0.1]])
+    scenarios.append(navsym.Scenario(
+        positions=[[0.5, 0.0, 0.0], [-0.5, 0.0, 0.0], [0.0, 0.5, 0.0]],
+        edges=[(0, 1, tgt[0] - tgt[1]), (1, 0, tgt[1] - tgt[0]), (1, 2, tgt[1] - tgt[2]), (2, 0, tgt[2] - tgt[0])],
+        obstacles=[[0.0, 0.0, 0.0], [0.3, 0.3, 0.0]], R=1.0, d=0.3, k=2.0))
+    for t, sc in enumerate(scenarios):
         agg = bounds.aggregate_k_bound(sc, eps)
         assert math.isfinite(agg.k)
         model = navsym.build_model(sc, backend="interpreted")

@@ -96,6 +96,8 @@ def test_certified_bounds_are_on_the_right_side_of_the_ipopt_optima():
             else:
                 assert r["certified"] >= r["optimised"] * (1 - 1e-9), r
             assert r["gap"] >= 0
+            if r["equation"] == "(18)":   # the maximiser read from the moments against IPOPT's
+                assert r["details"]["r_star_from_moments"] == pytest.approx(r["details"]["r_star_ipopt"], rel=1e-3)
         agg = [r for r in sdp.rows(name, samples=128) if r["equation"] == "aggregate"][0]
         assert agg["optimised"] == pytest.approx(agg["certified"], rel=1e-6)   # tight: the infimum 4 lambda_2
 
