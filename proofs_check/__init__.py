@@ -89,6 +89,7 @@ def _attach_certificates(sc, model, rows: list[dict], delta: float, epsilon: flo
                          seed: int) -> list[dict]:
     """The SDP rows of :func:`proofs_check.sdp.rows`, merged into the optimisation rows they certify."""
     optimised = {("(14)", r["agent"]): r["value"] for r in rows if r["equation"] == "(14)"}
+    optimised.update({("(14) configuration", r["agent"]): r["configuration"] for r in rows if r["equation"] == "(14)"})
     for r in rows:
         if r["equation"] == "(18)":
             optimised["(18)"], optimised["(18) distance"] = r["value"], r["distance"]

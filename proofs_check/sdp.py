@@ -39,7 +39,8 @@ from navsym import bounds
 from navsym.bounds import is_psd_exact
 
 __all__ = ["solver", "Quadratic", "lemma_iv1_certificate", "lemma_iv2_certificate", "aggregate_certificate",
-           "verify_quadratic_certificate", "verify_univariate_certificate", "univariate_upper_certificate",
+           "verify_quadratic_certificate", "verify_univariate_certificate", "verify_witness",
+           "univariate_upper_certificate",
            "repulsion_inf_certificate", "rows", "markdown_table"]
 
 
@@ -134,6 +135,14 @@ def verify_quadratic_certificate(f: Quadratic, constraints: list[Quadratic], t: 
     for g, m in zip(constraints, multipliers):
         sigma = sigma + g.scaled(-_F(m))
     return is_psd_exact(sigma.gram())
+
+
+def verify_witness(f: Quadratic, constraints: list[Quadratic], w: np.ndarray, bound: Any) -> bool:
+    """Exactly (the float point taken as rationals): every g_j(w) >= 0 and f(w) < bound."""
+    wq = [_F(float(x)) for x in w]
+    ev = lambda q: (q.c0 + 2 * sum((bi * x for bi, x in zip(q.b, wq)), Fraction(0))
+                    + sum((q.A[i][j] * wq[i] * wq[j] for i in range(len(wq)) for j in range(len(wq))), Fraction(0)))
+    return all(ev(g) >= 0 for g in constraints) and ev(f) < _F(bound)
 
 
 def _shor(f: Quadratic, constraints: list[Quadratic]) -> dict:
@@ -448,7 +457,8 @@ def rows(scenario, model=None, delta: float | None = None, epsilon: float | None
     best configuration found; 0 where the relaxation is tight),
     verified (the exact check passed), status: "proved" (the certified bound implies the paper's),
     "refuted" (the optimised configuration beats the paper's bound; a witness, evaluated in floats),
-    or "unclear".
+    or "unclear".  A refutation of (14) is the IPOPT configuration checked exactly: every premise
+    constraint holds and ||grad_i gamma_di||^2 < (n_i delta^2 / R)^2 in rational arithmetic.
     """
     import navsym
     from navsym.kbound import default_delta
@@ -475,6 +485,7 @@ def rows(scenario, model=None, delta: float | None = None, epsilon: float | None
     if need:
         for r in lemma_iv1.check(model, delta, samples=samples, seed=seed, n_starts=3):
             optimised[("(14)", r["agent"])] = r["value"]
+            optimised[("(14) configuration", r["agent"])] = r["configuration"]
     for i in range(sc.n_agents):
         if sc.degrees[i] == 0:
             continue
@@ -484,15 +495,23 @@ def rows(scenario, model=None, delta: float | None = None, epsilon: float | None
             c = 0.0
         opt = optimised[("(14)", sc.agent_names[i])]
         paper = int(sc.degrees[i]) * delta**2 / sc.R
-        status = "proved" if (c is not None and c >= paper) else ("refuted" if opt < paper * (1 - 1e-9) else
-                                                                  "unclear")
+        witness = None
+        conf = optimised.get(("(14) configuration", sc.agent_names[i]))
+        if conf is not None:
+            f, cons, agents = lemma_iv1_problem(sc, i, delta)
+            w = np.concatenate([np.asarray(conf, dtype=float)[a] for a in agents])
+            witness = verify_witness(f, cons, w, (_F(int(sc.degrees[i])) * _F(delta) ** 2 / _F(sc.R)) ** 2)
+        # proved: the certified bound implies the paper's; refuted: the IPOPT configuration satisfies the
+        # premise and beats the paper's bound, both decided in exact rational arithmetic
+        status = "proved" if (c is not None and c >= paper) else ("refuted" if witness else "unclear")
         out.append({"claim": f"Lemma IV.1, agent {sc.agent_names[i]}: min ||grad_i gamma_di|| on the premise",
                     "equation": "(14)", "scenario": sc.name, "agent": sc.agent_names[i], "sense": "lower",
                     "certified": c, "optimised": opt, "paper_bound": paper, "gap": gap(c, opt),
                     "verified": cert["verified"], "status": status, "method": f"Shor SDP ({cert['solver']}), exact PSD",
                     "details": {"sdp_value_squared": cert["sdp_value"], "certified_squared": cert["certified"],
                                 "multipliers": [str(m) for m in (cert["multipliers"] or [])],
-                                "moment_rank": cert.get("moment_rank"), "delta": delta}})
+                                "moment_rank": cert.get("moment_rank"), "delta": delta,
+                                "witness_verified_exactly": witness}})
     # Lemma IV.2
     if "(18)" not in optimised:
         (r18,) = lemma_iv2.check(model, samples=samples, seed=seed, n_starts=3)

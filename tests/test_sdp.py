@@ -114,3 +114,20 @@ def test_repulsion_supremum_certificate_bounds_the_mpmath_supremum():
         assert sdp.verify_univariate_certificate(D, N, t, cert["G0"], cert["G1"], cert["interval"])
         # the same Gram matrices on a wider interval are not a certificate (the identity changes)
         assert not sdp.verify_univariate_certificate(D, N, t, cert["G0"], cert["G1"], (0, 1))
+
+
+def test_lemma_iv1_witness_is_checked_exactly():
+    # agent 1 of the triangle (two neighbours): at q_1 = the mean of its two targets the gradient is 0
+    sc = navsym.load_scenario("triangle")
+    f, cons, agents = sdp.lemma_iv1_problem(sc, 0, 0.05)
+    assert agents == [0, 1, 2]
+    q1, q2 = np.array([0.0, 0.0]), np.array([-0.4, 0.1])
+    c12, c13 = np.array(sc.edges[0][2]), np.array(sc.edges[1][2])
+    q3 = 2 * q1 - q2 - c12 - c13                 # (q1 - q2 - c12) + (q1 - q3 - c13) = 0
+    w = np.concatenate([q1, q2, q3])
+    assert sdp.verify_witness(f, cons, w, Fraction(1, 10**4))
+    # moved so that a label drops below delta^2: no longer a witness
+    w_bad = np.concatenate([q1, q1 - c12 - [0.01, 0.0], q3])
+    assert not sdp.verify_witness(f, cons, w_bad, Fraction(1, 10**4))
+    # a bound below the value: not a witness either
+    assert not sdp.verify_witness(f, cons, w + 1e-3, Fraction(0))
