@@ -176,3 +176,14 @@ def test_verdict_is_unclear_when_a_step_fails(monkeypatch):
                                                        "final": 0.99})
     assert ab.verdicts()[0].status == "unclear"
     ab.verdicts.cache_clear()
+
+
+def test_to_dict_is_strict_json_also_when_no_bound_exists():
+    import json
+
+    sc = navsym.Scenario(positions=[[0.3, 0.0], [-0.3, 0.0]], edges=[(0, 1, (0.6, 0.0)), (1, 0, (0.2, 0.0))],
+                         R=1.0, d=0.2, k=2.0, allow_inconsistent_offsets=True)
+    for b in (bounds.aggregate_k_bound(sc, 0.05), bounds.aggregate_k_bound(navsym.load_scenario("diamond"), 0.05)):
+        data = json.loads(json.dumps(b.to_dict(), allow_nan=False))
+        assert set(data) >= {"k", "assumptions", "details", "reason", "laplacian", "c"}
+        assert len(str(b)) < 300
