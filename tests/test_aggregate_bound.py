@@ -187,3 +187,14 @@ def test_to_dict_is_strict_json_also_when_no_bound_exists():
         data = json.loads(json.dumps(b.to_dict(), allow_nan=False))
         assert set(data) >= {"k", "assumptions", "details", "reason", "laplacian", "c"}
         assert len(str(b)) < 300
+
+
+def test_laplacian_floor_is_below_an_irrational_connectivity():
+    import sympy as sp
+
+    # path P4: lambda_2 = 2 - sqrt(2) (textbook: 2 - 2 cos(pi / 4))
+    sc = navsym.Scenario(positions=[[0.6, 0.0], [0.2, 0.0], [-0.2, 0.0], [-0.6, 0.0]],
+                         edges=[(0, 1, (0.3, 0.0)), (1, 2, (0.3, 0.0)), (2, 3, (0.3, 0.0))], R=1.0, d=0.2, k=2.0)
+    lam, info = bounds.laplacian_floor(sc)
+    assert sp.Rational(lam) < 2 - sp.sqrt(2) and lam == pytest.approx(2 - math.sqrt(2), rel=1e-11)
+    assert info["connected"]
