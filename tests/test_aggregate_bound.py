@@ -154,6 +154,7 @@ def test_derivation_steps_are_earned():
     assert worst["G"] > 0.5      # the stress test reaches the graph inequality's regime (tight at 1)
 
 
+@pytest.mark.slow
 def test_the_stress_test_sees_a_wrong_constant():
     from derivations import aggregate_bound as ab
 
@@ -161,6 +162,7 @@ def test_the_stress_test_sees_a_wrong_constant():
     assert worst["G"] > 1.05          # 4.4 lambda_2 gamma_d > ||grad||^2 along a Fiedler direction
 
 
+@pytest.mark.slow
 def test_verdict_is_unclear_when_a_step_fails(monkeypatch):
     from derivations import aggregate_bound as ab
 
