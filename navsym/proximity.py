@@ -32,7 +32,7 @@ from typing import Any
 import casadi as ca
 import numpy as np
 
-__all__ = ["paper_lambda", "inside_value", "inside_slope", "value", "slope"]
+__all__ = ["paper_lambda", "inside_value", "inside_slope", "inside_curvature", "value", "slope"]
 
 
 def paper_lambda(d: Any) -> Any:
@@ -58,6 +58,24 @@ def inside_slope(r: Any, d: Any, lam: Any = None) -> Any:
     lam = paper_lambda(d) if lam is None else lam
     z = r * r - d * d
     return 4 * lam * r * (-z) / ((1 + z * z) * (1 + z * z))
+
+
+def inside_curvature(r: Any, d: Any, lam: Any = None) -> Any:
+    """The r < d branch of d^2 beta / d r^2 = -4 lam ((z + 2 r^2)(1 + z^2) - 8 r^2 z^2) / (1 + z^2)^3.
+
+    Pure arithmetic like :func:`inside_slope` (used on python-flint ``arb`` balls by the rigorous
+    enclosure of h_k' in navsym.bounds; tests/test_bounds_proximity.py checks it against sympy).
+
+    Example
+    -------
+    >>> round(float(inside_curvature(0.1, 0.2)), 4)
+    25.1748
+    """
+    lam = paper_lambda(d) if lam is None else lam
+    r2 = r * r
+    z = r2 - d * d
+    q = 1 + z * z
+    return -4 * lam * ((z + 2 * r2) * q - 8 * r2 * z * z) / (q * q * q)
 
 
 def _select(cond: Any, a: Any, b: Any) -> Any:

@@ -50,3 +50,20 @@ def test_scalar_branches_and_exact_zero_at_contact():
     assert proximity.value(0.0, 0.2) == 0.0 and proximity.value(0.05, 0.2) == 1.0
     assert proximity.slope(0.25, 0.2) == 0.0
     assert float(bounds.proximity_value(1e-12, 0.2)) > 0.0
+
+
+def test_curvature_is_the_sympy_second_derivative_and_works_on_arb_balls():
+    from flint import arb
+
+    r, d, lam = sp.symbols("r d lam", positive=True)
+    z = r**2 - d**2
+    paper = 1 - lam * z**2 / (z**2 + 1)                                   # (4), typed independently
+    assert sp.simplify(proximity.inside_curvature(r, d, lam) - sp.diff(paper, r, 2)) == 0
+    assert sp.simplify(proximity.inside_curvature(r, d) - sp.diff(paper.subs(lam, (1 + d**4) / d**4), r, 2)) == 0
+    # on a ball of python-flint: the enclosure contains the float values of the sympy expression at points inside
+    f = sp.lambdify((r, d, lam), sp.diff(paper, r, 2))
+    ball = arb(0.1).union(arb(0.11))
+    enc = proximity.inside_curvature(ball, arb(0.2), arb(300.0))
+    for x in np.linspace(0.1, 0.11, 11):
+        v = float(f(x, 0.2, 300.0))
+        assert float(enc.lower()) - 1e-9 * abs(v) <= v <= float(enc.upper()) + 1e-9 * abs(v)
