@@ -60,10 +60,28 @@ h_k(r_tau) = beta(r_tau)^(1/k - 1) |beta'(r_tau)| (zero for r_tau >= d), so
 5. lambda <= (1 + d^4)/d^4 (the scenario validates it), so every beta term lies in (0, 1].
 
 With C_i(k) = gamma_max * terms * H_k(epsilon) / g_i, H_k(epsilon) = sup_{epsilon <= r < d} h_k(r),
-P_i > 0 on the region whenever k > C_i(k).  H_k increases with k (beta <= 1), so the set of
-such k is an interval (k*, inf): ``corrected_k_bound`` returns k*, the largest fixed point
-of C_i, found by the monotone iteration k <- C_i(k) from C_i(inf).  Agents without edges have
-P_i = 0 identically and are skipped (for ``i`` given, such an agent gives ``inf``).
+P_i > 0 on the region whenever k > C_i(k).  ``corrected_k_bound`` returns a k* for which every
+k > k* satisfies k > C_i(k), proved (see "What is proved" below); k* lies within a relative
+1e-9 (at most 1e-3) above the largest fixed point of C_i found by the float monotone iteration.
+Agents without edges have P_i = 0 identically and are skipped (for ``i`` given, such an agent
+gives ``inf``).
+
+What is proved, what is evidence
+--------------------------------
+Every number a bound relies on is computed in python-flint ``arb`` ball arithmetic (outward
+rounding) and rounded to the float on the safe side:
+
+* H_k(epsilon): :func:`repulsion_upper`, a branch and bound over [epsilon, d] with proved
+  enclosures of h_k and h_k' (monotonicity of beta, proved from beta' >= 0 on [0, d]; the sign of
+  h_k' where it is proved; the mean-value form elsewhere).  :func:`repulsion_max` is the float
+  grid + golden-section *estimate* (evidence): it only locates k*.
+* k: H_k(epsilon) increases in k pointwise (beta in (0, 1], d/dk beta^(1/k-1) >= 0, a sympy sign
+  in derivations/corrected_bound.py) and rho(k) of the aggregate bound decreases, so on a k
+  interval [k_lo, k_hi] the right side is at most rho(k_lo) coef H_(k_hi).  ``_certify_above``
+  checks a finite chain of such intervals from k* to a tail [k_n, inf) in arb: every k > k* then
+  satisfies the condition (no appeal to uniqueness of the fixed point or to continuity).
+* gamma_max, the coefficients, rho, beta(epsilon)^m, gamma_min and the edge gradient floor: arb.
+* Not numeric: the inequalities of the chain (sympy, derivations/); lambda (exact rationals).
 """
 
 from __future__ import annotations
@@ -81,7 +99,8 @@ from .scenario import Scenario, default_lambda
 __all__ = [
     "paper_grad_bound", "max_F", "grad_beta_max", "proximity_value", "proximity_slope",
     "repulsion", "repulsion_max", "paper_k_bound", "corrected_k_bound", "corrected_k_details",
-    "CorrectedBound", "default_gamma_max", "edge_gradient_floor", "incidence_matrix", "formation_laplacian",
+    "CorrectedBound", "default_gamma_max", "repulsion_upper", "PROVED_STEPS", "EVIDENCE_STEPS",
+    "CORRECTED_PROVED_STEPS", "edge_gradient_floor", "incidence_matrix", "formation_laplacian",
     "is_psd_exact", "laplacian_floor", "AggregateBound", "aggregate_k_bound", "AGGREGATE_STATEMENT",
 ]
 
@@ -146,14 +165,14 @@ def repulsion(r: np.ndarray | float, k: float, d: float, lam: float | None = Non
 
 
 def repulsion_max(k: float, epsilon: float, d: float, lam: float | None = None) -> float:
-    """H_k(epsilon) = sup over epsilon <= r < d of h_k(r) (0 when epsilon >= d).
+    """An *estimate* (evidence, not proof) of H_k(epsilon) = sup over epsilon <= r < d of h_k(r).
 
     A dense grid (geometric near epsilon, uniform elsewhere) locates the maximiser; a
-    golden-section search on the bracketing cells refines it.  The result is rounded up by
-    the relative margin ``_ROUND_UP`` (1e-12): the refined maximum can fall short of the true
-    supremum by the evaluation error of h_k (measured up to 1.04e-15 relative against the
-    40-digit mpmath maximum of derivations/corrected_bound.py), and an underestimate would
-    make the bound insufficient.
+    golden-section search on the bracketing cells refines it; the result is multiplied by
+    1 + ``_ROUND_UP`` (1e-12), which covers the float evaluation error seen against the 40-digit
+    mpmath maximum (up to 1.04e-15 relative) but is not a proof: a narrow peak between grid points
+    would be missed.  The bounds use it only to locate k*; the value they rely on is the proved
+    :func:`repulsion_upper`.  0 when epsilon >= d.
     """
     if epsilon <= 0.0:
         raise ParameterError(f"epsilon must be > 0, got {epsilon!r}")
@@ -226,9 +245,27 @@ def paper_k_bound(scenario: Scenario, delta: float, i: int | None = None) -> flo
 
 
 def default_gamma_max(scenario: Scenario, epsilon: float) -> float:
-    """sum over edges of (2 (R - epsilon) + |c_ij|)^2: gamma_d on the clearance region."""
-    reach = 2.0 * (scenario.R - epsilon)
-    return float(sum((reach + float(np.linalg.norm(c))) ** 2 for _, _, c in scenario.edges))
+    """sum over edges of (2 (R - epsilon) + |c_ij|)^2: gamma_d on the clearance region (arb, rounded up)."""
+    from flint import arb
+
+    reach = 2 * (arb(scenario.R) - arb(epsilon))
+    total = arb(0)
+    for _, _, c in scenario.edges:
+        norm = sum((arb(float(x)) * arb(float(x)) for x in np.asarray(c, dtype=float)), arb(0)).sqrt()
+        total += (reach + norm) * (reach + norm)     # x * x: arb's x ** 2 is nan for a negative x
+    return _arb_up(total)
+
+
+def _gamma_at_up(scenario: Scenario, q: np.ndarray) -> float:
+    """gamma_d at the float configuration q, evaluated in arb and rounded up (>= min gamma_d)."""
+    from flint import arb
+
+    total = arb(0)
+    for i, j, c in scenario.edges:
+        for a, b, x in zip(q[i], q[j], np.asarray(c, dtype=float)):
+            t = arb(float(a)) - arb(float(b)) - arb(float(x))
+            total += t * t
+    return _arb_up(total)
 
 
 @dataclass(frozen=True)
@@ -246,9 +283,13 @@ class CorrectedBound:
     gamma_max, terms, epsilon : float, int, float
         The assumptions used.
     C_inf : tuple of float
-        The k-free sufficient bound C_i(inf) = gamma_max terms sup(|beta'|/beta) / g_i >= k*_i.
+        The k-free sufficient bound C_i(inf) = gamma_max terms sup(|beta'|/beta) / g_i >= k*_i
+        (proved upper bounds, arb; every k > C_inf[i] is certified too).
     reasons : tuple of str
         For each agent, why it is skipped or uncertified ("" when certified or not requested).
+    details : dict
+        ``proved`` / ``evidence only``: which steps are proved and how (module docstring, "What is
+        proved, what is evidence").
     """
 
     k: float
@@ -259,12 +300,13 @@ class CorrectedBound:
     epsilon: float
     C_inf: tuple[float, ...]
     reasons: tuple[str, ...] = ()
+    details: dict = field(default_factory=dict)
 
     def to_dict(self) -> dict:
         return {
             "k": self.k, "per_agent": list(self.per_agent), "gradient_floor": list(self.gradient_floor),
             "gamma_max": self.gamma_max, "terms": self.terms, "epsilon": self.epsilon,
-            "C_inf": list(self.C_inf), "reasons": list(self.reasons),
+            "C_inf": list(self.C_inf), "reasons": list(self.reasons), "details": self.details,
         }
 
 
@@ -294,7 +336,17 @@ def corrected_k_details(
     gmax = default_gamma_max(sc, epsilon) if gamma_max is None else float(gamma_max)
     m = sc.n_obstacles + sc.n_agents if terms is None else int(terms)
     agents = range(sc.n_agents) if i is None else [_agent(sc, i)]
-    h_inf = repulsion_max(math.inf, epsilon, sc.d, sc.lam)
+    from flint import arb
+
+    h_inf = repulsion_upper(math.inf, epsilon, sc.d, sc.lam)       # proved (arb)
+    h_inf_est = repulsion_max(math.inf, epsilon, sc.d, sc.lam)     # the float search (evidence, locates k*)
+    cache: dict[float, float] = {math.inf: h_inf}
+
+    def h_up(k: float) -> float:
+        if k not in cache:
+            cache[k] = repulsion_upper(k, epsilon, sc.d, sc.lam)
+        return cache[k]
+
     nan = math.nan
     per, floors, cinf = [nan] * sc.n_agents, [nan] * sc.n_agents, [nan] * sc.n_agents
     reasons = [""] * sc.n_agents
@@ -312,12 +364,17 @@ def corrected_k_details(
                 per[a] = math.inf
                 continue
         floors[a] = g
-        coef = gmax * m / g
-        cinf[a] = coef * h_inf
-        per[a] = _largest_fixed_point(lambda k: coef * repulsion_max(k, epsilon, sc.d, sc.lam), cinf[a])
+        coef = _arb_up(arb(gmax) * m / arb(g))                        # >= gamma_max m / g_i (arb)
+        cinf[a] = _arb_product_up(coef, h_inf)
+        est = _largest_fixed_point(lambda k: coef * repulsion_max(k, epsilon, sc.d, sc.lam), coef * h_inf_est)
+        # proved: every k above per[a] has k > coef H_k(epsilon) (H_k increases in k; arb chain)
+        per[a], _ = _certified_k(est, lambda k_lo, k_hi, coef=coef: _arb_product_up(coef, h_up(k_hi)))
+        per[a] = min(per[a], cinf[a])   # k > C_inf > coef H_k is proved as well (H_k <= H_inf)
     finite = [v for v in per if not math.isnan(v)]
     k_all = max(finite) if finite else math.inf
-    return CorrectedBound(k_all, tuple(per), tuple(floors), gmax, m, float(epsilon), tuple(cinf), tuple(reasons))
+    details = {"proved": CORRECTED_PROVED_STEPS, "evidence only": EVIDENCE_STEPS[:1]}
+    return CorrectedBound(k_all, tuple(per), tuple(floors), gmax, m, float(epsilon), tuple(cinf), tuple(reasons),
+                          details)
 
 
 def corrected_k_bound(
@@ -436,13 +493,18 @@ def edge_gradient_floor(scenario: Scenario, i: int, delta: float) -> tuple[float
     if len(others) > 1:
         return math.nan, (f"{len(others)} neighbours: an edge-label floor gives no floor on |grad_i gamma_di| "
                           "(it vanishes at the centroid of the targets; Lemma IV.1 fails)")
-    offsets = np.array([c for _, c in stored])
-    mean = offsets.mean(axis=0)
-    rho = float(np.min(np.linalg.norm(offsets - mean, axis=1)))
     if len(stored) == 1:
         return 2.0 * delta, ""
-    if delta > rho:
-        return 2.0 * len(stored) * (delta - rho), ""
+    from flint import arb
+
+    # rho = min_t |c_t - mean c| enclosed in arb, g_i rounded down: the floor is proved for the stored floats
+    offsets = [[arb(float(x)) for x in c] for _, c in stored]
+    mean = [sum(col, arb(0)) / len(offsets) for col in zip(*offsets)]
+    dists = [sum(((x - m) * (x - m) for x, m in zip(c, mean)), arb(0)).sqrt() for c in offsets]
+    rho_ball = min(dists, key=lambda b: _arb_up(b))
+    rho = float(rho_ball.mid())
+    if arb(delta) > rho_ball:
+        return _arb_down(2 * len(stored) * (arb(delta) - rho_ball)), ""
     return math.nan, (f"{len(stored)} stored edges to one neighbour with offsets {rho:.6g} from their mean >= "
                       f"delta = {delta:.6g}: grad_i gamma_di vanishes with every label >= delta^2")
 
@@ -604,10 +666,11 @@ class AggregateBound:
     gamma_min : float
         An upper bound of min gamma_d (0 in exact arithmetic for consistent offsets).
     rho : float
-        exp(1 - beta(epsilon)^(terms / k)): the ratio of the largest to the smallest agent weight
-        exp(-beta_i^(1/k)) at k.
+        A proved upper bound (arb) of exp(1 - beta(epsilon)^(terms / k)), the ratio of the largest to
+        the smallest agent weight exp(-beta_i^(1/k)) at k.
     C_inf : float
-        The k-free sufficient bound e sqrt(gamma_max agents / lambda) terms sup |beta'| / beta >= k.
+        The k-free sufficient bound e sqrt(gamma_max agents / lambda) terms sup |beta'| / beta >= k
+        (proved upper bound, arb).
     assumptions : tuple of str
         What the region must satisfy for the statement (each checked or stated).
     reason : str
@@ -653,6 +716,35 @@ AGGREGATE_STATEMENT = (
     "(the smallest nonzero eigenvalue of the Laplacian counted with the stored edges), n_e the agents with "
     "edges, m the proximity terms per agent, H_k(epsilon) = sup_{epsilon <= r < d} beta^(1/k-1) |beta'|, "
     "rho(k) = exp(1 - beta(epsilon)^(m/k)); from ||grad gamma_d||^2 >= 4 lambda gamma_d.")
+
+
+#: Which steps of the aggregate bound are proved, and how (``AggregateBound.details["proved"]``).
+PROVED_STEPS = (
+    "||grad gamma_d||^2 >= 4 lambda gamma_d: sympy identities G1-G6 (derivations/aggregate_bound.py); "
+    "lambda <= lambda_min^+(L) verified exactly (fmpq elimination of L^2 - lambda L)",
+    "the repulsion chain R1-R7: sympy identities and sign facts (derivations/aggregate_bound.py)",
+    "H_k(epsilon) <= the value used, for every k used: python-flint arb branch and bound over "
+    "[epsilon, d] (navsym.bounds.repulsion_upper)",
+    "H_k increases and rho(k) decreases in k (pointwise in r, beta in (0, 1]; sympy signs in "
+    "derivations/corrected_bound.py and derivations/aggregate_bound.py)",
+    "every k above the returned k satisfies k > rho(k) coef H_k(epsilon): a chain of k intervals "
+    "[k_j, k_j+1] with rho(k_j) coef H_(k_j+1) < k_j, each link checked in arb (navsym.bounds._certify_above)",
+    "gamma_max, coef = sqrt(gamma_max n_e / lambda) m, rho, beta(epsilon)^m and gamma_min: arb, outward rounding",
+)
+#: Which steps of the per-agent corrected bound are proved (``CorrectedBound.details["proved"]``).
+CORRECTED_PROVED_STEPS = (
+    "the chain P_i > 0 <= k g_i > gamma_max m H_k(epsilon): sympy identities and signs, steps 1-7 of "
+    "derivations/corrected_bound.py",
+    "H_k(epsilon) <= the value used: python-flint arb branch and bound (navsym.bounds.repulsion_upper)",
+    "every k above the returned k*_i satisfies k > gamma_max m H_k(epsilon) / g_i: H_k increases in k, and a "
+    "chain of k intervals checked in arb (navsym.bounds._certify_above)",
+    "gamma_max, gamma_max m / g_i and the edge gradient floor g_i: arb, outward rounding",
+)
+#: What is evidence only (it chooses numbers or tests them, and no proof above relies on it).
+EVIDENCE_STEPS = (
+    "the float search for k* (grid + golden section, monotone iteration) only picks the number that is certified",
+    "the numeric stress tests of each step (derivations/aggregate_bound.numeric_stress) and the checker at k",
+)
 
 
 def aggregate_k_bound(
@@ -734,9 +826,7 @@ def aggregate_k_bound(
     scale = 1.0 + sum(float(np.dot(c, c)) for _, _, c in sc.edges)
     gamma_min = 0.0
     if sc.edges:
-        from .region import edge_labels
-
-        gamma_min = float(edge_labels(sc, sc.formation()[None]).sum()) * (1.0 + 1e-12)  # >= min gamma_d
+        gamma_min = _gamma_at_up(sc, sc.formation())   # gamma_d at one configuration >= min gamma_d
     details: dict[str, Any] = {"laplacian_numeric": lap.get("numeric"), "laplacian_rational": lap.get("rational"),
                                "connected": lap.get("connected"), "statement": AGGREGATE_STATEMENT}
     reason = ""
@@ -745,7 +835,9 @@ def aggregate_k_bound(
         reason = "no formation edges: S = 0 identically"
     elif gamma_min > _CONSISTENT_GAMMA_RTOL * scale:
         if gamma_floor is not None and gamma_floor > gamma_min:
-            lam_eff = lam * (1.0 - gamma_min / gamma_floor)
+            from flint import arb
+
+            lam_eff = _arb_down(arb(lam) * (1 - arb(gamma_min) / arb(float(gamma_floor))))
             assumptions.append(f"gamma_d >= gamma_floor = {gamma_floor:g} > min gamma_d (<= {gamma_min:.6g}; "
                                "inconsistent offsets): c = 4 lambda (1 - gamma_min / gamma_floor)")
         else:
@@ -762,21 +854,38 @@ def aggregate_k_bound(
     if reason:
         return AggregateBound(math.inf, epsilon, lam, c, gmax, m, n_e, gamma_min, math.nan, math.inf,
                               assumptions, reason, details)
-    coef = math.sqrt(gmax * n_e / lam_eff) * m * (1.0 + _ROUND_UP)
-    beta_eps = float(proximity_value(epsilon, sc.d, sc.lam)) ** m   # beta_i >= this on the region
-    rho = lambda k0: math.e if k0 <= 0.0 else math.exp(1.0 - beta_eps ** (1.0 / k0))
-    h_inf = repulsion_max(math.inf, epsilon, sc.d, sc.lam)
-    c_inf = math.e * coef * h_inf
+    from flint import arb
 
+    # rigorous constants (arb, outward rounding): coef >= sqrt(gamma_max n_e / lambda) m, beta(eps)^m enclosed
+    coef = _arb_up((arb(gmax) * n_e / arb(lam_eff)).sqrt() * m)
+    beta_ball = _ArbRepulsion(math.inf, sc.d, sc.lam).beta(arb(epsilon)) ** m    # beta_i >= this on the region
+    beta_eps = float(beta_ball.mid())
+    e_up = _arb_up(arb(1).exp())
+
+    def rho_up(k0: float) -> float:
+        # rho(k) = exp(1 - beta(eps)^(m/k)) decreases in k: rho_up(k0) >= rho(k) for every k >= k0; <= e always
+        if k0 <= 0.0 or not beta_ball > 0:
+            return e_up
+        if math.isinf(k0):
+            return 1.0
+        return min(e_up, _arb_up((1 - beta_ball ** (arb(1) / arb(k0))).exp()))
+
+    rho = lambda k0: math.e if k0 <= 0.0 else math.exp(1.0 - beta_eps ** (1.0 / k0))
+    h_inf_est = repulsion_max(math.inf, epsilon, sc.d, sc.lam)
+    h_inf = repulsion_upper(math.inf, epsilon, sc.d, sc.lam)
+    c_inf = _arb_product_up(e_up, coef, h_inf)
+
+    # 1) locate k* with float estimates (evidence only: grid + golden section)
     def k_of(k0: float) -> float:
         # largest fixed point of k = rho(k0) coef H_k (increasing in k); sound for k >= k0 (rho decreases)
         r0 = rho(k0)
-        return _largest_fixed_point(lambda k: r0 * coef * repulsion_max(k, epsilon, sc.d, sc.lam), r0 * coef * h_inf)
+        return _largest_fixed_point(lambda k: r0 * coef * repulsion_max(k, epsilon, sc.d, sc.lam),
+                                    r0 * coef * h_inf_est)
 
-    hi = k_of(0.0)  # rho <= e everywhere: every k > hi is certified
+    hi = k_of(0.0)  # rho <= e everywhere
     if hi > 0.0:
         lo = 0.0
-        # the least k0 with k_of(k0) <= k0 (k_of decreases in k0): every k > k0 satisfies the condition
+        # the least k0 with k_of(k0) <= k0 (k_of decreases in k0)
         for _ in range(60):
             mid = 0.5 * (lo + hi)
             if k_of(mid) <= mid:
@@ -785,8 +894,273 @@ def aggregate_k_bound(
                 lo = mid
             if hi - lo <= 1e-10 * hi:
                 break
-    k_star = hi
-    details.update({"H_k(epsilon)": repulsion_max(k_star, epsilon, sc.d, sc.lam) if k_star > 0 else 0.0,
-                    "coefficient sqrt(gamma_max n_e / lambda) m": coef, "beta(epsilon)^m": beta_eps})
-    return AggregateBound(k_star, epsilon, lam, c, gmax, m, n_e, gamma_min, rho(k_star), c_inf, assumptions, "",
+
+    # 2) prove it: for k in [k_lo, k_hi], rho(k) coef H_k <= rho_up(k_lo) coef H_upper(k_hi)
+    #    (rho decreases in k, H_k increases in k: both monotonicities proved, see the module docstring)
+    cache: dict[float, float] = {math.inf: h_inf}
+
+    def h_up(k: float) -> float:
+        if k not in cache:
+            cache[k] = repulsion_upper(k, epsilon, sc.d, sc.lam)
+        return cache[k]
+
+    bound_on = lambda k_lo, k_hi: _arb_product_up(rho_up(k_lo), coef, h_up(k_hi))
+    k_star, cert = _certified_k(hi, bound_on)
+    k_star = min(k_star, c_inf)    # k > c_inf is proved too: rho <= e, H_k <= H_inf
+    if not math.isfinite(k_star):
+        reason = f"the estimated k = {hi:.6g} could not be certified in arb ({cert})"
+    details.update({
+        "H_k(epsilon)": h_up(k_star) if 0 < k_star < math.inf else (h_inf if k_star == 0 else math.nan),
+        "H_k(epsilon) estimate": repulsion_max(k_star, epsilon, sc.d, sc.lam) if 0 < k_star < math.inf else 0.0,
+        "k estimate (float search)": hi,
+        "coefficient sqrt(gamma_max n_e / lambda) m": coef, "beta(epsilon)^m": beta_eps,
+        "certificate links": cert.get("links"), "certificate H evaluations": cert.get("evaluations"),
+        "certificate margin": cert.get("margin"),
+        "proved": PROVED_STEPS, "evidence only": EVIDENCE_STEPS,
+    })
+    return AggregateBound(k_star, epsilon, lam, c, gmax, m, n_e, gamma_min,
+                          rho_up(k_star) if math.isfinite(k_star) else math.nan, c_inf, assumptions, reason,
                           details)
+
+
+# -- rigorous enclosures (python-flint arb): H_k(epsilon) and the certified k -----------------------------
+
+_ARB_PREC = 128          # bits; python-flint arithmetic is dominated by call overhead, so precision is free
+_H_RTOL = 1e-12          # branch and bound stops when the proved upper bound is within this of a proved value
+
+
+def _arb_up(x: Any) -> float:
+    """The smallest float >= every point of the arb ball x (``inf`` for a non-finite ball)."""
+    from flint import arb
+
+    if not x.is_finite():
+        return math.inf
+    u = x.upper()
+    f = float(u.mid())
+    while not arb(f) >= u:   # exact comparison of exact numbers
+        f = math.nextafter(f, math.inf)
+    return f
+
+
+def _arb_down(x: Any) -> float:
+    """The largest float <= every point of the arb ball x (``-inf`` for a non-finite ball)."""
+    from flint import arb
+
+    if not x.is_finite():
+        return -math.inf
+    lo = x.lower()
+    f = float(lo.mid())
+    while not arb(f) <= lo:
+        f = math.nextafter(f, -math.inf)
+    return f
+
+
+def _hprime_numerator(s: Any, D: Any, lam: Any, e: Any) -> Any:
+    """P(s), s = r^2, D = d^2: h_k'(r) = beta^(e-1) (e beta'^2 + beta beta'') = beta^(e-1) 4 lam P(s) / (1 + z^2)^4.
+
+    P(s) = 4 lam e s z^2 - n(s) ((z + 2 s)(1 + z^2) - 8 s z^2), z = s - D, n = (1 + z^2) beta =
+    1 - (lam - 1) z^2, which is s (2 D - s) / D^2 for the paper's lambda (``lam=None``; exact zero at
+    s = 0).  Pure arithmetic: a python-flint ``arb_poly`` in s (the expanded polynomial, evaluated by
+    Horner on a ball, avoids the cancellation of e beta'^2 + beta beta'' near r = 0 when k is near 2),
+    or sympy (tests/test_bounds_arb.py checks the identity).
+    """
+    z = s - D
+    n = s * (2 * D - s) * (1 / (D * D)) if lam is None else 1 - (lam - 1) * z * z
+    lam_ = (1 + D * D) / (D * D) if lam is None else lam
+    return 4 * lam_ * e * s * z * z - n * ((z + 2 * s) * (1 + z * z) - 8 * s * z * z)
+
+
+class _ArbRepulsion:
+    """h_k(r) = beta(r)^e beta'(r), e = 1/k - 1, on arb points and balls (navsym.proximity on arb).
+
+    d and lambda are taken exactly from their floats; ``lam=None`` (or the float of (5)) is the
+    exact paper lambda (1 + d^4)/d^4 and its cancellation-free form.
+    """
+
+    def __init__(self, k: float, d: float, lam: float | None):
+        from flint import arb
+
+        self.arb = arb
+        self.d = arb(d)
+        self.lam = None if lam is None or lam == default_lambda(d) else arb(lam)
+        self.e = arb(-1) if math.isinf(k) else arb(1) / arb(k) - 1
+        self.e_sign = -1 if math.isinf(k) or k > 1.0 else (0 if k == 1.0 else 1)
+
+        from flint import arb_poly
+
+        self.four_lam = 4 * (_proximity.paper_lambda(self.d) if self.lam is None else self.lam)
+        self.P = _hprime_numerator(arb_poly([0, 1]), self.d * self.d, self.lam, self.e)
+
+    def beta(self, r: Any) -> Any:
+        return _proximity.inside_value(r * r, self.d, self.lam)
+
+    def slope(self, r: Any) -> Any:
+        return _proximity.inside_slope(r, self.d, self.lam)
+
+    def value(self, r: Any) -> Any:
+        """h_k on a point or ball (nan when beta's enclosure is not positive)."""
+        b = self.beta(r)
+        if not b > 0:
+            return self.arb.nan()
+        return (b ** self.e) * self.slope(r)
+
+    def upper(self, a: float, b: float) -> tuple[float, float, float]:
+        """(proved upper bound of h_k on [a, b], proved lower bound of h_k((a+b)/2), the midpoint).
+
+        The smaller of two enclosures: (i) beta increases on [0, d] (beta' >= 0 there), so beta^e is
+        largest at a (e <= 0) or b (e > 0), times the ball enclosure of beta' on [a, b]; (ii) with the
+        enclosure of h' = beta^(e-1) 4 lam P(r^2) / (1 + z^2)^4 on [a, b] (:func:`_hprime_numerator`):
+        h(b) if h' is proved > 0 there, h(a) if proved < 0 (h monotone), else the mean-value form
+        h(m) + h'([a, b]) [a - m, b - m].
+        """
+        arb = self.arb
+        A, B = arb(a), arb(b)
+        ball = A.union(B)
+        m = 0.5 * (a + b)
+        M = arb(m)
+        hm = self.value(M)
+        bI, sI = self.beta(ball), self.slope(ball)
+        ends = self.beta(A if self.e_sign < 0 else B)
+        best = math.inf
+        if ends > 0:
+            best = _arb_up((ends ** self.e) * sI)
+        if bI > 0 and hm.is_finite():
+            s2 = ball * ball
+            z = s2 - self.d * self.d
+            q = 1 + z * z
+            dh = (bI ** (self.e - 1)) * self.four_lam * self.P(s2) / (q * q * q * q)
+            if dh > 0 or dh < 0:          # h_k' has a proved sign on [a, b]: the sup is at one end
+                best = min(best, _arb_up(self.value(B if dh > 0 else A)))
+            else:
+                best = min(best, _arb_up(hm + dh * arb(0, max(m - a, b - m))))
+        return best, (_arb_down(hm) if hm.is_finite() else -math.inf), m
+
+
+def repulsion_upper(k: float, epsilon: float, d: float, lam: float | None = None, *,
+                    rtol: float = _H_RTOL, max_splits: int = 20000) -> float:
+    """A proved upper bound of H_k(epsilon) = sup over epsilon <= r < d of beta^(1/k-1) |beta'| (arb).
+
+    Branch and bound over [epsilon, d] in python-flint ``arb`` interval arithmetic (outward
+    rounding): every sub-interval carries a proved upper bound of h_k on it (see
+    ``_ArbRepulsion.upper``: monotonicity of beta, proved from beta' >= 0 on [0, d], and the
+    mean-value form with an enclosure of h_k'), the interval with the largest bound is bisected
+    (geometrically while it spans a factor > 1.5), and a proved lower bound L of the supremum comes
+    from arb values at midpoints.  An interval is discarded only when its bound is < L, so the
+    interval holding the maximiser (h_k is continuous on [epsilon, d], h_k(d) = 0) is never
+    discarded and the returned maximum of the remaining bounds, rounded up to a float, is >= the
+    supremum.  It stops when that maximum is within ``rtol`` (relative) of L, or after
+    ``max_splits`` bisections (then still an upper bound, only looser).  ``inf`` when beta's
+    enclosure at epsilon is not positive (e.g. lambda above (1 + d^4)/d^4 and epsilon tiny).
+
+    Parameters
+    ----------
+    k : float
+        > 0, or ``inf`` (h = |beta'| / beta).
+    epsilon, d : float
+        0 < epsilon; 0.0 when epsilon >= d.
+    lam : float, optional
+        lambda (default the paper's (5), exact).
+
+    Example
+    -------
+    >>> H = repulsion_upper(3.0, 0.02, 0.2)        # the float estimate agrees to ~1e-12
+    >>> abs(H / repulsion_max(3.0, 0.02, 0.2) - 1) < 1e-11
+    True
+    """
+    import heapq
+
+    from flint import ctx
+
+    if not epsilon > 0.0:
+        raise ParameterError(f"epsilon must be > 0, got {epsilon!r}")
+    if not (k > 0.0):
+        raise ParameterError(f"k must be > 0, got {k!r}")
+    if epsilon >= d:
+        return 0.0
+    old = ctx.prec
+    ctx.prec = _ARB_PREC
+    try:
+        h = _ArbRepulsion(k, d, lam)
+        h_eps = h.value(h.arb(epsilon))
+        if not h_eps.is_finite():
+            return math.inf
+        low = _arb_down(h_eps)
+        pts = [float(x) for x in epsilon * np.geomspace(1.0, d / epsilon, 17)]
+        pts[0], pts[-1] = epsilon, d
+        heap = []
+        for a, b in zip(pts[:-1], pts[1:]):
+            if a < b:
+                up, lo, _ = h.upper(a, b)
+                low = max(low, lo)
+                heapq.heappush(heap, (-up, a, b))
+        for _ in range(max_splits):
+            up = -heap[0][0]
+            if up <= low * (1.0 + rtol) or not math.isfinite(up) and len(heap) > 10**5:
+                break
+            _, a, b = heapq.heappop(heap)
+            mid = math.sqrt(a * b) if b > 1.5 * a else 0.5 * (a + b)
+            if not a < mid < b:           # no float strictly inside: the interval cannot be split
+                heapq.heappush(heap, (-up, a, b))
+                break
+            for lo_, hi_ in ((a, mid), (mid, b)):
+                u, lo, _ = h.upper(lo_, hi_)
+                low = max(low, lo)
+                if u >= low:              # u < low: this piece cannot hold the supremum
+                    heapq.heappush(heap, (-u, lo_, hi_))
+        return -heap[0][0]
+    finally:
+        ctx.prec = old
+
+
+def _certify_above(K: float, bound_on, max_evals: int = 400) -> tuple[bool, dict]:
+    """Prove that every k > K satisfies k > A(k), from upper bounds over k intervals.
+
+    ``bound_on(k_lo, k_hi)`` must return a proved upper bound of sup A over [k_lo, k_hi] (``k_hi =
+    inf`` allowed).  The certificate is a chain K = k_0 < k_1 < ... < k_n with
+    bound_on(k_j, k_{j+1}) < k_j (<= k_0 for j = 0, since there k > k_0 strictly) and
+    bound_on(k_n, inf) < k_n: every k > K lies in some [k_j, k_{j+1}] or in [k_n, inf), where
+    A(k) <= bound < k.  Step lengths grow geometrically after a success and shrink after a failure.
+    """
+    k_lo, step, evals, links = K, 1e-7, 0, 0
+    tail = bound_on(k_lo, math.inf)
+    evals += 1
+    while evals < max_evals:
+        strict = links > 0
+        if tail < k_lo or (not strict and tail <= k_lo):
+            return True, {"links": links + 1, "evaluations": evals, "tail_from": k_lo, "tail_bound": tail}
+        k_hi = k_lo * (1.0 + step) if k_lo > 0 else step
+        b = bound_on(k_lo, k_hi)
+        evals += 1
+        if b < k_lo or (not strict and b <= k_lo):
+            k_lo, links, step = k_hi, links + 1, min(step * 4.0, 1.0)
+            tail = bound_on(k_lo, math.inf)
+            evals += 1
+        else:
+            step /= 16.0
+            if step < 1e-15:
+                break
+    return False, {"links": links, "evaluations": evals, "stuck_at": k_lo}
+
+
+def _certified_k(k_est: float, bound_on) -> tuple[float, dict]:
+    """The least of k_est (1 + margin), margin in 1e-9 .. 1e-3, certified by :func:`_certify_above` (inf if none)."""
+    info: dict = {}
+    for margin in (1e-9, 1e-7, 1e-5, 1e-3):
+        K = math.nextafter(k_est * (1.0 + margin), math.inf) if k_est > 0 else 0.0
+        ok, info = _certify_above(K, bound_on)
+        info["margin"] = margin
+        if ok:
+            return K, info
+    return math.inf, info
+
+
+def _arb_product_up(*factors: float) -> float:
+    """A float >= the exact product of the given non-negative floats (arb, rounded up)."""
+    from flint import arb
+
+    if any(math.isinf(f) for f in factors):
+        return math.inf
+    p = arb(1)
+    for f in factors:
+        p *= arb(f)
+    return _arb_up(p)
