@@ -99,7 +99,8 @@ from .scenario import Scenario, default_lambda
 __all__ = [
     "paper_grad_bound", "max_F", "grad_beta_max", "proximity_value", "proximity_slope",
     "repulsion", "repulsion_max", "paper_k_bound", "corrected_k_bound", "corrected_k_details",
-    "CorrectedBound", "default_gamma_max", "repulsion_upper", "PROVED_STEPS", "EVIDENCE_STEPS",
+    "CorrectedBound", "default_gamma_max", "repulsion_upper", "repulsion_enclosure", "check_repulsion_bound",
+    "PROVED_STEPS", "EVIDENCE_STEPS",
     "CORRECTED_PROVED_STEPS", "edge_gradient_floor", "incidence_matrix", "formation_laplacian",
     "is_psd_exact", "laplacian_floor", "AggregateBound", "aggregate_k_bound", "AGGREGATE_STATEMENT",
 ]
@@ -1036,9 +1037,9 @@ class _ArbRepulsion:
         return best, (_arb_down(hm) if hm.is_finite() else -math.inf), m
 
 
-def repulsion_upper(k: float, epsilon: float, d: float, lam: float | None = None, *,
-                    rtol: float = _H_RTOL, max_splits: int = 20000) -> float:
-    """A proved upper bound of H_k(epsilon) = sup over epsilon <= r < d of beta^(1/k-1) |beta'| (arb).
+def repulsion_enclosure(k: float, epsilon: float, d: float, lam: float | None = None, *,
+                        rtol: float = _H_RTOL, max_splits: int = 20000) -> tuple[float, float]:
+    """Proved bounds (low, up) of H_k(epsilon) = sup over epsilon <= r < d of beta^(1/k-1) |beta'| (arb).
 
     Branch and bound over [epsilon, d] in python-flint ``arb`` interval arithmetic (outward
     rounding): every sub-interval carries a proved upper bound of h_k on it (see
@@ -1051,6 +1052,7 @@ def repulsion_upper(k: float, epsilon: float, d: float, lam: float | None = None
     supremum.  It stops when that maximum is within ``rtol`` (relative) of L, or after
     ``max_splits`` bisections (then still an upper bound, only looser).  ``inf`` when beta's
     enclosure at epsilon is not positive (e.g. lambda above (1 + d^4)/d^4 and epsilon tiny).
+    ``low`` is a proved lower bound (an arb value of h_k at a point of [epsilon, d)).
 
     Parameters
     ----------
@@ -1063,8 +1065,8 @@ def repulsion_upper(k: float, epsilon: float, d: float, lam: float | None = None
 
     Example
     -------
-    >>> H = repulsion_upper(3.0, 0.02, 0.2)        # the float estimate agrees to ~1e-12
-    >>> abs(H / repulsion_max(3.0, 0.02, 0.2) - 1) < 1e-11
+    >>> low, up = repulsion_enclosure(3.0, 0.02, 0.2)
+    >>> low <= up <= low * (1 + 1e-12)
     True
     """
     import heapq
@@ -1076,14 +1078,14 @@ def repulsion_upper(k: float, epsilon: float, d: float, lam: float | None = None
     if not (k > 0.0):
         raise ParameterError(f"k must be > 0, got {k!r}")
     if epsilon >= d:
-        return 0.0
+        return 0.0, 0.0
     old = ctx.prec
     ctx.prec = _ARB_PREC
     try:
         h = _ArbRepulsion(k, d, lam)
         h_eps = h.value(h.arb(epsilon))
         if not h_eps.is_finite():
-            return math.inf
+            return -math.inf, math.inf
         low = _arb_down(h_eps)
         pts = [float(x) for x in epsilon * np.geomspace(1.0, d / epsilon, 17)]
         pts[0], pts[-1] = epsilon, d
@@ -1107,9 +1109,39 @@ def repulsion_upper(k: float, epsilon: float, d: float, lam: float | None = None
                 low = max(low, lo)
                 if u >= low:              # u < low: this piece cannot hold the supremum
                     heapq.heappush(heap, (-u, lo_, hi_))
-        return -heap[0][0]
+        return low, -heap[0][0]
     finally:
         ctx.prec = old
+
+
+def repulsion_upper(k: float, epsilon: float, d: float, lam: float | None = None) -> float:
+    """A proved upper bound of H_k(epsilon) (arb; :func:`repulsion_enclosure`), within ~1e-12 of it.
+
+    Example
+    -------
+    >>> H = repulsion_upper(3.0, 0.02, 0.2)        # the float estimate agrees to ~1e-12
+    >>> abs(H / repulsion_max(3.0, 0.02, 0.2) - 1) < 1e-11
+    True
+    """
+    return repulsion_enclosure(k, epsilon, d, lam)[1]
+
+
+def check_repulsion_bound(H: float, k: float, epsilon: float, d: float, lam: float | None = None) -> str:
+    """Decide "H_k(epsilon) <= H" rigorously: "holds", "false" (a point with h_k > H, proved) or "unclear".
+
+    Example
+    -------
+    >>> low, up = repulsion_enclosure(3.0, 0.02, 0.2)
+    >>> check_repulsion_bound(up, 3.0, 0.02, 0.2), check_repulsion_bound(low * (1 - 1e-9), 3.0, 0.02, 0.2)
+    ('holds', 'false')
+    """
+    low, up = repulsion_enclosure(k, epsilon, d, lam)
+    if up <= H:
+        return "holds"
+    if low > H:
+        return "false"
+    low, up = repulsion_enclosure(k, epsilon, d, lam, rtol=1e-15, max_splits=200000)
+    return "holds" if up <= H else ("false" if low > H else "unclear")
 
 
 def _certify_above(K: float, bound_on, max_evals: int = 400) -> tuple[bool, dict]:
