@@ -28,6 +28,15 @@ Repulsion part (with x_i, a_i, b_i, mu_i of corrected_bound / prop_iv3)
   R7. X >= 2 sqrt(lambda gamma_d) > 0 (G), so sum_i v_i T_i >= e^(-1) X (X - 2 rho gamma_d sqrt(n_e) m H / k) > 0
       when k > rho sqrt(gamma_d n_e / lambda) m H_k(epsilon), rho = v_hi e                        (sympy sign)
 
+  R8. rho(k) = exp(1 - beta_lo^(1/k)) decreases in k and H_k(epsilon) increases in k (pointwise in r,
+      beta in (0, 1]), so on [k_lo, k_hi] the right side of R7 is at most rho(k_lo) coef H_(k_hi)(epsilon)
+                                                                                                (sympy signs)
+
+The numbers are proved in navsym.bounds (python-flint arb, outward rounding): H_k(epsilon) by branch
+and bound (``repulsion_upper``), gamma_max, coef, rho and beta(epsilon)^m by ball arithmetic, and
+"every k above the returned k satisfies R7" by a finite chain of k intervals (R8) each checked in
+arb (``_certify_above``).  The float search that picks the k to certify is evidence only.
+
 Each inequality is also stress-tested (:func:`numeric_stress`): the worst ratio (left over right side)
 of G (the quotient 4 lambda gamma_d / ||grad||^2), R2, R4, R5, R6 and of the final bound over random
 scenarios (repeated and reversed edges, 2-D and 3-D, obstacles), random configurations refined by
@@ -155,9 +164,15 @@ def repulsion_steps() -> dict[str, bool]:
     inner = sp.simplify(Xv - 2 * rho * g * sp.sqrt(n) * M / kv)
     num = sp.factor(sp.together(inner))
     r7 = bool(num.is_positive)
+    # R8: with w = -log(beta) >= 0 (beta in (0, 1]), d/dk exp(1 - exp(-w/k)) <= 0 and d/dk exp(-w (1/k - 1)) >= 0
+    w, kk = sp.symbols("w k", positive=True)
+    rho_k = sp.exp(1 - sp.exp(-w / kk))
+    h_k = sp.exp(-w * (1 / kk - 1))
+    r8 = bool(sp.simplify(sp.diff(rho_k, kk)).is_nonpositive) and bool(sp.simplify(sp.diff(h_k, kk)).is_nonnegative)
     return {"R1 P_i = e^(-beta^(1/k)) v_i T_i, a_i = mu_i b_i": prop_iv3.a_parallel_b(),
             "R2 identity": r2, "R2 Cauchy-Schwarz (Lagrange, R^3)": cs,
-            "R5 Cauchy-Schwarz (Lagrange, R^4)": lagrange, "R7 sign": r7}
+            "R5 Cauchy-Schwarz (Lagrange, R^4)": lagrange, "R7 sign": r7,
+            "R8 rho decreases, H_k increases in k": r8}
 
 
 # ----------------------------------------------------------------------------------------------------
@@ -286,7 +301,9 @@ def verdicts() -> tuple[Verdict, ...]:
                      "identities, the final sign. Numerically (mpmath, worst of random multigraph scenarios refined "
                      "by Nelder-Mead) the worst ratios left/right are "
                      + ", ".join(f"{k_} {v:.9g}" for k_, v in num.items())
-                     + " (<= 1: no step violated; G reaches 1 along a Fiedler direction). At epsilon = 0.02: "
+                     + " (<= 1: no step violated; G reaches 1 along a Fiedler direction; evidence on top of the "
+                     "proofs). The numbers are proved in arb: H_k(epsilon) by branch and bound, k by a chain of k "
+                     "intervals using R8 (navsym.bounds.repulsion_upper, _certify_above). At epsilon = 0.02: "
                      + ", ".join(f"{n} k > {v:.6g}" for n, v in ks.items()) + "."),
         module=__name__,
         evidence={"graph steps": gs, "spectral step": sp_, "built-in spectra": spec, "repulsion steps": rs,

@@ -20,12 +20,20 @@ Chain (each step an identity or inequality derived here or in prop_iv3 / eq12_gr
 5. beta_i^(1/k-1) bar_beta_tau = beta_tau^(1/k-1) bar_beta_tau^(1/k) for beta_i = beta_tau bar_beta_tau,
    hence beta_i^(1/k-1) |grad_i beta_i| <= sum_tau h_k(r_tau), h_k = beta^(1/k-1) |beta'|
 6. sum_tau h_k(r_tau) <= m H_k(epsilon) on the clearance region; gamma_d <= gamma_max (triangle inequality)
-7. H_k increases with k (d/dk beta^(1/k-1) >= 0 for beta <= 1), so {k : k g_i > gamma_max m H_k(epsilon)}
-   is an interval and k g_i > gamma_max m H_k(epsilon) implies P_i > 0.
+7. H_k increases with k (d/dk beta^(1/k-1) >= 0 for beta <= 1, pointwise in r), so on a k interval
+   [k_lo, k_hi] the right side gamma_max m H_k(epsilon) is at most gamma_max m H_(k_hi)(epsilon); and
+   k g_i > gamma_max m H_k(epsilon) implies P_i > 0.
 
 Steps 1-5 and 7 are sympy identities / sign facts; 2, 4, 5, 6 are also checked numerically
 (:func:`numeric_chain`: the ratio of each inequality's two sides, maximised by Nelder-Mead from
-the worst of random configurations, with the independent mpmath evaluation of _mpeval).
+the worst of random configurations, with the independent mpmath evaluation of _mpeval): that check
+is evidence on top of the proofs.
+
+The numbers are proved in navsym.bounds, not here: H_k(epsilon) by an arb branch and bound
+(``repulsion_upper``), and "every k above the returned k* satisfies step 7's inequality" by a
+chain of k intervals checked in arb (``_certify_above``, using step 7's monotonicity).  Nothing
+here assumes that the fixed point of k = gamma_max m H_k / g_i is unique.  :func:`H_max` below
+(mpmath stationary points) is an independent estimate used as a reference by the tests.
 """
 
 from __future__ import annotations
