@@ -743,7 +743,8 @@ CORRECTED_PROVED_STEPS = (
 )
 #: What is evidence only (it chooses numbers or tests them, and no proof above relies on it).
 EVIDENCE_STEPS = (
-    "the float search for k* (grid + golden section, monotone iteration) only picks the number that is certified",
+    "the search for k* (fixed-point iteration, or the float grid + golden section with bisection) only picks the "
+    "number that is certified",
     "the numeric stress tests of each step (derivations/aggregate_bound.numeric_stress) and the checker at k",
 )
 
@@ -876,28 +877,6 @@ def aggregate_k_bound(
     h_inf = repulsion_upper(math.inf, epsilon, sc.d, sc.lam)
     c_inf = _arb_product_up(e_up, coef, h_inf)
 
-    # 1) locate k* with float estimates (evidence only: grid + golden section)
-    def k_of(k0: float) -> float:
-        # largest fixed point of k = rho(k0) coef H_k (increasing in k); sound for k >= k0 (rho decreases)
-        r0 = rho(k0)
-        return _largest_fixed_point(lambda k: r0 * coef * repulsion_max(k, epsilon, sc.d, sc.lam),
-                                    r0 * coef * h_inf_est)
-
-    hi = k_of(0.0)  # rho <= e everywhere
-    if hi > 0.0:
-        lo = 0.0
-        # the least k0 with k_of(k0) <= k0 (k_of decreases in k0)
-        for _ in range(60):
-            mid = 0.5 * (lo + hi)
-            if k_of(mid) <= mid:
-                hi = mid
-            else:
-                lo = mid
-            if hi - lo <= 1e-10 * hi:
-                break
-
-    # 2) prove it: for k in [k_lo, k_hi], rho(k) coef H_k <= rho_up(k_lo) coef H_upper(k_hi)
-    #    (rho decreases in k, H_k increases in k: both monotonicities proved, see the module docstring)
     cache: dict[float, float] = {math.inf: h_inf}
 
     def h_up(k: float) -> float:
@@ -905,15 +884,50 @@ def aggregate_k_bound(
             cache[k] = repulsion_upper(k, epsilon, sc.d, sc.lam)
         return cache[k]
 
+    # for k in [k_lo, k_hi]: rho(k) coef H_k <= rho_up(k_lo) coef H_upper(k_hi)
+    # (rho decreases in k, H_k increases in k: both monotonicities proved, see the module docstring)
     bound_on = lambda k_lo, k_hi: _arb_product_up(rho_up(k_lo), coef, h_up(k_hi))
+
+    # 1) locate k*: the iteration k <- rho(k) coef H_k from the k-free bound (a search heuristic: it only
+    #    picks the number that step 2 certifies)
+    hi, search = c_inf, "iteration"
+    for _ in range(300):
+        new = bound_on(hi, hi)
+        if abs(hi - new) <= 1e-11 * hi or new <= 0.0:
+            hi = max(new, 0.0)
+            break
+        hi = new
+    # 2) prove it: the chain of k intervals (_certify_above); if it fails, the older float search
     k_star, cert = _certified_k(hi, bound_on)
+    if not math.isfinite(k_star):
+        search = "float bisection"
+
+        def k_of(k0: float) -> float:
+            # largest fixed point of k = rho(k0) coef H_k (increasing in k); rho(k) <= rho(k0) for k >= k0
+            r0 = rho(k0)
+            return _largest_fixed_point(lambda k: r0 * coef * repulsion_max(k, epsilon, sc.d, sc.lam),
+                                        r0 * coef * h_inf_est)
+
+        hi = k_of(0.0)  # rho <= e everywhere
+        if hi > 0.0:
+            lo = 0.0
+            # the least k0 with k_of(k0) <= k0 (k_of decreases in k0)
+            for _ in range(60):
+                mid = 0.5 * (lo + hi)
+                if k_of(mid) <= mid:
+                    hi = mid
+                else:
+                    lo = mid
+                if hi - lo <= 1e-10 * hi:
+                    break
+        k_star, cert = _certified_k(hi, bound_on)
     k_star = min(k_star, c_inf)    # k > c_inf is proved too: rho <= e, H_k <= H_inf
     if not math.isfinite(k_star):
         reason = f"the estimated k = {hi:.6g} could not be certified in arb ({cert})"
     details.update({
         "H_k(epsilon)": h_up(k_star) if 0 < k_star < math.inf else (h_inf if k_star == 0 else math.nan),
         "H_k(epsilon) estimate": repulsion_max(k_star, epsilon, sc.d, sc.lam) if 0 < k_star < math.inf else 0.0,
-        "k estimate (float search)": hi,
+        "k estimate (search)": hi, "search": search,
         "coefficient sqrt(gamma_max n_e / lambda) m": coef, "beta(epsilon)^m": beta_eps,
         "certificate links": cert.get("links"), "certificate H evaluations": cert.get("evaluations"),
         "certificate margin": cert.get("margin"),

@@ -135,7 +135,7 @@ def test_aggregate_k_satisfies_every_inequality_and_is_tight(name, eps):
     assert agg.gamma_max >= gm and agg.gamma_max <= gm * (1 + 1e-15)
     proved = " ".join(agg.details["proved"])
     assert "arb" in proved and agg.details["certificate links"] >= 1
-    assert "float search" in " ".join(agg.details["evidence only"])
+    assert "search for k" in " ".join(agg.details["evidence only"])
     assert agg.details["H_k(epsilon)"] >= _mp_max(agg.k, eps, sc.d, None if sc.lam_is_default else sc.lam)[0]
 
 
@@ -166,3 +166,19 @@ def test_per_agent_bound_is_certified_and_above_the_mpmath_fixed_point():
     for f in (1 + 1e-12, 1.5, 100.0):
         k = det.k * f
         assert k * 0.5 > det.gamma_max * det.terms * _mp_max(k, 0.08, sc.d)[0]
+
+
+def test_the_fallback_search_gives_the_same_certified_k(monkeypatch):
+    sc = navsym.load_scenario("diamond")
+    first = bounds.aggregate_k_bound(sc, 0.05)
+    assert first.details["search"] == "iteration"
+    real, calls = bounds._certified_k, []
+
+    def fail_once(k_est, bound_on):
+        calls.append(k_est)
+        return (math.inf, {"links": 0}) if len(calls) == 1 else real(k_est, bound_on)
+
+    monkeypatch.setattr(bounds, "_certified_k", fail_once)
+    again = bounds.aggregate_k_bound(sc, 0.05)
+    assert again.details["search"] == "float bisection" and len(calls) == 2
+    assert again.k == pytest.approx(first.k, rel=1e-8) and _condition_mp(sc, again, again.k * (1 + 1e-12)) > 0
