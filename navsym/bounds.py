@@ -101,7 +101,8 @@ __all__ = [
     "repulsion", "repulsion_max", "paper_k_bound", "corrected_k_bound", "corrected_k_details",
     "CorrectedBound", "default_gamma_max", "repulsion_upper", "repulsion_enclosure", "check_repulsion_bound",
     "PROVED_STEPS", "EVIDENCE_STEPS",
-    "CORRECTED_PROVED_STEPS", "edge_gradient_floor", "incidence_matrix", "formation_laplacian",
+    "CORRECTED_PROVED_STEPS", "offsets_exactly_consistent", "edge_gradient_floor", "incidence_matrix",
+    "formation_laplacian",
     "is_psd_exact", "laplacian_floor", "AggregateBound", "aggregate_k_bound", "AGGREGATE_STATEMENT",
 ]
 
@@ -521,6 +522,43 @@ def _agent(sc: Scenario, i: int) -> int:
 _CONSISTENT_GAMMA_RTOL = 1e-18  # min gamma_d below this (relative to sum |c|^2 + 1) counts as rounding
 
 
+def offsets_exactly_consistent(scenario: Scenario) -> bool:
+    """Whether the stored offsets, as exact rationals, are consistent: some q has q_i - q_j = c_ij on every edge.
+
+    A spanning forest fixes q (exact ``Fraction`` sums of the float offsets); every other stored
+    edge is then checked exactly.
+
+    Example
+    -------
+    >>> from navsym import load_scenario
+    >>> offsets_exactly_consistent(load_scenario("triangle"))       # a tree: always consistent
+    True
+    """
+    from fractions import Fraction
+
+    adj: dict[int, list[tuple[int, tuple]]] = {}
+    for i, j, c in scenario.edges:
+        cf = tuple(Fraction(float(x)) for x in np.asarray(c, dtype=float))
+        adj.setdefault(int(i), []).append((int(j), tuple(-x for x in cf)))   # q_j = q_i - c
+        adj.setdefault(int(j), []).append((int(i), cf))                      # q_i = q_j + c
+    q: dict[int, tuple] = {}
+    for root in adj:
+        if root in q:
+            continue
+        q[root] = tuple(Fraction(0) for _ in range(scenario.dim))
+        stack = [root]
+        while stack:
+            a = stack.pop()
+            for b, delta in adj[a]:
+                target = tuple(x + y for x, y in zip(q[a], delta))
+                if b not in q:
+                    q[b] = target
+                    stack.append(b)
+                elif q[b] != target:
+                    return False
+    return True
+
+
 def incidence_matrix(scenario: Scenario) -> np.ndarray:
     """B (N x |E|): column e of the stored edge (i, j) has +1 at i and -1 at j.
 
@@ -845,10 +883,20 @@ def aggregate_k_bound(
         else:
             reason = (f"inconsistent offsets (min gamma_d <= {gamma_min:.6g} > 0): grad gamma_d vanishes where "
                       "gamma_d is minimal; give a region gamma_floor above it")
-    else:
-        assumptions.append(f"offsets consistent: some configuration has every label 0 (the stored floats satisfy "
-                           f"this up to rounding: min gamma_d <= {gamma_min:.3g})")
+    elif offsets_exactly_consistent(sc):
+        assumptions.append("offsets consistent: some configuration has every label 0 (decided exactly in rationals "
+                           "for the stored floats)")
         gamma_min = 0.0
+    else:
+        # consistent only up to rounding: min gamma_d <= gamma_min (tiny, proved); exclude gamma_d below a floor far
+        # above it, which costs a factor 1 - 2^-40 on c
+        from flint import arb
+
+        floor_ = float(gamma_floor) if gamma_floor is not None and gamma_floor > gamma_min else gamma_min * 2.0**40
+        lam_eff = _arb_down(arb(lam) * (1 - arb(gamma_min) / arb(floor_)))
+        assumptions.append(f"offsets consistent up to rounding: the stored floats are not exactly consistent "
+                           f"(min gamma_d <= {gamma_min:.3g}, proved), so the region also needs gamma_d >= "
+                           f"{floor_:.3g}: c = 4 lambda (1 - gamma_min / that floor)")
     if lap.get("connected") is False and sc.edges:
         assumptions.append("the graph is disconnected: lambda is the smallest nonzero Laplacian eigenvalue")
     assumptions = tuple(assumptions)

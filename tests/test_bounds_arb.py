@@ -182,3 +182,22 @@ def test_the_fallback_search_gives_the_same_certified_k(monkeypatch):
     again = bounds.aggregate_k_bound(sc, 0.05)
     assert again.details["search"] == "float bisection" and len(calls) == 2
     assert again.k == pytest.approx(first.k, rel=1e-8) and _condition_mp(sc, again, again.k * (1 + 1e-12)) > 0
+
+
+def test_offsets_consistent_only_up_to_rounding_get_a_tiny_gamma_floor():
+    pos = [[0.5, 0.0], [-0.5, 0.0], [0.0, 0.5]]
+    exact = navsym.Scenario(positions=pos, edges=[(0, 1, (0.25, 0.0)), (1, 2, (0.5, 0.0)), (2, 0, (-0.75, 0.0))],
+                            R=1.0, d=0.3, k=2.0)
+    rounded = navsym.Scenario(positions=pos, edges=[(0, 1, (0.1, 0.0)), (1, 2, (0.2, 0.0)), (2, 0, (-0.3, 0.0))],
+                              R=1.0, d=0.3, k=2.0)
+    assert bounds.offsets_exactly_consistent(exact)
+    assert not bounds.offsets_exactly_consistent(rounded)          # 0.1 + 0.2 - 0.3 != 0 in binary
+    b = bounds.aggregate_k_bound(rounded, 0.05)
+    text = " ".join(b.assumptions)
+    assert "up to rounding" in text and math.isfinite(b.k)
+    # min gamma_d by hand: the cycle residual 0.1 + 0.2 - 0.3 (exact rationals of the floats) spread over 3 edges
+    from fractions import Fraction
+
+    res = Fraction(0.1) + Fraction(0.2) - Fraction(0.3)
+    assert 0 < res**2 / 3 <= Fraction(b.gamma_min)
+    assert b.c < 4 * b.laplacian and b.c == pytest.approx(4 * b.laplacian, rel=1e-11)
