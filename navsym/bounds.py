@@ -810,6 +810,13 @@ def aggregate_k_bound(
     with X = ||grad gamma_d|| >= 2 sqrt(lambda gamma_d), which is > 0 when
     k > rho sqrt(gamma_d n_e / lambda) m H_k(epsilon).  No label floor, no gradient floor.
 
+    What is proved: the inequalities by sympy (derivations/aggregate_bound.py), lambda exactly, and
+    every number in arb: H_k(epsilon) (:func:`repulsion_upper`), gamma_max, the coefficient, rho,
+    and "every k above the returned ``k`` satisfies k > rho(k) coef H_k(epsilon)" by a chain of k
+    intervals (``details["proved"]``, ``details["certificate links"]``).  The search that picks
+    the number is evidence only (``details["evidence only"]``); the returned k lies within about
+    1e-9 (relative) above it.
+
     Parameters
     ----------
     scenario : Scenario
@@ -1095,7 +1102,7 @@ class _ArbRepulsion:
             if dh > 0 or dh < 0:          # h_k' has a proved sign on [a, b]: the sup is at one end
                 best = min(best, _arb_up(self.value(B if dh > 0 else A)))
             else:
-                best = min(best, _arb_up(hm + dh * arb(0, max(m - a, b - m))))
+                best = min(best, _arb_up(hm + dh * (ball - M)))     # ball - M encloses x - m exactly
         return best, (_arb_down(hm) if hm.is_finite() else -math.inf), m
 
 
