@@ -188,22 +188,57 @@ class KBoundResult:
     ratios: dict[str, float | None]
     epsilon_table: list[dict[str, Any]]
     seconds: float
-    #: A certified k from ``navsym.certify`` (``certified_k(...)``), filled by the caller that runs
-    #: the certifier: {"k": float or None, "kind": "proof" | "refutation" | "undecided", "detail": str}.
+    #: The aggregate sound bound (:func:`navsym.bounds.aggregate_k_bound`: finite for every connected
+    #: formation with consistent offsets, needs only the clearance epsilon; every step proved).
+    aggregate_bound: float | None = None
+    aggregate_details: dict[str, Any] = dataclasses.field(default_factory=dict)
+    #: The certified k from :func:`navsym.certify.certified_k` (``CertifiedK.to_dict()`` plus its
+    #: ``summary``), when the caller gave a certification time budget.
     certified: dict[str, Any] | None = None
 
     def values(self) -> list[KValue]:
         """Every k with its kind, in the order a report shows them."""
+        agg_ok = self.aggregate_bound is not None
         out = [KValue("paper (23) as printed", self.paper_bound, "formula",
                       f"delta = {fmt(self.delta)}; the audit refutes its derivation"),
-               KValue("corrected bound", self.corrected_bound, "proof" if self.corrected_bound is not None
+               KValue("aggregate sound bound", self.aggregate_bound, "proof" if agg_ok else "undecided",
+                      "sufficient on the clearance-epsilon region (graph Laplacian; no floors)" if agg_ok
+                      else str(self.aggregate_details.get("reason", "not computed"))),
+               KValue("per-agent corrected bound", self.corrected_bound, "proof" if self.corrected_bound is not None
                       else "undecided", self.corrected_details.get("reason", "sufficient under the region's floors")),
                KValue("empirical", self.empirical_k, "evidence",
                       "smallest k at which the search found no violation"
                       + ("; confirmed by a larger search" if self.empirical.confirmed else ""))]
-        if self.certified is not None:
-            out.append(KValue("certified", self.certified.get("k"), self.certified.get("kind", "undecided"),
-                              str(self.certified.get("detail", ""))))
+        c = self.certified
+        if c is not None:
+            where = "on " + Region.from_dict(c["region"]).describe() if c.get("region") else ""
+            if c.get("k_refuted") is not None:
+                out.append(KValue("certifier: refuted", c["k_refuted"], "refutation",
+                                  f"a configuration with S < 0 proved (outward-rounded enclosure) {where}"))
+            if c.get("k_certified") is not None:
+                out.append(KValue("certifier: certified", c["k_certified"], "proof",
+                                  f"S > 0 proved by branch and bound {where}"))
+            if c.get("k_refuted") is None and c.get("k_certified") is None:
+                u = c.get("undecided") or {}
+                out.append(KValue("certifier", None, "undecided",
+                                  f"budget ran out at k = {fmt(u.get('k'))} with {fmt(u.get('fraction'))} of the "
+                                  f"domain left {where}"))
+        return out
+
+    @property
+    def warnings(self) -> list[str]:
+        """Contradictions between the kinds of k: a refutation above the empirical k, a sound bound below it."""
+        out = []
+        c = self.certified or {}
+        if c.get("k_refuted") is not None and self.empirical_k is not None and c["k_refuted"] >= self.empirical_k:
+            out.append(f"the certifier refutes k = {fmt(c['k_refuted'])} (a proved witness with S < 0), at or above "
+                       f"the empirical k = {fmt(self.empirical_k)} that the search called safe: the empirical k is "
+                       "too small")
+        for name, v in (("aggregate sound bound", self.aggregate_bound), ("per-agent corrected bound",
+                                                                            self.corrected_bound)):
+            if v is not None and self.empirical.largest_failing_k is not None and v <= self.empirical.largest_failing_k:
+                out.append(f"the {name} {fmt(v)} is at or below a k the search found violated "
+                           f"({fmt(self.empirical.largest_failing_k)}): a bound is wrong")
         return out
 
     def __str__(self) -> str:
@@ -215,7 +250,8 @@ class KBoundResult:
         """JSON-ready: paper_bound, corrected_bound, empirical_k, region, ratios, ..."""
         return _jsonable({
             "scenario": self.scenario, "values": [dataclasses.asdict(v) for v in self.values()],
-            "certified": self.certified, "paper_bound": self.paper_bound,
+            "certified": self.certified, "aggregate_bound": self.aggregate_bound,
+            "aggregate_details": self.aggregate_details, "warnings": self.warnings, "paper_bound": self.paper_bound,
             "corrected_bound": self.corrected_bound, "empirical_k": self.empirical_k,
             "ratios": self.ratios, "delta": self.delta, "region": self.region.to_dict(),
             "region_description": self.empirical.settings.get("region_description"),
@@ -543,8 +579,10 @@ def k_bounds(
     progress: Callable[[str, float], None] | None = None,
     extra_starts: Sequence[np.ndarray] = (),
     confirm_factor: int = 2,
+    certify_time: float | None = None,
+    certify_region: Region | None = None,
 ) -> KBoundResult:
-    """The paper's (23), the corrected bound and the empirical k, with their ratios.
+    """The paper's (23), the sound bounds, the empirical k and (optionally) the certified k, with ratios.
 
     Parameters
     ----------
@@ -564,6 +602,12 @@ def k_bounds(
     progress : callable(str, float), optional
     extra_starts : sequence of (N, n) arrays
         Known candidate configurations for the main region (see :func:`empirical_k`).
+    certify_time : float, optional
+        Seconds for :func:`navsym.certify.certified_k` (a bracket of proved / refuted k); None or 0
+        skips it.  Its witnesses are also offered to the empirical search as starts.
+    certify_region : Region, optional
+        The region the certifier works on (default ``region``; only its clearances are used, e.g.
+        ``Region(epsilon, boundary_clearance=d)`` for the translation-invariant relative form).
 
     Returns
     -------
@@ -602,6 +646,21 @@ def k_bounds(
     if delta is None:
         delta = region.delta if region.delta is not None else default_delta(sc)
     paper = float(bounds.paper_k_bound(sc, delta))
+    if certify_time is not None:
+        certify_time = check_number("certify_time", certify_time, minimum=0.0)
+    agg = bounds.aggregate_k_bound(sc, region)
+    aggregate = float(agg.k) if math.isfinite(agg.k) else None
+    agg_details = agg.to_dict()
+    certified = None
+    if certify_time:
+        from .certify import certified_k
+
+        if progress:
+            progress("certifying (branch and bound)", 0.0)
+        ck = certified_k(model, certify_region or region, time_limit=certify_time)
+        certified = {**ck.to_dict(), "summary": ck.summary()}
+        if ck.witness is not None:  # a proved violation is a start the empirical search must see
+            extra_starts = [*extra_starts, np.asarray(ck.witness["configuration"], dtype=float)]
     if region.delta is None and region.grad_floor is None:
         corrected, details = None, {"reason": "the corrected bound needs a floor on the edge labels (delta) "
                                               "or on the goal gradients (grad floor); the region has neither"}
@@ -627,16 +686,22 @@ def k_bounds(
                                 seed=seed, n_starts=n_starts, bisection_steps=bisection_steps,
                                 progress=sub(share * (j + 1), share * (j + 2)), confirm_factor=1)
         e_corr, _ = corrected_bound_for(sc, region.replace(epsilon=float(eps)), delta)
+        e_agg = bounds.aggregate_k_bound(sc, region.replace(epsilon=float(eps))).k
         table.append({"epsilon": float(eps), "empirical_k": e_emp.k, "corrected_bound": e_corr,
+                      "aggregate_bound": e_agg if math.isfinite(e_agg) else None,
                       "largest_failing_k": e_emp.largest_failing_k, "monotone": e_emp.monotone,
                       "worst_S_at_largest_grid_k": e_emp.grid[-1]["worst_S"]})
+    k_cert = None if certified is None else certified.get("k_certified")
     ratios = {"paper_over_empirical": _ratio(paper, emp.k),
               "corrected_over_empirical": _ratio(corrected, emp.k),
-              "paper_over_corrected": _ratio(paper, corrected)}
+              "paper_over_corrected": _ratio(paper, corrected),
+              "aggregate_over_empirical": _ratio(aggregate, emp.k),
+              "aggregate_over_certified": _ratio(aggregate, k_cert)}
     if progress:
         progress("done", 1.0)
     return KBoundResult(
         scenario=sc.name, delta=float(delta), region=region, paper_bound=paper, corrected_bound=corrected,
         corrected_details=details, empirical_k=emp.k, empirical=emp, ratios=ratios, epsilon_table=table,
-        seconds=time.perf_counter() - t0,
+        seconds=time.perf_counter() - t0, aggregate_bound=aggregate, aggregate_details=agg_details,
+        certified=certified,
     )

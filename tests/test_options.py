@@ -45,7 +45,9 @@ def test_shared_options_have_one_default_and_one_meaning():
     for flag in SHARED:
         seen = {name: _options(p)[flag] for name, p in subs.items() if flag in _options(p)}
         assert len(seen) >= 2, flag
-        scenario_cmds = {n: a for n, a in seen.items() if n != "audit"}
+        # equilibria's --starts counts starts of the search for u = 0 (issue 11 names it so), not IPOPT
+        # starts for S: a different quantity, so its own default; its help says which.
+        scenario_cmds = {n: a for n, a in seen.items() if n != "audit" and (n, flag) != ("equilibria", "--starts")}
         defaults = {repr(a.default) for a in scenario_cmds.values()}
         # codegen (another module's owner) still words --force / --json its own way: see the report.
         helps = {a.help for n, a in scenario_cmds.items() if n in REQUIRED}
@@ -54,6 +56,8 @@ def test_shared_options_have_one_default_and_one_meaning():
         assert len(types) == 1, (flag, types)
         if flag != "--out":  # --out names what each command writes
             assert len(helps) == 1, (flag, helps)
+    assert "u = 0" in _options(subs["equilibria"])["--starts"].help or "equilibri" in _options(
+        subs["equilibria"])["--starts"].help
     # audit has no scenario: its --epsilon default is d / 10 of every built-in, as check's is.
     eps = _options(subs["audit"])["--epsilon"].default
     assert all(eps == pytest.approx(navsym.load_scenario(n).d / 10) for n in navsym.builtin_scenarios())

@@ -105,6 +105,15 @@ def add_region_options(p: argparse.ArgumentParser, scenario_free: bool = False) 
         p.add_argument("--gamma-floor", type=positive, default=None, help="floor on gamma_d (default: no floor)")
         p.add_argument("--box", type=number, nargs=2, metavar=("LO", "HI"), default=None,
                        help="every coordinate in [LO, HI] (default: no box)")
+        p.add_argument("--boundary-clearance", type=nonnegative, default=None, metavar="B",
+                       help="every agent at least B inside the workspace boundary (default: epsilon; B >= d "
+                            "switches the boundary term off, so the certifier works in relative coordinates)")
+
+
+def add_certify_time_option(p: argparse.ArgumentParser, default: float) -> None:
+    """--certify-time S: the budget of the certifier (navsym certify's find-k) inside another command."""
+    p.add_argument("--certify-time", type=nonnegative, default=default, metavar="S",
+                   help=f"seconds for the certifier's proved / refuted bracket of k (default {default:g}; 0 skips it)")
 
 
 def add_search_options(p: argparse.ArgumentParser) -> None:
@@ -146,10 +155,14 @@ def region_from_args(args: argparse.Namespace, scenario: Scenario):
     from ..region import RegionError, default_region
 
     region = default_region(scenario, epsilon=args.epsilon, delta=args.delta, gamma_floor=args.gamma_floor,
-                            grad_floor=args.grad_floor, box=None if args.box is None else tuple(args.box))
+                            grad_floor=args.grad_floor, box=None if args.box is None else tuple(args.box),
+                            boundary_clearance=getattr(args, "boundary_clearance", None))
     if region.epsilon >= scenario.R:
         raise RegionError(f"argument --epsilon: {region.epsilon:g} leaves no room in a workspace of "
                           f"R = {scenario.R:g}")
+    if region.boundary_clearance is not None and region.boundary_clearance >= scenario.R:
+        raise RegionError(f"argument --boundary-clearance: {region.boundary_clearance:g} leaves no room in a "
+                          f"workspace of R = {scenario.R:g}")
     return region
 
 
@@ -564,7 +577,8 @@ def status(message: str, enabled: bool = True) -> Iterator[None]:
 
 
 __all__ = [
-    "OutputExistsError", "ScenarioError", "StagedDir", "add_json_option", "add_output_options", "add_region_options",
+    "OutputExistsError", "ScenarioError", "StagedDir", "add_certify_time_option",
+    "add_json_option", "add_output_options", "add_region_options",
     "add_scenario_argument", "add_search_options", "check_search_budget", "console", "count", "number",
     "output_dir", "output_file", "positive", "prepare_out_dir", "print_json", "progress", "region_from_args",
     "scenario_from_args", "status",

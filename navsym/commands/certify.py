@@ -27,17 +27,18 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("scenario", metavar="SCENARIO", nargs="?", default=None,
                    help="built-in name or path to a .toml file")
     mode = p.add_mutually_exclusive_group()
-    mode.add_argument("--k", type=float, default=None, help="the k to decide (default: the scenario's)")
+    mode.add_argument("--k", type=_common.positive, default=None, help="the k to decide (default: the scenario's)")
     mode.add_argument("--find-k", action="store_true",
                       help="bracket the threshold: largest refuted and smallest certified k")
     mode.add_argument("--all-k-above", type=float, default=None, metavar="K",
                       help="certify every k >= K at once (t = 1/k is a coordinate)")
     mode.add_argument("--recheck", default=None, metavar="FILE",
                       help="re-verify a certificate with the independent arb evaluator")
-    p.add_argument("--epsilon", type=float, default=None, help="clearance between agents and obstacles (default d/10)")
-    p.add_argument("--delta", type=float, default=None,
+    p.add_argument("--epsilon", type=_common.nonnegative, default=None,
+                   help="clearance between agents, to obstacles and to the boundary (default d/10)")
+    p.add_argument("--delta", type=_common.positive, default=None,
                    help="floor delta^2 on every edge label (not supported by certificate format 1)")
-    p.add_argument("--boundary-clearance", type=float, default=None, metavar="B",
+    p.add_argument("--boundary-clearance", type=_common.nonnegative, default=None, metavar="B",
                    help="every agent at least B inside the workspace boundary (default epsilon); "
                         "B >= d with no obstacles lets the search run in relative coordinates")
     p.add_argument("--per-agent", action="store_true", help="decide P_i > 0 for every agent instead of S > 0")

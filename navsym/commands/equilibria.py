@@ -19,8 +19,9 @@ from .falsify import positive_int
 def register(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("equilibria", help="find equilibria u(q) = 0 other than the formation and classify them")
     _common.add_scenario_argument(p)
-    p.add_argument("--starts", type=int, default=50, help="random collision-free starts (default 50)")
-    p.add_argument("--seed", type=int, default=0, help="seed of the starts (default 0)")
+    p.add_argument("--starts", default=50, type=_common.count,
+                   help="random collision-free starts of the search for equilibria, u = 0 (default 50)")
+    p.add_argument("--seed", type=_common.count, default=0, help="seed of the starts (default 0)")
     p.add_argument("--residual", type=float, default=1e-10, help="report only points with ||u|| below this "
                    "(default 1e-10)")
     p.add_argument("--no-basin", action="store_true", help="skip the basin estimate of stable equilibria")

@@ -75,7 +75,8 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--method", choices=GLOBAL_METHODS, default="de",
                    help="global stage: differential evolution (default) or dual annealing")
     p.add_argument("--no-local", action="store_true", help="skip the local stage (fixed-step AD sensitivities)")
-    p.add_argument("--seed", type=int, default=0, help="seed (default 0): same seed, same result on every executor")
+    p.add_argument("--seed", type=_common.count, default=0,
+                   help="seed (default 0): same seed, same result on every executor")
     add_executor_arguments(p)
     p.add_argument("--out", metavar="DIR", default=None,
                    help="write falsify.json, summary.txt, the start as a scenario TOML, figures and an animation "

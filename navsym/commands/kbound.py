@@ -22,7 +22,8 @@ KBOUND_FILES = ("kbound.json", *(f"kbound_{name}" for name in KBOUND_FIGURES.val
 
 
 def register(sub: argparse._SubParsersAction) -> None:
-    p = sub.add_parser("kbound", help="k for a scenario: (23) as printed, corrected, and empirical")
+    p = sub.add_parser("kbound", help="k for a scenario: (23) as printed, the sound bounds, the empirical "
+                                      "and the certified k")
     _common.add_scenario_argument(p)
     _common.add_region_options(p)
     _common.add_search_options(p)
@@ -34,6 +35,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--epsilons", nargs="*", default=None, metavar="E",
                    help="clearances for the epsilon table (default d/20 d/10 d/4 d/2); "
                         "'--epsilons none' or '--epsilons' with no value skips the table")
+    _common.add_certify_time_option(p, default=20.0)
     _common.add_output_options(p, "kbound.json and the figures (k against epsilon, the violating trail, the worst "
                                   "configurations with their gradients)")
     _common.add_json_option(p)
@@ -71,7 +73,8 @@ def run(args: argparse.Namespace) -> int:
             model = build_model(sc, backend="interpreted" if args.interpreted else "compiled")
         with _common.progress(f"kbound {escape_markup(sc.name)}") as update:
             res = k_bounds(model, region, epsilons=epsilons, k_grid=k_grid, samples=args.samples, seed=args.seed,
-                           n_starts=args.starts, bisection_steps=args.bisection, progress=update)
+                           n_starts=args.starts, bisection_steps=args.bisection, progress=update,
+                           certify_time=args.certify_time)
         data = res.to_dict()
         if staged is not None:
             (staged.path / "kbound.json").write_text(json.dumps(data, indent=1, allow_nan=False) + "\n")
@@ -109,9 +112,13 @@ def print_kbound(res, sc) -> None:
         t.add_row(v.name, fmt_k(v.value), v.kind, escape(v.note))
     out.print(t)
     r = res.ratios
-    out.print(f"ratios: paper / empirical {fmt_k(r['paper_over_empirical'])}, corrected / empirical "
-              f"{fmt_k(r['corrected_over_empirical'])}, paper / corrected {fmt_k(r['paper_over_corrected'])}",
-              markup=False)
+    out.print(f"ratios: paper / empirical {fmt_k(r['paper_over_empirical'])}, aggregate / empirical "
+              f"{fmt_k(r['aggregate_over_empirical'])}, aggregate / certified {fmt_k(r['aggregate_over_certified'])}, "
+              f"per-agent corrected / empirical {fmt_k(r['corrected_over_empirical'])}", markup=False)
+    if res.certified is not None:
+        out.print(res.certified["summary"], markup=False)
+    for w in res.warnings:
+        out.print(f"[red]warning:[/red] {escape(w)}")
     out.print(str(emp), markup=False)
     if emp.defeating is not None:
         d = emp.defeating
@@ -131,10 +138,11 @@ def print_kbound(res, sc) -> None:
     out.print(g)
     if res.epsilon_table:
         e = Table(title="dependence on the clearance epsilon (empirical k: evidence)")
-        for col in ("epsilon", "empirical k", "largest failing k", "corrected bound", "monotone"):
+        for col in ("epsilon", "empirical k", "largest failing k", "aggregate bound", "per-agent bound", "monotone"):
             e.add_column(col, justify="right")
         for row in res.epsilon_table:
             e.add_row(f"{row['epsilon']:g}", fmt_k(row["empirical_k"]), fmt_k(row["largest_failing_k"]),
-                      fmt_k(row["corrected_bound"]), "yes" if row["monotone"] else "no")
+                      fmt_k(row.get("aggregate_bound")), fmt_k(row["corrected_bound"]),
+                      "yes" if row["monotone"] else "no")
         out.print(e)
     out.print(f"{res.seconds:.1f} s")

@@ -25,7 +25,8 @@ def register(sub: argparse._SubParsersAction) -> None:
                        "intervals")
     _common.add_scenario_argument(p)
     p.add_argument("--runs", type=int, required=True, help="number of random starts")
-    p.add_argument("--seed", type=int, default=0, help="seed (default 0): same seed, same counts on every executor")
+    p.add_argument("--seed", type=_common.count, default=0,
+                   help="seed (default 0): same seed, same counts on every executor")
     p.add_argument("--t-final", type=float, default=20.0, help="horizon of each run (default 20)")
     p.add_argument("--clearance", type=float, default=None,
                    help="starts keep this distance to agents, obstacles and the boundary (default d/4)")
