@@ -368,9 +368,15 @@ def corrected_k_details(
         floors[a] = g
         coef = _arb_up(arb(gmax) * m / arb(g))                        # >= gamma_max m / g_i (arb)
         cinf[a] = _arb_product_up(coef, h_inf)
-        est = _largest_fixed_point(lambda k: coef * repulsion_max(k, epsilon, sc.d, sc.lam), coef * h_inf_est)
+        # search (heuristic): the monotone iteration k <- coef H_k with the proved upper bounds of H_k
+        bound_on = lambda k_lo, k_hi, coef=coef: _arb_product_up(coef, h_up(k_hi))
+        est = _largest_fixed_point(lambda k, coef=coef: _arb_product_up(coef, h_up(k)), cinf[a], rtol=1e-11)
         # proved: every k above per[a] has k > coef H_k(epsilon) (H_k increases in k; arb chain)
-        per[a], _ = _certified_k(est, lambda k_lo, k_hi, coef=coef: _arb_product_up(coef, h_up(k_hi)))
+        per[a], _ = _certified_k(est, bound_on)
+        if not math.isfinite(per[a]):      # fallback: the float estimate of the fixed point
+            est = _largest_fixed_point(lambda k, coef=coef: coef * repulsion_max(k, epsilon, sc.d, sc.lam),
+                                       coef * h_inf_est)
+            per[a], _ = _certified_k(est, bound_on)
         per[a] = min(per[a], cinf[a])   # k > C_inf > coef H_k is proved as well (H_k <= H_inf)
     finite = [v for v in per if not math.isnan(v)]
     k_all = max(finite) if finite else math.inf
