@@ -206,10 +206,11 @@ def verdicts() -> tuple[Verdict, ...]:
     pos = positivity_step()
     fac = bounded_factor_steps()
     num = numeric_chain()
-    numeric_ok = all(v <= 1.0 + 1e-9 for v in num.values())
-    # H_k increases with k (beta <= 1): the condition's set of k is an interval (also by mpmath maxima)
+    # H_k increases with k (beta <= 1) is proved by the sympy sign in bounded_factor_steps; the mpmath maxima at a
+    # few k are a numeric cross-check (evidence), so they count with the numeric checks, not the symbolic ones
     mono = all(H_max(k1, 0.02, 0.2) <= H_max(k2, 0.02, 0.2) for k1, k2 in ((0.8, 1.5), (1.5, 3.0), (3.0, 30.0)))
-    symbolic_ok = all(cs.values()) and pos and all(fac.values()) and mono
+    numeric_ok = all(v <= 1.0 + 1e-9 for v in num.values()) and mono
+    symbolic_ok = all(cs.values()) and pos and all(fac.values())
     return (Verdict(
         claim="corrected sufficient condition on k", equation="(23) corrected",
         status="holds" if (symbolic_ok and numeric_ok) else "unclear",
