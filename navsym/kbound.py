@@ -201,7 +201,7 @@ class KBoundResult:
         agg_ok = self.aggregate_bound is not None
         out = [KValue("paper (23) as printed", self.paper_bound, "formula",
                       f"delta = {fmt(self.delta)}; the audit refutes its derivation"),
-               KValue("aggregate sound bound", self.aggregate_bound, "proof" if agg_ok else "undecided",
+               KValue("corrected bound (aggregate, sound)", self.aggregate_bound, "proof" if agg_ok else "undecided",
                       "sufficient on the clearance-epsilon region (graph Laplacian; no floors)" if agg_ok
                       else str(self.aggregate_details.get("reason", "not computed"))),
                KValue("per-agent corrected bound", self.corrected_bound, "proof" if self.corrected_bound is not None

@@ -49,7 +49,7 @@ class VerifySettings(dict):
     # The epsilon table (the empirical k at four more clearances) is `navsym kbound`'s; verify's
     # default run searches the region it reports on, so it stays a first command (see README).
     DEFAULTS = {"samples": 4096, "seed": 0, "n_starts": 8, "bisection_steps": 6, "epsilons": (),
-                "lemma_samples": 2048, "t_final": 20.0}
+                "lemma_samples": 2048, "t_final": 20.0, "certify_time": 20.0}
 
     def __init__(self, **kw: Any):
         unknown = set(kw) - set(self.DEFAULTS)
@@ -204,7 +204,8 @@ def run_verify(scenario: Scenario, out: Path, settings: VerifySettings | None = 
         data["kbound_gradient_floor"] = kb_g.to_dict()
         known = [np.array(r["configuration"]) for r in kb_g.empirical.trail]
     kb = k_bounds(model, region, delta=delta, epsilons=s["epsilons"], **budget,
-                  progress=lambda msg, f: step(f"k for the scenario: {msg}", 0.3 + 0.5 * f), extra_starts=known)
+                  progress=lambda msg, f: step(f"k for the scenario: {msg}", 0.3 + 0.5 * f), extra_starts=known,
+                  certify_time=s["certify_time"])
     times["kbound"] = time.perf_counter() - t
     data["kbound"] = kb.to_dict()
     kf = kbound_figures(model, kb, out, prefix="fig_kbound_")
@@ -280,9 +281,13 @@ def _markdown(data: dict[str, Any], figs: dict[str, Path], sc: Scenario, chk: Ch
     L += [f"Region searched (every check and k below): {chk.region.describe(sc)}. Points with gamma_d below "
           f"{formation_tolerance(sc):.1g} count as the formation set, where S = 0 trivially; margins are "
           "S / ||grad gamma_d||^2 off that set.",
-          "Kinds: **proof** = a proven sufficient k; **refutation** = a configuration where S < 0 "
-          "(recomputed by the compiled model); **evidence** = no violation found by sampling and local "
-          "optimisation (not a proof); **formula** = the paper's printed expression.", ""]
+          "Kinds: **proof** = a proven sufficient k (a derivation whose every step is proved, or a certificate of "
+          "the branch and bound); **refutation** = a configuration where S < 0 (the certifier's: sign proved "
+          "with outward rounding; the search's: recomputed by the compiled model); **evidence** = no violation "
+          "found by sampling and local optimisation (not a proof); **formula** = the paper's printed expression.",
+          ""]
+    for w in kb.warnings:
+        L += [f"**Warning:** {w}.", ""]
     if chk.violated:
         verdict = f"violated: S = {_fmt(chk.worst_value)} at a configuration of the region (refutation)"
     else:
@@ -341,17 +346,26 @@ def _markdown(data: dict[str, Any], figs: dict[str, Path], sc: Scenario, chk: Ch
     if kb_g is not None:
         rows.append([f"and ||grad_i gamma_di|| >= {kb_g.region.grad_floor:.3g} (Lemma IV.1's conclusion, "
                      "imposed)", kb_g])
-    L += _table(["region", "paper (23) as printed", "corrected", "empirical", "paper / empirical",
-                 "corrected / empirical", "paper / corrected"],
-                [[label, r.paper_bound, r.corrected_bound, r.empirical_k, r.ratios["paper_over_empirical"],
-                  r.ratios["corrected_over_empirical"], r.ratios["paper_over_corrected"]] for label, r in rows])
+    L += _table(["region", "paper (23) as printed", "aggregate sound bound", "per-agent corrected", "empirical",
+                 "paper / empirical", "aggregate / empirical", "aggregate / certified"],
+                [[label, r.paper_bound, r.aggregate_bound, r.corrected_bound, r.empirical_k,
+                  r.ratios["paper_over_empirical"], r.ratios["aggregate_over_empirical"],
+                  r.ratios["aggregate_over_certified"]] for label, r in rows])
+    if kb.certified is not None:
+        c = kb.certified
+        L += ["", f"Certifier (`navsym certify --find-k`, {c['seconds']:g} s budget used on "
+                  f"{Region.from_dict(c['region']).describe(sc)}): {c['summary']}. The certifier's region keeps only "
+                  "the clearances of the region above. Its refuted end is a configuration whose S has an "
+                  "outward-rounded upper bound < 0; its certified end carries a certificate that "
+                  "`navsym certify --recheck` re-verifies with arb."]
     L += ["", "The empirical k is the smallest k at which this search (samples, start families, IPOPT "
           "multi-start, rechecks of every violating configuration found at any k, and a final search with "
           f"{emp.settings.get('confirm_factor', 1)}x the budget at that k: "
           f"{'no violation' if emp.confirmed else 'not confirmed'}) found no violation of S > 0: evidence, not "
           "proof, and a lower estimate of the k the region needs (a larger search tends to raise it). The paper's "
-          "(23) is a formula whose derivation the audit refutes; the corrected bound is proven sufficient under "
-          "the floors it states."]
+          "(23) is a formula whose derivation the audit refutes; the aggregate bound (docs/maths.md) is proven "
+          "sufficient on the clearance region alone (graph Laplacian, every number in arb); the per-agent "
+          "corrected bound is proven sufficient under the floors it states."]
     if kb.corrected_bound is None and kb.corrected_details.get("reason"):
         L += ["", f"Corrected bound: {kb.corrected_details['reason']}."]
     if emp.defeating:

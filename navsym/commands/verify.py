@@ -19,6 +19,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     _common.add_output_options(p, "report.md, report.html, verify.json and the figures",
                                default="verify-SCENARIO")
     _common.add_json_option(p)
+    _common.add_certify_time_option(p, default=20.0)
     p.add_argument("--quick", action="store_true",
                    help="a smoke run in seconds: at most 512 samples, 2 starts, 2 bisection steps, no epsilon table")
     p.set_defaults(func=run)
@@ -31,9 +32,11 @@ def run(args: argparse.Namespace) -> int:
     out_ctx = _common.output_dir(args.out or f"verify-{slug(sc.name)}", REPORT_FILES, args.force)
     if args.quick:
         settings = VerifySettings(samples=min(args.samples, 512), seed=args.seed, n_starts=min(args.starts, 2),
-                                  bisection_steps=2, epsilons=(), lemma_samples=256)
+                                  bisection_steps=2, epsilons=(), lemma_samples=256,
+                                  certify_time=min(args.certify_time, 5.0))
     else:
-        settings = VerifySettings(samples=args.samples, seed=args.seed, n_starts=args.starts)
+        settings = VerifySettings(samples=args.samples, seed=args.seed, n_starts=args.starts,
+                                  certify_time=args.certify_time)
     import proofs_check
 
     with out_ctx as staged, _common.progress(f"verify {escape_markup(sc.name)}") as update:
@@ -48,6 +51,19 @@ def run(args: argparse.Namespace) -> int:
     return 0
 
 
+def _certified(c: dict | None) -> str:
+    if not c:
+        return ""
+    parts = []
+    if c.get("k_refuted") is not None:
+        parts.append(f"refuted {c['k_refuted']:.4g} (refutation)")
+    if c.get("k_certified") is not None:
+        parts.append(f"certified {c['k_certified']:.4g} (proof)")
+    if not parts:
+        parts.append("undecided")
+    return ", certifier " + " / ".join(parts)
+
+
 def summary_line(name: str, data: dict) -> str:
     """The one-line summary of a verify run (plain text: never wrapped by the console)."""
     chk, kb, sim = data["check"], data["kbound"], data["simulation"]
@@ -58,8 +74,9 @@ def summary_line(name: str, data: dict) -> str:
     verdict = "VIOLATED" if chk["violated"] else f"no violation found ({chk['evidence']} evidence)"
     parts = [f"simulation {sim['stop_reason']}, phi monotone: {'yes' if sim['phi_monotone'] else 'no'}",
              f"S > 0 at k = {k(chk['k'])}: {verdict}",
-             f"k: paper (23) {k(kb['paper_bound'])}, corrected {k(kb['corrected_bound'])}, "
-             f"empirical {k(kb['empirical_k'])} (evidence)",
+             f"k: paper (23) {k(kb['paper_bound'])} (formula), aggregate {k(kb.get('aggregate_bound'))} (proof), "
+             f"empirical {k(kb['empirical_k'])} (evidence)" + _certified(kb.get("certified")),
              f"lemma checks holding: {sum(r['holds'] for r in data['lemmas'])}/{len(data['lemmas'])}",
              f"{sum(data['seconds'].values()):.1f} s"]
-    return f"{name}: " + "; ".join(parts)
+    warn = data["kbound"].get("warnings") or []
+    return f"{name}: " + "; ".join(parts) + ("; WARNING: " + warn[0] if warn else "")
