@@ -46,6 +46,7 @@ Nelder-Mead, with the mpmath evaluator of _mpeval (independent of CasADi and of 
 from __future__ import annotations
 
 import itertools
+import math
 from functools import cache
 
 import mpmath as mp
@@ -54,7 +55,7 @@ import sympy as sp
 
 from . import _mpeval, prop_iv3
 from ._sym import dot, is_zero, sqnorm, vec
-from .verdict import Verdict
+from .verdict import Verdict, check, verdict
 
 # a small multigraph with a repeated edge (0, 1) twice, a reversed pair (1, 2) / (2, 1), and a leaf
 _EDGES = [(0, 1), (0, 1), (1, 2), (2, 1), (2, 3)]
@@ -277,15 +278,19 @@ def verdicts() -> tuple[Verdict, ...]:
         v["L^2 - lambda_2 L psd"] and v["fails above lambda_2"] and v["navsym lambda <= lambda_2"]
         for v in spec.values())
     numeric_ok = all(v <= 1.0 + 1e-9 for v in num.values())
-    status = "holds" if (symbolic_ok and numeric_ok) else "unclear"
     import navsym
     from navsym.bounds import aggregate_k_bound
 
     ks = {name: aggregate_k_bound(navsym.load_scenario(name), 0.02).k
           for name in ("triangle", "diamond", "triangle_complete")}
-    return (Verdict(
+    checks = [check("sympy: graph, spectral and repulsion steps; exact built-in spectra", symbolic_ok),
+              check("arb: a finite k proved for every built-in at epsilon 0.02",
+                    all(math.isfinite(v) for v in ks.values()))]
+    if not numeric_ok:  # the stress test is evidence on top of the proof; a violated step makes it unclear
+        checks.append(check("numeric stress test: no step's worst ratio above 1", False, "evidence"))
+    return (verdict(
         claim="aggregate sufficient condition on k (no label or gradient floor)", equation="(23) aggregate",
-        status=status,
+        holds=checks,
         paper="k > 1/2 + 2 N^2 R^4 (s+1)^2 {8 (1+d^4)/(3 sqrt(3) d^7)} / (n_i^2 delta^4), via Lemma IV.1 per agent",
         correct=("on {clearance >= epsilon, gamma_d > 0}, consistent offsets: S > 0 whenever k > rho(k) "
                  "sqrt(gamma_max n_e / lambda) m H_k(epsilon), lambda = smallest nonzero eigenvalue of L = B B^T "

@@ -11,7 +11,7 @@ from .verdict import Verdict
 MODULES = (
     "eq02_ranges", "eq05_lambda", "eq07_09_local", "eq10_grad_phi_i", "eq11_gamma", "eq12_grad_phi",
     "lemma_iv1", "lemma_iv2", "eq19_21_product", "prop_iv3", "prop_iv3_family", "safety", "notation",
-    "corrected_bound",
+    "corrected_bound", "aggregate_bound",
 )
 
 

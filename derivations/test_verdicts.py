@@ -8,6 +8,7 @@ import pytest
 import sympy as sp
 
 from derivations import (
+    aggregate_bound,
     corrected_bound,
     eq02_ranges,
     eq05_lambda,
@@ -43,10 +44,11 @@ EXPECTED = {
     "safety": ["false", "holds_with_correction", "false", "holds_with_correction"],
     "notation": ["holds_with_correction"] * 8,
     "corrected_bound": ["holds"],
+    "aggregate_bound": ["holds"],
 }
 MODULES = {m.__name__.split(".")[-1]: m for m in (
     eq02_ranges, eq05_lambda, eq07_09_local, eq10_grad_phi_i, eq11_gamma, eq12_grad_phi, lemma_iv1, lemma_iv2,
-    eq19_21_product, prop_iv3, prop_iv3_family, safety, notation, corrected_bound)}
+    eq19_21_product, prop_iv3, prop_iv3_family, safety, notation, corrected_bound, aggregate_bound)}
 
 
 @pytest.mark.parametrize("name", sorted(EXPECTED))

@@ -9,7 +9,7 @@ straight-line kernel; navsym keeps only that kernel (no CasADi runtime, no
 sparsity tables, no memory management), renames it under a prefix, turns it
 into float arithmetic when asked, and wraps it in a small documented C API.
 
-Inputs of agent i (what MATH.md lets it use):
+Inputs of agent i (what docs/maths.md lets it use):
 
 * ``q``           its position, (n,);
 * neighbour slots one per stored edge incident to i, with the neighbour's

@@ -1,6 +1,6 @@
 """The per-agent kernel: one CasADi function per (dimension, slot counts, lambda form, precision).
 
-Agent i's controller, u_i = -K grad_i phi_i, depends only on what MATH.md lets it use: its
+Agent i's controller, u_i = -K grad_i phi_i, depends only on what docs/maths.md lets it use: its
 position, its formation neighbours with their offsets, and the agents and obstacles within d.
 This module builds that computation once, on *padded slots*, so that one compiled function
 serves every agent of every scenario of the same dimension and slot capacities:

@@ -6,7 +6,7 @@ Every function takes the same two inputs:
 * ``p`` -- the parameters ``[k, K]`` (so a sweep over k needs no rebuild).
 
 =============  ========  ============================================================
-name           output    meaning (MATH.md)
+name           output    meaning (docs/maths.md)
 =============  ========  ============================================================
 gamma_d        1         sum over edges of ||q_i - q_j - c_ij||^2            (3)
 beta           1         centralized obstacle function                        (3)
@@ -411,7 +411,7 @@ class NavModel:
 
     # -- decentralization ----------------------------------------------------------
     def allowed_dependencies(self, q: np.ndarray) -> list[set[int]]:
-        """For each agent i: {i} | N_i | {j : ||q_i - q_j|| < d} (what MATH.md lets u_i use)."""
+        """For each agent i: {i} | N_i | {j : ||q_i - q_j|| < d} (what docs/maths.md lets u_i use)."""
         Q = self.flat(q).reshape(self.n_agents, self.dim)
         sc = self.scenario
         out = []

@@ -1,4 +1,4 @@
-"""CasADi SX builders, one per term of MATH.md.
+"""CasADi SX builders, one per term of docs/maths.md.
 
 Every function here takes SX expressions and plain scenario numbers and returns
 an SX expression; nothing is evaluated.  Agent positions are a list of (n, 1)
@@ -81,7 +81,7 @@ def beta_it(qi: ca.SX, p, sc: Scenario) -> ca.SX:
 
 
 def beta_boundary(qi: ca.SX, sc: Scenario) -> ca.SX:
-    """beta_i0: the same formula with r = R - ||q_i|| (MATH.md decision).
+    """beta_i0: the same formula with r = R - ||q_i|| (docs/maths.md decision).
 
     The branch condition is on the signed distance, so an agent beyond the
     boundary is never mistaken for one far from it; on or beyond the boundary
@@ -115,7 +115,7 @@ def _agent_env(qs: Sequence[ca.SX], sc: Scenario, i: int) -> ca.SX:
 
 
 def beta(qs: Sequence[ca.SX], sc: Scenario) -> ca.SX:
-    """Centralized obstacle function: prod_{i, t=0..s} beta_it * prod_{i<j} b_ij (MATH.md)."""
+    """Centralized obstacle function: prod_{i, t=0..s} beta_it * prod_{i<j} b_ij (docs/maths.md)."""
     out = ca.SX(1)
     for i in range(sc.n_agents):
         out *= _agent_env(qs, sc, i)

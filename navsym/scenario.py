@@ -1,6 +1,6 @@
 """Scenarios: a frozen, validated description of one formation problem.
 
-A scenario holds everything `MATH.md` needs: the agents and their initial
+A scenario holds everything `docs/maths.md` needs: the agents and their initial
 positions, the dimension n, the directed formation edges with offsets c_ij,
 the point obstacles, the workspace radius R, the sensing radius d, the tuning
 parameter k, the gain K and lambda.  All validation happens here, once; every

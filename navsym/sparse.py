@@ -3,7 +3,7 @@
 :class:`navsym.NavModel` builds one symbolic model per scenario with every agent pair in
 beta, and its build cost grows like N^3.  The controller is decentralized, and the
 centralized quantities are sparse too: a proximity factor differs from 1 only for pairs
-closer than d, so (MATH.md)
+closer than d, so (docs/maths.md)
 
 * beta = prod_i own_i with own_i = beta_i0 prod_t beta_it prod_{j > i, close} b_ij
   (each environment factor once, each close pair once);
@@ -481,7 +481,7 @@ class SparseModel:
     _symbolic = None
 
     def allowed_dependencies(self, q: np.ndarray) -> list[set[int]]:
-        """For each agent i: {i} | N_i | {j : ||q_i - q_j|| < d} (what MATH.md lets u_i use)."""
+        """For each agent i: {i} | N_i | {j : ||q_i - q_j|| < d} (what docs/maths.md lets u_i use)."""
         N = self.n_agents
         out = [{i} | set(self.scenario.neighbours(i)) for i in range(N)]
         for i, j in self.close_pairs(q).tolist():

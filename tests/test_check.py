@@ -27,7 +27,7 @@ def _prox(r, d, lam):
 
 
 def _ref_phi(sc, q, k, agent=None):
-    """phi (agent None) or phi_i, straight from the paper's (2)-(9) with MATH.md's decisions."""
+    """phi (agent None) or phi_i, straight from the paper's (2)-(9) with docs/maths.md's decisions."""
     N = sc.n_agents
     labels = [(i, j, float(np.sum((q[i] - q[j] - c) ** 2))) for i, j, c in sc.edges]
 

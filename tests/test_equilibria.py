@@ -23,7 +23,7 @@ def two_agents() -> navsym.Scenario:
 
 
 def symmetric_equilibrium() -> float:
-    """a with q1 = (-a, 0), q2 = (a, 0) an equilibrium, from the definitions (MATH.md) with sympy.
+    """a with q1 = (-a, 0), q2 = (a, 0) an equilibrium, from the definitions (docs/maths.md) with sympy.
 
     By the mirror symmetry y -> -y the y-components of u vanish, and by the point symmetry
     q -> -q (with the agents swapped) u_2 = -u_1, so u = 0 reduces to d phi_1 / d x_1 = 0, one

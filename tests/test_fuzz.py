@@ -9,7 +9,7 @@ Properties
    contact, the boundary, random points), finite model values or SingularityError /
    NumericalRangeError, and the exception tells the truth: SingularityError only where an
    independent check finds a contact (and k > 1), NumericalRangeError only where it finds
-   none.  Finite beta and gamma_d agree with an mpmath evaluation of MATH.md.  No warning
+   none.  Finite beta and gamma_d agree with an mpmath evaluation of docs/maths.md.  No warning
    is emitted.
 3. ``navsym show`` (and a short ``simulate``) on any mutated file exits 0 or 2, with exactly
    one line on stderr for 2, never a traceback, and never a raw escape character on stdout.

@@ -3,7 +3,7 @@
 Each bad input must give the documented error (ScenarioError / NumericalRangeError /
 OutputExistsError), one line on stderr and exit 2; a legitimate input (a formation at
 scale 1e-20, a scenario scaled by 1e6) must give correct results, checked against an
-independent mpmath evaluation of MATH.md (derivations._mpeval), not against navsym.
+independent mpmath evaluation of docs/maths.md (derivations._mpeval), not against navsym.
 """
 
 from __future__ import annotations

@@ -1,6 +1,6 @@
 """SparseModel against an independent dense reference built here from navsym.potentials.
 
-The reference is the centralized definition of MATH.md written out whole (every agent pair
+The reference is the centralized definition of docs/maths.md written out whole (every agent pair
 in beta, every obstacle for every agent), differentiated by CasADi's AD: phi, grad phi (AD of
 phi), u_i = -K grad_i phi_i (AD of each phi_i) and P_i as the inner product of those two AD
 gradients.  The sparse model instead uses neighbour lists, the per-agent kernel and the
