@@ -8,7 +8,16 @@ from __future__ import annotations
 
 
 class NavsymError(Exception):
-    """Base class of every error navsym raises on purpose."""
+    """Base class of every error navsym raises on purpose.
+
+    Its text never carries a terminal control character: messages quote untrusted names
+    (agents, scenarios), so escape sequences, DEL, C1 controls and bidi overrides are shown
+    escaped (``\\x1b``); newlines stay (BuildError puts the compiler's output after the
+    first line; the CLI prints only the first line).
+    """
+
+    def __str__(self) -> str:
+        return _no_controls(super().__str__())
 
 
 # Bad input must produce ONE line on the CLI, whatever the input holds (names with newlines,
@@ -16,9 +25,23 @@ class NavsymError(Exception):
 _MAX_MESSAGE = 2000
 
 
+def _no_controls(text: str) -> str:
+    return "".join(ch if ch in "\n\t" or not _is_control(ch) else _escape(ch) for ch in text)
+
+
+def _is_control(ch: str) -> bool:
+    o = ord(ch)
+    return o < 32 or 127 <= o < 160 or ch in "\u2028\u2029\u200e\u200f" or 0x202a <= o <= 0x202e \
+        or 0x2066 <= o <= 0x2069
+
+
+def _escape(ch: str) -> str:
+    o = ord(ch)
+    return f"\\x{o:02x}" if o < 0x100 else f"\\u{o:04x}"
+
+
 def _one_line(text: str) -> str:
-    out = "".join(ch if ch >= " " and ch != "\x7f" else f"\\x{ord(ch):02x}" for ch in text)
-    out = out.replace("\u2028", "\\u2028").replace("\u2029", "\\u2029").replace("\x85", "\\x85")
+    out = "".join(_escape(ch) if _is_control(ch) else ch for ch in text)
     return out if len(out) <= _MAX_MESSAGE else out[:_MAX_MESSAGE] + f"...({len(out)} chars)"
 
 

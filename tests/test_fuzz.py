@@ -325,7 +325,8 @@ def _model_property(sc: Scenario, Q: np.ndarray) -> None:
             assert np.isfinite(v).all(), f
         assert not caught, [str(w.message) for w in caught]
     # Finite values are right: beta and gamma_d against mpmath (default lambda, beta in the normal range).
-    if sc.lam_override is None and sc.n_agents <= 6 and not contact:  # (the reference divides by beta_i)
+    # (the reference divides by beta_i, and by ||q_i|| in the boundary gradient)
+    if sc.lam_override is None and sc.n_agents <= 6 and not contact and all(np.any(x) for x in Q):
         ref = _mpeval.evaluate(Q, [(i, j, c) for i, j, c in sc.edges], sc.obstacles, sc.R, sc.d, sc.k, dps=50)
         b = float(ref["beta"])
         # Conditioning: the model's boundary clearance R - sqrt(q.q) carries an absolute rounding error
@@ -344,6 +345,7 @@ def _model_property(sc: Scenario, Q: np.ndarray) -> None:
             assert m.gamma_d(Q) == pytest.approx(g, rel=1e-10, abs=1e-300)
 
 
+@pytest.mark.slow
 @_EXPENSIVE
 @given(raw=mutated_text(), data=st.data())
 def test_any_loaded_scenario_gives_finite_values_or_a_true_error(raw, data, tmp_path_factory):
@@ -373,6 +375,7 @@ def extreme_scenario(draw) -> Scenario:
     return sc
 
 
+@pytest.mark.slow
 @_EXPENSIVE
 @given(sc=extreme_scenario(), data=st.data())
 def test_extreme_valid_scenarios_give_finite_values_or_a_true_error(sc, data):
@@ -398,6 +401,7 @@ def _check_cli(code: int, out: str, err: str) -> None:
     assert "Traceback" not in err and "\x1b" not in out and "\x1b" not in err
 
 
+@pytest.mark.slow
 @_EXPENSIVE
 @given(raw=mutated_text(), toml=st.booleans())
 def test_cli_show_exits_0_or_2_with_one_line(raw, toml, tmp_path_factory):
@@ -406,6 +410,7 @@ def test_cli_show_exits_0_or_2_with_one_line(raw, toml, tmp_path_factory):
     _check_cli(*_cli(["show", str(path), "--interpreted", *(["--toml"] if toml else [])]))
 
 
+@pytest.mark.slow
 @_SIMULATE
 @given(sc=extreme_scenario())
 def test_cli_simulate_on_extreme_scenarios_exits_0_or_2(sc, tmp_path_factory):
