@@ -12,6 +12,7 @@ returns the Axes it drew on.
 from __future__ import annotations
 
 import shutil
+import warnings
 from pathlib import Path
 from typing import TYPE_CHECKING
 
@@ -225,7 +226,9 @@ def save_figure(fig_or_ax, path: str | Path, formats: tuple[str, ...] = ("png", 
     out = []
     for fmt in formats:
         p = base.with_suffix("." + fmt)
-        fig.savefig(p, dpi=dpi, bbox_inches="tight")
+        with warnings.catch_warnings():  # a name in a script the font lacks: a box, not a stderr line
+            warnings.filterwarnings("ignore", message="Glyph .* missing from font", category=UserWarning)
+            fig.savefig(p, dpi=dpi, bbox_inches="tight")
         out.append(p)
     return out
 
