@@ -51,8 +51,8 @@ as the model computes it) and k > 1 for a gradient-type output.  No numpy warnin
 emitted while diagnosing.  (exp(-beta^(1/k)) itself cannot overflow: beta is in [0, 1].)
 
 Domain.  phi is defined on the workspace ||q_i|| < R.  On or beyond the
-boundary beta_i0 = 0 (a contact with the boundary, a singularity exactly like agent
-contact: SingularityError from the gradient-type methods for k > 1), so phi_i = gamma_di there;
+boundary beta_i0 = 0 (on it, ||q_i|| = R, a contact: a singularity exactly like agent
+contact, SingularityError from the gradient-type methods for k > 1), so phi_i = gamma_di there;
 the functions are not meant to be used outside (the simulator stops when an
 agent leaves, the checker's regions stay inside), and the numpy methods do not
 spend time checking it on every call.

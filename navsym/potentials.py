@@ -91,16 +91,18 @@ def beta_boundary(qi: ca.SX, sc: Scenario) -> ca.SX:
     (r <= 0) beta_i0 = 0, a contact, instead of the formula's mirror image
     (which would grow again outside and push the agent further out).
 
-    Contact with the boundary is a singularity exactly like contact between agents: the
-    zero is written as ``inside * (r > 0)``, a product, not as an ``if_else`` branch.  An
-    ``if_else`` would mask the adjoint of beta^(1/k) (inf at beta = 0 for k > 1) with an exact
-    zero, and grad phi and u would come out finite at ||q_i|| = R; the product keeps the
-    0 * inf = NaN that the numpy methods turn into SingularityError (and for k <= 1 the
-    gradient stays finite, as at agent contact).
+    Contact with the boundary (r = 0 exactly) is a singularity exactly like contact between
+    agents: there the zero is written as ``inside * (r > 0)``, a product, not as an ``if_else``
+    branch.  An ``if_else`` would mask the adjoint of beta^(1/k) (inf at beta = 0 for k > 1)
+    with an exact zero, and grad phi and u would come out finite at ||q_i|| = R; the product
+    keeps the 0 * inf = NaN that the numpy methods turn into SingularityError (for k <= 1 the
+    gradient stays finite, as at agent contact).  Strictly beyond the boundary beta_i0 is 0 on
+    an open set, so beta^(1/k) is constant there and its gradient is truly 0: that branch stays
+    an ``if_else`` (finite gradients, as before).
     """
     r = sc.R - ca.sqrt(ca.dot(qi, qi))
     inside = proximity_inside(r * r, sc.d, sc.lam, sc.lam_is_default)
-    return ca.if_else(r < sc.d, inside * (r > 0), 1.0)
+    return ca.if_else(r < sc.d, ca.if_else(r < 0, 0.0, inside * (r > 0)), 1.0)
 
 
 def b_ij(qi: ca.SX, qj: ca.SX, sc: Scenario) -> ca.SX:

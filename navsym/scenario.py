@@ -51,10 +51,10 @@ double precision, whose normal range is about 1e-308 .. 1e308):
   beta.  What can still fall outside (beta of many tiny factors underflowing, an
   overflowing gradient) is detected by the model and raised as
   :class:`~navsym.errors.NumericalRangeError` naming the quantity, never as a contact.
-* k in [1e-6, 1e15] (:data:`K_RANGE`): 1/k and 1/k - 1 are exponents; below 1e-6,
+* k in [1e-6, 1e300] (:data:`K_RANGE`): 1/k and 1/k - 1 are exponents; below 1e-6,
   beta^(1/k) underflows to 0 for every beta < 1 - 7e-4 (phi stops seeing obstacles)
-  and a subnormal k makes 1/k infinite; above 1e15, 1/k - 1 rounds to -1 within
-  10^-15 (k is indistinguishable from infinity in double precision).
+  and a subnormal k makes 1/k infinite; up to 1e300, 1/k stays a normal double (the
+  paper's counterexamples need k ~ 1e15 and more).
 * K in [1e-100, 1e100] (:data:`GAIN_RANGE`): u = -K grad_i phi_i must not overflow
   for gradients up to ~1e200, nor vanish below the smallest double.
 * lam in (0, (1 + d^4)/d^4] (larger values make beta_it negative).
@@ -98,7 +98,7 @@ MAX_AGENTS = 256
 MAX_OBSTACLES = 4096
 #: Allowed ranges of R and d, of k and of K (see the module docstring for why).
 LENGTH_RANGE = (1e-30, 1e30)
-K_RANGE = (1e-6, 1e15)
+K_RANGE = (1e-6, 1e300)
 GAIN_RANGE = (1e-100, 1e100)
 
 _TOP_REQUIRED = ("name", "dim", "R", "d", "k", "K", "agents")
