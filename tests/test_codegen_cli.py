@@ -54,7 +54,7 @@ def test_codegen_options_and_json(tmp_path, capsys):
 @pytest.mark.parametrize("bad, message", [
     (["--max-neighbours", "1"], "too small"),
     (["--prefix", "2fast"], "prefix"),
-    (["--max-sensed-agents", "-3"], "non-negative"),
+    (["--max-sensed-agents", "-3"], "--max-sensed-agents: must be >= 0"),
 ])
 def test_codegen_bad_options_exit_2_with_one_line(bad, message, tmp_path, capsys):
     assert main(["codegen", "diamond", "--out", str(tmp_path / "x"), *bad]) == 2
