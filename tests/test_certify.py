@@ -91,8 +91,12 @@ def _parse_leaves(split, lo, hi):
 
     import sys
 
-    sys.setrecursionlimit(10000)
-    rec(np.array(lo, float), np.array(hi, float))
+    limit = sys.getrecursionlimit()
+    sys.setrecursionlimit(max(limit, 10000))
+    try:
+        rec(np.array(lo, float), np.array(hi, float))
+    finally:  # never leak a raised limit into other tests of this worker (scenario parsing depends on it)
+        sys.setrecursionlimit(limit)
     assert pos == len(split)
     return out
 
