@@ -21,7 +21,7 @@ from .certify import CertifiedK, CertifyResult, certified_k, certify, find_k
 from .check import CheckResult, check_condition
 from .embedded import GeneratedController, generate_controller
 from .equilibria import EquilibriaResult, find_equilibria
-from .errors import BuildError, NavsymError, ParameterError, ScenarioError, SingularityError
+from .errors import BuildError, NavsymError, NumericalRangeError, ParameterError, ScenarioError, SingularityError
 from .falsify import FalsificationResult, SearchSpace, falsify
 from .kbound import KBoundResult, empirical_k, k_bounds
 from .model import FUNCTION_NAMES, NavModel, build_model
@@ -35,7 +35,7 @@ from .sparse import SparseModel
 __version__ = "0.1.0"
 
 __all__ = [
-    "BuildError", "NavsymError", "ParameterError", "ScenarioError", "SingularityError",
+    "BuildError", "NavsymError", "NumericalRangeError", "ParameterError", "ScenarioError", "SingularityError",
     "FUNCTION_NAMES", "NavModel", "build_model",
     "Scenario", "builtin_scenarios", "default_lambda", "load_scenario",
     "Trajectory", "simulate", "plot",

@@ -27,6 +27,7 @@ from .plot import plot_configuration
 from .region import Region, default_region, tightest_clearance
 from .results import CheckResult, jsonable
 from .scenario import Scenario
+from .textsafe import mpl_text, one_line
 
 __all__ = ["KBOUND_FIGURES", "REPORT_FILES", "VerifySettings", "run_verify", "write_report", "kbound_figures",
            "markdown_to_html"]
@@ -77,8 +78,9 @@ def kbound_figures(model: NavModel, res: KBoundResult, out: Path, prefix: str = 
                 va="center", transform=ax.transAxes)
     for key, label, style in (("empirical_k", "empirical k (S > 0 not violated)", "o-"),
                               ("largest_failing_k", "largest failing k", "x--"),
-                              ("corrected_bound", "corrected bound", "s-")):
-        ys = [r[key] if r[key] is not None else np.nan for r in res.epsilon_table]
+                              ("aggregate_bound", "aggregate sound bound (proof)", "d-"),
+                              ("corrected_bound", "per-agent corrected bound (proof)", "s-")):
+        ys = [r.get(key) if r.get(key) is not None else np.nan for r in res.epsilon_table]
         if np.isfinite(ys).any():
             ax.plot(eps, ys, style, label=label)
     shown = [r[key] for r in res.epsilon_table for key in ("empirical_k", "largest_failing_k", "corrected_bound")
@@ -93,7 +95,7 @@ def kbound_figures(model: NavModel, res: KBoundResult, out: Path, prefix: str = 
     ax.set_yscale("log")
     ax.set_xlabel("clearance epsilon (length units of R)")
     ax.set_ylabel("k (dimensionless)")
-    ax.set_title(f"{sc.name}: k against the clearance (delta = {res.delta:g})", fontsize=10)
+    ax.set_title(f"{mpl_text(sc.name)}: k against the clearance (delta = {res.delta:g})", fontsize=10)
     ax.legend(fontsize=8)
     files["epsilon"] = out / f"{prefix}{KBOUND_FIGURES['epsilon']}"
     fig.savefig(files["epsilon"], dpi=120, bbox_inches="tight")
@@ -110,7 +112,7 @@ def kbound_figures(model: NavModel, res: KBoundResult, out: Path, prefix: str = 
         ax.set_xlabel("k")
         ax.set_ylabel("-S (1/time) and clearance (length)")
         ax.legend(fontsize=8)
-        ax.set_title(f"{sc.name}: violations as k grows", fontsize=10)
+        ax.set_title(f"{mpl_text(sc.name)}: violations as k grows", fontsize=10)
     else:
         ax.text(0.5, 0.5, "no violation found at any k", ha="center", transform=ax.transAxes)
         ax.axis("off")
@@ -273,7 +275,7 @@ def _config(q) -> str:
 def _markdown(data: dict[str, Any], figs: dict[str, Path], sc: Scenario, chk: CheckResult,
               kb: KBoundResult, kb_g: KBoundResult | None = None) -> str:
     sim = data["simulation"]
-    L = [f"# navsym verify: `{sc.name}`", ""]
+    L = [f"# navsym verify: `{one_line(sc.name)}`", ""]
     L += [f"N = {sc.n_agents} agents in R^{sc.dim}, s = {sc.n_obstacles} obstacles, R = {sc.R:g}, d = {sc.d:g}, "
           f"k = {sc.k:g}, K = {sc.K:g}, lambda = {sc.lam:.8g}; degrees n_i = {list(map(int, sc.degrees))}.",
           f"Model: {data['build']}.", ""]
@@ -457,7 +459,8 @@ def write_report(out: Path, data: dict[str, Any], figs: dict[str, Path], sc: Sce
     md = _markdown(data, figs, sc, chk, kb, kb_g)
     paths = {"markdown": out / "report.md", "html": out / "report.html", "json": out / "verify.json"}
     paths["markdown"].write_text(md)
-    paths["html"].write_text(markdown_to_html(md, f"navsym verify: {sc.name}", {p.name: p for p in figs.values()}))
+    paths["html"].write_text(markdown_to_html(md, f"navsym verify: {one_line(sc.name)}",
+                                              {p.name: p for p in figs.values()}))
     paths["json"].write_text(json.dumps(jsonable(data), indent=1, allow_nan=False) + "\n")
     return paths
 

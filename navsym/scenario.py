@@ -58,8 +58,10 @@ double precision, whose normal range is about 1e-308 .. 1e308):
 * K in [1e-100, 1e100] (:data:`GAIN_RANGE`): u = -K grad_i phi_i must not overflow
   for gradients up to ~1e200, nor vanish below the smallest double.
 * lam in (0, (1 + d^4)/d^4] (larger values make beta_it negative).
-* sizes: at most :data:`MAX_AGENTS` agents and :data:`MAX_OBSTACLES` obstacles (the model's
-  size grows like N^2 (s + N); beyond these a build takes longer than anyone waits).
+* sizes: at most :data:`MAX_AGENTS` agents and :data:`MAX_OBSTACLES` obstacles (above 12
+  agents the model is the sparse per-agent kernel, linear in N; validation is O(N log N + E):
+  exact duplicate detection by hashing, the formation from a spanning forest refined by sparse
+  least squares, pair checks with a k-d tree).
 
 Tolerances are relative to the scenario's own length scale: a formation at scale
 1e-20 whose relative geometry is fine loads, exactly like the same formation at scale 1.
@@ -92,9 +94,9 @@ __all__ = [
 ]
 
 #: Largest scenario file read (bytes); a bigger file is refused before it is parsed.
-MAX_FILE_BYTES = 1 << 20
+MAX_FILE_BYTES = 64 << 20  # 64 MiB: a 10^5-agent formation is about 17 MB of TOML
 #: Most agents and obstacles a scenario may have (see the module docstring).
-MAX_AGENTS = 256
+MAX_AGENTS = 100_000
 MAX_OBSTACLES = 4096
 #: Allowed ranges of R and d, of k and of K (see the module docstring for why).
 LENGTH_RANGE = (1e-30, 1e30)
@@ -384,23 +386,25 @@ class Scenario:
                     f"obstacle at {_fmt(p)} is outside the workspace (|p| = "
                     f"{np.linalg.norm(p):.6g} >= R = {Rv:.6g})",
                 )
-        # Exact coincidence only (q_i - q_j is 0 only for equal floats): vectorised, N <= 256.
-        same = np.all(pos[:, None, :] == pos[None, :, :], axis=2)
-        np.fill_diagonal(same, False)
-        if same.any():
-            i, j = (int(x) for x in np.argwhere(np.triu(same))[0])
-            raise ScenarioError(
-                f"agents[{j}].position",
-                f"agents {_nm(names[i])} and {_nm(names[j])} start at the same point {_fmt(pos[i])}",
-            )
-        if len(obs):
-            on = np.all(pos[:, None, :] == obs[None, :, :], axis=2)
-            if on.any():
-                i, t = (int(x) for x in np.argwhere(on)[0])
+        # Exact coincidence only (q_i - q_j is 0 only for equal floats), by hashing the rows
+        # (+ 0.0 turns -0.0 into 0.0, so equal floats have equal bytes): O(N).
+        first: dict[bytes, int] = {}
+        for j, row in enumerate(pos + 0.0):
+            i = first.setdefault(row.tobytes(), j)
+            if i != j:
                 raise ScenarioError(
-                    f"agents[{i}].position",
-                    f"agent {_nm(names[i])} starts on obstacle {t} at {_fmt(obs[t])}",
+                    f"agents[{j}].position",
+                    f"agents {_nm(names[i])} and {_nm(names[j])} start at the same point {_fmt(pos[i])}",
                 )
+        if len(obs):
+            where = {row.tobytes(): t for t, row in reversed(list(enumerate(obs + 0.0)))}
+            for i, row in enumerate(pos + 0.0):
+                t = where.get(row.tobytes())
+                if t is not None:
+                    raise ScenarioError(
+                        f"agents[{i}].position",
+                        f"agent {_nm(names[i])} starts on obstacle {t} at {_fmt(obs[t])}",
+                    )
 
         residual = _offset_residual(edge_list, n_agents, dim)
         # Relative to the offsets' own size (a formation at scale 1e-20 is judged like one at 1).
@@ -539,11 +543,7 @@ class Scenario:
         component containing ``anchor``) or at the component's initial centroid.
         """
         n, m = self.n_agents, self.dim
-        A = np.zeros((len(self.edges), n))
-        C = np.zeros((len(self.edges), m))
-        for e, (i, j, c) in enumerate(self.edges):
-            A[e, i], A[e, j], C[e] = 1.0, -1.0, c
-        Q = np.linalg.lstsq(A, C, rcond=None)[0] if len(self.edges) else np.zeros((n, m))
+        Q = _formation_lsq(self.edges, n, m)
         for comp in _components(n, [(i, j) for i, j, _ in self.edges]):
             idx = list(comp)
             target = self.positions[anchor] if anchor in comp else self.positions[idx].mean(axis=0)
@@ -799,36 +799,116 @@ def _components(n: int, pairs: Iterable[tuple[int, int]]) -> list[set[int]]:
     return list(comps.values())
 
 
+def _incidence(edges, n_agents: int, dim: int):
+    """The sparse incidence matrix A (one row per stored edge: +1 at i, -1 at j) and the offsets C."""
+    from scipy.sparse import csr_matrix
+
+    E = len(edges)
+    ij = np.array([(i, j) for i, j, _ in edges], dtype=np.int64).reshape(E, 2)
+    A = csr_matrix((np.tile([1.0, -1.0], E), (np.repeat(np.arange(E), 2), ij.ravel())), shape=(E, n_agents))
+    C = np.array([c for _, _, c in edges], dtype=float).reshape(E, dim)
+    return A, C
+
+
+def _tree_positions(edges, n_agents: int, dim: int) -> np.ndarray:
+    """Positions satisfying the offsets of a spanning forest exactly (breadth first from each root)."""
+    adj: list[list[tuple[int, np.ndarray]]] = [[] for _ in range(n_agents)]
+    for i, j, c in edges:  # q_i - q_j = c
+        c = np.asarray(c, dtype=float)
+        adj[i].append((j, -c))
+        adj[j].append((i, c))
+    Q = np.zeros((n_agents, dim))
+    seen = np.zeros(n_agents, dtype=bool)
+    for root in range(n_agents):
+        if seen[root]:
+            continue
+        seen[root] = True
+        queue = [root]
+        while queue:
+            a = queue.pop()
+            for b, step in adj[a]:
+                if not seen[b]:
+                    seen[b] = True
+                    Q[b] = Q[a] + step
+                    queue.append(b)
+    return Q
+
+
+def _formation_lsq(edges, n_agents: int, dim: int) -> np.ndarray:
+    """A least-squares minimiser of gamma_d, each connected component centred at 0, in O(E).
+
+    The spanning-forest positions are exact for consistent offsets; otherwise sparse LSQR refines
+    them to the least-squares solution (gamma_d is invariant to translating a component).
+    """
+    if not edges:
+        return np.zeros((n_agents, dim))
+    from scipy.sparse.linalg import lsqr
+
+    A, C = _incidence(edges, n_agents, dim)
+    Q = _tree_positions(edges, n_agents, dim)
+    scale = float(np.sum(C * C)) or 1.0
+    if float(np.sum((A @ Q - C) ** 2)) > 1e-24 * scale:  # inconsistent: refine to the minimiser
+        for c in range(dim):
+            Q[:, c] = lsqr(A, C[:, c], x0=Q[:, c], atol=1e-15, btol=1e-15, iter_lim=20 * n_agents + 100)[0]
+    for comp in _components(n_agents, [(i, j) for i, j, _ in edges]):
+        idx = np.fromiter(comp, dtype=np.int64)
+        Q[idx] -= Q[idx].mean(axis=0)
+    return Q
+
+
+def _diameter(P: np.ndarray) -> float:
+    """The largest distance between two points of P (exact: pairwise over the convex hull's vertices)."""
+    if len(P) < 2:
+        return 0.0
+    V = P
+    if len(P) > 64:
+        from scipy.spatial import ConvexHull, QhullError
+
+        X = P - P.mean(axis=0)
+        _, sv, Vt = np.linalg.svd(X, full_matrices=False)
+        rank = int(np.sum(sv > 1e-12 * sv[0])) if sv[0] > 0 else 0
+        if rank == 0:
+            return 0.0
+        Y = X @ Vt[:rank].T  # the affine span: a full-dimensional hull there
+        if rank == 1:
+            return float(Y.max() - Y.min())
+        try:
+            V = P[ConvexHull(Y).vertices]
+        except QhullError:  # pragma: no cover - degenerate beyond the rank test
+            V = P
+    best = 0.0
+    for a in range(0, len(V), 1024):  # chunked: memory O(1024 |V|)
+        D = np.sum((V[a:a + 1024, None, :] - V[None, :, :]) ** 2, axis=2)
+        best = max(best, float(D.max()))
+    return math.sqrt(best)
+
+
 def _check_formation_geometry(edges, n_agents: int, dim: int, R: float, names: Sequence[str]) -> None:
     """The formation must be reachable: no two agents of one connected component at the same
     point (that is a collision), and each component must fit in the workspace."""
     if not edges:
         return
-    A = np.zeros((len(edges), n_agents))
-    C = np.zeros((len(edges), dim))
-    for e, (i, j, c) in enumerate(edges):
-        A[e, i], A[e, j], C[e] = 1.0, -1.0, c
-    Q = np.linalg.lstsq(A, C, rcond=None)[0]
+    from scipy.spatial import cKDTree
+
+    Q = _formation_lsq(edges, n_agents, dim)
     # "Same point" is judged relative to the formation's own length scale (the largest offset):
     # least squares is accurate to ~1e-15 of it, so 1e-12 of it separates round-off from a
     # real collision at any scale (an absolute 1e-12 rejected every formation at scale 1e-20).
-    scale = float(np.abs(C).max())
+    scale = float(max(np.abs(np.asarray(c, dtype=float)).max() for _, _, c in edges))
     for comp in _components(n_agents, [(i, j) for i, j, _ in edges]):
         idx = sorted(comp)
         if len(idx) < 2:
             continue
         P = Q[idx]
-        dist = np.sqrt(np.sum((P[:, None, :] - P[None, :, :]) ** 2, axis=2))
-        iu = np.triu_indices(len(idx), 1)
-        close = np.argwhere(dist[iu] <= 1e-12 * scale)
-        if close.size:
-            a, b = idx[int(iu[0][close[0][0]])], idx[int(iu[1][close[0][0]])]
+        close = sorted(cKDTree(P).query_pairs(1e-12 * scale))
+        if close:
+            a, b = idx[close[0][0]], idx[close[0][1]]
             raise ScenarioError(
                 "edges",
                 f"the offsets put agents {_nm(names[a])} and {_nm(names[b])} at the same point in the formation "
                 "(a collision: no collision-free configuration satisfies them)",
             )
-        diameter = float(dist.max())
+        diameter = _diameter(P)
         if diameter >= 2 * R:
             members = ", ".join(_nm(names[a]) for a in idx[:8]) + (", ..." if len(idx) > 8 else "")
             raise ScenarioError(
@@ -842,11 +922,8 @@ def _offset_residual(edges, n_agents: int, dim: int) -> float:
     """min over q of gamma_d(q) = sum ||q_i - q_j - c_ij||^2 (a linear least-squares problem)."""
     if not edges:
         return 0.0
-    A = np.zeros((len(edges), n_agents))
-    C = np.zeros((len(edges), dim))
-    for e, (i, j, c) in enumerate(edges):
-        A[e, i], A[e, j], C[e] = 1.0, -1.0, c
-    Q = np.linalg.lstsq(A, C, rcond=None)[0]
+    A, C = _incidence(edges, n_agents, dim)
+    Q = _formation_lsq(edges, n_agents, dim)
     return float(np.sum((A @ Q - C) ** 2))
 
 
