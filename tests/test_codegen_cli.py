@@ -20,10 +20,11 @@ def test_codegen_diamond_writes_compilable_c(tmp_path, capsys):
     assert "navctrl_u" in said and "2 neighbours, 3 agents, 7 obstacles" in said
     header = (out / "navctrl.h").read_text()
     assert "#define NAVCTRL_MAX_SENSED_OBSTACLES 7" in header and "typedef double navctrl_real;" in header
-    if shutil.which("cc"):
-        res = subprocess.run(["cc", *strict_flags("double"), "-c", str(out / "navctrl.c"), "-o",
-                              str(tmp_path / "n.o")], capture_output=True, text=True)
-        assert res.returncode == 0, res.stderr
+    # navsym needs a C compiler (README: a fresh machine with Python and a C compiler): no skip.
+    assert shutil.which("cc"), "no C compiler on PATH"
+    res = subprocess.run(["cc", *strict_flags("double"), "-c", str(out / "navctrl.c"), "-o",
+                          str(tmp_path / "n.o")], capture_output=True, text=True)
+    assert res.returncode == 0, res.stderr
 
 
 def test_codegen_refuses_to_overwrite_unless_forced(tmp_path, capsys):

@@ -115,16 +115,20 @@ def test_diamond_paths_cross_and_distances_stay_bounded(runs):
 
 
 def test_phi_monotonicity_is_reported_with_evidence(runs):
-    for tr in runs.values():
+    for name, tr in runs.items():
         incs = tr.phi_increases()
-        assert tr.phi_monotone == (not incs)
+        # Independent reference: the recorded phi itself (a rise larger than round-off anywhere).
+        rises = np.diff(tr.phi) > 1e-12 * np.abs(tr.phi[:-1]).max()
+        assert tr.phi_monotone == (not rises.any()), name
+        # Every built-in run is known not to be monotone (README, the paper's runs): the detector
+        # must report a rise with its evidence, never silently pass.
+        assert incs, f"{name}: phi rises in the recorded run but no increase was reported"
         for e in incs:
             assert e["increase"] > 0 and e["t_end"] > e["t_start"]
             mask = (tr.times >= e["t_start"]) & (tr.times <= e["t_end"])
             assert tr.phi[mask].max() - tr.phi[mask][0] >= e["increase"] * (1 - 1e-12)
         # Where phi rose, S = -phi'/K went negative at some recorded state (consistency).
-        if incs:
-            assert tr.S_negative()["count"] > 0
+        assert tr.S_negative()["count"] > 0
 
 
 def test_phi_increase_detector_on_known_series(runs):
