@@ -827,9 +827,9 @@ def aggregate_k_bound(
     ----------
     scenario : Scenario
     region_or_epsilon : Region or float
-        The clearance epsilon, or a Region (its epsilon; further constraints of the region only
-        shrink the set, and its ``gamma_floor``, if given, admits inconsistent offsets with
-        min gamma_d < gamma_floor, using c = 4 lambda (1 - gamma_min / gamma_floor)).
+        The clearance epsilon, or a Region (min of its epsilon and its boundary clearance; further
+        constraints of the region only shrink the set, and its ``gamma_floor``, if given, admits
+        inconsistent offsets with min gamma_d < gamma_floor, using c = 4 lambda (1 - gamma_min / gamma_floor)).
     gamma_max : float, optional
         An upper bound of gamma_d on the region (default :func:`default_gamma_max`).
     terms : int, optional
@@ -849,7 +849,9 @@ def aggregate_k_bound(
     sc = scenario
     if hasattr(region_or_epsilon, "epsilon"):
         region = region_or_epsilon
-        epsilon = float(region.epsilon)
+        # The bound's clearance covers every proximity term, the boundary's included: a boundary
+        # clearance below epsilon is the clearance that counts (H_k and gamma_max both grow).
+        epsilon = min(float(region.epsilon), float(getattr(region, "boundary_margin", region.epsilon)))
         gamma_floor = getattr(region, "gamma_floor", None)
     else:
         region, gamma_floor = None, None

@@ -541,14 +541,19 @@ def check_k_grid(k_grid: Sequence[float]) -> list[float]:
 
 
 def corrected_bound_for(scenario, region: Region, delta: float) -> tuple[float | None, dict[str, Any]]:
-    """The corrected bound under the region's assumptions; (None, details) where none exists."""
-    if region.epsilon <= 0:
-        return None, {"reason": "the corrected bound needs a clearance epsilon > 0"}
+    """The corrected bound under the region's assumptions; (None, details) where none exists.
+
+    The clearance it uses is min(epsilon, boundary clearance): the bound covers every proximity
+    term, the workspace boundary's included.
+    """
+    eps = min(region.epsilon, region.boundary_margin)
+    if eps <= 0:
+        return None, {"reason": "the corrected bound needs a clearance epsilon > 0 (and a boundary clearance > 0)"}
     if region.grad_floor is not None:
         floor, value = "gradient", region.grad_floor
     else:
         floor, value = "edge", delta
-    det = bounds.corrected_k_details(scenario, region.epsilon, value, floor=floor)
+    det = bounds.corrected_k_details(scenario, eps, value, floor=floor)
     info = {**det.to_dict(), "floor": floor, "floor_value": value}
     if not math.isfinite(det.k):
         bad = [scenario.agent_names[i] for i, v in enumerate(det.per_agent) if v == math.inf]

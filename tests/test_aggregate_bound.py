@@ -200,3 +200,21 @@ def test_laplacian_floor_is_below_an_irrational_connectivity():
     lam, info = bounds.laplacian_floor(sc)
     assert sp.Rational(lam) < 2 - sp.sqrt(2) and lam == pytest.approx(2 - math.sqrt(2), rel=1e-11)
     assert info["connected"]
+
+
+def test_a_boundary_clearance_below_epsilon_is_the_clearance_that_counts():
+    """Near the boundary h_k(r) grows as r -> 0: a region whose agents may come within b < epsilon of
+    the boundary needs the bound at clearance b (review finding: it used to ignore b)."""
+    import navsym
+    from navsym.bounds import aggregate_k_bound
+    from navsym.kbound import corrected_bound_for
+
+    sc = navsym.load_scenario("triangle")
+    wide = aggregate_k_bound(sc, navsym.Region(epsilon=0.02))
+    tight = aggregate_k_bound(sc, navsym.Region(epsilon=0.02, boundary_clearance=0.001))
+    assert tight.k == aggregate_k_bound(sc, 0.001).k
+    assert tight.k > 2 * wide.k
+    # the per-agent bound likewise (with a gradient floor so that it is finite)
+    k_wide, _ = corrected_bound_for(sc, navsym.Region(epsilon=0.02, grad_floor=0.1), 0.05)
+    k_tight, _ = corrected_bound_for(sc, navsym.Region(epsilon=0.02, grad_floor=0.1, boundary_clearance=0.001), 0.05)
+    assert k_tight > k_wide
