@@ -42,23 +42,27 @@ def run(args: argparse.Namespace) -> int:
     if not args.residual > 0:
         raise ParameterError(f"argument --residual: a positive number, got {args.residual}")
     out = Path(args.out if args.out is not None else f"equilibria_{sc.name}")
-    out_dir = _common.prepare_out_dir(out, ["equilibria.json", "summary.txt"], force=args.force)
-    with _common.status("building the model", enabled=not args.json):
-        model = build_model(sc, backend="interpreted" if args.interpreted else "compiled")
-    with _common.status(f"searching equilibria from {args.starts} starts", enabled=not args.json):
-        res = find_equilibria(model, args.starts, seed=args.seed, residual_tol=args.residual,
-                              basin_radii=() if args.no_basin else (0.01, 0.05))
-    files = []
-    for idx, e in enumerate(res.equilibria):
-        f = out_dir / f"equilibrium_{idx + 1}.toml"
-        f.write_text(sc.replace(positions=e.configuration, name=f"{sc.name}_equilibrium_{idx + 1}",
-                                notes=f"navsym equilibria: a {e.kind} equilibrium of {sc.name} (k = {sc.k:g}), "
-                                      f"||u|| = {e.residual:.3g}, gamma_d = {e.gamma_d:.6g}.").to_toml())
-        files.append(str(f))
-    d = {**res.to_dict(), "scenario_files": files, "out": str(out_dir)}
-    text = res.summary_text()
-    (out_dir / "equilibria.json").write_text(json.dumps(d, indent=1, default=_common._json_default) + "\n")
-    (out_dir / "summary.txt").write_text(text)
+    # Every file a run can write is named, so --force replaces the whole set (no stale equilibrium_N.toml).
+    names = ["equilibria.json", "summary.txt", *(f"equilibrium_{i + 1}.toml" for i in range(args.starts))]
+    with _common.output_dir(out, names, force=args.force) as staged:
+        out_dir, final = staged.path, staged.final
+        with _common.status("building the model", enabled=not args.json):
+            model = build_model(sc, backend="interpreted" if args.interpreted else "compiled")
+        with _common.status(f"searching equilibria from {args.starts} starts", enabled=not args.json):
+            res = find_equilibria(model, args.starts, seed=args.seed, residual_tol=args.residual,
+                                  basin_radii=() if args.no_basin else (0.01, 0.05))
+        files = []
+        for idx, e in enumerate(res.equilibria):
+            f = out_dir / f"equilibrium_{idx + 1}.toml"
+            f.write_text(sc.replace(positions=e.configuration, name=f"{sc.name}_equilibrium_{idx + 1}",
+                                    notes=f"navsym equilibria: a {e.kind} equilibrium of {sc.name} (k = {sc.k:g}), "
+                                          f"||u|| = {e.residual:.3g}, gamma_d = {e.gamma_d:.6g}.").to_toml())
+            files.append(str(final / f.name))
+        d = {**res.to_dict(), "scenario_files": files, "out": str(final)}
+        text = res.summary_text()
+        (out_dir / "equilibria.json").write_text(json.dumps(d, indent=1, default=_common._json_default) + "\n")
+        (out_dir / "summary.txt").write_text(text)
+    out_dir = staged.final
     if args.json:
         _common.print_json(d)
     else:

@@ -91,7 +91,7 @@ def register(sub: argparse._SubParsersAction) -> None:
 def _out_files(animate: bool) -> list[str]:
     files = ["falsify.json", "summary.txt", "falsifying_start.toml", "closest_start.toml"]
     files += [f"run_{n}.{e}" for n in FIGURES for e in ("png", "svg")]
-    return files + (["run_animation.gif"] if animate else [])
+    return files + ["run_animation.gif"]  # always named: --force never leaves an old animation beside a new run
 
 
 def run(args: argparse.Namespace) -> int:
@@ -106,22 +106,25 @@ def run(args: argparse.Namespace) -> int:
                         k_range=None if args.k_range is None else tuple(args.k_range))
     animate = not args.no_animation
     out = Path(args.out if args.out is not None else f"falsify_{sc.name}_{args.property}")
-    out_dir = _common.prepare_out_dir(out, _out_files(animate), force=args.force)
-    with _common.status("building the model", enabled=not args.json):
-        model = build_model(sc, backend="interpreted" if args.interpreted else "compiled")
-    with _common.status(f"falsifying {args.property} (budget {args.budget})", enabled=not args.json):
-        res = falsify(model, prop, space, args.budget, seed=args.seed, method=args.method, local=not args.no_local,
-                      workers=args.workers if args.scheduler is None else None, scheduler=args.scheduler)
-    name = "falsifying_start.toml" if res.falsified else "closest_start.toml"
-    scenario_file = out_dir / name
-    scenario_file.write_text(res.scenario.to_toml())
-    text = res.summary_text() + f"start written to {scenario_file} (reproduce: navsym simulate {scenario_file})\n"
-    notes = write_run(res.trajectory, out_dir, "run", animate)
-    d = {**res.to_dict(), "scenario_file": str(scenario_file), "out": str(out_dir)}
-    if notes:
-        d["notes"] = notes
-    (out_dir / "falsify.json").write_text(json.dumps(d, indent=1, default=_common._json_default) + "\n")
-    (out_dir / "summary.txt").write_text(text)
+    with _common.output_dir(out, _out_files(animate), force=args.force) as staged:
+        out_dir, final = staged.path, staged.final
+        with _common.status("building the model", enabled=not args.json):
+            model = build_model(sc, backend="interpreted" if args.interpreted else "compiled")
+        with _common.status(f"falsifying {args.property} (budget {args.budget})", enabled=not args.json):
+            res = falsify(model, prop, space, args.budget, seed=args.seed, method=args.method, local=not args.no_local,
+                          workers=args.workers if args.scheduler is None else None, scheduler=args.scheduler)
+        name = "falsifying_start.toml" if res.falsified else "closest_start.toml"
+        scenario_file = out_dir / name
+        shown_file = final / name
+        scenario_file.write_text(res.scenario.to_toml())
+        text = res.summary_text() + f"start written to {shown_file} (reproduce: navsym simulate {shown_file})\n"
+        notes = write_run(res.trajectory, out_dir, "run", animate)
+        d = {**res.to_dict(), "scenario_file": str(shown_file), "out": str(final)}
+        if notes:
+            d["notes"] = notes
+        (out_dir / "falsify.json").write_text(json.dumps(d, indent=1, default=_common._json_default) + "\n")
+        (out_dir / "summary.txt").write_text(text)
+    out_dir = staged.final
     if args.json:
         _common.print_json(d)
     else:

@@ -53,27 +53,30 @@ def run(args: argparse.Namespace) -> int:
         raise ParameterError(f"argument --workers: a non-negative integer, got {args.workers}")
     out = Path(args.out if args.out is not None else f"montecarlo_{sc.name}")
     files = ["montecarlo.json", "summary.txt"] + [f"{h}.{e}" for h in HISTOGRAMS for e in ("png", "svg")]
-    files += [f"worst_{i + 1}.toml" for i in range(args.keep_worst)]
-    out_dir = _common.prepare_out_dir(out, files, force=args.force)
-    with _common.status("building the model", enabled=not args.json):
-        model = build_model(sc, backend="interpreted" if args.interpreted else "compiled")
-    with _common.status(f"simulating {args.runs} random starts", enabled=not args.json):
-        res = montecarlo(model, args.runs, seed=args.seed, t_final=args.t_final, clearance=args.clearance,
-                         keep_worst=args.keep_worst, workers=args.workers if args.scheduler is None else None,
-                         scheduler=args.scheduler)
-    worst_files = []
-    for rank in range(len(res.worst)):
-        f = out_dir / f"worst_{rank + 1}.toml"
-        f.write_text(res.worst_scenario(rank).to_toml())
-        worst_files.append(str(f))
-    _histograms(res, out_dir)
-    d = res.to_dict()
-    for w, f in zip(d["worst"], worst_files):
-        w["scenario_file"] = f
-    d["out"] = str(out_dir)
-    text = res.summary_text()
-    (out_dir / "montecarlo.json").write_text(json.dumps(d, indent=1, default=_common._json_default) + "\n")
-    (out_dir / "summary.txt").write_text(text)
+    # Named generously, so --force replaces the whole set (no stale worst_N.toml of a larger earlier run).
+    files += [f"worst_{i + 1}.toml" for i in range(max(args.keep_worst, 64))]
+    with _common.output_dir(out, files, force=args.force) as staged:
+        out_dir, final = staged.path, staged.final
+        with _common.status("building the model", enabled=not args.json):
+            model = build_model(sc, backend="interpreted" if args.interpreted else "compiled")
+        with _common.status(f"simulating {args.runs} random starts", enabled=not args.json):
+            res = montecarlo(model, args.runs, seed=args.seed, t_final=args.t_final, clearance=args.clearance,
+                             keep_worst=args.keep_worst, workers=args.workers if args.scheduler is None else None,
+                             scheduler=args.scheduler)
+        worst_files = []
+        for rank in range(len(res.worst)):
+            f = out_dir / f"worst_{rank + 1}.toml"
+            f.write_text(res.worst_scenario(rank).to_toml())
+            worst_files.append(str(final / f.name))
+        _histograms(res, out_dir)
+        d = res.to_dict()
+        for w, f in zip(d["worst"], worst_files):
+            w["scenario_file"] = f
+        d["out"] = str(final)
+        text = res.summary_text()
+        (out_dir / "montecarlo.json").write_text(json.dumps(d, indent=1, default=_common._json_default) + "\n")
+        (out_dir / "summary.txt").write_text(text)
+    out_dir = staged.final
     if args.json:
         _common.print_json(d)
     else:
