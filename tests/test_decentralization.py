@@ -52,6 +52,7 @@ def test_moving_a_neighbour_or_a_sensed_agent_does_change_u_i(get_model, rng):
     m = get_model(sc, "compiled")
     q = sc.formation()
     q = q - q.mean(axis=0) + 0.01  # the formation inside the workspace (outside, u is undefined)
+    q[0] += [0.02, -0.01]  # agent 1 off its formation place: at gamma_d1 = 0, u_1 = 0 whatever it senses
     assert (np.linalg.norm(q, axis=1) < sc.R - sc.d).all()
     # neighbour
     q2 = q.copy()
