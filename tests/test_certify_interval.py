@@ -181,3 +181,22 @@ def test_fused_if_else_and_the_piecewise_monotone_chain():
     assert 0.74 <= lo[0, 0] <= 0.75 and 6.0 <= hi[0, 0] <= 6.01
     (lo, hi), = IntervalFunction(f, monotone=True)(*args)
     assert 0.74 <= lo[0, 0] <= 0.75 and 2.0 <= hi[0, 0] <= 2.01
+
+
+def test_truth_values_of_numeric_conditions_and_nan_rounding():
+    """Review findings: a condition interval is 'true everywhere' only when it excludes 0, and a NaN
+    never becomes a finite bound (it would certify anything)."""
+    from navsym.certify import interval as iv
+
+    one = (np.array([-1.0]), np.array([1.0]))
+    five = (np.array([5.0]), np.array([5.0]))
+    lo, hi = iv.i_if_else_zero(one, five)  # if_else(y, 5, 0) on y in [-1, 1] takes 0 at y = 0
+    assert lo[0] <= 0.0 and hi[0] >= 5.0
+    lo, hi = iv.i_not((np.array([-1.0]), np.array([0.0])))  # not(y) on [-1, 0]: 1 at y = 0, 0 elsewhere
+    assert (lo[0], hi[0]) == (0.0, 1.0)
+    lo, hi = iv.i_and(one, (np.array([1.0]), np.array([1.0])))
+    assert (lo[0], hi[0]) == (0.0, 1.0)
+    lo, hi = iv.i_or((np.array([-2.0]), np.array([-1.0])), (np.array([0.0]), np.array([0.0])))
+    assert (lo[0], hi[0]) == (1.0, 1.0)
+    assert iv.down(np.array([np.nan]))[0] == -np.inf and iv.up(np.array([np.nan]))[0] == np.inf
+    assert iv.down(np.array([np.inf]))[0] == np.finfo(float).max

@@ -70,8 +70,8 @@ def down(x: np.ndarray) -> np.ndarray:
     """
     with np.errstate(invalid="ignore", over="ignore"):
         r = x - (np.abs(x) * _REL + _ABS)
-    if np.isnan(r).any():  # x = +inf: inf - inf
-        r = np.where(np.isnan(r), np.finfo(float).max, r)
+    if np.isnan(r).any():  # x = +inf (inf - inf): the largest double; x = NaN: nothing is known, -inf
+        r = np.where(np.isnan(r), np.where(x == np.inf, np.finfo(float).max, -np.inf), r)
     return r
 
 
@@ -79,8 +79,8 @@ def up(x: np.ndarray) -> np.ndarray:
     """An upper bound of every real whose round-to-nearest result is x (see :func:`down`)."""
     with np.errstate(invalid="ignore", over="ignore"):
         r = x + (np.abs(x) * _REL + _ABS)
-    if np.isnan(r).any():  # x = -inf
-        r = np.where(np.isnan(r), -np.finfo(float).max, r)
+    if np.isnan(r).any():  # x = -inf: minus the largest double; x = NaN: nothing is known, +inf
+        r = np.where(np.isnan(r), np.where(x == -np.inf, -np.finfo(float).max, np.inf), r)
     return r
 
 
@@ -264,22 +264,33 @@ def i_ne(a, b):
     return 1.0 - hi, 1.0 - lo
 
 
+def _nonzero_all(a):
+    """True where 0 is outside the interval a (every point of the box is 'true' for CasADi)."""
+    return (a[0] > 0) | (a[1] < 0)
+
+
+def _zero_all(a):
+    """True where the interval a is exactly {0} (every point is 'false')."""
+    return (a[0] == 0) & (a[1] == 0)
+
+
+# Truth values: CasADi treats any nonzero number as true, so a condition interval is "true on the
+# whole box" only when it excludes 0 and "false" only when it is exactly {0} (NaN bounds: neither).
 def i_not(a):
-    # a is a truth interval with bounds in {0, 1} (CasADi's not: x == 0)
-    return _bool(a[1] == 0, a[0] != 0)
+    return _bool(_zero_all(a), _nonzero_all(a))
 
 
 def i_and(a, b):
-    return _bool((a[0] != 0) & (b[0] != 0), ((a[0] == 0) & (a[1] == 0)) | ((b[0] == 0) & (b[1] == 0)))
+    return _bool(_nonzero_all(a) & _nonzero_all(b), _zero_all(a) | _zero_all(b))
 
 
 def i_or(a, b):
-    return _bool((a[0] != 0) | (b[0] != 0), (a[0] == 0) & (a[1] == 0) & (b[0] == 0) & (b[1] == 0))
+    return _bool(_nonzero_all(a) | _nonzero_all(b), _zero_all(a) & _zero_all(b))
 
 
 def i_if_else_zero(c, x):
-    true_all = c[0] != 0  # every point takes the branch
-    false_all = (c[0] == 0) & (c[1] == 0)
+    true_all = _nonzero_all(c)  # every point takes the branch
+    false_all = _zero_all(c)
     lo = np.where(true_all, x[0], np.where(false_all, 0.0, np.minimum(x[0], 0.0)))
     hi = np.where(true_all, x[1], np.where(false_all, 0.0, np.maximum(x[1], 0.0)))
     return lo, hi
@@ -287,8 +298,8 @@ def i_if_else_zero(c, x):
 
 def i_if_else(c, x, y):
     """Fused ``if_else_zero(c, x) + if_else_zero(!c, y)``: x, y or hull(x, y)."""
-    true_all = c[0] != 0
-    false_all = (c[0] == 0) & (c[1] == 0)
+    true_all = _nonzero_all(c)
+    false_all = _zero_all(c)
     lo = np.where(true_all, x[0], np.where(false_all, y[0], np.minimum(x[0], y[0])))
     hi = np.where(true_all, x[1], np.where(false_all, y[1], np.maximum(x[1], y[1])))
     return lo, hi
