@@ -230,8 +230,10 @@ def montecarlo(
         For a bad count, seed, horizon or clearance.
     """
     t0 = time.perf_counter()
-    if not isinstance(model, NavModel):
-        raise ParameterError(f"montecarlo needs a NavModel, got {type(model).__name__}")
+    from .sparse import SparseModel
+
+    if not isinstance(model, (NavModel, SparseModel)):
+        raise ParameterError(f"montecarlo needs a NavModel or a SparseModel, got {type(model).__name__}")
     for flag, v in (("--runs", runs), ("keep_worst", keep_worst + 1)):
         if isinstance(v, bool) or not isinstance(v, (int, np.integer)) or v < 1:
             raise ParameterError(f"argument {flag}: a positive integer, got {v!r}")

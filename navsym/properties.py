@@ -196,7 +196,8 @@ def recorded_min_distance(tr: Trajectory, n_refine: int = 3) -> float:
     A cheaper variant of the ``collision`` measurement for Monte Carlo: the ``n_refine`` smallest
     recorded distances (state, term) are refined by the exact minimum of that term over both steps
     adjacent to the state.  It can miss a dip inside a step whose end points are not among the
-    smallest recorded values (the full :class:`Collision` samples every step).
+    smallest recorded values (the full :class:`Collision` samples every step).  For a run of the
+    sparse simulator (no dense output) it is the recorded minimum.
     """
     sc = tr.scenario
     parts = [tr.pair_distances, tr.obstacle_distances.reshape(len(tr.times), -1)]
@@ -204,6 +205,10 @@ def recorded_min_distance(tr: Trajectory, n_refine: int = 3) -> float:
     if D is None:
         return math.inf
     best = float(D.min())
+    if getattr(tr, "dense", None) is None and tr.info.get("events") == "chord":
+        # The sparse (large-N) simulator keeps no dense output and records only the pairs that came
+        # within d: the recorded minimum is what is known (weaker; its info says "chord").
+        return best
     dense = _dense(tr)
     S = dense.shape[0]
     flat = D.ravel()

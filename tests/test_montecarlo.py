@@ -95,3 +95,21 @@ def test_cli_montecarlo_json(tmp_path, cache_dir):
     assert sum(d[k] for k in ("converged", "contact", "stalled", "left_workspace", "failed")) == 6
     assert (tmp_path / "mc" / "hist_min_distance.png").exists()
     assert (tmp_path / "mc" / "worst_1.toml").exists()
+
+
+@pytest.mark.slow
+def test_montecarlo_runs_on_the_sparse_model_like_on_the_dense_one():
+    """Above 12 agents build_model returns the sparse model; Monte Carlo accepts it and, for the same
+    seed (same starts), reaches the outcomes the dense model reaches."""
+    import navsym
+    from navsym.sparse import SparseModel
+
+    sc = navsym.formations.ring(14, perturbation=0.05, seed=3)
+    sparse = navsym.build_model(sc, backend="interpreted")
+    assert isinstance(sparse, SparseModel)
+    dense = navsym.build_model(sc, form="dense")
+    a = navsym.montecarlo(sparse, 3, seed=5, t_final=5.0, workers=1)
+    b = navsym.montecarlo(dense, 3, seed=5, t_final=5.0, workers=1)
+    assert np.array_equal(a.starts, b.starts)
+    assert a.outcomes == b.outcomes
+    assert np.allclose(a.min_distance, b.min_distance, rtol=1e-3, atol=1e-6)
