@@ -267,7 +267,9 @@ def _row(res: CheckResult, sc) -> dict[str, Any]:
         "tightest_configuration": None if res.tightest is None else np.asarray(res.tightest.configuration).tolist(),
         "tightest_S": None if res.tightest is None else res.tightest.S,
         "k": res.k, "holds": res.holds, "verdict": res.verdict, "worst_S": res.worst_value,
-        "worst_kind": res.worst.kind, "margin": None if res.tightest is None else res.tightest.margin,
+        # On the formation set S = 0 trivially: say so instead of showing a rounding-level "positive" S.
+        "worst_kind": "on formation set" if res.worst.on_formation else res.worst.kind,
+        "margin": None if res.tightest is None else res.tightest.margin,
         "worst_source": res.worst.source, "worst_normalised": res.worst.normalised,
         "n_violating": res.n_violating, "violating_fraction": res.violating_fraction,
         "min_P": min_p, "P_negative": any(a["P_negative"] for a in res.agents),
