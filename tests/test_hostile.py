@@ -231,7 +231,8 @@ def test_verify_default_out_is_a_slug_inside_the_working_directory(tmp_path, mon
     def fake_run_verify(sc, out, settings, step=None, lemma_checks=None, region=None):
         for f in REPORT_FILES:
             (out / f).write_text("x")
-        return {"report": {"html": str(out / "report.html"), "md": str(out / "report.md")}}
+        return {"report": {"html": str(out / "report.html"), "markdown": str(out / "report.md"),
+                           "json": str(out / "verify.json")}}
 
     monkeypatch.setattr(verify_cmd, "run_verify", fake_run_verify)
     monkeypatch.setattr(verify_cmd, "summary_line", lambda name, data: f"{name}: stub")

@@ -44,7 +44,8 @@ def run(args: argparse.Namespace) -> int:
     html = (staged.final / Path(data["report"]["html"]).name).resolve()
     if args.json:
         _common.print_json({**data, "report": {**data["report"], "html": str(html),
-                                               "md": str(staged.final / Path(data["report"]["md"]).name)}})
+                                               "markdown": str(staged.final / Path(data["report"]["markdown"]).name),
+                                               "json": str(staged.final / Path(data["report"]["json"]).name)}})
         return 0
     print(summary_line(one_line(sc.name), data))
     print(html)
