@@ -297,9 +297,41 @@ def _check_box(sc: Scenario, coordinates: Any, lo: Any, hi: Any) -> tuple[np.nda
     return lo_a, hi_a, D
 
 
+class _NoRegionPoint(Exception):
+    """A clamped squared distance is empty: no point of the box is in the region."""
+
+
+def _clamp_r2(r2: arb, lo: arb | None = None, hi: arb | None = None) -> arb:
+    """The ball r2 intersected with [lo, hi] (lo, hi exact points or None), as a hull.
+
+    Raises _NoRegionPoint when the intersection is empty.
+    """
+    a, b = r2.lower(), r2.upper()
+    if lo is not None:
+        if b < lo:
+            raise _NoRegionPoint
+        a = a.max(lo)
+    if hi is not None:
+        if a > hi:
+            raise _NoRegionPoint
+        b = b.min(hi)
+    return a.union(b)
+
+
 def _evaluate(sc: Scenario, coordinates: str, lo: np.ndarray, hi: np.ndarray, t: arb,
-              need_gradients: bool = True, form: str = "product") -> ArbValues:
-    """Everything over the box (already validated), at the current arb precision."""
+              need_gradients: bool = True, form: str = "product",
+              region: tuple[arb, arb | None] | None = None) -> ArbValues:
+    """Everything over the box (already validated), at the current arb precision.
+
+    ``region = (eps2, rb2)`` restricts the enclosure to box ∩ region (docs/certificate.md, rule 0):
+    every agent-agent and agent-obstacle r^2 ball is intersected with [eps2, inf) and, with rb2
+    not None (absolute coordinates), every ||q_i||^2 ball with [0, rb2], eps2 and rb2 read at
+    their outer ends.  Each ball then still contains its quantity at every point of box ∩ region,
+    so every result encloses its function there.  Raises _NoRegionPoint when an intersection is
+    empty.
+    """
+    e2lo = None if region is None else region[0].lower()
+    rb2hi = None if region is None or region[1] is None else region[1].upper()
     N, n = sc.n_agents, sc.dim
     q = _positions(sc, coordinates, lo, hi)
     lam = _lambda(sc)
@@ -326,18 +358,20 @@ def _evaluate(sc: Scenario, coordinates: str, lo: np.ndarray, hi: np.ndarray, t:
     for i in range(N):
         for j in range(i + 1, N):
             e = [q[i][m] - q[j][m] for m in range(n)]
-            f, g, h = _proximity(sum((_sq(x) for x in e), _ZERO) - d2, lam)
+            r2 = sum((_sq(x) for x in e), _ZERO)
+            f, g, h = _proximity((r2 if e2lo is None else _clamp_r2(r2, e2lo)) - d2, lam)
             gi = [2 * _mul(g, x) for x in e]
             ri = None if h is None else [2 * _mul(h, x) for x in e]
             factors.append((f, {i: gi, j: [-x for x in gi]},
                             None if ri is None else {i: ri, j: [-x for x in ri]}))
         for p in sc.obstacles:
             e = [q[i][m] - arb(float(p[m])) for m in range(n)]
-            f, g, h = _proximity(sum((_sq(x) for x in e), _ZERO) - d2, lam)
+            r2 = sum((_sq(x) for x in e), _ZERO)
+            f, g, h = _proximity((r2 if e2lo is None else _clamp_r2(r2, e2lo)) - d2, lam)
             factors.append((f, {i: [2 * _mul(g, x) for x in e]},
                             None if h is None else {i: [2 * _mul(h, x) for x in e]}))
         if coordinates == "absolute":
-            factors.append(_boundary_factor(q[i], arb(sc.R), d, d2, lam, n, i))
+            factors.append(_boundary_factor(q[i], arb(sc.R), d, d2, lam, n, i, rb2hi))
 
     beta = _ONE
     for F in factors:
@@ -467,9 +501,13 @@ def _finish_ratio(out: ArbValues, factors, grad_gamma, t: arb, N: int, n: int) -
     return out
 
 
-def _boundary_factor(qi: list[arb], R: arb, d: arb, d2: arb, lam: arb, n: int, i: int):
-    """beta_i0 with r = R - ||q_i||: 0 for r <= 0, the branch for 0 < r < d, 1 for r >= d."""
-    rho = _sqrt(sum((_sq(x) for x in qi), _ZERO))
+def _boundary_factor(qi: list[arb], R: arb, d: arb, d2: arb, lam: arb, n: int, i: int,
+                     rb2hi: arb | None = None):
+    """beta_i0 with r = R - ||q_i||: 0 for r <= 0, the branch for 0 < r < d, 1 for r >= d.
+
+    rb2hi: an upper bound of ||q_i||^2 on the region (the clamp of :func:`_evaluate`), or None."""
+    rho2 = sum((_sq(x) for x in qi), _ZERO)
+    rho = _sqrt(rho2 if rb2hi is None else _clamp_r2(rho2, None, rb2hi))
     r = R - rho
     rlo, rhi = r.lower(), r.upper()
     if rhi <= 0:
@@ -1166,10 +1204,16 @@ class _LeafChecker:
     def _q(self, lo: np.ndarray, hi: np.ndarray) -> list[list[arb]]:
         return _positions(self.sc, self.coords, lo[:self.D], hi[:self.D])
 
-    def _lower(self, lo: np.ndarray, hi: np.ndarray, t: arb) -> arb | None:
-        """The arb enclosure whose lower end must be > 0 (S, or min over i of P_i)."""
+    def _lower(self, lo: np.ndarray, hi: np.ndarray, t: arb, clamp: bool = True) -> arb | None:
+        """The arb enclosure whose lower end must be > 0 (S, or min over i of P_i) over
+        box ∩ region (the r^2 balls clamped to the region, see :func:`_evaluate`); the constant
+        +1 when no point of the box is in the region (nothing to prove there)."""
         self.evaluations += 1
-        v = _evaluate(self.sc, self.coords, lo[:self.D], hi[:self.D], t)
+        region = (self.eps2, self.Rb2 if self.coords == "absolute" else None) if clamp else None
+        try:
+            v = _evaluate(self.sc, self.coords, lo[:self.D], hi[:self.D], t, region=region)
+        except _NoRegionPoint:
+            return _ONE
         if v.S is None:
             return None
         if self.statement == "S":
@@ -1273,14 +1317,38 @@ class _LeafChecker:
             ks = {self.cx["k_lo"], self.cx["k_hi"]} - {math.inf}
             ts = [_t_ball(k, k) for k in sorted(ks)]
         for t in ts:
-            v = self._lower(mid, mid, t)
+            where = "at the box centre"
+            if not self._in_region(mid):
+                # the centre is not in the region: the bound holds on box ∩ region only, so it is
+                # compared with the upper end of the enclosure over box ∩ region
+                where = "over the box's part in the region (its centre is not in the region)"
+                v = self._lower(lo, hi, self._t(lo, hi) if self.cx["t_coordinate"] else t)
+                if v is _ONE:
+                    continue  # no point of the region in the box: every bound holds vacuously
+            else:
+                v = self._lower(mid, mid, t)
             if v is None:
-                return "the claimed bound cannot be checked: no enclosure at the box centre"
+                return f"the claimed bound cannot be checked: no enclosure {where}"
             up = v.upper()
             if arb(bound) > up:
                 return (f"claimed bound {bound!r} is above the arb upper enclosure {_upper_float(up)!r} "
-                        "at the box centre (a false claim)")
+                        f"{where} (a false claim)")
         return None
+
+    def _in_region(self, x: np.ndarray) -> bool:
+        """The point x (coordinates) is proved to lie in the region's clearance constraints."""
+        q = self._q(x, x)
+        N = self.sc.n_agents
+        for a in range(N):
+            for b in range(a + 1, N):
+                if not self._r2(q, a, b) >= self.eps2:
+                    return False
+            for t in range(self.sc.n_obstacles):
+                if not self._r2_obstacle(q, a, t) >= self.eps2:
+                    return False
+            if self.coords == "absolute" and not sum((_sq(v) for v in q[a]), _ZERO) <= self.Rb2:
+                return False
+        return True
 
     # -- one leaf --------------------------------------------------------------------------------
     def check(self, lo: np.ndarray, hi: np.ndarray, rule: int, bound: float, info: np.ndarray) -> str | None:

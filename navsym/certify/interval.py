@@ -43,6 +43,7 @@ True
 from __future__ import annotations
 
 from collections.abc import Sequence
+from fractions import Fraction
 
 import casadi as ca
 import numpy as np
@@ -405,8 +406,79 @@ class IntervalFunction:
                                      if last.get(a) == pos])
                       for pos, (op, v, args) in enumerate(prog)]
         self.n_values = nval
+        #: value -> (lo, hi): the value's interval is intersected with [lo, hi] (see :meth:`clamp`)
+        self.clamps: dict[int, tuple[float, float]] = {}
 
-    def __call__(self, lo: Sequence[np.ndarray], hi: Sequence[np.ndarray]) -> list[tuple[np.ndarray, np.ndarray]]:
+    def quadratics(self) -> dict[int, dict[tuple, Fraction]]:
+        """The values that are polynomials of degree <= 2 in the inputs, exactly.
+
+        Each value built from inputs and constants by ``+ - * sq twice neg`` only, with degree
+        <= 2, is returned as its polynomial in exact rational arithmetic (constants are doubles,
+        read as the rationals they are): a dict monomial -> coefficient, a monomial being a sorted
+        tuple of input variables ``(input, nonzero)``.  Equality of two such dicts is equality of
+        the real functions the values compute, which is what :meth:`clamp` needs to be sound.
+        """
+        poly: dict[int, dict[tuple, Fraction]] = {}
+
+        def add(a, b, sign=1):
+            out = dict(a)
+            for m, c in b.items():
+                out[m] = out.get(m, Fraction(0)) + sign * c
+            return {m: c for m, c in out.items() if c != 0}
+
+        def mul(a, b):
+            if max((len(m) for m in a), default=0) + max((len(m) for m in b), default=0) > 2:
+                return None
+            out: dict[tuple, Fraction] = {}
+            for ma, ca_ in a.items():
+                for mb, cb in b.items():
+                    m = tuple(sorted(ma + mb))
+                    out[m] = out.get(m, Fraction(0)) + ca_ * cb
+            return {m: c for m, c in out.items() if c != 0}
+
+        for op, v, args, _ in self._prog:
+            if op == ca.OP_CONST:
+                poly[v] = {(): Fraction(args[0])} if args[0] != 0 else {}
+                continue
+            if op == ca.OP_INPUT:
+                poly[v] = {((args[0], args[1]),): Fraction(1)}
+                continue
+            if op == ca.OP_OUTPUT or any(a not in poly for a in args):
+                continue
+            P = [poly[a] for a in args]
+            if op == ca.OP_ADD:
+                r = add(P[0], P[1])
+            elif op == ca.OP_SUB:
+                r = add(P[0], P[1], -1)
+            elif op == ca.OP_NEG:
+                r = add({}, P[0], -1)
+            elif op == ca.OP_TWICE:
+                r = add(P[0], P[0])
+            elif op == ca.OP_MUL:
+                r = mul(P[0], P[1])
+            elif op == ca.OP_SQ:
+                r = mul(P[0], P[0])
+            else:
+                r = None
+            if r is not None:
+                poly[v] = r
+        return poly
+
+    def clamp(self, value: int, lo: float, hi: float) -> None:
+        """Intersect the interval of ``value`` with [lo, hi] in every evaluation.
+
+        Sound for the points of a box where the value's real result lies in [lo, hi]: at every
+        such point each value's interval still contains the value's real result (an
+        intersection of two sets containing it), so the outputs enclose the function over the
+        part of the box where the constraint holds (navsym: ``box ∩ region``, with the value a
+        squared distance found by :meth:`quadratics`).  Boxes where the intersection is empty or
+        changed the interval are reported by :meth:`__call__` through ``flags``.
+        """
+        old = self.clamps.get(value, (-_INF, _INF))
+        self.clamps[value] = (max(old[0], lo), min(old[1], hi))
+
+    def __call__(self, lo: Sequence[np.ndarray], hi: Sequence[np.ndarray],
+                 flags: dict | None = None) -> list[tuple[np.ndarray, np.ndarray]]:
         """Enclose every output over B boxes.
 
         Parameters
@@ -419,6 +491,12 @@ class IntervalFunction:
         -------
         list of (lo, hi)
             Per output, two arrays of shape (B, nnz_out).
+
+        With clamps (:meth:`clamp`), the outputs enclose the function over the part of each box
+        where every clamped value lies in its range; ``flags`` (a dict, if given) receives
+        ``clamped`` (B,) bool, True where some clamp narrowed an interval, and ``empty`` (B,)
+        bool, True where some clamp left nothing (no point of the box meets the constraints;
+        the outputs are then meaningless).
         """
         B = max(np.atleast_2d(a).shape[0] for a in lo)
         ins_lo = [np.broadcast_to(np.atleast_2d(np.asarray(a, dtype=float)), (B, s))
@@ -428,6 +506,8 @@ class IntervalFunction:
         out_lo = [np.empty((B, s)) for s in self.sizes_out]
         out_hi = [np.empty((B, s)) for s in self.sizes_out]
         val: dict[int, tuple] = {}
+        clamped = np.zeros(B, bool)
+        empty = np.zeros(B, bool)
         for op, v, args, dead in self._prog:
             if op == ca.OP_INPUT:
                 val[v] = (ins_lo[args[0]][:, args[1]], ins_hi[args[0]][:, args[1]])
@@ -446,10 +526,23 @@ class IntervalFunction:
                 val[v] = _UNARY[op](val[args[0]])
             else:
                 val[v] = _BINARY[op](val[args[0]], val[args[1]])
+            if v in self.clamps:
+                cl, ch = self.clamps[v]
+                a0, a1 = val[v]
+                nl, nh = np.maximum(a0, cl), np.minimum(a1, ch)
+                emp = nl > nh
+                clamped |= (nl > a0) | (nh < a1)
+                if emp.any():
+                    empty |= emp
+                    nl, nh = np.where(emp, nh, nl), np.where(emp, nh, nh)
+                val[v] = (nl, nh)
             if v in self.chains:
                 val[v] = self.chains[v].tighten(val[self.chains[v].root], val[v])
             for a in dead:
                 del val[a]
+        if flags is not None:
+            flags["clamped"] = clamped
+            flags["empty"] = empty
         return list(zip(out_lo, out_hi))
 
 

@@ -51,11 +51,12 @@ class Spec:
     k_coordinate: bool      # last coordinate is t = 1/k
     mean_value: bool = True
     monotone: bool = True   # monotone enclosures of univariate chains (the proximity terms)
+    clamp: bool = True      # squared distances intersected with the region's ranges
 
     @property
     def key(self) -> tuple:
         return ("navsym.certify", self.scenario_json, self.region_json, self.statement,
-                self.coordinates, self.k_coordinate, self.mean_value, self.monotone)
+                self.coordinates, self.k_coordinate, self.mean_value, self.monotone, self.clamp)
 
 
 def gamma_min_of(sc: Scenario) -> float:
@@ -179,6 +180,55 @@ class Problem:
         rd = down(np.float64(sc.R - sc.d))
         self.rd2_lo = float(down(rd * rd)) if sc.R > sc.d else -1.0
         self.obst = np.asarray(sc.obstacles, dtype=float).reshape(-1, self.n)
+        self.n_clamps = self._clamp_distances() if spec.clamp else 0
+
+    # -- constraint propagation ------------------------------------------------------------
+    def _coordinate_poly(self, a: int, m: int) -> dict[tuple, Fraction]:
+        """Coordinate m of agent a as a polynomial in the inputs of ``f_box`` (input 0 = x)."""
+        if self.relative:
+            return {} if a == 0 else {((0, (a - 1) * self.n + m),): Fraction(1)}
+        return {((0, a * self.n + m),): Fraction(1)}
+
+    def _sq_poly(self, a: int, p: list) -> dict[tuple, Fraction]:
+        """||q_a - p||^2 exactly, p a list of n polynomials."""
+        out: dict[tuple, Fraction] = {}
+        for m in range(self.n):
+            diff = dict(self._coordinate_poly(a, m))
+            for mono, c in p[m].items():
+                diff[mono] = diff.get(mono, Fraction(0)) - c
+            for m1, c1 in diff.items():
+                for m2, c2 in diff.items():
+                    mono = tuple(sorted(m1 + m2))
+                    out[mono] = out.get(mono, Fraction(0)) + c1 * c2
+        return {mono: c for mono, c in out.items() if c != 0}
+
+    def _clamp_distances(self) -> int:
+        """Intersect every register of ``f_box`` computing a constrained squared distance with
+        the region's range of it (docs/certificate.md, rule 0: the enclosure is over box ∩ region).
+
+        The registers are recognised by exact polynomial equality (:meth:`IntervalFunction.quadratics`):
+        r_ab^2 and ||q_a - p_t||^2 get [epsilon^2, inf), and in absolute coordinates ||q_a||^2 gets
+        [0, (R - b)^2], bounds rounded outward.  Returns the number of registers clamped.
+        """
+        key = lambda P: tuple(sorted(P.items()))  # noqa: E731
+        want: dict[tuple, tuple[float, float]] = {}
+        for a in range(self.N):
+            for b in range(a + 1, self.N):
+                P = self._sq_poly(a, [self._coordinate_poly(b, m) for m in range(self.n)])
+                want[key(P)] = (self.eps2_lo, np.inf)
+            for t in range(len(self.obst)):
+                P = self._sq_poly(a, [{(): Fraction(float(c))} if c != 0 else {} for c in self.obst[t]])
+                want[key(P)] = (self.eps2_lo, np.inf)
+            if not self.relative:
+                P = self._sq_poly(a, [{} for _ in range(self.n)])
+                want[key(P)] = (0.0, self.rb2_hi)
+        count = 0
+        for v, P in self.f_box.quadratics().items():
+            rng = want.get(key(P))
+            if rng is not None:
+                self.f_box.clamp(v, *rng)
+                count += 1
+        return count
 
     # -- geometry on boxes (interval arithmetic in numpy) ---------------------------------
     def positions(self, lo: np.ndarray, hi: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -252,8 +302,12 @@ class Problem:
         """Lower and upper bounds of the statement's function(s) on boxes: (B, n_out) each, and a
         split score per coordinate (B, D)."""
         xl, xh = lo[:, :self.Dq], hi[:, :self.Dq]
-        res = self.f_box([xl, kl], [xh, kh])
+        flags: dict = {}
+        res = self.f_box([xl, kl], [xh, kh], flags)
         flo, fhi = res[0]
+        clamped = flags["clamped"]
+        # no point of the box meets the clamps: rule 1's own test decides such boxes, not rule 0
+        flo = np.where(flags["empty"][:, None], -np.inf, flo)
         w = xh - xl
         if self.spec.mean_value:
             c = 0.5 * (xl + xh)
@@ -271,6 +325,10 @@ class Problem:
             slo, shi = clo, chi
             for j in range(self.Dq):
                 slo, shi = down(slo + down(plo[:, :, j])), up(shi + up(phi_[:, :, j]))
+            # the mean-value form needs the gradient on the whole segment from the centre, which
+            # may leave the region: where a clamp acted, the clamped gradient does not bound it
+            slo = np.where(clamped[:, None], -np.inf, slo)
+            shi = np.where(clamped[:, None], np.inf, shi)
             flo, fhi = np.maximum(flo, slo), np.minimum(fhi, shi)
             mag = np.maximum(np.abs(glo), np.abs(ghi)).max(1)  # (B, Dq)
             score = mag * w
