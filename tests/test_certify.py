@@ -111,9 +111,11 @@ def test_certificate_file_follows_the_format(pair, pair_certified):
     rng = np.random.default_rng(3)
     for (lo, hi), rule, bound, info in zip(leaves, z["rule"], z["bound"], z["info"]):
         pts = lo + (hi - lo) * rng.random((64, len(lo)))
-        if rule == 0:  # S >= bound > 0 on the box: check at samples (relative: q_1 = 0)
+        if rule == 0:  # S >= bound > 0 on box ∩ region: check at samples (relative: q_1 = 0)
             assert bound > 0
             for x in pts[:16]:
+                if np.linalg.norm(x) < 0.02:
+                    continue  # outside the region: rule 0 claims nothing there
                 q = np.vstack([[0.0, 0.0], x.reshape(1, 2)])
                 q -= q.mean(0)
                 assert m.S(q) >= bound * (1 - 1e-9)

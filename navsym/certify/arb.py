@@ -1210,10 +1210,24 @@ class _LeafChecker:
         +1 when no point of the box is in the region (nothing to prove there)."""
         self.evaluations += 1
         region = (self.eps2, self.Rb2 if self.coords == "absolute" else None) if clamp else None
-        try:
-            v = _evaluate(self.sc, self.coords, lo[:self.D], hi[:self.D], t, region=region)
-        except _NoRegionPoint:
-            return _ONE
+        # two algebraic forms of the same definitions ("ratio": the product rule divided through
+        # by beta; "product": (10), (12) literally); both are enclosures, the first one that
+        # proves the sign is kept, else the one with the larger lower end
+        best = None
+        for form in ("ratio", "product"):
+            try:
+                low = self._function(_evaluate(self.sc, self.coords, lo[:self.D], hi[:self.D], t,
+                                               form=form, region=region))
+            except _NoRegionPoint:
+                return _ONE
+            if low is not None and low > 0:
+                return low
+            if low is not None and (best is None or low.lower() > best.lower()):
+                best = low
+        return best
+
+    def _function(self, v: ArbValues) -> arb | None:
+        """S, or the min over i of P_i, of an evaluation (None where not enclosed)."""
         if v.S is None:
             return None
         if self.statement == "S":

@@ -104,7 +104,8 @@ class CertifyResult:
             "seconds": round(self.seconds, 3),
             "witness": None if self.witness is None else {
                 "configuration": np.asarray(self.witness["configuration"]).tolist(),
-                "S_upper": self.witness["S_upper"], "k": self.witness["k"]},
+                "S_upper": self.witness["S_upper"], "k": self.witness["k"],
+                "arb": self.witness.get("arb")},
             "certificate": self.certificate,
             "undecided_fraction": self.undecided_fraction,
             "undecided_boxes": self.undecided_boxes,
@@ -130,6 +131,21 @@ class CertifyResult:
                     f"at k = {self.witness['k']:.6g}; {self.boxes} boxes, {self.seconds:.1f} s")
         return (f"undecided for {ks}: {self.undecided_fraction:.3g} of the domain volume left "
                 f"({self.undecided_boxes} boxes) after {self.boxes} boxes, {self.seconds:.1f} s ({self.reason})")
+
+
+def _arb_witness_check(scenario: Scenario, region: Region, w: dict[str, Any], statement: str) -> dict[str, Any] | None:
+    """The second evaluator's verdict on a witness: :func:`navsym.certify.arb.verify_witness`
+    (python-flint arb on the definitions), ``{"ok", "S_upper", "in_region", "message"}``; None
+    when python-flint is not installed.  A refutation is reported only with the interval walk's
+    proof; this records whether arb agrees (it should: a disagreement is a bug in one of them)."""
+    try:
+        from . import arb
+    except ImportError:
+        return None
+    chk = arb.verify_witness(scenario, region.to_dict(), np.asarray(w["configuration"]), float(w["k"]),
+                             statement)
+    return {"ok": bool(chk.ok), "S_upper": float(chk.S_upper), "in_region": bool(chk.in_region),
+            "message": chk.message}
 
 
 def _finite(x):
@@ -186,7 +202,7 @@ def certify(
     workers: int | None = 1,
     out: str | Path | None = None,
     progress: bool | Callable = False,
-    mean_value: bool = True,
+    mean_value: bool = False,
     monotone: bool = True,
     coordinates: str | None = None,
     witness_samples: int = 4096,
@@ -214,6 +230,9 @@ def certify(
         A status line on stderr.
     mean_value : bool
         Intersect the natural extension with the mean-value form (and split by gradient-width).
+        Off by default: with the clamp and the log-derivative form it costs more CPU than it saves
+        boxes (triangle_complete, k = 100: certified in 43 CPU s without it, 0.02 % of the domain
+        left after 60 CPU s with it; benchmarks/bench_certify.py).
     monotone : bool
         Monotone enclosures of univariate chains of the graph (the proximity terms and their
         derivatives in the squared distance), intersected with the natural ones.
@@ -273,6 +292,7 @@ def certify(
     if witness_samples:
         w = search_witness(spec, k_lo, witness_samples, seed)
         if w is not None:
+            w["arb"] = _arb_witness_check(scenario, region, w, statement)
             return CertifyResult("refuted", statement=statement, k_lo=k_lo, k_hi=k_hi, region=region,
                                  scenario=scenario, coordinates=coordinates, boxes=0,
                                  seconds=now() - t0, witness=w, gamma_min=gamma_min,
@@ -393,9 +413,9 @@ def certify(
                   coordinates=coordinates, boxes=boxes, rule_counts=rule_counts,
                   executor=ex.describe(), gamma_min=gamma_min, best_upper=best_upper)
     if witness is not None:
-        return CertifyResult("refuted", seconds=seconds, best_lower=None,
-                             witness={"configuration": witness["configuration"], "S_upper": witness["upper"],
-                                      "k": witness["k"]}, **common)
+        w = {"configuration": witness["configuration"], "S_upper": witness["upper"], "k": witness["k"]}
+        w["arb"] = _arb_witness_check(scenario, region, w, statement)
+        return CertifyResult("refuted", seconds=seconds, best_lower=None, witness=w, **common)
     if stuck and not stack and not reason:
         reason = f"{sum(len(b[0]) for b in stuck)} boxes narrower than {MIN_WIDTH:g} of the domain not decided"
     stack = stack + stuck

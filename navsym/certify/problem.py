@@ -52,11 +52,13 @@ class Spec:
     mean_value: bool = True
     monotone: bool = True   # monotone enclosures of univariate chains (the proximity terms)
     clamp: bool = True      # squared distances intersected with the region's ranges
+    log_form: bool = True   # also enclose the log-derivative form of the same P_i (intersected)
 
     @property
     def key(self) -> tuple:
         return ("navsym.certify", self.scenario_json, self.region_json, self.statement,
-                self.coordinates, self.k_coordinate, self.mean_value, self.monotone, self.clamp)
+                self.coordinates, self.k_coordinate, self.mean_value, self.monotone, self.clamp,
+                self.log_form)
 
 
 def gamma_min_of(sc: Scenario) -> float:
@@ -100,6 +102,73 @@ def gamma_min_of(sc: Scenario) -> float:
     g = IntervalFunction(symbolic_functions(sc)["gamma_d"])
     (lo, hi), = g([q, np.array([1.0, 1.0])], [q, np.array([1.0, 1.0])])
     return float(hi[0, 0])
+
+
+def log_derivative_P(sc: Scenario, q: ca.SX, k: ca.SX, boundary: bool = True) -> ca.SX:
+    """P_i of the model in the log-derivative form: the same function, another algebraic form.
+
+    With beta = prod_f b_f(s_f), every factor a proximity function of one squared distance s_f
+    (agent-agent, agent-obstacle, and ||q_i||^2 for the boundary term), and
+    L_i = grad_i log beta = sum_{f involving i} (b_f'/b_f)(s_f) grad_i s_f (= grad_i log beta_i)::
+
+        grad_i phi   = e^(-beta^(1/k))   [x_i - (gamma_d  / k) beta^(1/k)   L_i]
+        grad_i phi_i = e^(-beta_i^(1/k)) [x_i - (gamma_di / k) beta_i^(1/k) L_i]
+
+    with beta^(1/k) = exp(sum_f log b_f / k).  Algebraically identical to (10) and (12) where
+    every b_f > 0 (away from contact, which the region's clearance excludes), but free of the
+    dependency between beta^(1/k - 1) and grad beta: log b_f and b_f'/b_f are univariate in s_f,
+    so the monotone chains of :class:`IntervalFunction` enclose them tightly.  The factors are
+    navsym.potentials' own builders applied to a scalar symbol.  ``boundary=False`` leaves the
+    boundary factors out (relative coordinates, where they are 1 on the region).
+    """
+    from .. import potentials as pot
+
+    N, n = sc.n_agents, sc.dim
+    qs = pot.agent_columns(q, N, n)
+    s = ca.SX.sym("s")
+    prox = pot.proximity(s, sc.d, sc.lam, sc.lam_is_default)
+    F_pair = ca.Function("logb", [s], [ca.log(prox), ca.jacobian(prox, s) / prox])
+    rho = ca.vertcat(ca.sqrt(s), ca.DM.zeros(n - 1)) if n > 1 else ca.sqrt(s)
+    b0 = pot.beta_boundary(rho, sc)
+    F_bnd = ca.Function("logb0", [s], [ca.log(b0), ca.jacobian(b0, s) / b0])
+    logs_all = ca.SX(0)
+    logs_i = [ca.SX(0) for _ in range(N)]
+    L = [ca.SX.zeros(n) for _ in range(N)]
+
+    def factor(F, s_expr, grads):
+        nonlocal logs_all
+        lg, h = F(s_expr)
+        logs_all = logs_all + lg
+        for i, g in grads.items():
+            logs_i[i] = logs_i[i] + lg
+            L[i] = L[i] + h * g
+
+    for i in range(N):
+        for j in range(i + 1, N):
+            e = qs[i] - qs[j]
+            factor(F_pair, ca.dot(e, e), {i: 2 * e, j: -2 * e})
+        for p in sc.obstacles:
+            e = qs[i] - ca.DM(np.asarray(p, dtype=float))
+            factor(F_pair, ca.dot(e, e), {i: 2 * e})
+        if boundary:
+            factor(F_bnd, ca.dot(qs[i], qs[i]), {i: 2 * qs[i]})
+    gamma = pot.gamma_d(qs, sc)
+    bt = ca.exp(logs_all / k)
+    # x_i = grad_i gamma_di = grad_i gamma_d (11): gamma_ij = ||q_i - q_j - c_ij||^2
+    X = [ca.SX.zeros(n) for _ in range(N)]
+    for a, b, c in sc.edges:
+        v = qs[a] - qs[b] - ca.DM(np.asarray(c, dtype=float))
+        X[a] = X[a] + 2 * v
+        X[b] = X[b] - 2 * v
+    P = []
+    for i in range(N):
+        g_i = pot.gamma_di(qs, sc, i)
+        x = X[i]
+        bti = ca.exp(logs_i[i] / k)
+        gp = ca.exp(-bt) * (x - gamma / k * bt * L[i])
+        gpi = ca.exp(-bti) * (x - g_i / k * bti * L[i])
+        P.append(ca.dot(gp, gpi))
+    return ca.vertcat(*P)
 
 
 def check_region(region: Region, sc: Scenario) -> None:
@@ -168,6 +237,11 @@ class Problem:
         self.f_box = IntervalFunction(ca.Function("cert_box", [x, kk], outs, {"cse": True}),
                                       monotone=spec.monotone)
         self.f_point = IntervalFunction(ca.Function("cert_point", [x, kk], [out], {"cse": True}))
+        self.f_log = None
+        if spec.log_form:
+            P = log_derivative_P(sc, q, kk, boundary=not self.relative)
+            self.f_log = IntervalFunction(ca.Function("cert_log", [x, kk], [ca.sum1(P) if name == "S" else P],
+                                                      {"cse": True}), monotone=spec.monotone)
         self.f_abs = IntervalFunction(sym[name])  # witnesses are proved in absolute coordinates
         self.n_out = out.numel()
         eps = region.epsilon
@@ -180,7 +254,9 @@ class Problem:
         rd = down(np.float64(sc.R - sc.d))
         self.rd2_lo = float(down(rd * rd)) if sc.R > sc.d else -1.0
         self.obst = np.asarray(sc.obstacles, dtype=float).reshape(-1, self.n)
-        self.n_clamps = self._clamp_distances() if spec.clamp else 0
+        self.n_clamps = self._clamp_distances(self.f_box) if spec.clamp else 0
+        if spec.clamp and self.f_log is not None:
+            self._clamp_distances(self.f_log)
 
     # -- constraint propagation ------------------------------------------------------------
     def _coordinate_poly(self, a: int, m: int) -> dict[tuple, Fraction]:
@@ -202,7 +278,7 @@ class Problem:
                     out[mono] = out.get(mono, Fraction(0)) + c1 * c2
         return {mono: c for mono, c in out.items() if c != 0}
 
-    def _clamp_distances(self) -> int:
+    def _clamp_distances(self, F: IntervalFunction) -> int:
         """Intersect every register of ``f_box`` computing a constrained squared distance with
         the region's range of it (docs/certificate.md, rule 0: the enclosure is over box ∩ region).
 
@@ -223,10 +299,10 @@ class Problem:
                 P = self._sq_poly(a, [{} for _ in range(self.n)])
                 want[key(P)] = (0.0, self.rb2_hi)
         count = 0
-        for v, P in self.f_box.quadratics().items():
+        for v, P in F.quadratics().items():
             rng = want.get(key(P))
             if rng is not None:
-                self.f_box.clamp(v, *rng)
+                F.clamp(v, *rng)
                 count += 1
         return count
 
@@ -306,6 +382,9 @@ class Problem:
         res = self.f_box([xl, kl], [xh, kh], flags)
         flo, fhi = res[0]
         clamped = flags["clamped"]
+        if self.f_log is not None:
+            (llo, lhi), = self.f_log([xl, kl], [xh, kh])
+            flo, fhi = np.maximum(flo, llo), np.minimum(fhi, lhi)
         # no point of the box meets the clamps: rule 1's own test decides such boxes, not rule 0
         flo = np.where(flags["empty"][:, None], -np.inf, flo)
         w = xh - xl

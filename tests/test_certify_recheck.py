@@ -1,0 +1,97 @@
+"""End to end: certificates written by navsym.certify.certify are accepted by the independent arb
+re-check (navsym.certify.arb), corrupted copies are rejected, the CLI exits accordingly, and a
+refuted witness of certify is confirmed by arb.verify_witness."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+
+import navsym
+from navsym import Region
+from navsym.certify import certify
+from navsym.cli import main
+
+arb = pytest.importorskip("navsym.certify.arb")
+
+PAIR = {
+    "name": "pair", "dim": 2, "R": 1.0, "d": 0.2, "k": 600.0, "K": 1.0, "obstacles": [], "notes": "",
+    "agents": [{"name": "1", "position": [0.0, 0.0]}, {"name": "2", "position": [0.5, 0.0]}],
+    "edges": [{"from": "1", "to": "2", "offset": [0.3, 0.0]}],
+}
+REGION = Region(epsilon=0.02, boundary_clearance=0.2)
+
+
+@pytest.fixture(scope="module")
+def pair_cert(tmp_path_factory):
+    out = tmp_path_factory.mktemp("pair")
+    r = certify(navsym.Scenario.from_dict(PAIR), REGION, k=600, time_limit=120, out=out)
+    assert r.verdict == "certified"
+    return r.certificate
+
+
+def _copy(path, tmp_path, name, **changes):
+    z = dict(np.load(path))
+    z.update(changes)
+    p = tmp_path / name
+    np.savez_compressed(p, **z)
+    return p
+
+
+def _raised(path, tmp_path):
+    z = np.load(path)
+    rule, bound = z["rule"], z["bound"].copy()
+    i = int(np.flatnonzero(rule == 0)[len(np.flatnonzero(rule == 0)) // 2])
+    bound[i] = bound[i] * 1e6 + 1e6  # far above any value of S on the box
+    return _copy(path, tmp_path, "raised.npz", bound=bound)
+
+
+def _leaf_removed(path, tmp_path):
+    z = np.load(path)
+    split = z["split"]
+    last = int(np.flatnonzero(split == -1)[-1])
+    return _copy(path, tmp_path, "removed.npz", split=np.delete(split, last), rule=z["rule"][:-1],
+                 bound=z["bound"][:-1], info=z["info"][:-1])
+
+
+def test_certificate_of_certify_is_accepted_and_corruptions_rejected(pair_cert, tmp_path):
+    good = arb.recheck_certificate(pair_cert)
+    assert good.ok, good.failures
+    h = json.loads(str(np.load(pair_cert)["header"]))
+    assert good.leaves == int(np.count_nonzero(np.load(pair_cert)["split"] == -1)) and h["coordinates"] == "relative"
+    bad = arb.recheck_certificate(_raised(pair_cert, tmp_path))
+    assert not bad.ok and any("claimed bound" in f for f in bad.failures)
+    cut = arb.recheck_certificate(_leaf_removed(pair_cert, tmp_path))
+    assert not cut.ok
+
+
+def test_cli_recheck_exit_codes(pair_cert, tmp_path, capsys):
+    assert main(["certify", "--recheck", str(pair_cert), "--workers", "1"]) == 0
+    capsys.readouterr()
+    assert main(["certify", "--recheck", str(_raised(pair_cert, tmp_path)), "--workers", "1", "--json"]) == 1
+    data = json.loads(capsys.readouterr().out)
+    assert data["ok"] is False and data["failures"]
+    assert main(["certify", "--recheck", str(_leaf_removed(pair_cert, tmp_path)), "--workers", "1"]) == 1
+
+
+@pytest.mark.slow
+def test_triangle_complete_large_k_certificate_is_accepted(tmp_path):
+    tc = navsym.load_scenario("triangle_complete")
+    r = certify(tc, REGION, k=10000, time_limit=120, out=tmp_path / "o")
+    assert r.verdict == "certified"
+    # straddling leaves (closed on box ∩ region by the clamp) are present and accepted
+    assert arb.recheck_certificate(r.certificate).ok
+    assert not arb.recheck_certificate(_raised(r.certificate, tmp_path)).ok
+
+
+def test_refuted_witness_is_confirmed_by_arb():
+    sc = navsym.load_scenario("triangle")
+    r = certify(sc, REGION, k=2, time_limit=60)
+    assert r.verdict == "refuted"
+    w = r.witness
+    chk = arb.verify_witness(sc, REGION.to_dict(), np.asarray(w["configuration"]), w["k"])
+    assert chk.ok and chk.in_region and chk.S_upper < 0
+    # the engine records the same check: both evaluators agree
+    assert w["arb"]["ok"] is True and w["arb"]["S_upper"] < 0
