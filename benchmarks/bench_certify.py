@@ -16,12 +16,20 @@ Cases
    = epsilon, absolute coordinates), k = the scenario's and ``--k-active`` (default 25.3, 100),
    within the cap.
 
-Run: ``python benchmarks/bench_certify.py [--cap 120] [--cases 1 2 3 4]``.
+0. (``--cases 0``) ``triangle_complete`` at ``--k-variants`` (default 1000): the enclosure variants
+   side by side in one run (same machine load): no constraint propagation (the squared distances
+   not clamped to the region), clamp, clamp + log-derivative form (the default), log-derivative
+   form alone, and the default with the mean-value form; boxes and CPU seconds, and the ratio to
+   the default.
+
+Run: ``python benchmarks/bench_certify.py [--cap 120] [--cases 0 1 2 3 4]``.
 """
 
 from __future__ import annotations
 
 import argparse
+import functools
+import importlib
 import time
 
 import navsym
@@ -44,6 +52,7 @@ def main() -> None:
     ap.add_argument("--cases", type=int, nargs="*", default=[1, 2, 3, 4])
     ap.add_argument("--k-active", type=float, nargs="*", default=[25.3, 100.0],
                     help="case 4: k tried besides the scenario's (default 25.3 100)")
+    ap.add_argument("--k-variants", type=float, default=1000.0, help="case 0: the k of the variant comparison")
     args = ap.parse_args()
     print(f"bench_certify: {time.strftime('%Y-%m-%d %H:%M:%S UTC', time.gmtime())}, cap {args.cap:g} CPU s per case, "
           f"{args.cap_find_k:g} CPU s for --find-k")
@@ -51,6 +60,8 @@ def main() -> None:
           f"{'target':>7} {'':<7} notes")
     tc = navsym.load_scenario("triangle_complete")
     inactive = Region(epsilon=0.02, boundary_clearance=0.2)
+    if 0 in args.cases:
+        _variants(tc, inactive, args.k_variants, args.cap)
     if 1 in args.cases:
         c0, t0 = time.process_time(), time.monotonic()
         r = certify(tc, inactive, k=100, time_limit=args.cap, clock="cpu")
@@ -82,6 +93,32 @@ def main() -> None:
                 r = certify(sc, Region(epsilon=0.02), k=k, time_limit=args.cap, clock="cpu")
                 _row(f"{name} k={k:g}, boundary active ({sc.n_agents * sc.dim}-D)", r.verdict, r.boxes,
                      time.monotonic() - t0, time.process_time() - c0, None, _note(r))
+
+
+def _variants(tc, region, k, cap) -> None:
+    """Case 0: one k, the enclosure variants of navsym.certify.problem.Spec in one run."""
+    engine = importlib.import_module("navsym.certify.engine")
+    from navsym.certify.problem import Spec
+
+    variants = [("default (clamp + log form + model graph)", {}, {}),
+                ("no clamp, model graph only (before)", {"clamp": False, "log_form": False}, {}),
+                ("clamp, model graph only", {"log_form": False}, {}),
+                ("clamp, log form only", {"model_form": False}, {}),
+                ("default + mean-value form", {}, {"mean_value": True})]
+    base = None
+    original = engine.Spec
+    try:
+        for name, spec_kw, kw in variants:
+            engine.Spec = functools.partial(Spec, **spec_kw)
+            c0, t0 = time.process_time(), time.monotonic()
+            r = certify(tc, region, k=k, time_limit=cap, clock="cpu", **kw)
+            cpu = time.process_time() - c0
+            if base is None:
+                base = (cpu, r.boxes)
+            _row(f"k={k:g}: {name}", r.verdict, r.boxes, time.monotonic() - t0, cpu, None,
+                 f"x{cpu / base[0]:.2f} CPU, x{r.boxes / base[1]:.2f} boxes of the default; " + _note(r))
+    finally:
+        engine.Spec = original
 
 
 def _note(r) -> str:

@@ -53,12 +53,13 @@ class Spec:
     monotone: bool = True   # monotone enclosures of univariate chains (the proximity terms)
     clamp: bool = True      # squared distances intersected with the region's ranges
     log_form: bool = True   # also enclose the log-derivative form of the same P_i (intersected)
+    model_form: bool = True  # enclose the model's own graph of S (with log_form: intersected)
 
     @property
     def key(self) -> tuple:
         return ("navsym.certify", self.scenario_json, self.region_json, self.statement,
                 self.coordinates, self.k_coordinate, self.mean_value, self.monotone, self.clamp,
-                self.log_form)
+                self.log_form, self.model_form)
 
 
 def gamma_min_of(sc: Scenario) -> float:
@@ -378,15 +379,26 @@ class Problem:
         """Lower and upper bounds of the statement's function(s) on boxes: (B, n_out) each, and a
         split score per coordinate (B, D)."""
         xl, xh = lo[:, :self.Dq], hi[:, :self.Dq]
-        flags: dict = {}
-        res = self.f_box([xl, kl], [xh, kh], flags)
-        flo, fhi = res[0]
-        clamped = flags["clamped"]
+        B = len(lo)
+        flo = np.full((B, self.n_out), -np.inf)
+        fhi = np.full((B, self.n_out), np.inf)
+        clamped = np.zeros(B, bool)
+        empty = np.zeros(B, bool)
+        res = None
+        if self.spec.model_form or self.spec.mean_value or self.f_log is None:
+            flags: dict = {}
+            res = self.f_box([xl, kl], [xh, kh], flags)
+            flo, fhi = res[0]
+            clamped |= flags["clamped"]
+            empty |= flags["empty"]
         if self.f_log is not None:
-            (llo, lhi), = self.f_log([xl, kl], [xh, kh])
+            lflags: dict = {}
+            (llo, lhi), = self.f_log([xl, kl], [xh, kh], lflags)
             flo, fhi = np.maximum(flo, llo), np.minimum(fhi, lhi)
+            clamped |= lflags["clamped"]
+            empty |= lflags["empty"]
         # no point of the box meets the clamps: rule 1's own test decides such boxes, not rule 0
-        flo = np.where(flags["empty"][:, None], -np.inf, flo)
+        flo = np.where(empty[:, None], -np.inf, flo)
         w = xh - xl
         if self.spec.mean_value:
             c = 0.5 * (xl + xh)
