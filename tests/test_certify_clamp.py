@@ -130,3 +130,39 @@ def test_arb_clamp_contains_sampled_values_and_rejects_an_empty_box():
     x = (tc.positions[1:] - tc.positions[0]).reshape(-1)
     x[2:] = x[:2] + 0.005
     assert _arb_clamped(tc, x - 1e-3, x + 1e-3, k) is None
+
+
+@pytest.mark.parametrize("name,coords,boundary", [("triangle_complete", "relative", False),
+                                                  ("triangle", "absolute", True),
+                                                  ("obstacle", "absolute", True)])
+def test_log_derivative_forms_equal_the_model_P(name, coords, boundary):
+    """The alternative algebraic forms intersected with the model graph are the same function:
+    compared with the model's P (CasADi point evaluation of navsym.model) at region points."""
+    import casadi as ca
+
+    from navsym.certify.problem import log_derivative_P
+
+    sc = _obstacle_scenario() if name == "obstacle" else navsym.load_scenario(name)
+    N, n = sc.n_agents, sc.dim
+    q = ca.SX.sym("q", N * n)
+    k = ca.SX.sym("k")
+    forms = [ca.Function("f", [q, k], [log_derivative_P(sc, q, k, boundary=boundary, expanded=e)])
+             for e in (False, True)]
+    P = symbolic_functions(sc)["P"]
+    rng = np.random.default_rng(2)
+    done = 0
+    while done < 60:
+        Q = rng.uniform(-0.75, 0.75, (N, n))
+        if coords == "relative":
+            Q = sc.positions + rng.normal(scale=0.08, size=(N, n))
+        if min(np.linalg.norm(Q[i] - Q[j]) for i in range(N) for j in range(i)) < EPS:
+            continue
+        if np.linalg.norm(Q, axis=1).max() > sc.R - 0.2 or (
+                sc.n_obstacles and np.min(np.linalg.norm(Q - np.asarray(sc.obstacles[0]), axis=1)) < EPS):
+            continue
+        kk = float(rng.choice([2.0, 30.0, 1000.0]))
+        ref = np.asarray(P(Q.reshape(-1), [kk, sc.K])).reshape(-1)
+        for F in forms:
+            v = np.asarray(F(Q.reshape(-1), kk)).reshape(-1)
+            assert np.allclose(v, ref, rtol=1e-9, atol=1e-12 * (1 + np.abs(ref).max())), (Q, kk, v, ref)
+        done += 1

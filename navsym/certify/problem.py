@@ -54,12 +54,13 @@ class Spec:
     clamp: bool = True      # squared distances intersected with the region's ranges
     log_form: bool = True   # also enclose the log-derivative form of the same P_i (intersected)
     model_form: bool = True  # enclose the model's own graph of S (with log_form: intersected)
+    expanded_form: bool = False  # also the expanded log-derivative form (log_derivative_P)
 
     @property
     def key(self) -> tuple:
         return ("navsym.certify", self.scenario_json, self.region_json, self.statement,
                 self.coordinates, self.k_coordinate, self.mean_value, self.monotone, self.clamp,
-                self.log_form, self.model_form)
+                self.log_form, self.model_form, self.expanded_form)
 
 
 def gamma_min_of(sc: Scenario) -> float:
@@ -105,7 +106,7 @@ def gamma_min_of(sc: Scenario) -> float:
     return float(hi[0, 0])
 
 
-def log_derivative_P(sc: Scenario, q: ca.SX, k: ca.SX, boundary: bool = True) -> ca.SX:
+def log_derivative_P(sc: Scenario, q: ca.SX, k: ca.SX, boundary: bool = True, expanded: bool = False) -> ca.SX:
     """P_i of the model in the log-derivative form: the same function, another algebraic form.
 
     With beta = prod_f b_f(s_f), every factor a proximity function of one squared distance s_f
@@ -121,6 +122,16 @@ def log_derivative_P(sc: Scenario, q: ca.SX, k: ca.SX, boundary: bool = True) ->
     so the monotone chains of :class:`IntervalFunction` enclose them tightly.  The factors are
     navsym.potentials' own builders applied to a scalar symbol.  ``boundary=False`` leaves the
     boundary factors out (relative coordinates, where they are 1 on the region).
+
+    ``expanded=True``: the dot product written out, with a = gamma_d beta^(1/k) / k,
+    b = gamma_di beta_i^(1/k) / k, h_f = b_f'/b_f and g_f = grad_i s_f::
+
+        P_i = e^(-beta^(1/k) - beta_i^(1/k)) [|x_i|^2 - (a + b) sum_f h_f <x_i, g_f>
+                                            + a b (sum_f 4 s_f h_f^2 + 2 sum_{f<g} h_f h_g <g_f, g_g>)]
+
+    using |g_f|^2 = 4 s_f (g_f is twice a difference vector whose squared norm is s_f): the
+    dominant term near a contact, 4 s_f h_f^2, is then univariate in s_f, free of the direction
+    of the contact inside the box.
     """
     from .. import potentials as pot
 
@@ -136,6 +147,8 @@ def log_derivative_P(sc: Scenario, q: ca.SX, k: ca.SX, boundary: bool = True) ->
     logs_i = [ca.SX(0) for _ in range(N)]
     L = [ca.SX.zeros(n) for _ in range(N)]
 
+    terms: list[list[tuple]] = [[] for _ in range(N)]  # per agent: (h_f, g_f, s_f)
+
     def factor(F, s_expr, grads):
         nonlocal logs_all
         lg, h = F(s_expr)
@@ -143,6 +156,7 @@ def log_derivative_P(sc: Scenario, q: ca.SX, k: ca.SX, boundary: bool = True) ->
         for i, g in grads.items():
             logs_i[i] = logs_i[i] + lg
             L[i] = L[i] + h * g
+            terms[i].append((h, g, s_expr))
 
     for i in range(N):
         for j in range(i + 1, N):
@@ -166,6 +180,18 @@ def log_derivative_P(sc: Scenario, q: ca.SX, k: ca.SX, boundary: bool = True) ->
         g_i = pot.gamma_di(qs, sc, i)
         x = X[i]
         bti = ca.exp(logs_i[i] / k)
+        if expanded:
+            a, b = gamma / k * bt, g_i / k * bti
+            T = terms[i]
+            cross = ca.SX(0)
+            quad = ca.SX(0)
+            for f, (hf, gf, sf) in enumerate(T):
+                cross = cross + hf * ca.dot(x, gf)
+                quad = quad + 4 * sf * (hf * hf)
+                for hg, gg, _ in T[f + 1:]:
+                    quad = quad + 2 * (hf * hg) * ca.dot(gf, gg)
+            P.append(ca.exp(-bt - bti) * (ca.dot(x, x) - (a + b) * cross + a * b * quad))
+            continue
         gp = ca.exp(-bt) * (x - gamma / k * bt * L[i])
         gpi = ca.exp(-bti) * (x - g_i / k * bti * L[i])
         P.append(ca.dot(gp, gpi))
@@ -243,6 +269,11 @@ class Problem:
             P = log_derivative_P(sc, q, kk, boundary=not self.relative)
             self.f_log = IntervalFunction(ca.Function("cert_log", [x, kk], [ca.sum1(P) if name == "S" else P],
                                                       {"cse": True}), monotone=spec.monotone)
+        self.f_exp = None
+        if spec.expanded_form:
+            P = log_derivative_P(sc, q, kk, boundary=not self.relative, expanded=True)
+            self.f_exp = IntervalFunction(ca.Function("cert_exp", [x, kk], [ca.sum1(P) if name == "S" else P],
+                                                      {"cse": True}), monotone=spec.monotone)
         self.f_abs = IntervalFunction(sym[name])  # witnesses are proved in absolute coordinates
         self.n_out = out.numel()
         eps = region.epsilon
@@ -258,6 +289,8 @@ class Problem:
         self.n_clamps = self._clamp_distances(self.f_box) if spec.clamp else 0
         if spec.clamp and self.f_log is not None:
             self._clamp_distances(self.f_log)
+        if spec.clamp and self.f_exp is not None:
+            self._clamp_distances(self.f_exp)
 
     # -- constraint propagation ------------------------------------------------------------
     def _coordinate_poly(self, a: int, m: int) -> dict[tuple, Fraction]:
@@ -397,6 +430,12 @@ class Problem:
             flo, fhi = np.maximum(flo, llo), np.minimum(fhi, lhi)
             clamped |= lflags["clamped"]
             empty |= lflags["empty"]
+        if self.f_exp is not None:
+            eflags: dict = {}
+            (elo, ehi), = self.f_exp([xl, kl], [xh, kh], eflags)
+            flo, fhi = np.maximum(flo, elo), np.minimum(fhi, ehi)
+            clamped |= eflags["clamped"]
+            empty |= eflags["empty"]
         # no point of the box meets the clamps: rule 1's own test decides such boxes, not rule 0
         flo = np.where(empty[:, None], -np.inf, flo)
         w = xh - xl
