@@ -7,9 +7,13 @@ of ``docs/certificate.md``:
 * rule 1 (outside): no point of the region in the box (every clearance test done with bounds
   rounded outward);
 * rule 2 (far, statement "S"): every distance >= d on the box;
-* rule 0 (enclosure): the interval walk of the model's S (or of every P_i) has a lower end > 0,
-  with the natural extension intersected with the mean-value form (gradient enclosure from
-  CasADi AD of the same graph).
+* rule 0 (enclosure): the interval walk of the model's S (or of every P_i) has a lower end > 0
+  on box ∩ region: every register of the graph that computes a constrained squared distance
+  (found by exact polynomial identity) is intersected with its range on the region (constraint
+  propagation, :meth:`Problem._clamp_distances`); the model graph's enclosure is intersected with
+  that of the log-derivative form of the same P_i (:func:`log_derivative_P`), and optionally
+  with the mean-value form (gradient enclosure from CasADi AD of the model graph, used only on
+  boxes where no clamp acted).
 
 Otherwise the box is split (widest scaled coordinate, or the largest gradient-width product
 when the mean-value form is on) and its centre is tried as a witness.
