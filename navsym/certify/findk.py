@@ -87,7 +87,8 @@ class CertifiedK:
             import numpy as np
 
             w = {"configuration": np.asarray(self.witness["configuration"]).tolist(),
-                 "S_upper": self.witness["S_upper"], "k": self.witness["k"]}
+                 "S_upper": self.witness["S_upper"], "k": self.witness["k"],
+                 "arb": self.witness.get("arb")}
         return {"status": self.status, "k_refuted": self.k_refuted, "k_certified": self.k_certified,
                 "relative_width": self.relative_width, "target_relative_width": self.rel_width,
                 "witness": w, "certificate": self.certificate, "undecided": self.undecided,
