@@ -95,3 +95,20 @@ def test_refuted_witness_is_confirmed_by_arb():
     assert chk.ok and chk.in_region and chk.S_upper < 0
     # the engine records the same check: both evaluators agree
     assert w["arb"]["ok"] is True and w["arb"]["S_upper"] < 0
+
+
+def test_straddling_leaf_bound_raised_is_rejected(pair_cert, tmp_path):
+    """A rule-0 leaf cut by the clearance circle |x| = epsilon (closed on box ∩ region only):
+    its true bound is accepted, a raised one is not."""
+    z = np.load(pair_cert)
+    h = json.loads(str(z["header"]))
+    LO, HI = arb._replay(z["split"], np.asarray(h["domain"]["lo"]), np.asarray(h["domain"]["hi"]))
+    near = np.maximum(np.maximum(LO, -HI), 0.0)  # the smallest |x_m| on each box
+    far = np.maximum(np.abs(LO), np.abs(HI))
+    straddle = (np.linalg.norm(near, axis=1) < 0.02) & (np.linalg.norm(far, axis=1) > 0.02) & (z["rule"] == 0)
+    assert straddle.any()  # the clamp closes such leaves
+    i = int(np.flatnonzero(straddle)[0])
+    bound = z["bound"].copy()
+    bound[i] = bound[i] * 1e6 + 1e6
+    bad = arb.recheck_certificate(_copy(pair_cert, tmp_path, "straddle.npz", bound=bound))
+    assert not bad.ok and bad.n_failures == 1 and f"leaf {i} " in bad.failures[0]
