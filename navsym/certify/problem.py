@@ -7,9 +7,13 @@ of ``docs/certificate.md``:
 * rule 1 (outside): no point of the region in the box (every clearance test done with bounds
   rounded outward);
 * rule 2 (far, statement "S"): every distance >= d on the box;
-* rule 0 (enclosure): the interval walk of the model's S (or of every P_i) has a lower end > 0,
-  with the natural extension intersected with the mean-value form (gradient enclosure from
-  CasADi AD of the same graph).
+* rule 0 (enclosure): the interval walk of the model's S (or of every P_i) has a lower end > 0
+  on box ∩ region: every register of the graph that computes a constrained squared distance
+  (found by exact polynomial identity) is intersected with its range on the region (constraint
+  propagation, :meth:`Problem._clamp_distances`); the model graph's enclosure is intersected with
+  that of the log-derivative form of the same P_i (:func:`log_derivative_P`), and optionally
+  with the mean-value form (gradient enclosure from CasADi AD of the model graph, used only on
+  boxes where no clamp acted).
 
 Otherwise the box is split (widest scaled coordinate, or the largest gradient-width product
 when the mean-value form is on) and its centre is tried as a witness.
@@ -51,11 +55,16 @@ class Spec:
     k_coordinate: bool      # last coordinate is t = 1/k
     mean_value: bool = True
     monotone: bool = True   # monotone enclosures of univariate chains (the proximity terms)
+    clamp: bool = True      # squared distances intersected with the region's ranges
+    log_form: bool = True   # also enclose the log-derivative form of the same P_i (intersected)
+    model_form: bool = True  # enclose the model's own graph of S (with log_form: intersected)
+    expanded_form: bool = False  # also the expanded log-derivative form (log_derivative_P)
 
     @property
     def key(self) -> tuple:
         return ("navsym.certify", self.scenario_json, self.region_json, self.statement,
-                self.coordinates, self.k_coordinate, self.mean_value, self.monotone)
+                self.coordinates, self.k_coordinate, self.mean_value, self.monotone, self.clamp,
+                self.log_form, self.model_form, self.expanded_form)
 
 
 def gamma_min_of(sc: Scenario) -> float:
@@ -99,6 +108,98 @@ def gamma_min_of(sc: Scenario) -> float:
     g = IntervalFunction(symbolic_functions(sc)["gamma_d"])
     (lo, hi), = g([q, np.array([1.0, 1.0])], [q, np.array([1.0, 1.0])])
     return float(hi[0, 0])
+
+
+def log_derivative_P(sc: Scenario, q: ca.SX, k: ca.SX, boundary: bool = True, expanded: bool = False) -> ca.SX:
+    """P_i of the model in the log-derivative form: the same function, another algebraic form.
+
+    With beta = prod_f b_f(s_f), every factor a proximity function of one squared distance s_f
+    (agent-agent, agent-obstacle, and ||q_i||^2 for the boundary term), and
+    L_i = grad_i log beta = sum_{f involving i} (b_f'/b_f)(s_f) grad_i s_f (= grad_i log beta_i)::
+
+        grad_i phi   = e^(-beta^(1/k))   [x_i - (gamma_d  / k) beta^(1/k)   L_i]
+        grad_i phi_i = e^(-beta_i^(1/k)) [x_i - (gamma_di / k) beta_i^(1/k) L_i]
+
+    with beta^(1/k) = exp(sum_f log b_f / k).  Algebraically identical to (10) and (12) where
+    every b_f > 0 (away from contact, which the region's clearance excludes), but free of the
+    dependency between beta^(1/k - 1) and grad beta: log b_f and b_f'/b_f are univariate in s_f,
+    so the monotone chains of :class:`IntervalFunction` enclose them tightly.  The factors are
+    navsym.potentials' own builders applied to a scalar symbol.  ``boundary=False`` leaves the
+    boundary factors out (relative coordinates, where they are 1 on the region).
+
+    ``expanded=True``: the dot product written out, with a = gamma_d beta^(1/k) / k,
+    b = gamma_di beta_i^(1/k) / k, h_f = b_f'/b_f and g_f = grad_i s_f::
+
+        P_i = e^(-beta^(1/k) - beta_i^(1/k)) [|x_i|^2 - (a + b) sum_f h_f <x_i, g_f>
+                                            + a b (sum_f 4 s_f h_f^2 + 2 sum_{f<g} h_f h_g <g_f, g_g>)]
+
+    using |g_f|^2 = 4 s_f (g_f is twice a difference vector whose squared norm is s_f): the
+    dominant term near a contact, 4 s_f h_f^2, is then univariate in s_f, free of the direction
+    of the contact inside the box.
+    """
+    from .. import potentials as pot
+
+    N, n = sc.n_agents, sc.dim
+    qs = pot.agent_columns(q, N, n)
+    s = ca.SX.sym("s")
+    prox = pot.proximity(s, sc.d, sc.lam, sc.lam_is_default)
+    F_pair = ca.Function("logb", [s], [ca.log(prox), ca.jacobian(prox, s) / prox])
+    rho = ca.vertcat(ca.sqrt(s), ca.DM.zeros(n - 1)) if n > 1 else ca.sqrt(s)
+    b0 = pot.beta_boundary(rho, sc)
+    F_bnd = ca.Function("logb0", [s], [ca.log(b0), ca.jacobian(b0, s) / b0])
+    logs_all = ca.SX(0)
+    logs_i = [ca.SX(0) for _ in range(N)]
+    L = [ca.SX.zeros(n) for _ in range(N)]
+
+    terms: list[list[tuple]] = [[] for _ in range(N)]  # per agent: (h_f, g_f, s_f)
+
+    def factor(F, s_expr, grads):
+        nonlocal logs_all
+        lg, h = F(s_expr)
+        logs_all = logs_all + lg
+        for i, g in grads.items():
+            logs_i[i] = logs_i[i] + lg
+            L[i] = L[i] + h * g
+            terms[i].append((h, g, s_expr))
+
+    for i in range(N):
+        for j in range(i + 1, N):
+            e = qs[i] - qs[j]
+            factor(F_pair, ca.dot(e, e), {i: 2 * e, j: -2 * e})
+        for p in sc.obstacles:
+            e = qs[i] - ca.DM(np.asarray(p, dtype=float))
+            factor(F_pair, ca.dot(e, e), {i: 2 * e})
+        if boundary:
+            factor(F_bnd, ca.dot(qs[i], qs[i]), {i: 2 * qs[i]})
+    gamma = pot.gamma_d(qs, sc)
+    bt = ca.exp(logs_all / k)
+    # x_i = grad_i gamma_di = grad_i gamma_d (11): gamma_ij = ||q_i - q_j - c_ij||^2
+    X = [ca.SX.zeros(n) for _ in range(N)]
+    for a, b, c in sc.edges:
+        v = qs[a] - qs[b] - ca.DM(np.asarray(c, dtype=float))
+        X[a] = X[a] + 2 * v
+        X[b] = X[b] - 2 * v
+    P = []
+    for i in range(N):
+        g_i = pot.gamma_di(qs, sc, i)
+        x = X[i]
+        bti = ca.exp(logs_i[i] / k)
+        if expanded:
+            a, b = gamma / k * bt, g_i / k * bti
+            T = terms[i]
+            cross = ca.SX(0)
+            quad = ca.SX(0)
+            for f, (hf, gf, sf) in enumerate(T):
+                cross = cross + hf * ca.dot(x, gf)
+                quad = quad + 4 * sf * (hf * hf)
+                for hg, gg, _ in T[f + 1:]:
+                    quad = quad + 2 * (hf * hg) * ca.dot(gf, gg)
+            P.append(ca.exp(-bt - bti) * (ca.dot(x, x) - (a + b) * cross + a * b * quad))
+            continue
+        gp = ca.exp(-bt) * (x - gamma / k * bt * L[i])
+        gpi = ca.exp(-bti) * (x - g_i / k * bti * L[i])
+        P.append(ca.dot(gp, gpi))
+    return ca.vertcat(*P)
 
 
 def check_region(region: Region, sc: Scenario) -> None:
@@ -167,6 +268,16 @@ class Problem:
         self.f_box = IntervalFunction(ca.Function("cert_box", [x, kk], outs, {"cse": True}),
                                       monotone=spec.monotone)
         self.f_point = IntervalFunction(ca.Function("cert_point", [x, kk], [out], {"cse": True}))
+        self.f_log = None
+        if spec.log_form:
+            P = log_derivative_P(sc, q, kk, boundary=not self.relative)
+            self.f_log = IntervalFunction(ca.Function("cert_log", [x, kk], [ca.sum1(P) if name == "S" else P],
+                                                      {"cse": True}), monotone=spec.monotone)
+        self.f_exp = None
+        if spec.expanded_form:
+            P = log_derivative_P(sc, q, kk, boundary=not self.relative, expanded=True)
+            self.f_exp = IntervalFunction(ca.Function("cert_exp", [x, kk], [ca.sum1(P) if name == "S" else P],
+                                                      {"cse": True}), monotone=spec.monotone)
         self.f_abs = IntervalFunction(sym[name])  # witnesses are proved in absolute coordinates
         self.n_out = out.numel()
         eps = region.epsilon
@@ -179,6 +290,59 @@ class Problem:
         rd = down(np.float64(sc.R - sc.d))
         self.rd2_lo = float(down(rd * rd)) if sc.R > sc.d else -1.0
         self.obst = np.asarray(sc.obstacles, dtype=float).reshape(-1, self.n)
+        self.n_clamps = self._clamp_distances(self.f_box) if spec.clamp else 0
+        if spec.clamp and self.f_log is not None:
+            self._clamp_distances(self.f_log)
+        if spec.clamp and self.f_exp is not None:
+            self._clamp_distances(self.f_exp)
+
+    # -- constraint propagation ------------------------------------------------------------
+    def _coordinate_poly(self, a: int, m: int) -> dict[tuple, Fraction]:
+        """Coordinate m of agent a as a polynomial in the inputs of ``f_box`` (input 0 = x)."""
+        if self.relative:
+            return {} if a == 0 else {((0, (a - 1) * self.n + m),): Fraction(1)}
+        return {((0, a * self.n + m),): Fraction(1)}
+
+    def _sq_poly(self, a: int, p: list) -> dict[tuple, Fraction]:
+        """||q_a - p||^2 exactly, p a list of n polynomials."""
+        out: dict[tuple, Fraction] = {}
+        for m in range(self.n):
+            diff = dict(self._coordinate_poly(a, m))
+            for mono, c in p[m].items():
+                diff[mono] = diff.get(mono, Fraction(0)) - c
+            for m1, c1 in diff.items():
+                for m2, c2 in diff.items():
+                    mono = tuple(sorted(m1 + m2))
+                    out[mono] = out.get(mono, Fraction(0)) + c1 * c2
+        return {mono: c for mono, c in out.items() if c != 0}
+
+    def _clamp_distances(self, F: IntervalFunction) -> int:
+        """Intersect every register of ``f_box`` computing a constrained squared distance with
+        the region's range of it (docs/certificate.md, rule 0: the enclosure is over box ∩ region).
+
+        The registers are recognised by exact polynomial equality (:meth:`IntervalFunction.quadratics`):
+        r_ab^2 and ||q_a - p_t||^2 get [epsilon^2, inf), and in absolute coordinates ||q_a||^2 gets
+        [0, (R - b)^2], bounds rounded outward.  Returns the number of registers clamped.
+        """
+        key = lambda P: tuple(sorted(P.items()))  # noqa: E731
+        want: dict[tuple, tuple[float, float]] = {}
+        for a in range(self.N):
+            for b in range(a + 1, self.N):
+                P = self._sq_poly(a, [self._coordinate_poly(b, m) for m in range(self.n)])
+                want[key(P)] = (self.eps2_lo, np.inf)
+            for t in range(len(self.obst)):
+                P = self._sq_poly(a, [{(): Fraction(float(c))} if c != 0 else {} for c in self.obst[t]])
+                want[key(P)] = (self.eps2_lo, np.inf)
+            if not self.relative:
+                P = self._sq_poly(a, [{} for _ in range(self.n)])
+                want[key(P)] = (0.0, self.rb2_hi)
+        count = 0
+        for v, P in F.quadratics().items():
+            rng = want.get(key(P))
+            if rng is not None:
+                F.clamp(v, *rng)
+                count += 1
+        return count
 
     # -- geometry on boxes (interval arithmetic in numpy) ---------------------------------
     def positions(self, lo: np.ndarray, hi: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -252,8 +416,32 @@ class Problem:
         """Lower and upper bounds of the statement's function(s) on boxes: (B, n_out) each, and a
         split score per coordinate (B, D)."""
         xl, xh = lo[:, :self.Dq], hi[:, :self.Dq]
-        res = self.f_box([xl, kl], [xh, kh])
-        flo, fhi = res[0]
+        B = len(lo)
+        flo = np.full((B, self.n_out), -np.inf)
+        fhi = np.full((B, self.n_out), np.inf)
+        clamped = np.zeros(B, bool)
+        empty = np.zeros(B, bool)
+        res = None
+        if self.spec.model_form or self.spec.mean_value or self.f_log is None:
+            flags: dict = {}
+            res = self.f_box([xl, kl], [xh, kh], flags)
+            flo, fhi = res[0]
+            clamped |= flags["clamped"]
+            empty |= flags["empty"]
+        if self.f_log is not None:
+            lflags: dict = {}
+            (llo, lhi), = self.f_log([xl, kl], [xh, kh], lflags)
+            flo, fhi = np.maximum(flo, llo), np.minimum(fhi, lhi)
+            clamped |= lflags["clamped"]
+            empty |= lflags["empty"]
+        if self.f_exp is not None:
+            eflags: dict = {}
+            (elo, ehi), = self.f_exp([xl, kl], [xh, kh], eflags)
+            flo, fhi = np.maximum(flo, elo), np.minimum(fhi, ehi)
+            clamped |= eflags["clamped"]
+            empty |= eflags["empty"]
+        # no point of the box meets the clamps: rule 1's own test decides such boxes, not rule 0
+        flo = np.where(empty[:, None], -np.inf, flo)
         w = xh - xl
         if self.spec.mean_value:
             c = 0.5 * (xl + xh)
@@ -271,6 +459,10 @@ class Problem:
             slo, shi = clo, chi
             for j in range(self.Dq):
                 slo, shi = down(slo + down(plo[:, :, j])), up(shi + up(phi_[:, :, j]))
+            # the mean-value form needs the gradient on the whole segment from the centre, which
+            # may leave the region: where a clamp acted, the clamped gradient does not bound it
+            slo = np.where(clamped[:, None], -np.inf, slo)
+            shi = np.where(clamped[:, None], np.inf, shi)
             flo, fhi = np.maximum(flo, slo), np.minimum(fhi, shi)
             mag = np.maximum(np.abs(glo), np.abs(ghi)).max(1)  # (B, Dq)
             score = mag * w
