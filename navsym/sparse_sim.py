@@ -30,15 +30,7 @@ from .trajectory import Trajectory
 
 __all__ = ["simulate_sparse"]
 
-_A = (
-    (1 / 5,),
-    (3 / 40, 9 / 40),
-    (44 / 45, -56 / 15, 32 / 9),
-    (19372 / 6561, -25360 / 2187, 64448 / 6561, -212 / 729),
-    (9017 / 3168, -355 / 33, 46732 / 5247, 49 / 176, -5103 / 18656),
-    (35 / 384, 0.0, 500 / 1113, 125 / 192, -2187 / 6784, 11 / 84),
-)
-_E = (71 / 57600, 0.0, -71 / 16695, 71 / 1920, -17253 / 339200, 22 / 525, -1 / 40)
+from .simulate import _A, _E  # the one Dormand-Prince 5(4) tableau (simulate imports this module lazily)
 
 
 def _segment_min(r0: np.ndarray, r1: np.ndarray) -> np.ndarray:
