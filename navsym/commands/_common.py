@@ -134,6 +134,32 @@ def add_output_options(p: argparse.ArgumentParser, what: str, default: str | Non
     p.add_argument("--force", action="store_true", help="replace files of an earlier run in --out")
 
 
+def add_executor_options(p: argparse.ArgumentParser) -> None:
+    """--workers W | --scheduler ADDR: where the independent tasks of a sweep run (navsym.executor)."""
+    g = p.add_mutually_exclusive_group()
+    g.add_argument("--workers", type=count, default=None, metavar="W",
+                   help="local worker processes (default: the cores this process may use; 1 = this process)")
+    g.add_argument("--scheduler", default=None, metavar="ADDR",
+                   help="a Dask distributed scheduler address (start one with `dask scheduler`, workers with "
+                        "`dask worker ADDR`) instead of local processes")
+
+
+def write_results(out_dir: Path, stem: str, data: dict, text: str) -> None:
+    """``STEM.json`` (the result, JSON) and ``summary.txt`` (the human summary) into ``out_dir``."""
+    (out_dir / f"{stem}.json").write_text(json.dumps(data, indent=1, default=_json_default) + "\n")
+    (out_dir / "summary.txt").write_text(text)
+
+
+def print_results(args: argparse.Namespace, data: dict, text: str, final: Path) -> None:
+    """--json: the result on stdout; otherwise the summary and the files written into ``final``."""
+    if args.json:
+        print_json(data)
+        return
+    con = console()
+    con.print(text, end="", markup=False, highlight=False)
+    con.print(f"wrote {final}/: " + ", ".join(sorted(p.name for p in final.iterdir())), markup=False)
+
+
 def add_json_option(p: argparse.ArgumentParser) -> None:
     """--json: one JSON object on stdout, progress on stderr."""
     p.add_argument("--json", action="store_true", help="print one JSON object on stdout (progress goes to stderr)")
@@ -578,8 +604,9 @@ def status(message: str, enabled: bool = True) -> Iterator[None]:
 
 __all__ = [
     "OutputExistsError", "ScenarioError", "StagedDir", "add_certify_time_option",
-    "add_json_option", "add_output_options", "add_region_options",
+    "add_executor_options", "add_json_option", "add_output_options", "add_region_options",
     "add_scenario_argument", "add_search_options", "check_search_budget", "console", "count", "number",
-    "output_dir", "output_file", "positive", "prepare_out_dir", "print_json", "progress", "region_from_args",
-    "scenario_from_args", "status",
+    "output_dir", "output_file", "positive", "prepare_out_dir", "print_json", "print_results", "progress",
+    "region_from_args",
+    "scenario_from_args", "status", "write_results",
 ]

@@ -45,12 +45,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--time-limit", type=float, default=600.0, metavar="S", help="budget in seconds (default 600)")
     p.add_argument("--max-boxes", type=int, default=None, metavar="M", help="budget in boxes")
     p.add_argument("--rel-width", type=float, default=0.15, help="--find-k: relative bracket width (default 0.15)")
-    ex = p.add_mutually_exclusive_group()
-    ex.add_argument("--workers", type=int, default=None, metavar="W",
-                    help="local worker processes (default: the number of cores; 1 = this process)")
-    ex.add_argument("--scheduler", default=None, metavar="ADDR",
-                    help="a Dask scheduler address (start one with `dask scheduler`, workers with "
-                         "`dask worker ADDR`)")
+    _common.add_executor_options(p)
     p.add_argument("--out", default=None, metavar="DIR",
                    help="write certificate.npz and certify.json here (default certificates/SCENARIO)")
     p.add_argument("--force", action="store_true", help="overwrite files in --out")

@@ -6,7 +6,6 @@ Exit status 0 (a search result: evidence, not a verdict), 2 bad input.
 from __future__ import annotations
 
 import argparse
-import json
 from pathlib import Path
 
 from ..equilibria import find_equilibria
@@ -28,8 +27,8 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--out", metavar="DIR", default=None,
                    help="write equilibria.json, summary.txt and one scenario TOML per equilibrium "
                         "(default equilibria_SCENARIO)")
-    p.add_argument("--force", action="store_true", help="overwrite existing output files in DIR")
-    p.add_argument("--json", action="store_true", help="print one JSON object on stdout")
+    p.add_argument("--force", action="store_true", help="replace files of an earlier run in --out")
+    _common.add_json_option(p)
     p.add_argument("--interpreted", action="store_true", help="CasADi's SX VM instead of compiled C")
     p.set_defaults(func=run)
 
@@ -60,13 +59,6 @@ def run(args: argparse.Namespace) -> int:
             files.append(str(final / f.name))
         d = {**res.to_dict(), "scenario_files": files, "out": str(final)}
         text = res.summary_text()
-        (out_dir / "equilibria.json").write_text(json.dumps(d, indent=1, default=_common._json_default) + "\n")
-        (out_dir / "summary.txt").write_text(text)
-    out_dir = staged.final
-    if args.json:
-        _common.print_json(d)
-    else:
-        con = _common.console()
-        con.print(text, end="", markup=False, highlight=False)
-        con.print(f"wrote {out_dir}/: " + ", ".join(sorted(p.name for p in out_dir.iterdir())), markup=False)
+        _common.write_results(out_dir, "equilibria", d, text)
+    _common.print_results(args, d, text, staged.final)
     return 0

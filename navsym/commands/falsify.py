@@ -7,7 +7,6 @@ Exit status: 1 falsified (a simulated counterexample), 3 not falsified within th
 from __future__ import annotations
 
 import argparse
-import json
 from pathlib import Path
 
 from ..errors import ParameterError
@@ -18,15 +17,6 @@ from . import _common
 
 FIGURES = ("trajectories", "distances", "phi", "S")
 EXIT_FALSIFIED, EXIT_UNDECIDED = 1, 3
-
-
-def add_executor_arguments(p: argparse.ArgumentParser) -> None:
-    """--workers W | --scheduler ADDR (shared by falsify and montecarlo)."""
-    g = p.add_mutually_exclusive_group()
-    g.add_argument("--workers", type=int, default=None,
-                   help="local worker processes (default: the cores this process may use; 1 = this process)")
-    g.add_argument("--scheduler", default=None, metavar="ADDR",
-                   help="a Dask distributed scheduler address (tcp://host:8786) instead of local processes")
 
 
 def positive_int(flag: str, value: int) -> int:
@@ -77,13 +67,13 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--no-local", action="store_true", help="skip the local stage (fixed-step AD sensitivities)")
     p.add_argument("--seed", type=_common.count, default=0,
                    help="seed (default 0): same seed, same result on every executor")
-    add_executor_arguments(p)
+    _common.add_executor_options(p)
     p.add_argument("--out", metavar="DIR", default=None,
                    help="write falsify.json, summary.txt, the start as a scenario TOML, figures and an animation "
                         "(default falsify_SCENARIO_PROPERTY)")
     p.add_argument("--no-animation", action="store_true", help="do not write the animation")
-    p.add_argument("--force", action="store_true", help="overwrite existing output files in DIR")
-    p.add_argument("--json", action="store_true", help="print one JSON object on stdout")
+    p.add_argument("--force", action="store_true", help="replace files of an earlier run in --out")
+    _common.add_json_option(p)
     p.add_argument("--interpreted", action="store_true", help="CasADi's SX VM instead of compiled C")
     p.set_defaults(func=run)
 
@@ -122,13 +112,6 @@ def run(args: argparse.Namespace) -> int:
         d = {**res.to_dict(), "scenario_file": str(shown_file), "out": str(final)}
         if notes:
             d["notes"] = notes
-        (out_dir / "falsify.json").write_text(json.dumps(d, indent=1, default=_common._json_default) + "\n")
-        (out_dir / "summary.txt").write_text(text)
-    out_dir = staged.final
-    if args.json:
-        _common.print_json(d)
-    else:
-        con = _common.console()
-        con.print(text, end="", markup=False, highlight=False)
-        con.print(f"wrote {out_dir}/: " + ", ".join(sorted(p.name for p in out_dir.iterdir())), markup=False)
+        _common.write_results(out_dir, "falsify", d, text)
+    _common.print_results(args, d, text, staged.final)
     return EXIT_FALSIFIED if res.falsified else EXIT_UNDECIDED

@@ -6,7 +6,6 @@ Exit status 0 (sampling evidence, not a verdict), 2 bad input.
 from __future__ import annotations
 
 import argparse
-import json
 from pathlib import Path
 
 import numpy as np
@@ -15,7 +14,7 @@ from ..errors import ParameterError
 from ..model import build_model
 from ..montecarlo import montecarlo
 from . import _common
-from .falsify import add_executor_arguments, positive_int
+from .falsify import positive_int
 
 HISTOGRAMS = ("hist_t_converged", "hist_min_distance", "hist_phi_rise")
 
@@ -31,12 +30,12 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--clearance", type=float, default=None,
                    help="starts keep this distance to agents, obstacles and the boundary (default d/4)")
     p.add_argument("--keep-worst", type=int, default=5, help="runs closest to contact kept as scenarios (default 5)")
-    add_executor_arguments(p)
+    _common.add_executor_options(p)
     p.add_argument("--out", metavar="DIR", default=None,
                    help="write montecarlo.json, summary.txt, histograms and the worst runs as scenario TOMLs "
                         "(default montecarlo_SCENARIO)")
-    p.add_argument("--force", action="store_true", help="overwrite existing output files in DIR")
-    p.add_argument("--json", action="store_true", help="print one JSON object on stdout")
+    p.add_argument("--force", action="store_true", help="replace files of an earlier run in --out")
+    _common.add_json_option(p)
     p.add_argument("--interpreted", action="store_true", help="CasADi's SX VM instead of compiled C")
     p.set_defaults(func=run)
 
@@ -74,15 +73,8 @@ def run(args: argparse.Namespace) -> int:
             w["scenario_file"] = f
         d["out"] = str(final)
         text = res.summary_text()
-        (out_dir / "montecarlo.json").write_text(json.dumps(d, indent=1, default=_common._json_default) + "\n")
-        (out_dir / "summary.txt").write_text(text)
-    out_dir = staged.final
-    if args.json:
-        _common.print_json(d)
-    else:
-        con = _common.console()
-        con.print(text, end="", markup=False, highlight=False)
-        con.print(f"wrote {out_dir}/: " + ", ".join(sorted(p.name for p in out_dir.iterdir())), markup=False)
+        _common.write_results(out_dir, "montecarlo", d, text)
+    _common.print_results(args, d, text, staged.final)
     return 0
 
 
