@@ -290,3 +290,17 @@ def test_per_agent_statement_refuted_and_undecided_near_the_formation(pair):
     # the boxes around the formation, so a small budget ends undecided, never certified
     r = certify(pair, REGION, k=600, statement="P", max_boxes=3000)
     assert r.verdict == "undecided"
+
+
+def test_find_k_with_refutations_only_and_a_budget_that_ran_out_is_undecided(tmp_path, capsys):
+    """Refuted low k and an undecided next k leave the threshold undecided: exit 3, not 1."""
+    import json as _json
+
+    from navsym.cli import main
+
+    rc = main(["certify", "triangle", "--find-k", "--time-limit", "3", "--workers", "1", "--json",
+               "--out", str(tmp_path / "c")])
+    data = _json.loads(capsys.readouterr().out)
+    assert data["k_refuted"] is not None and data["k_certified"] is None
+    assert data["undecided"] is not None
+    assert data["verdict"] == "undecided" and rc == 3

@@ -1,7 +1,8 @@
 """``navsym certify SCENARIO``: prove or refute S > 0 on a region (rigorous), or re-check a certificate.
 
-Exit status: 0 certified (for ``--find-k``: a certified k was found), 1 refuted (no certified k),
-3 undecided, 2 bad input.  ``--recheck FILE``: 0 accepted, 1 rejected, 2 bad file.
+Exit status: 0 certified (for ``--find-k``: a certified k was found), 1 refuted (for ``--find-k``:
+every k tried was refuted), 3 undecided (for ``--find-k``: some k refuted, the next undecided), 2 bad
+input.  ``--recheck FILE``: 0 accepted, 1 rejected, 2 bad file.
 """
 
 from __future__ import annotations
@@ -99,7 +100,10 @@ def run(args: argparse.Namespace) -> int:
                          max_boxes=args.max_boxes, statement=statement, executor=executor, out=out_dir,
                          progress=progress)
             data = res.to_dict()
-            verdict = {"bracket": "certified", "certified": "certified", "refuted": "refuted",
+            # Refutations alone answer "how large must k be?" only if no k was left undecided: a budget
+            # that ran out above the refuted k leaves the threshold undecided (exit 3, not 1).
+            verdict = {"bracket": "certified", "certified": "certified",
+                       "refuted": "refuted" if res.undecided is None else "undecided",
                        "undecided": "undecided"}[res.status]
             und = res.undecided["fraction"] if res.undecided else 0.0
             data.update({"verdict": verdict, "boxes": sum(r["boxes"] for r in res.runs),
