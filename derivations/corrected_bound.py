@@ -46,7 +46,7 @@ import sympy as sp
 
 from . import _mpeval, prop_iv3
 from ._sym import LAMBDA_PAPER, d, dot, inside, is_zero, k, r, sqnorm, vec
-from .verdict import Verdict
+from .verdict import Verdict, check, verdict
 
 BETA = inside(r**2, d, LAMBDA_PAPER)
 SLOPE = sp.diff(BETA, r)                     # >= 0 on [0, d]
@@ -211,9 +211,12 @@ def verdicts() -> tuple[Verdict, ...]:
     mono = all(H_max(k1, 0.02, 0.2) <= H_max(k2, 0.02, 0.2) for k1, k2 in ((0.8, 1.5), (1.5, 3.0), (3.0, 30.0)))
     numeric_ok = all(v <= 1.0 + 1e-9 for v in num.values()) and mono
     symbolic_ok = all(cs.values()) and pos and all(fac.values())
-    return (Verdict(
+    checks = [check("sympy: Cauchy-Schwarz, positivity and bounded-factor steps", symbolic_ok)]
+    if not numeric_ok:  # the stress test is evidence on top of the proof; a violated step makes it unclear
+        checks.append(check("numeric stress test: no step's worst ratio above 1, H_k increasing", False, "evidence"))
+    return (verdict(
         claim="corrected sufficient condition on k", equation="(23) corrected",
-        status="holds" if (symbolic_ok and numeric_ok) else "unclear",
+        holds=checks,
         paper="k > 1/2 + 2 N^2 R^4 (s+1)^2 {8 (1+d^4)/(3 sqrt(3) d^7)} / (n_i^2 delta^4)",
         correct=("on {clearance >= epsilon, |grad_i gamma_di| >= g_i}: P_i > 0 whenever k g_i > gamma_max m"
                  " H_k(epsilon), "
