@@ -58,7 +58,7 @@ class Spec:
     clamp: bool = True      # squared distances intersected with the region's ranges
     log_form: bool = True   # also enclose the log-derivative form of the same P_i (intersected)
     model_form: bool = True  # enclose the model's own graph of S (with log_form: intersected)
-    expanded_form: bool = False  # also the expanded log-derivative form (log_derivative_P)
+    expanded_form: bool | str = False  # also the expanded (True) or difference-of-squares ("square") form
 
     @property
     def key(self) -> tuple:
@@ -136,6 +136,15 @@ def log_derivative_P(sc: Scenario, q: ca.SX, k: ca.SX, boundary: bool = True, ex
     using |g_f|^2 = 4 s_f (g_f is twice a difference vector whose squared norm is s_f): the
     dominant term near a contact, 4 s_f h_f^2, is then univariate in s_f, free of the direction
     of the contact inside the box.
+
+    ``expanded="square"``: the product as a difference of squares, u.v = |(u+v)/2|^2 - |(u-v)/2|^2
+    with u = x_i - a L_i, v = x_i - b L_i::
+
+        P_i = e^(-beta^(1/k) - beta_i^(1/k)) [|x_i - (a + b)/2 L_i|^2 - ((a - b)/2)^2 |L_i|^2]
+
+    with |L_i|^2 written out as above.  The first term is a square (its enclosure never goes below
+    0) and the second is negative only through (a - b)^2, so the cancellation between the
+    cross term and the quadratic term of the expanded form does not arise.
     """
     from .. import potentials as pot
 
@@ -184,6 +193,17 @@ def log_derivative_P(sc: Scenario, q: ca.SX, k: ca.SX, boundary: bool = True, ex
         g_i = pot.gamma_di(qs, sc, i)
         x = X[i]
         bti = ca.exp(logs_i[i] / k)
+        if expanded == "square":
+            a, b = gamma / k * bt, g_i / k * bti
+            T = terms[i]
+            quad = ca.SX(0)
+            for f, (hf, gf, sf) in enumerate(T):
+                quad = quad + 4 * sf * (hf * hf)
+                for hg, gg, _ in T[f + 1:]:
+                    quad = quad + 2 * (hf * hg) * ca.dot(gf, gg)
+            mvec = x - (a + b) / 2 * L[i]
+            P.append(ca.exp(-bt - bti) * (ca.dot(mvec, mvec) - ((a - b) / 2) ** 2 * quad))
+            continue
         if expanded:
             a, b = gamma / k * bt, g_i / k * bti
             T = terms[i]
@@ -275,7 +295,7 @@ class Problem:
                                                       {"cse": True}), monotone=spec.monotone)
         self.f_exp = None
         if spec.expanded_form:
-            P = log_derivative_P(sc, q, kk, boundary=not self.relative, expanded=True)
+            P = log_derivative_P(sc, q, kk, boundary=not self.relative, expanded=spec.expanded_form)
             self.f_exp = IntervalFunction(ca.Function("cert_exp", [x, kk], [ca.sum1(P) if name == "S" else P],
                                                       {"cse": True}), monotone=spec.monotone)
         self.f_abs = IntervalFunction(sym[name])  # witnesses are proved in absolute coordinates
