@@ -54,7 +54,7 @@ def test_two_agents_one_edge_must_be_certified(pair_certified):
     assert r.verdict == "certified", r.summary()
     assert r.coordinates == "relative"
     assert r.certificate is not None and r.witness is None
-    assert r.rule_counts["enclosure"] > 0 and r.rule_counts["far"] > 0
+    assert r.rule_counts["enclosure"] + r.rule_counts["formation"] > 0 and r.rule_counts["far"] > 0
 
 
 def test_certified_region_is_not_contradicted_by_dense_sampling(pair):
@@ -126,6 +126,13 @@ def test_certificate_file_follows_the_format(pair, pair_certified):
         elif rule == 2:
             assert np.isnan(bound)
             assert np.all(np.linalg.norm(pts, axis=1) >= 0.2)
+        elif rule == 3:  # formation: S > 0 wherever gamma_d > 0, checked at samples of box ∩ region
+            assert h["laplacian_floor"] is not None and 1.99 < h["laplacian_floor"] <= 2.0  # one edge: L^2 = 2 L
+            for x in pts[:16]:
+                q = np.vstack([[0.0, 0.0], x.reshape(1, 2)])
+                if np.linalg.norm(x) < 0.02 or m.gamma_d(q) < 1e-12:
+                    continue
+                assert m.S(q - q.mean(0)) > 0
         else:
             assert rule == 1 and info[0] == 0
             assert np.all(np.linalg.norm(pts, axis=1) < 0.02)

@@ -27,9 +27,35 @@ REGION = Region(epsilon=0.02, boundary_clearance=0.2)
 @pytest.fixture(scope="module")
 def pair_cert(tmp_path_factory):
     out = tmp_path_factory.mktemp("pair")
-    r = certify(navsym.Scenario.from_dict(PAIR), REGION, k=600, time_limit=120, out=out)
-    assert r.verdict == "certified"
+    # rule 0 leaves only (rule 3 would close most of them): the tests below corrupt rule 0 bounds
+    r = certify(navsym.Scenario.from_dict(PAIR), REGION, k=600, time_limit=120, out=out, formation_rule=False)
+    assert r.verdict == "certified" and r.rule_counts["formation"] == 0
     return r.certificate
+
+
+@pytest.fixture(scope="module")
+def pair_cert_rule3(tmp_path_factory):
+    out = tmp_path_factory.mktemp("pair3")
+    r = certify(navsym.Scenario.from_dict(PAIR), REGION, k=600, time_limit=120, out=out)
+    assert r.verdict == "certified" and r.rule_counts["formation"] > 0
+    return r.certificate
+
+
+def test_rule3_certificate_is_accepted_and_its_corruptions_rejected(pair_cert_rule3, tmp_path):
+    good = arb.recheck_certificate(pair_cert_rule3)
+    assert good.ok, good.failures
+    assert good.rule_counts.get(3, 0) > 0
+    z = np.load(pair_cert_rule3)
+    h = json.loads(str(z["header"]))
+    # one edge: L^2 = 2 L, so lambda = 2 is the largest floor; a larger one is refused
+    for lam, what in ((2.5, "not positive semidefinite"), (None, "needs the header field 'laplacian_floor'")):
+        bad_h = dict(h, laplacian_floor=lam)
+        bad = arb.recheck_certificate(_copy(pair_cert_rule3, tmp_path, "lam.npz", header=np.array(json.dumps(bad_h))))
+        assert not bad.ok and any(what in f for f in bad.failures), bad.failures
+    # the same leaves claimed for a much smaller k (where S < 0 somewhere): rule 3 fails on some leaf
+    low_k = dict(h, k={"lo": 2.0, "hi": 2.0})
+    bad = arb.recheck_certificate(_copy(pair_cert_rule3, tmp_path, "lowk.npz", header=np.array(json.dumps(low_k))))
+    assert not bad.ok and any("rule 3" in f for f in bad.failures), bad.failures
 
 
 def _copy(path, tmp_path, name, **changes):

@@ -248,6 +248,10 @@ class ArbValues:
     P: list[arb] | None
     S: arb | None
     reason: str = ""
+    #: ratio form only: beta^t, every beta_i^t and sigma_i = grad_i log beta (rule 3's ingredients)
+    beta_t: arb | None = None
+    beta_i_t: list[arb] | None = None
+    sigma: list[list[arb]] | None = None
 
 
 def _t_ball(k_lo: float, k_hi: float) -> arb:
@@ -498,7 +502,38 @@ def _finish_ratio(out: ArbValues, factors, grad_gamma, t: arb, N: int, n: int) -
         P.append(p)
         S += p
     out.grad_phi, out.grad_phi_i, out.P, out.S = grad_phi, grad_phi_i, P, S
+    out.beta_t, out.beta_i_t, out.sigma = bt, [_pos_pow(b, t) for b in beta_i], sigma
     return out
+
+
+def _laplacian_floor_holds(sc: Scenario, lam: Fraction) -> bool:
+    """Whether L^2 - lam L is positive semidefinite (L the stored-edge Laplacian), decided exactly.
+
+    Then ||grad gamma_d||^2 = 4 (q - q*)^T (L^2 (x) I) (q - q*) >= 4 lam (q - q*)^T (L (x) I) (q - q*)
+    = 4 lam gamma_d for any formation point q* (consistent offsets).  Symmetric elimination in
+    rationals: a negative pivot refutes, a zero pivot needs a zero remaining row.
+    """
+    N = sc.n_agents
+    L = [[Fraction(0)] * N for _ in range(N)]
+    for i, j, _ in sc.edges:
+        L[i][i] += 1
+        L[j][j] += 1
+        L[i][j] -= 1
+        L[j][i] -= 1
+    A = [[sum(L[i][m] * L[m][j] for m in range(N)) - lam * L[i][j] for j in range(N)] for i in range(N)]
+    for p in range(N):
+        if A[p][p] < 0:
+            return False
+        if A[p][p] == 0:
+            if any(A[p][j] != 0 for j in range(p + 1, N)):
+                return False
+            continue
+        for r in range(p + 1, N):
+            f = A[r][p] / A[p][p]
+            if f:
+                for j in range(p, N):
+                    A[r][j] -= f * A[p][j]
+    return True
 
 
 def _boundary_factor(qi: list[arb], R: arb, d: arb, d2: arb, lam: arb, n: int, i: int,
@@ -1003,7 +1038,15 @@ def _context(h: dict[str, Any]) -> dict[str, Any]:
     if _exact(gmin) > true_min + Fraction(1, 10**12) * scale:
         raise _Reject(f"header field 'gamma_min': {gmin!r} exceeds min gamma_d = {float(true_min)!r} "
                       "(the statement would silently exclude configurations)")
+    lam = h.get("laplacian_floor")
+    if lam is not None:
+        if not isinstance(lam, (int, float)) or isinstance(lam, bool) or not (0 < lam < math.inf):
+            raise _Reject(f"header field 'laplacian_floor': null or a finite number > 0, got {lam!r}")
+        if not _laplacian_floor_holds(sc, _exact(lam)):
+            raise _Reject(f"header field 'laplacian_floor': L^2 - {lam!r} L is not positive semidefinite "
+                          "(not a floor of the Laplacian's nonzero eigenvalues)")
     return {"scenario": sc.to_dict(), "hash": sc.content_hash(), "statement": statement,
+            "laplacian_floor": lam, "offsets_consistent": true_min == 0,
             "coordinates": coords, "epsilon": eps, "boundary_clearance": b,
             "k_lo": float(k_lo), "k_hi": math.inf if k_hi is None else float(k_hi),
             "t_coordinate": k_coord == "t", "D": D,
@@ -1383,4 +1426,45 @@ class _LeafChecker:
             if self.statement != "S":
                 return "rule 2 (far) is valid for statement 'S' only"
             return self._far(self._q(lo, hi))
-        return f"rule code {rule} is not known to this re-check (codes 0, 1, 2)"
+        if rule == 3:
+            if self.statement != "S":
+                return "rule 3 (formation) is valid for statement 'S' only"
+            if not self.cx["offsets_consistent"]:
+                return "rule 3 (formation) needs exactly consistent offsets (min gamma_d = 0)"
+            if self.cx["laplacian_floor"] is None:
+                return "rule 3 (formation) needs the header field 'laplacian_floor'"
+            return self._formation(lo, hi, 0)
+        return f"rule code {rule} is not known to this re-check (codes 0, 1, 2, 3)"
+
+    def _formation(self, lo: np.ndarray, hi: np.ndarray, depth: int) -> str | None:
+        """Rule 3 on box ∩ region: gamma_d |c|^2 < 4 lambda min_i E_i^2, with E_i = e^{-beta^t - beta_i^t}
+        and c_i = E_i (beta^t + beta_i^t) t |sigma_i| (docs/certificate.md), bisecting if needed."""
+        self.evaluations += 1
+        region = (self.eps2, self.Rb2 if self.coords == "absolute" else None)
+        try:
+            v = _evaluate(self.sc, self.coords, lo[:self.D], hi[:self.D], self._t(lo, hi), form="ratio",
+                          region=region)
+        except _NoRegionPoint:
+            return None
+        if v.sigma is not None:
+            t = self._t(lo, hi)
+            E = [(-(v.beta_t + b)).exp() for b in v.beta_i_t]
+            c2 = _ZERO
+            for Ei, bi, sg in zip(E, v.beta_i_t, v.sigma):
+                ci = _mul(_mul(Ei, v.beta_t + bi), t)
+                c2 += _mul(_sq(ci), sum((_sq(x) for x in sg), _ZERO))
+            emin = E[0]
+            for Ei in E[1:]:
+                emin = emin.min(Ei)
+            if 4 * arb(self.cx["laplacian_floor"]) * _sq(emin) > _mul(v.gamma_d, c2):
+                return None
+        if depth >= self.max_depth:
+            return f"rule 3 (formation) not proved within {self.max_depth} bisection levels"
+        c = int(np.argmax((hi - lo) / self.scale))
+        m = np.float64(0.5) * (lo[c] + hi[c])
+        if not lo[c] < m < hi[c]:
+            return "the box cannot be bisected further"
+        a_hi, b_lo = hi.copy(), lo.copy()
+        a_hi[c] = m
+        b_lo[c] = m
+        return self._formation(lo, a_hi, depth + 1) or self._formation(b_lo, hi, depth + 1)

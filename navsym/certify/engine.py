@@ -208,6 +208,7 @@ def certify(
     witness_samples: int = 4096,
     seed: int = 0,
     clock: str = "wall",
+    formation_rule: bool = True,
 ) -> CertifyResult:
     """Decide S(q) > 0 (``statement="S"``) or every P_i(q) > 0 (``"P"``) on ``region``.
 
@@ -247,6 +248,9 @@ def certify(
     clock : {"wall", "cpu"}
         What ``time_limit`` counts: wall-clock seconds, or CPU seconds of this process (for
         single-process benchmarks on a shared machine).
+    formation_rule : bool
+        Use rule 3 (formation, docs/certificate.md) where it applies (statement "S", exactly
+        consistent offsets); off, every box away from contact is closed by rules 0 and 2.
 
     Returns
     -------
@@ -285,7 +289,7 @@ def certify(
         raise ParameterError(f"coordinates {coordinates!r} not allowed here (relative needs no obstacles and "
                              "boundary clearance >= d)")
     spec = Spec(json.dumps(scenario.to_dict(), sort_keys=True), json.dumps(region.to_dict(), sort_keys=True),
-                statement, coordinates, tcoord, mean_value, monotone)
+                statement, coordinates, tcoord, mean_value, monotone, formation_rule=formation_rule)
     dom_lo, dom_hi = domain_of(scenario, region, coordinates, k_lo, k_hi, tcoord)
     dom_w = dom_hi - dom_lo
     gamma_min = gamma_min_of(scenario)
@@ -456,13 +460,24 @@ def certify(
             "region": region.to_dict(), "coordinates": coordinates,
             "k": {"lo": k_lo, "hi": k_hi}, "k_coordinate": "t" if tcoord else None,
             "domain": {"lo": dom_lo.tolist(), "hi": dom_hi.tolist()},
-            "gamma_min": gamma_min, "verdict": "certified", "seconds": seconds, "boxes": boxes,
+            "gamma_min": gamma_min, "laplacian_floor": _laplacian_floor(spec, scenario, gamma_min),
+            "verdict": "certified", "seconds": seconds, "boxes": boxes,
             "created": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()),
             "navsym_version": _version(), "rules": {str(c): n for c, n in RULES.items()},
         }
         write_certificate(path, header, pre_split, rule_arr[leaves], bound_arr[leaves], info_arr[leaves])
         res.certificate = str(path)
     return res
+
+
+def _laplacian_floor(spec: Spec, scenario: Scenario, gamma_min: float) -> float | None:
+    """The lambda of rule 3 (the same value the workers' Problem uses), None where it does not apply."""
+    if not (spec.formation_rule and spec.statement == "S" and scenario.edges and gamma_min == 0.0):
+        return None
+    from ..bounds import laplacian_floor
+
+    lam = laplacian_floor(scenario)[0]
+    return lam if lam > 0 else None
 
 
 def _preorder(split: np.ndarray, child: np.ndarray) -> np.ndarray:

@@ -336,6 +336,12 @@ class IntervalFunction:
     ----------
     f : casadi.Function
         An SX function (``f.is_a("SXFunction")``); every input and output dense.
+    monotone : bool
+        Enclose univariate chains of the graph by their monotonicity (see :class:`_Chain`),
+        intersected with the natural enclosure.
+    subdivide : int
+        Where a chain's derivative enclosure has no sign on a box, split the root interval into
+        this many parts and apply the monotone rule on each (1: no subdivision).
 
     Example
     -------
@@ -347,7 +353,7 @@ class IntervalFunction:
     True
     """
 
-    def __init__(self, f: ca.Function, monotone: bool = False):
+    def __init__(self, f: ca.Function, monotone: bool = False, subdivide: int = 1):
         if not f.is_a("SXFunction"):
             raise TypeError("IntervalFunction needs an SX casadi.Function")
         self.name = f.name()
@@ -402,6 +408,10 @@ class IntervalFunction:
             prog.append((op, v, args))
             reg[outs[0]] = v
         self.chains: dict[int, _Chain] = _univariate_chains(prog) if monotone else {}
+        if int(subdivide) != subdivide or subdivide < 1:
+            raise ValueError(f"subdivide must be a positive integer, got {subdivide!r}")
+        for ch in self.chains.values():
+            ch.subdivide = int(subdivide)
         # last use of every value, so that arrays are released as soon as possible
         last: dict[int, int] = {}
         for pos, (op, v, args) in enumerate(prog):
@@ -579,6 +589,9 @@ class _Chain:
     r's interval; it is intersected with the natural enclosure.
     """
 
+    #: parts of the root interval tried where the derivative enclosure has no sign (1: none)
+    subdivide = 1
+
     def __init__(self, root: int, breaks: list[float], pieces: list[IntervalFunction]):
         self.root = root
         self.breaks = breaks
@@ -604,9 +617,38 @@ class _Chain:
             inc, dec = dlo >= 0, dhi <= 0
             pl = np.where(inc, np.maximum(nl, al), np.where(dec, np.maximum(nl, bl), nl))
             ph = np.where(inc, np.minimum(nh, bh), np.where(dec, np.minimum(nh, ah), nh))
+            rest = np.flatnonzero(~(inc | dec) & np.isfinite(l) & np.isfinite(h) & (l < h))
+            if len(rest) and self.subdivide > 1:
+                sl_, sh_ = self._subdivided(F, l[rest], h[rest])
+                pl[rest] = np.maximum(pl[rest], sl_)
+                ph[rest] = np.minimum(ph[rest], sh_)
             lo[idx] = np.minimum(lo[idx], pl)
             hi[idx] = np.maximum(hi[idx], ph)
         return np.maximum(nat[0], lo), np.minimum(nat[1], hi)
+
+    def _subdivided(self, F: IntervalFunction, l: np.ndarray, h: np.ndarray) -> tuple:
+        """The chain on [l, h] as the union over ``subdivide`` equal parts, each enclosed by its
+        endpoint values where the derivative enclosure on the part has one sign, else by the
+        natural enclosure of the part.  The parts share their endpoints (the same doubles), so
+        they cover [l, h] exactly whatever the rounding of the split points."""
+        m = self.subdivide
+        r = len(l)
+        t = np.arange(m + 1) / m
+        pts = l[:, None] + (h - l)[:, None] * t[None, :]
+        pts[:, 0], pts[:, -1] = l, h
+        pts = np.maximum.accumulate(np.minimum(pts, h[:, None]), axis=1)  # monotone, inside [l, h]
+        pl, ph = pts[:, :-1].ravel(), pts[:, 1:].ravel()
+        e = pts.ravel()
+        (flo, fhi), (dlo, dhi) = F([np.concatenate([pl, e])[:, None]], [np.concatenate([ph, e])[:, None]])
+        M = r * m
+        nl, nh, dl, dh = flo[:M, 0], fhi[:M, 0], dlo[:M, 0], dhi[:M, 0]
+        el, eh = flo[M:, 0].reshape(r, m + 1), fhi[M:, 0].reshape(r, m + 1)
+        al, ah = el[:, :-1].ravel(), eh[:, :-1].ravel()
+        bl, bh = el[:, 1:].ravel(), eh[:, 1:].ravel()
+        inc, dec = dl >= 0, dh <= 0
+        ql = np.where(inc, np.maximum(nl, al), np.where(dec, np.maximum(nl, bl), nl))
+        qh = np.where(inc, np.minimum(nh, bh), np.where(dec, np.minimum(nh, ah), nh))
+        return ql.reshape(r, m).min(1), qh.reshape(r, m).max(1)
 
 
 def _univariate_chains(prog: list[tuple], min_ops: int = 4) -> dict[int, _Chain]:

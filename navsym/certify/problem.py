@@ -38,7 +38,7 @@ from .interval import IntervalFunction, down, up
 __all__ = ["Spec", "Problem", "RULES", "problem_for", "gamma_min_of"]
 
 #: Rule codes of docs/certificate.md.
-RULES = {0: "enclosure", 1: "outside", 2: "far"}
+RULES = {0: "enclosure", 1: "outside", 2: "far", 3: "formation"}
 
 # classification codes returned by Problem.classify
 CLOSED, SPLIT = 0, 1
@@ -56,15 +56,19 @@ class Spec:
     mean_value: bool = True
     monotone: bool = True   # monotone enclosures of univariate chains (the proximity terms)
     clamp: bool = True      # squared distances intersected with the region's ranges
-    log_form: bool = True   # also enclose the log-derivative form of the same P_i (intersected)
-    model_form: bool = True  # enclose the model's own graph of S (with log_form: intersected)
-    expanded_form: bool | str = False  # also the expanded (True) or difference-of-squares ("square") form
+    log_form: bool = False   # also enclose the log-derivative form of the same P_i (intersected)
+    model_form: bool = False  # enclose the model's own graph of S (with the other forms: intersected)
+    # the expanded (True) or difference-of-squares ("square", "square2", "square3") log-derivative
+    # form (log_derivative_P); False: none
+    expanded_form: bool | str = "square3"
+    formation_rule: bool = True  # rule 3 (docs/certificate.md) where it applies
+    subdivide: int = 4  # parts of a chain's root interval where its derivative has no sign
 
     @property
     def key(self) -> tuple:
         return ("navsym.certify", self.scenario_json, self.region_json, self.statement,
                 self.coordinates, self.k_coordinate, self.mean_value, self.monotone, self.clamp,
-                self.log_form, self.model_form, self.expanded_form)
+                self.log_form, self.model_form, self.expanded_form, self.formation_rule, self.subdivide)
 
 
 def gamma_min_of(sc: Scenario) -> float:
@@ -110,7 +114,8 @@ def gamma_min_of(sc: Scenario) -> float:
     return float(hi[0, 0])
 
 
-def log_derivative_P(sc: Scenario, q: ca.SX, k: ca.SX, boundary: bool = True, expanded: bool = False) -> ca.SX:
+def log_derivative_P(sc: Scenario, q: ca.SX, k: ca.SX, boundary: bool = True, expanded: bool | str = False,
+                     parts: dict | None = None) -> ca.SX:
     """P_i of the model in the log-derivative form: the same function, another algebraic form.
 
     With beta = prod_f b_f(s_f), every factor a proximity function of one squared distance s_f
@@ -144,7 +149,16 @@ def log_derivative_P(sc: Scenario, q: ca.SX, k: ca.SX, boundary: bool = True, ex
 
     with |L_i|^2 written out as above.  The first term is a square (its enclosure never goes below
     0) and the second is negative only through (a - b)^2, so the cancellation between the
-    cross term and the quadratic term of the expanded form does not arise.
+    cross term and the quadratic term of the expanded form does not arise.  ``"square2"`` also
+    writes (a - b)/2 and (a + b)/2 with beta = beta_i C_i and gamma_d = gamma_di + gamma_not
+    (C_i the product of the factors without agent i, exactly 1 where they are all 1);
+    ``"square3"`` also groups x_i - (a + b)/2 L_i by difference vector, so that each q_i - q_j
+    occurs once.
+
+    ``parts`` (a dict, filled in): the ingredients of rule 3 of docs/certificate.md, ``gamma``
+    (gamma_d), ``E`` (per agent e^(-beta^(1/k) - beta_i^(1/k))) and ``c`` (per agent
+    E_i (beta^(1/k) + beta_i^(1/k)) |L_i| / k, |L_i| from the smaller of the two forms of
+    |L_i|^2 above).
     """
     from .. import potentials as pot
 
@@ -153,27 +167,35 @@ def log_derivative_P(sc: Scenario, q: ca.SX, k: ca.SX, boundary: bool = True, ex
     s = ca.SX.sym("s")
     prox = pot.proximity(s, sc.d, sc.lam, sc.lam_is_default)
     F_pair = ca.Function("logb", [s], [ca.log(prox), ca.jacobian(prox, s) / prox])
-    rho = ca.vertcat(ca.sqrt(s), ca.DM.zeros(n - 1)) if n > 1 else ca.sqrt(s)
-    b0 = pot.beta_boundary(rho, sc)
-    F_bnd = ca.Function("logb0", [s], [ca.log(b0), ca.jacobian(b0, s) / b0])
+    F_bnd = _boundary_log_factor(s, sc)
     logs_all = ca.SX(0)
     logs_i = [ca.SX(0) for _ in range(N)]
     L = [ca.SX.zeros(n) for _ in range(N)]
 
     terms: list[list[tuple]] = [[] for _ in range(N)]  # per agent: (h_f, g_f, s_f)
 
+    groups: list[list[tuple]] = [[] for _ in range(N)]  # per agent: (h_f, (grad_i s_f) / 2)
+    logs_not = [ca.SX(0) for _ in range(N)]  # sum of log b_f over the factors without agent i
+
     def factor(F, s_expr, grads):
         nonlocal logs_all
         lg, h = F(s_expr)
         logs_all = logs_all + lg
+        for i in range(N):
+            if i not in grads:
+                logs_not[i] = logs_not[i] + lg
         for i, g in grads.items():
             logs_i[i] = logs_i[i] + lg
             L[i] = L[i] + h * g
             terms[i].append((h, g, s_expr))
+            groups[i].append((h, g / 2))
 
+    pair_index: list[dict[int, int]] = [{} for _ in range(N)]
     for i in range(N):
         for j in range(i + 1, N):
             e = qs[i] - qs[j]
+            pair_index[i][j] = len(groups[i])
+            pair_index[j][i] = len(groups[j])
             factor(F_pair, ca.dot(e, e), {i: 2 * e, j: -2 * e})
         for p in sc.obstacles:
             e = qs[i] - ca.DM(np.asarray(p, dtype=float))
@@ -189,20 +211,72 @@ def log_derivative_P(sc: Scenario, q: ca.SX, k: ca.SX, boundary: bool = True, ex
         X[a] = X[a] + 2 * v
         X[b] = X[b] - 2 * v
     P = []
+    if parts is not None:
+        parts.update(gamma=gamma, E=[], c=[])
     for i in range(N):
         g_i = pot.gamma_di(qs, sc, i)
         x = X[i]
         bti = ca.exp(logs_i[i] / k)
-        if expanded == "square":
+        if parts is not None:
+            Ei = ca.exp(-bt - bti)
+            quad = ca.SX(0)
+            T = terms[i]
+            for f, (hf, gf, sf) in enumerate(T):
+                quad = quad + 4 * sf * (hf * hf)
+                for hg, gg, _ in T[f + 1:]:
+                    quad = quad + 2 * (hf * hg) * ca.dot(gf, gg)
+            L2 = ca.fmin(quad, ca.dot(L[i], L[i]))
+            parts["E"].append(Ei)
+            parts["c"].append(Ei * (bt + bti) / k * ca.sqrt(L2))
+        if expanded in ("square", "square2", "square3"):
             a, b = gamma / k * bt, g_i / k * bti
+            if expanded in ("square2", "square3"):
+                # beta = beta_i C_i, gamma = gamma_di + gamma_not: a - b without the cancellation
+                # of two correlated products (C_i = 1 exactly when every factor without i is 1)
+                C = ca.exp(logs_not[i] / k)
+                g_not = ca.SX(0)
+                for e_a, e_b, c in sc.edges:
+                    if i not in (e_a, e_b):
+                        g_not = g_not + pot.edge_label(qs[e_a], qs[e_b], c)
+                half_diff = bti * (g_not * C - g_i * (1 - C)) / (2 * k)
+                half_sum = bti * (g_not * C + g_i * (1 + C)) / (2 * k)
+            else:
+                half_diff, half_sum = (a - b) / 2, (a + b) / 2
             T = terms[i]
             quad = ca.SX(0)
             for f, (hf, gf, sf) in enumerate(T):
                 quad = quad + 4 * sf * (hf * hf)
                 for hg, gg, _ in T[f + 1:]:
                     quad = quad + 2 * (hf * hg) * ca.dot(gf, gg)
-            mvec = x - (a + b) / 2 * L[i]
-            P.append(ca.exp(-bt - bti) * (ca.dot(mvec, mvec) - ((a - b) / 2) ** 2 * quad))
+            if expanded == "square3":
+                # x_i - m L_i grouped by difference vector: sum_j 2 ([ij in E] - m h_ij)(q_i - q_j)
+                # + sum_t (-2 m h_it)(q_i - p_t) + (-2 m h_i0) q_i - 2 sum_j +-c_ij, so that each
+                # difference vector occurs once
+                coef: dict = {}
+                vecs: dict = {}
+                const = ca.DM.zeros(n)
+                for f, (hf, vf) in enumerate(groups[i]):
+                    coef[f] = -2 * half_sum * hf
+                    vecs[f] = vf
+                for e_a, e_b, c in sc.edges:
+                    if i not in (e_a, e_b):
+                        continue
+                    j = e_b if e_a == i else e_a
+                    cc = ca.DM(np.asarray(c, dtype=float))
+                    const = const - 2 * cc if e_a == i else const + 2 * cc
+                    f = pair_index[i].get(j)
+                    if f is None:
+                        key = ("edge", j)
+                        coef[key] = ca.SX(2)
+                        vecs[key] = qs[i] - qs[j]
+                    else:
+                        coef[f] = 2 - 2 * half_sum * groups[i][f][0]
+                mvec = const
+                for key, cf in coef.items():
+                    mvec = mvec + cf * vecs[key]
+            else:
+                mvec = x - half_sum * L[i]
+            P.append(ca.exp(-bt - bti) * (ca.dot(mvec, mvec) - half_diff ** 2 * quad))
             continue
         if expanded:
             a, b = gamma / k * bt, g_i / k * bti
@@ -220,6 +294,42 @@ def log_derivative_P(sc: Scenario, q: ca.SX, k: ca.SX, boundary: bool = True, ex
         gpi = ca.exp(-bti) * (x - g_i / k * bti * L[i])
         P.append(ca.dot(gp, gpi))
     return ca.vertcat(*P)
+
+
+def _boundary_log_factor(s: ca.SX, sc: Scenario) -> ca.Function:
+    """(log beta_i0, beta_i0' / beta_i0) as functions of s = ||q_i||^2, branching on s itself.
+
+    With r = R - sqrt(s) and T = (R - d)^2 (exact, as a rational), beta_boundary is 1 for s <= T
+    and inside(r^2) for T <= s < R^2.  Written with comparisons of s against the doubles
+    c_lo <= T <= c_hi (so that the monotone chains of :class:`IntervalFunction` see the branch
+    point, which they cannot on beta_boundary's test r < d)::
+
+        s < c_lo: 1;   c_lo <= s < c_hi: inside(min(r^2, d^2));   s >= c_hi: inside(r^2)
+
+    each branch equal to beta_boundary on its range (inside(d^2) = 1 exactly, and r <= d for
+    s >= T) for 0 < r, which holds on the region (s <= (R - b)^2 < R^2).  The derivative is
+    written out (inside'(m) dr^2/ds, with inside'(d^2) = 0), not taken through min by AD, whose
+    tie weights would put an interval containing 0 in a denominator.
+    """
+    from .. import potentials as pot
+
+    rho = ca.SX.sym("rho")
+    ins = pot.proximity_inside(rho, sc.d, sc.lam, sc.lam_is_default)
+    F_in = ca.Function("inside", [rho], [ins, ca.jacobian(ins, rho)])
+    r = sc.R - ca.sqrt(s)
+    dr2 = -r / ca.sqrt(s)  # d(r^2)/ds
+    vC, dC = F_in(r * r)
+    if sc.R <= sc.d:
+        b0, db0 = vC, dC * dr2
+    else:
+        T = (Fraction(sc.R) - Fraction(sc.d)) ** 2
+        c = float(T)
+        c_lo = c if Fraction(c) <= T else float(np.nextafter(c, -np.inf))
+        c_hi = c if Fraction(c) >= T else float(np.nextafter(c, np.inf))
+        vB, dB = F_in(ca.fmin(r * r, sc.d * sc.d))
+        b0 = ca.if_else(s < c_lo, 1.0, ca.if_else(s < c_hi, vB, vC))
+        db0 = ca.if_else(s < c_lo, 0.0, ca.if_else(s < c_hi, dB * dr2, dC * dr2))
+    return ca.Function("logb0", [s], [ca.log(b0), db0 / b0])
 
 
 def check_region(region: Region, sc: Scenario) -> None:
@@ -286,18 +396,35 @@ class Problem:
         if spec.mean_value:
             outs.append(ca.densify(ca.jacobian(out, x)))
         self.f_box = IntervalFunction(ca.Function("cert_box", [x, kk], outs, {"cse": True}),
-                                      monotone=spec.monotone)
+                                      monotone=spec.monotone, subdivide=spec.subdivide)
         self.f_point = IntervalFunction(ca.Function("cert_point", [x, kk], [out], {"cse": True}))
         self.f_log = None
         if spec.log_form:
             P = log_derivative_P(sc, q, kk, boundary=not self.relative)
             self.f_log = IntervalFunction(ca.Function("cert_log", [x, kk], [ca.sum1(P) if name == "S" else P],
-                                                      {"cse": True}), monotone=spec.monotone)
+                                                      {"cse": True}), monotone=spec.monotone, subdivide=spec.subdivide)
         self.f_exp = None
+        # rule 3: S > 0 near the formation set from ||grad gamma_d||^2 >= 4 lambda gamma_d
+        # (consistent offsets, lambda a proved floor of the Laplacian's nonzero spectrum)
+        self.lam_floor = 0.0
+        if spec.formation_rule and spec.statement == "S" and sc.edges and gamma_min_of(sc) == 0.0:
+            from ..bounds import laplacian_floor
+
+            self.lam_floor = laplacian_floor(sc)[0]
+        parts: dict | None = {} if self.lam_floor > 0 else None
+        self.f_r3 = None
         if spec.expanded_form:
-            P = log_derivative_P(sc, q, kk, boundary=not self.relative, expanded=spec.expanded_form)
-            self.f_exp = IntervalFunction(ca.Function("cert_exp", [x, kk], [ca.sum1(P) if name == "S" else P],
-                                                      {"cse": True}), monotone=spec.monotone)
+            P = log_derivative_P(sc, q, kk, boundary=not self.relative, expanded=spec.expanded_form, parts=parts)
+            outs_e = [ca.sum1(P) if name == "S" else P]
+            if parts is not None:
+                outs_e.append(ca.vertcat(parts["gamma"], *parts["E"], *parts["c"]))
+            self.f_exp = IntervalFunction(ca.Function("cert_exp", [x, kk], outs_e, {"cse": True}),
+                                          monotone=spec.monotone, subdivide=spec.subdivide)
+        elif parts is not None:
+            log_derivative_P(sc, q, kk, boundary=not self.relative, parts=parts)
+            r3_out = ca.vertcat(parts["gamma"], *parts["E"], *parts["c"])
+            self.f_r3 = IntervalFunction(ca.Function("cert_r3", [x, kk], [r3_out], {"cse": True}),
+                                         monotone=spec.monotone, subdivide=spec.subdivide)
         self.f_abs = IntervalFunction(sym[name])  # witnesses are proved in absolute coordinates
         self.n_out = out.numel()
         eps = region.epsilon
@@ -315,6 +442,8 @@ class Problem:
             self._clamp_distances(self.f_log)
         if spec.clamp and self.f_exp is not None:
             self._clamp_distances(self.f_exp)
+        if spec.clamp and self.f_r3 is not None:
+            self._clamp_distances(self.f_r3)
 
     # -- constraint propagation ------------------------------------------------------------
     def _coordinate_poly(self, a: int, m: int) -> dict[tuple, Fraction]:
@@ -435,6 +564,34 @@ class Problem:
     def enclose(self, lo: np.ndarray, hi: np.ndarray, kl: np.ndarray, kh: np.ndarray):
         """Lower and upper bounds of the statement's function(s) on boxes: (B, n_out) each, and a
         split score per coordinate (B, D)."""
+        return self.enclose_rules(lo, hi, kl, kh)[:3]
+
+    def rule3(self, parts_lo: np.ndarray, parts_hi: np.ndarray, empty: np.ndarray) -> np.ndarray:
+        """Rule 3 (formation) on boxes, from enclosures of (gamma_d, E_1..E_N, c_1..c_N), (B, 1 + 2N).
+
+        With x_i = grad_i gamma_d, Q = sum |x_i|^2, a = gamma_d B / k, b_i = gamma_di B_i / k
+        (B = beta^(1/k), B_i = beta_i^(1/k)), the log-derivative form gives
+        P_i = E_i (|x_i|^2 - (a + b_i) <x_i, L_i> + a b_i |L_i|^2) >= E_i |x_i|^2 - gamma_d c_i |x_i|
+        (a, b_i >= 0, gamma_di <= gamma_d, Cauchy-Schwarz), so S >= E_min Q - gamma_d |c| sqrt(Q)
+        (Cauchy-Schwarz over i), and Q >= 4 lambda gamma_d (L^2 >= lambda L, consistent offsets):
+        S > 0 wherever gamma_d > 0 as soon as gamma_d |c|^2 < 4 lambda E_min^2.  Decided with the
+        upper ends of gamma_d and c, the lower ends of E, every step rounded outward.
+        """
+        N = self.N
+        g_hi = parts_hi[:, 0]
+        e_lo = np.maximum(parts_lo[:, 1:1 + N].min(1), 0.0)
+        c_hi = np.maximum(parts_hi[:, 1 + N:1 + 2 * N], 0.0)
+        csq = up(c_hi[:, 0] * c_hi[:, 0])
+        for i in range(1, N):
+            csq = up(csq + up(c_hi[:, i] * c_hi[:, i]))
+        with np.errstate(invalid="ignore", over="ignore"):
+            lhs = up(np.maximum(g_hi, 0.0) * csq)
+            rhs = down(down(4.0 * self.lam_floor * down(e_lo * e_lo)))
+        return np.isfinite(lhs) & (lhs < rhs) & ~empty
+
+    def enclose_rules(self, lo: np.ndarray, hi: np.ndarray, kl: np.ndarray, kh: np.ndarray):
+        """:meth:`enclose` and, per box, whether rule 3 closes it ((B,) bool, all False where it
+        does not apply)."""
         xl, xh = lo[:, :self.Dq], hi[:, :self.Dq]
         B = len(lo)
         flo = np.full((B, self.n_out), -np.inf)
@@ -442,7 +599,7 @@ class Problem:
         clamped = np.zeros(B, bool)
         empty = np.zeros(B, bool)
         res = None
-        if self.spec.model_form or self.spec.mean_value or self.f_log is None:
+        if self.spec.model_form or self.spec.mean_value or (self.f_log is None and self.f_exp is None):
             flags: dict = {}
             res = self.f_box([xl, kl], [xh, kh], flags)
             flo, fhi = res[0]
@@ -454,12 +611,20 @@ class Problem:
             flo, fhi = np.maximum(flo, llo), np.minimum(fhi, lhi)
             clamped |= lflags["clamped"]
             empty |= lflags["empty"]
+        r3 = np.zeros(B, bool)
         if self.f_exp is not None:
             eflags: dict = {}
-            (elo, ehi), = self.f_exp([xl, kl], [xh, kh], eflags)
+            res_e = self.f_exp([xl, kl], [xh, kh], eflags)
+            elo, ehi = res_e[0]
             flo, fhi = np.maximum(flo, elo), np.minimum(fhi, ehi)
             clamped |= eflags["clamped"]
             empty |= eflags["empty"]
+            if len(res_e) > 1:
+                r3 = self.rule3(*res_e[1], eflags["empty"])
+        if self.f_r3 is not None:
+            rflags: dict = {}
+            (plo, phi_), = self.f_r3([xl, kl], [xh, kh], rflags)
+            r3 = self.rule3(plo, phi_, rflags["empty"])
         # no point of the box meets the clamps: rule 1's own test decides such boxes, not rule 0
         flo = np.where(empty[:, None], -np.inf, flo)
         w = xh - xl
@@ -488,7 +653,7 @@ class Problem:
             score = mag * w
         else:
             score = w
-        return flo, fhi, score
+        return flo, fhi, score, r3
 
     def point_upper(self, x: np.ndarray, k: np.ndarray) -> np.ndarray:
         """Outward-rounded upper end of the function(s) at points x (B, Dq), k (B, 1): max over outputs."""
@@ -581,12 +746,15 @@ def classify_batch(task: tuple) -> dict[str, Any]:
     if len(todo):
         l, h = lo[todo], hi[todo]
         kl, kh = pb.k_interval(l, h, k_lo, k_hi)
-        flo, fhi, score = pb.enclose(l, h, kl, kh)
+        flo, fhi, score, r3 = pb.enclose_rules(l, h, kl, kh)
         fmin = flo.min(1)
         flo_all[todo] = fmin
-        ok = fmin > 0
+        # rule 3 first: its re-check is one evaluation per leaf, rule 0's may subdivide
+        rule[todo[r3]] = 3
+        ok = (fmin > 0) & ~r3
         rule[todo[ok]] = 0
         bound[todo[ok]] = fmin[ok]
+        ok |= r3
         rest = ~ok
         # split coordinate: largest score among the spatial ones; t when it is much wider (scaled)
         scaled = (h - l) / dom_w
