@@ -209,6 +209,7 @@ def certify(
     seed: int = 0,
     clock: str = "wall",
     formation_rule: bool = True,
+    witness_search: str = "sample",
 ) -> CertifyResult:
     """Decide S(q) > 0 (``statement="S"``) or every P_i(q) > 0 (``"P"``) on ``region``.
 
@@ -251,6 +252,12 @@ def certify(
     formation_rule : bool
         Use rule 3 (formation, docs/certificate.md) where it applies (statement "S", exactly
         consistent offsets); off, every box away from contact is closed by rules 0 and 2.
+    witness_search : {"sample", "optimise"}
+        "optimise": when sampling finds no witness, also run navsym's worst-case search
+        (:class:`navsym.search.ConditionChecker`: start families and IPOPT, about a second for
+        three agents) and try its violations as witnesses (each sign proved by the interval
+        walk).  Worth it near the threshold k, where the branch and bound finds a witness late;
+        ``find_k`` uses it.  The search only proposes: a witness is always proved.
 
     Returns
     -------
@@ -293,8 +300,10 @@ def certify(
     dom_lo, dom_hi = domain_of(scenario, region, coordinates, k_lo, k_hi, tcoord)
     dom_w = dom_hi - dom_lo
     gamma_min = gamma_min_of(scenario)
+    if witness_search not in ("sample", "optimise"):
+        raise ParameterError(f"witness_search must be 'sample' or 'optimise', got {witness_search!r}")
     if witness_samples:
-        w = search_witness(spec, k_lo, witness_samples, seed)
+        w = search_witness(spec, k_lo, witness_samples, seed, optimise=witness_search == "optimise")
         if w is not None:
             w["arb"] = _arb_witness_check(scenario, region, w, statement)
             return CertifyResult("refuted", statement=statement, k_lo=k_lo, k_hi=k_hi, region=region,
@@ -514,12 +523,43 @@ def _version() -> str:
     return __version__
 
 
-def search_witness(spec: Spec, k: float, samples: int, seed: int = 0, tries: int = 16) -> dict[str, Any] | None:
+def search_witness(spec: Spec, k: float, samples: int, seed: int = 0, tries: int = 16,
+                   optimise: bool = False) -> dict[str, Any] | None:
     """Sample the region, evaluate S (or P) with CasADi, prove the sign of the most negative points.
 
-    Sampling only proposes; a configuration is returned only when it lies in the region and the
-    outward-rounded interval enclosure of S (or of some P_i) at it has an upper end < 0.
+    Sampling (and, with ``optimise``, navsym's worst-case search) only proposes; a configuration is
+    returned only when it lies in the region and the outward-rounded interval enclosure of S (or
+    of some P_i) at it has an upper end < 0.
     """
+    w = _sampled_witness(spec, k, samples, seed, tries)
+    if w is None and optimise and spec.statement == "S":
+        w = _optimised_witness(spec, k, samples, seed, tries)
+    return w
+
+
+def _optimised_witness(spec: Spec, k: float, samples: int, seed: int, tries: int) -> dict[str, Any] | None:
+    """Witness candidates from :class:`navsym.search.ConditionChecker` (sampling, start families,
+    IPOPT) at k, most negative S first, each proved by the interval walk."""
+    from ..model import build_model
+    from ..search import ConditionChecker
+    from .problem import problem_for
+
+    pb = problem_for(spec)
+    try:
+        model = build_model(pb.scenario.replace(k=float(k)), backend="interpreted")
+        res = ConditionChecker(model, pb.region, samples=max(64, samples // 2), seed=seed).run(k=float(k))
+    except (ParameterError, ArithmeticError, RuntimeError):
+        return None
+    cases = sorted((c for c in res.worst_cases if c.S < 0), key=lambda c: c.S)
+    for c in cases[:tries]:
+        q = np.asarray(c.configuration, dtype=float)
+        ok, upper, inside = pb.prove_witness(q, k)
+        if ok:
+            return {"configuration": q.copy(), "S_upper": upper, "k": float(k)}
+    return None
+
+
+def _sampled_witness(spec: Spec, k: float, samples: int, seed: int, tries: int) -> dict[str, Any] | None:
     from .problem import problem_for
 
     pb = problem_for(spec)

@@ -180,7 +180,7 @@ def find_k(
         if budget is not None:
             budget = max(budget * share, 1e-3)
         r = certify(scenario, region, k=k, statement=statement, time_limit=budget, max_boxes=max_boxes,
-                    executor=ex, out=target, progress=progress, clock=clock)
+                    executor=ex, out=target, progress=progress, clock=clock, witness_search="optimise")
         runs.append({"k": k, "verdict": r.verdict, "boxes": r.boxes, "seconds": round(r.seconds, 3),
                      "undecided_fraction": r.undecided_fraction})
         return r
