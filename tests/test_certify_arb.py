@@ -454,8 +454,10 @@ def test_good_certificate_accepted(pair_certificate, tmp_path):
     assert "passed" in r.summary()
 
 
-def test_coarse_leaves_are_subdivided(pair_certificate, tmp_path):
+def test_coarse_leaves_are_subdivided(pair_certificate, tmp_path, monkeypatch):
     sc, header, arrays = pair_certificate
+    # the re-check with its looser forms only (the "square" form proves these coarse leaves whole)
+    monkeypatch.setattr(A._LeafChecker, "FORMS", ("ratio", "product"))
     coarse = coarsen(arrays, levels=2)
     assert len(coarse["rule"]) < len(arrays["rule"])
     r = A.recheck_certificate(write_certificate(tmp_path / "c.npz", header, coarse))

@@ -182,3 +182,23 @@ def test_rule3_closed_boxes_have_positive_S(name, coords):
                 Qn = float(np.sum(np.asarray(grad_g(Q.reshape(-1))) ** 2))
                 assert Qn >= 4 * pb.lam_floor * g * (1 - 1e-12)  # ||grad gamma_d||^2 >= 4 lambda gamma_d
     assert closed >= 20
+
+
+@pytest.mark.parametrize("name", ["triangle", "diamond", "obstacle"])
+def test_arb_square_form_equals_the_model_S_and_the_product_form(name):
+    """The re-check's difference-of-squares form (arb, from the definitions) at region points:
+    its ball overlaps the product form's and its midpoint is the model's S (CasADi) to 1e-9."""
+    from navsym.certify import arb
+
+    sc = _obstacle_scenario() if name == "obstacle" else navsym.load_scenario(name)
+    S = symbolic_functions(sc)["S"]
+    rng = np.random.default_rng(21)
+    for trial in range(12):
+        Q = _region_point(sc, rng, near_boundary=trial % 2 == 0)
+        x = Q.reshape(-1)
+        k = float(rng.choice([3.0, 40.0, 500.0]))
+        vs = arb.evaluate(sc, "absolute", x, x, k, k, form="square").S
+        vp = arb.evaluate(sc, "absolute", x, x, k, k, form="product").S
+        ref = float(S(x, [k, sc.K]))
+        assert vs.overlaps(vp), (vs, vp)
+        assert abs(float(vs.mid()) - ref) <= 1e-9 * (1 + abs(ref)), (vs, ref)

@@ -216,6 +216,25 @@ def _proximity(z: arb, lam: arb) -> tuple[arb, arb, arb | None]:
     return f, g, h
 
 
+def _h2s4(z: arb, d2: arb, lam: arb, parts: int = 8) -> arb | None:
+    """h(z)^2 * 4 (z + d^2) over the ball z (h = (dbeta/dz)/beta): the union over ``parts`` equal
+    sub-balls of the products of their enclosures (h and z + d^2 move in opposite directions, so
+    the product of the two enclosures over the whole ball is loose).  The sub-balls' ends are
+    exact points, they cover the ball."""
+    a, b = z.lower(), z.upper()
+    out = None
+    for m in range(parts):
+        lo_ = a + (b - a) * m / parts if m else a
+        hi_ = a + (b - a) * (m + 1) / parts if m + 1 < parts else b
+        part = lo_.lower().union(hi_.upper()) if m and m + 1 < parts else lo_.union(hi_)
+        h = _proximity(part, lam)[2]
+        if h is None:
+            return None
+        v = _mul(_sq(h), 4 * (part + d2))
+        out = v if out is None else out.union(v)
+    return out
+
+
 def _lambda(sc: Scenario) -> arb:
     """lambda of (4): (1 + d^4)/d^4 (5) in arb from the double d, or the scenario's override."""
     if sc.lam_override is None or sc.lam_is_default:
@@ -346,9 +365,11 @@ def _evaluate(sc: Scenario, coordinates: str, lo: np.ndarray, hi: np.ndarray, t:
     gamma_d = _ZERO
     gamma_di = [_ZERO] * N
     grad_gamma = [[_ZERO] * n for _ in range(N)]
+    labels: list[arb] = []
     for i, j, c in sc.edges:
         v = [q[i][m] - q[j][m] - arb(float(c[m])) for m in range(n)]
         lab = sum((_sq(x) for x in v), _ZERO)
+        labels.append(lab)
         gamma_d += lab
         gamma_di[i] += lab
         gamma_di[j] += lab
@@ -359,23 +380,35 @@ def _evaluate(sc: Scenario, coordinates: str, lo: np.ndarray, hi: np.ndarray, t:
     # proximity factors: (value, {agent: gradient w.r.t. that agent})
     # (value, {agent: gradient w.r.t. it}, {agent: gradient / value} or None)
     factors: list[tuple[arb, dict, dict | None]] = []
+    # per factor, for the difference-of-squares form: h = (dbeta/dz)/beta, s4 = |grad z|^2 (the
+    # same for every agent of the factor) and, for a pair or an obstacle, the difference vectors
+    # (q_self - q_other) with grad_self z = 2 vec
+    extra: list[dict] = []
     for i in range(N):
         for j in range(i + 1, N):
             e = [q[i][m] - q[j][m] for m in range(n)]
             r2 = sum((_sq(x) for x in e), _ZERO)
-            f, g, h = _proximity((r2 if e2lo is None else _clamp_r2(r2, e2lo)) - d2, lam)
+            r2c = r2 if e2lo is None else _clamp_r2(r2, e2lo)
+            f, g, h = _proximity(r2c - d2, lam)
             gi = [2 * _mul(g, x) for x in e]
             ri = None if h is None else [2 * _mul(h, x) for x in e]
             factors.append((f, {i: gi, j: [-x for x in gi]},
                             None if ri is None else {i: ri, j: [-x for x in ri]}))
+            extra.append({"h": h, "h2s4": None if h is None else _h2s4(r2c - d2, d2, lam),
+                          "vec": {i: e, j: [-x for x in e]}, "pair": (i, j)})
         for p in sc.obstacles:
             e = [q[i][m] - arb(float(p[m])) for m in range(n)]
             r2 = sum((_sq(x) for x in e), _ZERO)
-            f, g, h = _proximity((r2 if e2lo is None else _clamp_r2(r2, e2lo)) - d2, lam)
+            r2c = r2 if e2lo is None else _clamp_r2(r2, e2lo)
+            f, g, h = _proximity(r2c - d2, lam)
             factors.append((f, {i: [2 * _mul(g, x) for x in e]},
                             None if h is None else {i: [2 * _mul(h, x) for x in e]}))
+            extra.append({"h": h, "h2s4": None if h is None else _h2s4(r2c - d2, d2, lam),
+                          "vec": {i: e}, "pair": None})
         if coordinates == "absolute":
-            factors.append(_boundary_factor(q[i], arb(sc.R), d, d2, lam, n, i, rb2hi))
+            F = _boundary_factor(q[i], arb(sc.R), d, d2, lam, n, i, rb2hi)
+            factors.append(F)
+            extra.append({"h": None, "h2s4": None, "vec": None, "pair": None})  # |ratio|^2 from the vector
 
     beta = _ONE
     for F in factors:
@@ -409,6 +442,8 @@ def _evaluate(sc: Scenario, coordinates: str, lo: np.ndarray, hi: np.ndarray, t:
 
     if form == "product":
         return _finish_product(out, factors, mine, grad_gamma, t, N, n)
+    if form == "square":
+        return _finish_square(out, factors, extra, labels, sc, grad_gamma, t, N, n)
     return _finish_ratio(out, factors, grad_gamma, t, N, n)
 
 
@@ -503,6 +538,75 @@ def _finish_ratio(out: ArbValues, factors, grad_gamma, t: arb, N: int, n: int) -
         S += p
     out.grad_phi, out.grad_phi_i, out.P, out.S = grad_phi, grad_phi_i, P, S
     out.beta_t, out.beta_i_t, out.sigma = bt, [_pos_pow(b, t) for b in beta_i], sigma
+    return out
+
+
+def _finish_square(out: ArbValues, factors, extra, labels, sc: Scenario, grad_gamma, t: arb,
+                   N: int, n: int) -> ArbValues:
+    """S as in :func:`_finish_ratio`, with each inner product written as a difference of squares.
+
+    With u = x_i - a sigma_i, v = x_i - b_i sigma_i: <u, v> = |x_i - m_i sigma_i|^2 - delta_i^2
+    |sigma_i|^2, m_i = (a + b_i)/2, delta_i = (a - b_i)/2.  With beta = beta_i C_i (C_i the product
+    of the factors without i) and gamma_d = gamma_di + gamma_not (the edges without i):
+    delta_i = t beta_i^t (gamma_not C_i^t - gamma_di (1 - C_i^t)) / 2 and
+    m_i = t beta_i^t (gamma_not C_i^t + gamma_di (1 + C_i^t)) / 2.  The vector x_i - m_i sigma_i is
+    summed by difference vector (q_i - q_j with coefficient 2 (edges i-j) - 2 m_i h_ij), and
+    |sigma_i|^2 = sum_f h_f^2 |grad z_f|^2 + 2 sum_{f<g} <sigma_f, sigma_g>, |grad z_f|^2 = 4 r_f^2.
+    All algebraically identical to (10), (12) where every factor is > 0.
+    """
+    if any(F[2] is None for F in factors):
+        out.reason = "a proximity factor is not bounded away from 0 on the box"
+        out.grad_phi = out.grad_phi_i = out.P = out.S = None
+        return out
+    gamma_di, beta_i = out.gamma_di, out.beta_i
+    bt = _pos_pow(out.beta, t)
+    E = (-bt).exp()
+    P = []
+    S = _ZERO
+    for i in range(N):
+        mine = [(F, X) for F, X in zip(factors, extra) if i in F[1]]
+        others = _ONE
+        for F in factors:
+            if i not in F[1]:
+                others = _mul(others, F[0])
+        C = _pos_pow(others, t)
+        g_not = _ZERO
+        for (a, b, _), lab in zip(sc.edges, labels):
+            if i not in (a, b):
+                g_not += lab
+        bti = _pos_pow(beta_i[i], t)
+        half_diff = _mul(_mul(bti, t), _mul(g_not, C) - _mul(gamma_di[i], _ONE - C)) / 2
+        half_sum = _mul(_mul(bti, t), _mul(g_not, C) + _mul(gamma_di[i], _ONE + C)) / 2
+        quad = _ZERO
+        for f, (F, X) in enumerate(mine):
+            rf = F[2][i]
+            if X["h2s4"] is not None:
+                quad += X["h2s4"]
+            else:
+                quad += sum((_sq(x) for x in rf), _ZERO)
+            for G, _ in mine[f + 1:]:
+                quad += 2 * _dot(rf, G[2][i])
+        # x_i - m_i sigma_i by difference vector; the edge constants
+        vec = [_ZERO] * n
+        for a, b, c in sc.edges:
+            if a == i:
+                vec = [v - 2 * arb(float(c[m])) for m, v in enumerate(vec)]
+            elif b == i:
+                vec = [v + 2 * arb(float(c[m])) for m, v in enumerate(vec)]
+        for F, X in mine:
+            if X["vec"] is None:  # the boundary factor: its ratio vector as it is
+                vec = [v - _mul(half_sum, r) for v, r in zip(vec, F[2][i])]
+                continue
+            coef = -2 * _mul(half_sum, X["h"])
+            if X["pair"] is not None:
+                j = X["pair"][1] if X["pair"][0] == i else X["pair"][0]
+                coef += 2 * sum(1 for a, b, _ in sc.edges if {a, b} == {i, j})
+            vec = [v + _mul(coef, x) for v, x in zip(vec, X["vec"][i])]
+        Ei = (-bti).exp()
+        p = _mul(E * Ei, sum((_sq(x) for x in vec), _ZERO) - _mul(_sq(half_diff), quad))
+        P.append(p)
+        S += p
+    out.P, out.S = P, S
     return out
 
 
@@ -605,8 +709,8 @@ def evaluate(scenario: Scenario, coordinates: str, lo: Any, hi: Any, k_lo: float
     >>> bool(v.beta > 0)
     True
     """
-    if form not in ("ratio", "product"):
-        raise ParameterError(f"argument form: 'ratio' or 'product', got {form!r}")
+    if form not in ("ratio", "product", "square"):
+        raise ParameterError(f"argument form: 'ratio', 'product' or 'square', got {form!r}")
     lo_a, hi_a, D = _check_box(scenario, coordinates, lo, hi)
     with ctx.workprec(prec):
         lo_a, hi_a, t = _prepare_t(lo_a, hi_a, D, k_lo, k_hi)
@@ -1220,6 +1324,9 @@ def _check_batch(task: tuple) -> dict[str, Any]:
 class _LeafChecker:
     """Check 3 for one leaf at a time, at the current arb precision."""
 
+    #: the algebraic forms tried for rule 0, in order (see :meth:`_lower`)
+    FORMS = ("square", "ratio", "product")
+
     def __init__(self, sc: Scenario, cx: dict[str, Any]):
         self.sc = sc
         self.cx = cx
@@ -1253,11 +1360,15 @@ class _LeafChecker:
         +1 when no point of the box is in the region (nothing to prove there)."""
         self.evaluations += 1
         region = (self.eps2, self.Rb2 if self.coords == "absolute" else None) if clamp else None
-        # two algebraic forms of the same definitions ("ratio": the product rule divided through
-        # by beta; "product": (10), (12) literally); both are enclosures, the first one that
-        # proves the sign is kept, else the one with the larger lower end
+        # algebraic forms of the same definitions ("square": the inner products as differences of
+        # squares, the tightest over boxes; "ratio": the product rule divided through by beta;
+        # "product": (10), (12) literally); all are enclosures.  The others are tried only where
+        # "square" has no enclosure (a factor not bounded away from 0): on a box where it is not
+        # positive they are not either (measured), and bisecting is cheaper than trying them
         best = None
-        for form in ("ratio", "product"):
+        for form in self.FORMS:
+            if best is not None:
+                break
             try:
                 low = self._function(_evaluate(self.sc, self.coords, lo[:self.D], hi[:self.D], t,
                                                form=form, region=region))
@@ -1353,7 +1464,7 @@ class _LeafChecker:
                     f"(a sub-box at depth {depth} has enclosure lower end "
                     f"{'-inf' if low is None else repr(_lower_float(low))})")
         mid = 0.5 * (lo + hi)
-        if depth:
+        if depth and depth % 4 == 0:  # now and then: a false leaf is reported without 2^10 boxes
             cv = self._lower(mid, mid, self._t(mid, mid))
             if cv is not None and cv.upper() <= 0:
                 return f"the function is <= {_upper_float(cv):.6g} at a point of the box"
