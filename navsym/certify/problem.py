@@ -59,12 +59,13 @@ class Spec:
     log_form: bool = True   # also enclose the log-derivative form of the same P_i (intersected)
     model_form: bool = True  # enclose the model's own graph of S (with log_form: intersected)
     expanded_form: bool | str = False  # also the expanded (True) or difference-of-squares ("square") form
+    backend: str = "c"      # "c": generated C (navsym.certify.cinterval), "numpy": navsym.certify.interval
 
     @property
     def key(self) -> tuple:
         return ("navsym.certify", self.scenario_json, self.region_json, self.statement,
                 self.coordinates, self.k_coordinate, self.mean_value, self.monotone, self.clamp,
-                self.log_form, self.model_form, self.expanded_form)
+                self.log_form, self.model_form, self.expanded_form, self.backend)
 
 
 def gamma_min_of(sc: Scenario) -> float:
