@@ -121,6 +121,17 @@ def test_small_functions_equal_numpy_and_contain_samples(name, expr, rx, ry, mon
     assert np.all((lo[:, 0] <= vals) | ~ok) and np.all((vals <= hi[:, 0]) | ~ok), name
 
 
+@pytest.mark.parametrize("lanes", [1, 2, 4])
+def test_other_vector_widths_give_the_same_bounds(lanes):
+    name, expr, rx, ry = CASES[-1]
+    F = IntervalFunction(ca.Function("f", [X, Y], [expr + ca.if_else(X < 0.3, ca.exp(X * Y), X / Y)]), monotone=True)
+    C = CIntervalFunction(F, lanes=lanes)
+    rng = np.random.default_rng(3)
+    B = 37  # not a multiple of the lanes: the padded last vector
+    (xl, xh), (yl, yh) = _boxes(rng, rx, B), _boxes(rng, ry, B)
+    _compare(F, C, [xl[:, None], yl[:, None]], [xh[:, None], yh[:, None]])
+
+
 def test_chains_act_in_C_as_in_numpy():
     # if_else(x < 1, x^2 + x, 2) on [0.5, 2]: fused rule [0.75, 6], chain rule [0.75, 2]
     f = ca.Function("f", [X, Y], [ca.if_else(X < 1, X * X + X, 2.0)])

@@ -75,10 +75,32 @@ from .. import build as _build
 from ..errors import BuildError
 from .interval import _BINARY, _IF_ELSE, _POWMUL, _UNARY, LIB_REL, IntervalFunction, op_name
 
-__all__ = ["CIntervalFunction", "generate_c", "CFLAGS", "compile_c"]
+__all__ = ["CIntervalFunction", "generate_c", "CFLAGS", "compile_c", "target"]
 
-#: Flags of the generated interval code (see the module docstring for the choice of -O1).
-CFLAGS = ["-O1", "-fno-fast-math", "-ffp-contract=off", "-fno-math-errno", "-fPIC", "-shared"]
+#: Flags of the generated interval code (see the module docstring for the choice of -O2), before the
+#: vector-unit flag of :func:`target`.
+CFLAGS = ["-O2", "-fno-fast-math", "-ffp-contract=off", "-fno-math-errno", "-fPIC", "-shared"]
+
+
+def target() -> tuple[int, list[str]]:
+    """(boxes per vector, compiler flags) for this machine's vector unit: 8 with AVX-512F, 4 with
+    AVX2, else 2 (SSE2, the x86-64 baseline, or whatever the compiler makes of 16-byte vectors).
+
+    Part of the cache key (through the flags): a worker on another CPU compiles its own library.
+    """
+    try:
+        with open("/proc/cpuinfo") as fh:
+            for line in fh:
+                if line.startswith("flags"):
+                    fl = set(line.split(":", 1)[1].split())
+                    if "avx512f" in fl:
+                        return 8, ["-mavx512f"]
+                    if "avx2" in fl:
+                        return 4, ["-mavx2"]
+                    break
+    except OSError:
+        pass
+    return 2, []
 
 _ENTRY = "navsym_interval_eval"
 
@@ -91,9 +113,11 @@ _C_NAMES = {
 }
 assert set(_C_NAMES) == set(_BINARY) | set(_UNARY)
 
-# The rules, one scalar box at a time.  Each mirrors the numpy function of the same name in
-# navsym/certify/interval.py (its general branch); mn/mx are np.minimum/np.maximum (NaN
-# propagating), fmn/fmx are np.fmin/np.fmax (NaN ignoring).
+# The rules, W boxes at a time (GCC vector extensions: one lane per box).  Each mirrors the numpy
+# function of the same name in navsym/certify/interval.py, its general branch, exactly.  Interval
+# values never hold NaN (inputs are checked, and every rule maps NaN-free intervals to NaN-free
+# intervals), so mn/mx are plain min/max there; fmn/fmx are np.fmin/np.fmax (NaN ignoring) for
+# the products and quotients, which can be NaN (0 * inf, inf / inf).
 _PRELUDE = r"""
 #include <math.h>
 #include <float.h>
@@ -108,169 +132,138 @@ _PRELUDE = r"""
 #error "navsym interval code needs FLT_EVAL_METHOD == 0 (no extended precision)"
 #endif
 
-#define REL 0x1p-51
-#define TINY 0x1p-1074
-#define LIBREL %(librel)s
+#define W %(w)d
+typedef double V __attribute__((vector_size(8 * W)));
+typedef long long M __attribute__((vector_size(8 * W)));
+#define RULE static inline __attribute__((always_inline))
+#define splat(c) %(splat)s
+RULE V sel(M m, V a, V b) { return (V)((m & (M)a) | (~m & (M)b)); }
+RULE V vabs(V x) { return (V)((M)x & ~(M)splat(-0.0)); }
+RULE V mn(V a, V b) { return sel(a < b, a, b); }
+RULE V mx(V a, V b) { return sel(a > b, a, b); }
+RULE V fmn(V a, V b) { return sel((a < b) | (b != b), a, b); }
+RULE V fmx(V a, V b) { return sel((a > b) | (b != b), a, b); }
+RULE int any(M m) { return (%(any)s) != 0; }
+RULE V vsqrt(V x) { return (V){%(sqrt)s}; }
+RULE V vexp(V x) { return (V){%(exp)s}; }
+RULE V vlog(V x) { return (V){%(log)s}; }
+#define ZERO splat(0.0)
+#define ONE splat(1.0)
+#define PINF splat(INFINITY)
+#define NINF splat(-INFINITY)
 
-static inline __attribute__((always_inline)) double mn(double a, double b) { return a < b ? a : (a != a ? a : b); }
-static inline __attribute__((always_inline)) double mx(double a, double b) { return a > b ? a : (a != a ? a : b); }
-static inline __attribute__((always_inline)) double fmn(double a, double b) { return (a < b || b != b) ? a : b; }
-static inline __attribute__((always_inline)) double fmx(double a, double b) { return (a > b || b != b) ? a : b; }
-/* plain min/max, for operands known not to be NaN */
-static inline __attribute__((always_inline)) double mn2(double a, double b) { return a < b ? a : b; }
-static inline __attribute__((always_inline)) double mx2(double a, double b) { return a > b ? a : b; }
+/* interval.down / interval.up: x moved outward by |x| 2^-51 + 2^-1074; +inf -> DBL_MAX, NaN -> -inf */
+RULE V dn(V x) {
+    V r = x - (vabs(x) * splat(0x1p-51) + splat(0x1p-1074));
+    return sel(r != r, sel(x == PINF, splat(DBL_MAX), NINF), r);
+}
+RULE V upr(V x) {
+    V r = x + (vabs(x) * splat(0x1p-51) + splat(0x1p-1074));
+    return sel(r != r, sel(x == NINF, splat(-DBL_MAX), PINF), r);
+}
+/* interval._lib_down / _lib_up: libm results, relative widening LIB_REL first */
+RULE V lib_dn(V x) { V y = dn(x - vabs(x) * splat(%(librel)s)); return sel(y != y, NINF, y); }
+RULE V lib_up(V x) { V y = upr(x + vabs(x) * splat(%(librel)s)); return sel(y != y, PINF, y); }
 
-/* interval.down / interval.up */
-static inline __attribute__((always_inline)) double dn(double x) {
-    double r = x - (fabs(x) * REL + TINY);
-    if (r != r) r = (x == INFINITY) ? DBL_MAX : -INFINITY;
-    return r;
+RULE void i_add(V al, V ah, V bl, V bh, V *l, V *h) {
+    V lo = al + bl, hi = ah + bh;
+    *l = sel(lo != lo, NINF, dn(lo));  /* -inf + inf: unbounded on that side */
+    *h = sel(hi != hi, PINF, upr(hi));
 }
-static inline __attribute__((always_inline)) double upr(double x) {
-    double r = x + (fabs(x) * REL + TINY);
-    if (r != r) r = (x == -INFINITY) ? -DBL_MAX : INFINITY;
-    return r;
+RULE void i_neg(V al, V ah, V *l, V *h) { *l = -ah; *h = -al; }
+RULE void i_sub(V al, V ah, V bl, V bh, V *l, V *h) { i_add(al, ah, -bh, -bl, l, h); }
+/* _mul_general (numpy's sign fast path gives the same two products where it applies) */
+RULE void i_mul(V al, V ah, V bl, V bh, V *l, V *h) {
+    V p1 = al * bl, p2 = al * bh, p3 = ah * bl, p4 = ah * bh;
+    V lo = fmn(fmn(p1, p2), fmn(p3, p4)), hi = fmx(fmx(p1, p2), fmx(p3, p4));
+    *l = dn(sel(lo != lo, NINF, lo));  /* all four 0 * inf */
+    *h = upr(sel(hi != hi, PINF, hi));
 }
-static inline __attribute__((always_inline)) double lib_dn(double x) { double y = dn(x - fabs(x) * LIBREL); return y != y ? -INFINITY : y; }
-static inline __attribute__((always_inline)) double lib_up(double x) { double y = upr(x + fabs(x) * LIBREL); return y != y ? INFINITY : y; }
-
-static inline __attribute__((always_inline)) void i_add(double al, double ah, double bl, double bh, double *l, double *h) {
-    double lo = al + bl, hi = ah + bh;
-    *l = lo != lo ? -INFINITY : dn(lo);
-    *h = hi != hi ? INFINITY : upr(hi);
+RULE void i_sq(V al, V ah, V *l, V *h) {
+    V m = mx(mx(al, -ah), ZERO), M_ = mx(-al, ah);
+    *l = mx(dn(m * m), ZERO); *h = upr(M_ * M_);
 }
-static inline __attribute__((always_inline)) void i_neg(double al, double ah, double *l, double *h) { *l = -ah; *h = -al; }
-static inline __attribute__((always_inline)) void i_sub(double al, double ah, double bl, double bh, double *l, double *h) {
-    i_add(al, ah, -bh, -bl, l, h);
+RULE void i_twice(V al, V ah, V *l, V *h) { *l = al * splat(2.0); *h = ah * splat(2.0); }
+/* i_div: _div_general, and where numpy's fast path applies (a_lo >= 0, b_lo > 0, its two
+   quotients a_lo / b_hi, a_hi / b_lo not NaN) the same bounds with the lower end clipped at 0 */
+RULE void i_div(V al, V ah, V bl, V bh, V *l, V *h) {
+    V q1 = al / bl, q2 = al / bh, q3 = ah / bl, q4 = ah / bh;
+    V lo = fmn(fmn(q1, q2), fmn(q3, q4)), hi = fmx(fmx(q1, q2), fmx(q3, q4));
+    M zin = (bl <= ZERO) & (bh >= ZERO);
+    V L = sel(zin | (lo != lo), NINF, dn(lo));
+    V H = sel(zin | (hi != hi), PINF, upr(hi));
+    M fast = (bl > ZERO) & (al >= ZERO) & (q2 == q2) & (q3 == q3);
+    *l = sel(fast, mx(L, ZERO), L); *h = H;
 }
-static void i_mul_slow(double al, double ah, double bl, double bh, double *l, double *h) {
-    double p1 = al * bl, p2 = al * bh, p3 = ah * bl, p4 = ah * bh;
-    double lo = fmn(fmn(p1, p2), fmn(p3, p4)), hi = fmx(fmx(p1, p2), fmx(p3, p4));
-    if (lo != lo) lo = -INFINITY;  /* all four products 0 * inf */
-    if (hi != hi) hi = INFINITY;
-    *l = dn(lo); *h = upr(hi);
+RULE void i_inv(V al, V ah, V *l, V *h) { i_div(ONE, ONE, al, ah, l, h); }
+RULE void i_sqrt(V al, V ah, V *l, V *h) {
+    *l = mx(dn(vsqrt(mx(al, ZERO))), ZERO); *h = upr(vsqrt(mx(ah, ZERO)));
 }
-/* general rule; without a NaN product (0 * inf) min/max of the four equal fmin/fmax, and numpy's
-   sign fast path gives the same two products */
-static inline __attribute__((always_inline)) void i_mul(double al, double ah, double bl, double bh, double *l, double *h) {
-    double p1 = al * bl, p2 = al * bh, p3 = ah * bl, p4 = ah * bh;
-    double s = (p1 + p2) + (p3 + p4);
-    if (__builtin_expect(s != s, 0)) { i_mul_slow(al, ah, bl, bh, l, h); return; }
-    *l = dn(mn2(mn2(p1, p2), mn2(p3, p4))); *h = upr(mx2(mx2(p1, p2), mx2(p3, p4)));
-}
-static inline __attribute__((always_inline)) void i_sq(double al, double ah, double *l, double *h) {
-    double m = mx(mx(al, -ah), 0.0), M = mx(-al, ah);
-    *l = mx(dn(m * m), 0.0); *h = upr(M * M);
-}
-static inline __attribute__((always_inline)) void i_twice(double al, double ah, double *l, double *h) { *l = al * 2.0; *h = ah * 2.0; }
-static void i_div_slow(double al, double ah, double bl, double bh, double *l, double *h) {
-    if (bl > 0 && al >= 0) {
-        double lo = al / bh, hi = ah / bl;
-        if (lo == lo && hi == hi) { *l = mx(dn(lo), 0.0); *h = upr(hi); return; }
-    }
-    if (bl <= 0 && bh >= 0) { *l = -INFINITY; *h = INFINITY; return; }
-    double q1 = al / bl, q2 = al / bh, q3 = ah / bl, q4 = ah / bh;
-    double lo = fmn(fmn(q1, q2), fmn(q3, q4)), hi = fmx(fmx(q1, q2), fmx(q3, q4));
-    *l = lo != lo ? -INFINITY : dn(lo);
-    *h = hi != hi ? INFINITY : upr(hi);
-}
-/* numpy's rule: fast path (a >= 0, b > 0: [a_lo / b_hi, a_hi / b_lo], lower end clipped at 0),
-   else the general one; without a NaN or infinite quotient both are min/max of the four */
-static inline __attribute__((always_inline)) void i_div(double al, double ah, double bl, double bh, double *l, double *h) {
-    double q1 = al / bl, q2 = al / bh, q3 = ah / bl, q4 = ah / bh;
-    double s = (q1 + q2) + (q3 + q4);
-    if (__builtin_expect(s != s || fabs(s) == INFINITY, 0)) { i_div_slow(al, ah, bl, bh, l, h); return; }
-    double lo = dn(mn2(mn2(q1, q2), mn2(q3, q4))), hi = upr(mx2(mx2(q1, q2), mx2(q3, q4)));
-    int zin = bl <= 0 && bh >= 0, fast = bl > 0 && al >= 0;
-    lo = fast ? mx2(lo, 0.0) : lo;
-    *l = zin ? -INFINITY : lo;
-    *h = zin ? INFINITY : hi;
-}
-static inline __attribute__((always_inline)) void i_inv(double al, double ah, double *l, double *h) { i_div(1.0, 1.0, al, ah, l, h); }
-static inline __attribute__((always_inline)) void i_sqrt(double al, double ah, double *l, double *h) {
-    double lo = sqrt(mx(al, 0.0)), hi = sqrt(mx(ah, 0.0));
-    *l = mx(dn(lo), 0.0); *h = upr(hi);
-}
-static inline __attribute__((always_inline)) void i_exp(double al, double ah, double *l, double *h) {
-    double lo = exp(al), hi = exp(ah);
-    *l = mx(lib_dn(lo), 0.0); *h = lib_up(hi);
-}
-static inline __attribute__((always_inline)) void i_log(double al, double ah, double *l, double *h) {
-    double lo = log(mx(al, 0.0)), hi = log(mx(ah, 0.0));
-    *l = lib_dn(lo); *h = lib_up(hi);
-}
-static inline __attribute__((always_inline)) void i_pow(double al, double ah, double bl, double bh, double *l, double *h) {
-    double xl = mx(al, 0.0), xh = mx(ah, 0.0);
-    int pos = xl > 0;
-    double gl, gh, ml, mh, lo, hi;
-    i_log(pos ? xl : DBL_MIN, mx(xh, DBL_MIN), &gl, &gh);
+RULE void i_exp(V al, V ah, V *l, V *h) { *l = mx(lib_dn(vexp(al)), ZERO); *h = lib_up(vexp(ah)); }
+RULE void i_log(V al, V ah, V *l, V *h) { *l = lib_dn(vlog(mx(al, ZERO))); *h = lib_up(vlog(mx(ah, ZERO))); }
+RULE void i_pow(V al, V ah, V bl, V bh, V *l, V *h) {
+    V xl = mx(al, ZERO), xh = mx(ah, ZERO), gl, gh, ml, mh, lo, hi;
+    M pos = xl > ZERO, at0 = ~pos;
+    i_log(sel(pos, xl, splat(DBL_MIN)), mx(xh, splat(DBL_MIN)), &gl, &gh);
     i_mul(bl, bh, gl, gh, &ml, &mh);
     i_exp(ml, mh, &lo, &hi);
-    if (!pos) {  /* 0 in the interval: the limits of x^y at 0 */
-        if (bh > 0) lo = 0.0;
-        if (bl <= 0 && bh >= 0) lo = mn(lo, 0.0);
-        if (bl < 0) hi = INFINITY;
-        if (bl <= 0) hi = mx(hi, 1.0);
-    }
+    /* 0 in the interval: the limits of x^y at 0 */
+    lo = sel(at0 & (bh > ZERO), ZERO, lo);
+    lo = sel(at0 & (bl <= ZERO) & (bh >= ZERO), mn(lo, ZERO), lo);
+    hi = sel(at0 & (bl < ZERO), PINF, hi);
+    hi = sel(at0 & (bl <= ZERO), mx(hi, ONE), hi);
     *l = lo; *h = hi;
 }
-static inline __attribute__((always_inline)) void i_powmul(double xl, double xh, double el, double eh, double *l, double *h) {
-    double fl, fh;
-    i_add(el, eh, 1.0, 1.0, &fl, &fh);
+RULE void i_powmul(V xl, V xh, V el, V eh, V *l, V *h) {
+    V fl, fh;
+    i_add(el, eh, ONE, ONE, &fl, &fh);
     i_pow(xl, xh, fl, fh, l, h);
 }
-static inline __attribute__((always_inline)) void i_fabs(double al, double ah, double *l, double *h) {
-    int straddle = al < 0 && ah > 0;
-    double la = fabs(al), ha = fabs(ah);
-    *l = straddle ? 0.0 : mn(la, ha); *h = mx(la, ha);
+RULE void i_fabs(V al, V ah, V *l, V *h) {
+    M straddle = (al < ZERO) & (ah > ZERO);
+    V la = vabs(al), ha = vabs(ah);
+    *l = sel(straddle, ZERO, mn(la, ha)); *h = mx(la, ha);
 }
-static inline __attribute__((always_inline)) void i_fmin(double al, double ah, double bl, double bh, double *l, double *h) {
-    *l = mn(al, bl); *h = mn(ah, bh);
+RULE void i_fmin(V al, V ah, V bl, V bh, V *l, V *h) { *l = mn(al, bl); *h = mn(ah, bh); }
+RULE void i_fmax(V al, V ah, V bl, V bh, V *l, V *h) { *l = mx(al, bl); *h = mx(ah, bh); }
+RULE void cbool(M t, M f, V *l, V *h) { *l = sel(t, ONE, ZERO); *h = sel(f, ZERO, ONE); }
+RULE void i_lt(V al, V ah, V bl, V bh, V *l, V *h) { cbool(ah < bl, al >= bh, l, h); }
+RULE void i_le(V al, V ah, V bl, V bh, V *l, V *h) { cbool(ah <= bl, al > bh, l, h); }
+RULE void i_eq(V al, V ah, V bl, V bh, V *l, V *h) {
+    cbool((al == ah) & (bl == bh) & (al == bl), (ah < bl) | (al > bh), l, h);
 }
-static inline __attribute__((always_inline)) void i_fmax(double al, double ah, double bl, double bh, double *l, double *h) {
-    *l = mx(al, bl); *h = mx(ah, bh);
-}
-static inline __attribute__((always_inline)) void cbool(int t, int f, double *l, double *h) { *l = t ? 1.0 : 0.0; *h = f ? 0.0 : 1.0; }
-static inline __attribute__((always_inline)) void i_lt(double al, double ah, double bl, double bh, double *l, double *h) {
-    cbool(ah < bl, al >= bh, l, h);
-}
-static inline __attribute__((always_inline)) void i_le(double al, double ah, double bl, double bh, double *l, double *h) {
-    cbool(ah <= bl, al > bh, l, h);
-}
-static inline __attribute__((always_inline)) void i_eq(double al, double ah, double bl, double bh, double *l, double *h) {
-    cbool(al == ah && bl == bh && al == bl, ah < bl || al > bh, l, h);
-}
-static inline __attribute__((always_inline)) void i_ne(double al, double ah, double bl, double bh, double *l, double *h) {
-    double el, eh;
+RULE void i_ne(V al, V ah, V bl, V bh, V *l, V *h) {
+    V el, eh;
     i_eq(al, ah, bl, bh, &el, &eh);
-    *l = 1.0 - eh; *h = 1.0 - el;
+    *l = ONE - eh; *h = ONE - el;
 }
-static inline __attribute__((always_inline)) int nz_all(double l, double h) { return l > 0 || h < 0; }
-static inline __attribute__((always_inline)) int z_all(double l, double h) { return l == 0 && h == 0; }
-static inline __attribute__((always_inline)) void i_not(double al, double ah, double *l, double *h) { cbool(z_all(al, ah), nz_all(al, ah), l, h); }
-static inline __attribute__((always_inline)) void i_and(double al, double ah, double bl, double bh, double *l, double *h) {
-    cbool(nz_all(al, ah) && nz_all(bl, bh), z_all(al, ah) || z_all(bl, bh), l, h);
+/* truth values: "true on the whole box" only when 0 is excluded, "false" only for exactly {0} */
+RULE M nz_all(V l, V h) { return (l > ZERO) | (h < ZERO); }
+RULE M z_all(V l, V h) { return (l == ZERO) & (h == ZERO); }
+RULE void i_not(V al, V ah, V *l, V *h) { cbool(z_all(al, ah), nz_all(al, ah), l, h); }
+RULE void i_and(V al, V ah, V bl, V bh, V *l, V *h) {
+    cbool(nz_all(al, ah) & nz_all(bl, bh), z_all(al, ah) | z_all(bl, bh), l, h);
 }
-static inline __attribute__((always_inline)) void i_or(double al, double ah, double bl, double bh, double *l, double *h) {
-    cbool(nz_all(al, ah) || nz_all(bl, bh), z_all(al, ah) && z_all(bl, bh), l, h);
+RULE void i_or(V al, V ah, V bl, V bh, V *l, V *h) {
+    cbool(nz_all(al, ah) | nz_all(bl, bh), z_all(al, ah) & z_all(bl, bh), l, h);
 }
-static inline __attribute__((always_inline)) void i_if_else_zero(double cl, double ch, double xl, double xh, double *l, double *h) {
-    int t = nz_all(cl, ch), f = z_all(cl, ch);
-    *l = t ? xl : (f ? 0.0 : mn(xl, 0.0));
-    *h = t ? xh : (f ? 0.0 : mx(xh, 0.0));
+RULE void i_if_else_zero(V cl, V ch, V xl, V xh, V *l, V *h) {
+    M t = nz_all(cl, ch), f = z_all(cl, ch);
+    *l = sel(t, xl, sel(f, ZERO, mn(xl, ZERO)));
+    *h = sel(t, xh, sel(f, ZERO, mx(xh, ZERO)));
 }
-static inline __attribute__((always_inline)) void i_if_else(double cl, double ch, double xl, double xh, double yl, double yh,
-                             double *l, double *h) {
-    int t = nz_all(cl, ch), f = z_all(cl, ch);
-    *l = t ? xl : (f ? yl : mn(xl, yl));
-    *h = t ? xh : (f ? yh : mx(xh, yh));
+RULE void i_if_else(V cl, V ch, V xl, V xh, V yl, V yh, V *l, V *h) {
+    M t = nz_all(cl, ch), f = z_all(cl, ch);
+    *l = sel(t, xl, sel(f, yl, mn(xl, yl)));
+    *h = sel(t, xh, sel(f, yh, mx(xh, yh)));
 }
-/* a clamp of interval.IntervalFunction.__call__: intersect, flag, replace an empty result */
-static inline __attribute__((always_inline)) void clampv(double *l, double *h, double cl, double ch, int *clamped, int *empty) {
-    double nl = mx(*l, cl), nh = mn(*h, ch);
-    if (nl > *l || nh < *h) *clamped = 1;
-    if (nl > nh) { *empty = 1; nl = nh; }
-    *l = nl; *h = nh;
+/* a clamp of IntervalFunction.__call__: intersect, flag, replace an empty result by [hi, hi] */
+RULE void clampv(V *l, V *h, double cl, double ch, M *clamped, M *empty) {
+    V nl = mx(*l, splat(cl)), nh = mn(*h, splat(ch));
+    M em = nl > nh;
+    *clamped |= (nl > *l) | (nh < *h);
+    *empty |= em;
+    *l = sel(em, nh, nl); *h = nh;
 }
 """
 
@@ -283,18 +276,19 @@ int %(entry)s(long B, const double *const *in_lo, const double *const *in_hi, co
 #if defined(__x86_64__) || defined(__i386__)
     if (_mm_getcsr() & 0x8040) return 2;
 #endif
-    for (long b = 0; b < B; b++) {
-        const double *il[%(nin)d], *ih[%(nin)d];
-        double *ol[%(nout)d], *oh[%(nout)d];
-        for (int i = 0; i < %(n_in)d; i++) {
-            il[i] = in_lo[i] + b * in_stride[i];
-            ih[i] = in_hi[i] + b * in_stride[i];
-        }
-%(outs)s
-        int cl = 0, em = 0;
+    for (long b0 = 0; b0 < B; b0 += W) {
+        V il[%(nin)d], ih[%(nin)d], ol[%(nout)d], oh[%(nout)d];
+        long box[W];
+        for (int q = 0; q < W; q++) box[q] = b0 + q < B ? b0 + q : B - 1;  /* pad with the last box */
+%(gather)s
+        M cl = {0}, em = {0};
         %(main)s(il, ih, ol, oh, &cl, &em);
-        clamped[b] = (unsigned char)cl;
-        empty[b] = (unsigned char)em;
+        for (int q = 0; q < W && b0 + q < B; q++) {
+            long b = b0 + q;
+%(scatter)s
+            clamped[b] = cl[q] != 0;
+            empty[b] = em[q] != 0;
+        }
     }
     return 0;
 }
@@ -310,33 +304,41 @@ def _lit(x: float) -> str:
     return f"({x.hex()})"
 
 
+def _offsets(sizes: Sequence[int]) -> list[int]:
+    return [sum(sizes[:i]) for i in range(len(sizes))]
+
+
 class _Emitter:
-    """Writes one C function per IntervalFunction (the main one and every chain piece)."""
+    """Writes one C function per IntervalFunction (the main one and every chain piece), each on
+    W boxes at once; inputs and outputs are flat arrays of vectors (input i, nonzero j at
+    offset_i + j)."""
 
     def __init__(self) -> None:
         self.parts: list[str] = []
         self.count = 0
 
     def function(self, F: IntervalFunction) -> str:
-        """Emit the per-box function of F (and, first, what it calls); return its name."""
+        """Emit the function of F (and, first, the chain functions it calls); return its name."""
         name = f"box_{self.count}"
         self.count += 1
         chain_fns = {v: self.chain(ch) for v, ch in F.chains.items()}
-        lines = [f"static void {name}(const double *const *il, const double *const *ih, "
-                 f"double *const *ol, double *const *oh, int *clamped, int *empty)", "{"]
-        lines.append("    (void)clamped; (void)empty;")
+        oin, oout = _offsets(F.sizes_in), _offsets(F.sizes_out)
+        lines = [f"static void {name}(const V *il, const V *ih, V *ol, V *oh, M *clamped, M *empty)", "{",
+                 "    (void)il; (void)ih; (void)ol; (void)oh; (void)clamped; (void)empty;"]
         if F.n_values:
-            decl = ", ".join(f"l{v}, h{v}" for v in range(F.n_values))
-            lines.append(f"    double {decl};")
-        # structurally empty outputs have no nonzeros to write; nothing else to initialise
+            lines.append("    V " + ", ".join(f"l{v}, h{v}" for v in range(F.n_values)) + ";")
+        for o, s in enumerate(F.sizes_out):  # a structurally zero output (nnz 0) is [0, 0]
+            if s == 0:
+                lines.append(f"    ol[{oout[o]}] = oh[{oout[o]}] = ZERO;")
         for op, v, args, _dead in F._prog:
             if op == ca.OP_INPUT:
-                lines.append(f"    l{v} = il[{args[0]}][{args[1]}]; h{v} = ih[{args[0]}][{args[1]}];")
+                k = oin[args[0]] + args[1]
+                lines.append(f"    l{v} = il[{k}]; h{v} = ih[{k}];")
             elif op == ca.OP_CONST:
-                lines.append(f"    l{v} = h{v} = {_lit(args[0])};")
+                lines.append(f"    l{v} = h{v} = splat({_lit(args[0])});")
             elif op == ca.OP_OUTPUT:
                 a, o, j = args
-                lines.append(f"    ol[{o}][{j}] = l{a}; oh[{o}][{j}] = h{a};")
+                lines.append(f"    ol[{oout[o] + j}] = l{a}; oh[{oout[o] + j}] = h{a};")
                 continue
             elif op == _IF_ELSE:
                 c, x, y = args
@@ -363,34 +365,29 @@ class _Emitter:
         return name
 
     def chain(self, ch) -> str:
-        """Emit ``_Chain.tighten`` for one chain: nat (in *l, *h) intersected with the union over
-        the pieces of the monotone (or natural) piece enclosures."""
-        pieces = [self.function(P) for P in ch.pieces]
+        """Emit ``_Chain.tighten`` for one chain: the natural enclosure (in *l, *h) intersected with
+        the union over the pieces of their monotone (or natural) enclosures."""
         for P in ch.pieces:
             if P.n_in != 1 or P.sizes_in != [1] or P.n_out != 2 or any(s > 1 for s in P.sizes_out):
                 raise ValueError("a chain piece must map one scalar to (f, df/dr)")
+        pieces = [self.function(P) for P in ch.pieces]
         name = f"chain_{self.count}"
         self.count += 1
         edges = [-math.inf, *ch.breaks, math.inf]
-        L = [f"static void {name}(double a, double b, double *l, double *h)", "{",
-             "    double lo = INFINITY, hi = -INFINITY;"]
+        L = [f"static void {name}(V a, V b, V *l, V *h)", "{", "    V lo = PINF, hi = NINF;"]
         for j, pname in enumerate(pieces):
-            # a piece whose output is structurally zero (nnz 0) evaluates to [0, 0]
+            # lanes where the piece misses the root's interval compute garbage that is discarded
             L.append(f"""    {{
-        double sl = mx(a, {_lit(edges[j])}), sh = mn(b, {_lit(edges[j + 1])});
-        if (sl <= sh) {{
-            double fl[3] = {{0, 0, 0}}, fh[3] = {{0, 0, 0}}, dl[3] = {{0, 0, 0}}, dh[3] = {{0, 0, 0}};
-            const double xs_l[3] = {{sl, sl, sh}}, xs_h[3] = {{sh, sl, sh}};
-            int c0 = 0, e0 = 0;
-            for (int m = 0; m < 3; m++) {{
-                const double *il[1] = {{&xs_l[m]}}, *ih[1] = {{&xs_h[m]}};
-                double *ol[2] = {{&fl[m], &dl[m]}}, *oh[2] = {{&fh[m], &dh[m]}};
-                {pname}(il, ih, ol, oh, &c0, &e0);
-            }}
-            int inc = dl[0] >= 0, dec = dh[0] <= 0;
-            double pl = inc ? mx(fl[0], fl[1]) : (dec ? mx(fl[0], fl[2]) : fl[0]);
-            double ph = inc ? mn(fh[0], fh[2]) : (dec ? mn(fh[0], fh[1]) : fh[0]);
-            lo = mn(lo, pl); hi = mx(hi, ph);
+        V sl = mx(a, splat({_lit(edges[j])})), sh = mn(b, splat({_lit(edges[j + 1])}));
+        M ok = sl <= sh;
+        if (any(ok)) {{
+            V xl[3] = {{sl, sl, sh}}, xh[3] = {{sh, sl, sh}}, fl[3][2], fh[3][2];
+            M c0 = {{0}}, e0 = {{0}};
+            for (int m = 0; m < 3; m++) {pname}(&xl[m], &xh[m], fl[m], fh[m], &c0, &e0);
+            M inc = fl[0][1] >= ZERO, dec = fh[0][1] <= ZERO;
+            V pl = sel(inc, mx(fl[0][0], fl[1][0]), sel(dec, mx(fl[0][0], fl[2][0]), fl[0][0]));
+            V ph = sel(inc, mn(fh[0][0], fh[2][0]), sel(dec, mn(fh[0][0], fh[1][0]), fh[0][0]));
+            lo = sel(ok, mn(lo, pl), lo); hi = sel(ok, mx(hi, ph), hi);
         }}
     }}""")
         L += ["    *l = mx(*l, lo); *h = mn(*h, hi);", "}"]
@@ -398,8 +395,8 @@ class _Emitter:
         return name
 
 
-def generate_c(F: IntervalFunction) -> str:
-    """C source evaluating ``F`` (its program, clamps and chains) over boxes.
+def generate_c(F: IntervalFunction, lanes: int | None = None) -> str:
+    """C source evaluating ``F`` (its program, clamps and chains) over boxes, ``lanes`` at a time.
 
     The exported function ``navsym_interval_eval(B, in_lo, in_hi, in_stride, out_lo, out_hi,
     clamped, empty)`` reads input i of box b at ``in_lo[i] + b * in_stride[i]`` and writes output
@@ -414,15 +411,27 @@ def generate_c(F: IntervalFunction) -> str:
     """
     em = _Emitter()
     main = em.function(F)
-    outs = "\n".join(f"        ol[{o}] = out_lo[{o}] + b * {s}L; oh[{o}] = out_hi[{o}] + b * {s}L;"
-                     for o, s in enumerate(F.sizes_out))
+    oin, oout = _offsets(F.sizes_in), _offsets(F.sizes_out)
+    gather = "\n".join(
+        f"        for (int q = 0; q < W; q++) for (int j = 0; j < {s}; j++) {{\n"
+        f"            il[{oin[i]} + j][q] = in_lo[{i}][box[q] * in_stride[{i}] + j];\n"
+        f"            ih[{oin[i]} + j][q] = in_hi[{i}][box[q] * in_stride[{i}] + j];\n        }}"
+        for i, s in enumerate(F.sizes_in) if s)
+    scatter = "\n".join(
+        f"            for (int j = 0; j < {s}; j++) {{\n"
+        f"                out_lo[{o}][b * {s} + j] = ol[{oout[o]} + j][q];\n"
+        f"                out_hi[{o}][b * {s} + j] = oh[{oout[o]} + j][q];\n            }}"
+        for o, s in enumerate(F.sizes_out) if s)
     head = f"/* navsym interval evaluator of {F.name!r}: {len(F._prog)} instructions */\n"
-    return (head + _PRELUDE % {"librel": _lit(LIB_REL)} + "\n\n".join(em.parts)
-            + _EPILOGUE % {"entry": _ENTRY, "nin": max(F.n_in, 1), "nout": max(F.n_out, 1),
-                           "n_in": F.n_in, "outs": outs, "main": main})
+    W = target()[0] if lanes is None else int(lanes)
+    lane = {"splat": "((V){" + ", ".join(["(c)"] * W) + "})", "any": " | ".join(f"m[{j}]" for j in range(W)),
+            **{fn: ", ".join(f"{fn}(x[{j}])" for j in range(W)) for fn in ("sqrt", "exp", "log")}}
+    return (head + _PRELUDE % {"librel": _lit(LIB_REL), "w": W, **lane} + "\n\n".join(em.parts)
+            + _EPILOGUE % {"entry": _ENTRY, "nin": max(sum(F.sizes_in), 1), "nout": max(sum(F.sizes_out), 1),
+                           "gather": gather, "scatter": scatter, "main": main})
 
 
-def compile_c(source: str, cache: str | os.PathLike | None = None, flags: Sequence[str] = CFLAGS
+def compile_c(source: str, cache: str | os.PathLike | None = None, flags: Sequence[str] | None = None
               ) -> tuple[Path, str, bool]:
     """Compile ``source`` into navsym's compile cache (or find it there): (library, key, reused).
 
@@ -440,7 +449,7 @@ def compile_c(source: str, cache: str | os.PathLike | None = None, flags: Sequen
     if shutil.which(cc) is None:
         raise BuildError(f"the C interval backend needs a C compiler: {cc!r} not found "
                          "(set NAVSYM_CC, or use Spec(backend='numpy'))")
-    flags = list(flags)
+    flags = CFLAGS + target()[1] if flags is None else list(flags)
     cc_id = _build._compiler_id(cc)
     key = hashlib.sha256(json.dumps({"kind": "navsym.certify.cinterval", "source": source,
                                      "flags": flags, "cc": cc_id}, sort_keys=True).encode()).hexdigest()
@@ -484,6 +493,8 @@ class CIntervalFunction:
         With its clamps already set: they are compiled in (``clamp`` on this object raises).
     cache : path, optional
         Compile cache root (default :func:`navsym.build.cache_dir`).
+    lanes : int, optional
+        Boxes per vector (default :func:`target`: the machine's vector width).
 
     Attributes
     ----------
@@ -502,7 +513,7 @@ class CIntervalFunction:
     True
     """
 
-    def __init__(self, F: IntervalFunction, cache: str | os.PathLike | None = None):
+    def __init__(self, F: IntervalFunction, cache: str | os.PathLike | None = None, lanes: int | None = None):
         if not isinstance(F, IntervalFunction):
             raise TypeError("CIntervalFunction needs an IntervalFunction")
         t0 = time.perf_counter()
@@ -515,7 +526,8 @@ class CIntervalFunction:
         self.n_values = F.n_values
         self.clamps = types.MappingProxyType(dict(F.clamps))  # compiled in: read-only here
         self._cache = cache
-        self.source = generate_c(F)
+        self.lanes = target()[0] if lanes is None else int(lanes)
+        self.source = generate_c(F, self.lanes)
         self._load()
         self.seconds = time.perf_counter() - t0
 
@@ -562,6 +574,8 @@ class CIntervalFunction:
             for a in (ins_lo[i], ins_hi[i]):
                 if a.ndim != 2 or a.shape[1] != s or a.shape[0] not in (1, B):
                     raise ValueError(f"{self.name}: input {i} has shape {a.shape}, expected ({B}, {s}) or ({s},)")
+                if np.isnan(a).any():  # the C rules rely on NaN-free intervals
+                    raise ValueError(f"{self.name}: input {i} holds NaN bounds")
                 pair.append(np.ascontiguousarray(a))
             if pair[0].shape[0] != pair[1].shape[0]:
                 pair = [np.ascontiguousarray(np.broadcast_to(a, (B, s))) for a in pair]
