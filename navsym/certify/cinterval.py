@@ -75,7 +75,7 @@ from .. import build as _build
 from ..errors import BuildError
 from .interval import _BINARY, _IF_ELSE, _POWMUL, _UNARY, LIB_REL, IntervalFunction, op_name
 
-__all__ = ["CIntervalFunction", "generate_c", "CFLAGS", "compile_c", "target"]
+__all__ = ["CIntervalFunction", "generate_c", "CFLAGS", "compile_c", "compile_flags", "target"]
 
 #: Flags of the generated interval code (see the module docstring for the choice of -O2), before the
 #: vector-unit flag of :func:`target`.
@@ -308,6 +308,10 @@ def _offsets(sizes: Sequence[int]) -> list[int]:
     return [sum(sizes[:i]) for i in range(len(sizes))]
 
 
+#: Instructions per generated C function (see :meth:`_Emitter.function`).
+SEGMENT = 48
+
+
 class _Emitter:
     """Writes one C function per IntervalFunction (the main one and every chain piece), each on
     W boxes at once; inputs and outputs are flat arrays of vectors (input i, nonzero j at
@@ -318,50 +322,66 @@ class _Emitter:
         self.count = 0
 
     def function(self, F: IntervalFunction) -> str:
-        """Emit the function of F (and, first, the chain functions it calls); return its name."""
+        """Emit the function of F (and, first, the chain functions it calls); return its name.
+
+        The values live in two arrays of vectors, L and H; the program is cut into segments of
+        :data:`SEGMENT` instructions, each a function of its own: gcc's time on one function grows
+        much faster than linearly with its size (tens of seconds for one ~1000-instruction body),
+        and a segment's loads and stores are cheap next to its rules."""
         name = f"box_{self.count}"
         self.count += 1
         chain_fns = {v: self.chain(ch) for v, ch in F.chains.items()}
         oin, oout = _offsets(F.sizes_in), _offsets(F.sizes_out)
-        lines = [f"static void {name}(const V *il, const V *ih, V *ol, V *oh, M *clamped, M *empty)", "{",
-                 "    (void)il; (void)ih; (void)ol; (void)oh; (void)clamped; (void)empty;"]
-        if F.n_values:
-            lines.append("    V " + ", ".join(f"l{v}, h{v}" for v in range(F.n_values)) + ";")
+        body: list[str] = []
         for o, s in enumerate(F.sizes_out):  # a structurally zero output (nnz 0) is [0, 0]
             if s == 0:
-                lines.append(f"    ol[{oout[o]}] = oh[{oout[o]}] = ZERO;")
+                body.append(f"    ol[{oout[o]}] = oh[{oout[o]}] = ZERO;")
         for op, v, args, _dead in F._prog:
+            line = ""
             if op == ca.OP_INPUT:
                 k = oin[args[0]] + args[1]
-                lines.append(f"    l{v} = il[{k}]; h{v} = ih[{k}];")
+                line = f"    L[{v}] = il[{k}]; H[{v}] = ih[{k}];"
             elif op == ca.OP_CONST:
-                lines.append(f"    l{v} = h{v} = splat({_lit(args[0])});")
+                line = f"    L[{v}] = H[{v}] = splat({_lit(args[0])});"
             elif op == ca.OP_OUTPUT:
                 a, o, j = args
-                lines.append(f"    ol[{oout[o] + j}] = l{a}; oh[{oout[o] + j}] = h{a};")
+                body.append(f"    ol[{oout[o] + j}] = L[{a}]; oh[{oout[o] + j}] = H[{a}];")
                 continue
             elif op == _IF_ELSE:
                 c, x, y = args
-                lines.append(f"    i_if_else(l{c}, h{c}, l{x}, h{x}, l{y}, h{y}, &l{v}, &h{v});")
+                line = f"    i_if_else(L[{c}], H[{c}], L[{x}], H[{x}], L[{y}], H[{y}], &L[{v}], &H[{v}]);"
             elif op == _POWMUL:
                 x, e = args
-                lines.append(f"    i_powmul(l{x}, h{x}, l{e}, h{e}, &l{v}, &h{v});")
+                line = f"    i_powmul(L[{x}], H[{x}], L[{e}], H[{e}], &L[{v}], &H[{v}]);"
             elif op in _UNARY:
                 a, = args
-                lines.append(f"    {_C_NAMES[op]}(l{a}, h{a}, &l{v}, &h{v});")
+                line = f"    {_C_NAMES[op]}(L[{a}], H[{a}], &L[{v}], &H[{v}]);"
             elif op in _BINARY:
                 a, b = args
-                lines.append(f"    {_C_NAMES[op]}(l{a}, h{a}, l{b}, h{b}, &l{v}, &h{v});")
+                line = f"    {_C_NAMES[op]}(L[{a}], H[{a}], L[{b}], H[{b}], &L[{v}], &H[{v}]);"
             else:  # pragma: no cover - IntervalFunction refuses these already
                 raise NotImplementedError(f"no C interval rule for {op_name(op)}")
             if v in F.clamps:
                 cl, ch = F.clamps[v]
-                lines.append(f"    clampv(&l{v}, &h{v}, {_lit(float(cl))}, {_lit(float(ch))}, clamped, empty);")
+                line += f"\n    clampv(&L[{v}], &H[{v}], {_lit(float(cl))}, {_lit(float(ch))}, clamped, empty);"
             if v in chain_fns:
                 r = F.chains[v].root
-                lines.append(f"    {chain_fns[v]}(l{r}, h{r}, &l{v}, &h{v});")
-        lines.append("}")
-        self.parts.append("\n".join(lines))
+                line += f"\n    {chain_fns[v]}(L[{r}], H[{r}], &L[{v}], &H[{v}]);"
+            body.append(line)
+        args_decl = ("V *restrict L, V *restrict H, const V *restrict il, const V *restrict ih, "
+                     "V *restrict ol, V *restrict oh, M *restrict clamped, M *restrict empty")
+        segs = []
+        for i in range(0, max(len(body), 1), SEGMENT):
+            seg = f"{name}_s{i // SEGMENT}"
+            segs.append(seg)
+            self.parts.append("\n".join(
+                [f"static __attribute__((noinline)) void {seg}({args_decl})", "{",
+                 "    (void)L; (void)H; (void)il; (void)ih; (void)ol; (void)oh; (void)clamped; (void)empty;",
+                 *body[i:i + SEGMENT], "}"]))
+        calls = "\n".join(f"    {seg}(L, H, il, ih, ol, oh, clamped, empty);" for seg in segs)
+        self.parts.append(
+            f"static void {name}(const V *il, const V *ih, V *ol, V *oh, M *clamped, M *empty)\n{{\n"
+            f"    V L[{max(F.n_values, 1)}], H[{max(F.n_values, 1)}];\n{calls}\n}}")
         return name
 
     def chain(self, ch) -> str:
@@ -431,6 +451,17 @@ def generate_c(F: IntervalFunction, lanes: int | None = None) -> str:
                            "gather": gather, "scatter": scatter, "main": main})
 
 
+def compile_flags() -> list[str]:
+    """The flags :func:`compile_c` uses: :data:`CFLAGS`, the vector unit's (:func:`target`) and, with
+    gcc, ``-fdisable-rtl-combine`` (gcc's RTL combiner spends half of the compile time on the vector
+    selects of this code and gains nothing measurable at run time; a peephole pass, semantics
+    unchanged)."""
+    flags = CFLAGS + target()[1]
+    if "clang" not in _build._compiler_id(_build._compiler()).lower():
+        flags.append("-fdisable-rtl-combine")
+    return flags
+
+
 def compile_c(source: str, cache: str | os.PathLike | None = None, flags: Sequence[str] | None = None
               ) -> tuple[Path, str, bool]:
     """Compile ``source`` into navsym's compile cache (or find it there): (library, key, reused).
@@ -449,8 +480,8 @@ def compile_c(source: str, cache: str | os.PathLike | None = None, flags: Sequen
     if shutil.which(cc) is None:
         raise BuildError(f"the C interval backend needs a C compiler: {cc!r} not found "
                          "(set NAVSYM_CC, or use Spec(backend='numpy'))")
-    flags = CFLAGS + target()[1] if flags is None else list(flags)
     cc_id = _build._compiler_id(cc)
+    flags = compile_flags() if flags is None else list(flags)
     key = hashlib.sha256(json.dumps({"kind": "navsym.certify.cinterval", "source": source,
                                      "flags": flags, "cc": cc_id}, sort_keys=True).encode()).hexdigest()
     root = _build.cache_dir(cache)
