@@ -298,6 +298,39 @@ def test_missing_compiler_is_a_clear_error(tmp_path, monkeypatch):
         CIntervalFunction(IntervalFunction(f), cache=tmp_path)
 
 
+def test_problem_uses_C_lazily_and_falls_back_to_numpy_without_a_compiler(tmp_path, monkeypatch):
+    from navsym.certify import cinterval
+
+    sc = navsym.load_scenario("triangle_complete")
+    region = Region(epsilon=0.02, boundary_clearance=0.2)
+    args = (json.dumps(sc.to_dict(), sort_keys=True), json.dumps(region.to_dict(), sort_keys=True),
+            "S", "relative", False)
+    ref = Problem(Spec(*args, mean_value=False, backend="numpy"))
+    assert isinstance(ref.f_box, IntervalFunction)
+    with pytest.raises(ValueError, match="backend"):
+        Problem(Spec(*args, backend="fortran"))
+    monkeypatch.setenv("NAVSYM_CC", str(tmp_path / "no-such-cc"))
+    monkeypatch.setattr(cinterval, "_WARNED", [])
+    pb = Problem(Spec(*args, mean_value=False))  # default backend "c": nothing compiled yet
+    assert isinstance(pb.f_box, CIntervalFunction) and pb.f_box._fn is None
+    assert pb.f_abs is not None and isinstance(pb.f_abs, IntervalFunction)
+    rng = np.random.default_rng(1)
+    q0 = sc.formation().reshape(3, 2)
+    c = (q0[1:] - q0[0]).reshape(-1) + rng.uniform(-0.2, 0.2, (50, 4))
+    lo, hi = c - 0.01, c + 0.01
+    k = np.full((50, 1), 100.0)
+    with pytest.warns(RuntimeWarning, match="numpy"):
+        got = pb.enclose(lo, hi, k, k)
+    assert pb.f_box.numpy
+    want = ref.enclose(lo, hi, k, k)
+    assert all(np.array_equal(a, b) for a, b in zip(got, want))
+    monkeypatch.delenv("NAVSYM_CC")
+    pc = Problem(Spec(*args, mean_value=False))
+    got = pc.enclose(lo, hi, k, k)  # compiled now
+    assert pc.f_box._fn is not None and not pc.f_box.numpy
+    assert np.all(_close(got[0], want[0])) and np.all(_close(got[1], want[1]))
+
+
 def test_source_guards_against_fast_math(tmp_path):
     src = generate_c(IntervalFunction(ca.Function("g", [X], [X * X])))
     assert "__FAST_MATH__" in src

@@ -63,8 +63,10 @@ import math
 import os
 import shutil
 import tempfile
+import threading
 import time
 import types
+import warnings
 from collections.abc import Sequence
 from pathlib import Path
 
@@ -513,6 +515,14 @@ def compile_c(source: str, cache: str | os.PathLike | None = None, flags: Sequen
 
 
 _P = ctypes.c_void_p
+_WARNED: list[str] = []
+
+
+def _warn_once(reason: str) -> None:
+    if not _WARNED:
+        _WARNED.append(reason)
+        warnings.warn(f"the C interval backend is unavailable ({reason}); evaluating with numpy",
+                      RuntimeWarning, stacklevel=4)
 
 
 class CIntervalFunction:
@@ -526,6 +536,11 @@ class CIntervalFunction:
         Compile cache root (default :func:`navsym.build.cache_dir`).
     lanes : int, optional
         Boxes per vector (default :func:`target`: the machine's vector width).
+    lazy : bool
+        Compile at the first call instead of now.
+    fallback : bool
+        If no C compiler works: warn once (``RuntimeWarning``) and evaluate with ``F`` (numpy)
+        instead of raising :class:`~navsym.errors.BuildError`.
 
     Attributes
     ----------
@@ -544,10 +559,10 @@ class CIntervalFunction:
     True
     """
 
-    def __init__(self, F: IntervalFunction, cache: str | os.PathLike | None = None, lanes: int | None = None):
+    def __init__(self, F: IntervalFunction, cache: str | os.PathLike | None = None, lanes: int | None = None,
+                 lazy: bool = False, fallback: bool = False):
         if not isinstance(F, IntervalFunction):
             raise TypeError("CIntervalFunction needs an IntervalFunction")
-        t0 = time.perf_counter()
         self.F = F
         self.name = F.name
         self.n_in, self.n_out = F.n_in, F.n_out
@@ -558,29 +573,49 @@ class CIntervalFunction:
         self.clamps = types.MappingProxyType(dict(F.clamps))  # compiled in: read-only here
         self._cache = cache
         self.lanes = target()[0] if lanes is None else int(lanes)
-        self.source = generate_c(F, self.lanes)
-        self._load()
-        self.seconds = time.perf_counter() - t0
+        self.fallback = fallback
+        self.numpy = False  # True after a failed build with fallback: F evaluates
+        self._fn = None
+        self._lock = threading.Lock()
+        if not lazy:
+            self._ensure()
 
-    def _load(self) -> None:
-        lib, self.key, self.reused = compile_c(self.source, self._cache)
-        self.path = lib
-        self._lib = ctypes.CDLL(str(lib))
-        fn = getattr(self._lib, _ENTRY)
-        fn.restype = ctypes.c_int
-        fn.argtypes = [ctypes.c_long, _P, _P, _P, _P, _P, _P, _P]
-        self._fn = fn
+    def _ensure(self) -> None:
+        """Generate, compile (or find in the cache) and load the library, once."""
+        with self._lock:
+            if self._fn is not None or self.numpy:
+                return
+            t0 = time.perf_counter()
+            self.source = generate_c(self.F, self.lanes)
+            try:
+                lib, self.key, self.reused = compile_c(self.source, self._cache)
+            except BuildError as exc:
+                if not self.fallback:
+                    raise
+                _warn_once(str(exc).splitlines()[0])
+                self.numpy = True
+                return
+            self.path = lib
+            self._lib = ctypes.CDLL(str(lib))
+            fn = getattr(self._lib, _ENTRY)
+            fn.restype = ctypes.c_int
+            fn.argtypes = [ctypes.c_long, _P, _P, _P, _P, _P, _P, _P]
+            self._fn = fn
+            self.seconds = time.perf_counter() - t0
 
     def __getstate__(self) -> dict:
         d = dict(self.__dict__)
-        for k in ("_lib", "_fn", "clamps"):
+        for k in ("_lib", "_fn", "clamps", "_lock"):
             d.pop(k, None)
         return d
 
     def __setstate__(self, d: dict) -> None:
         self.__dict__.update(d)
         self.clamps = types.MappingProxyType(dict(self.F.clamps))
-        self._load()
+        self._lock = threading.Lock()
+        self._fn = None
+        if not self.numpy:
+            self._ensure()
 
     def quadratics(self):
         """:meth:`IntervalFunction.quadratics` of the wrapped function."""
@@ -593,6 +628,10 @@ class CIntervalFunction:
     def __call__(self, lo: Sequence[np.ndarray], hi: Sequence[np.ndarray],
                  flags: dict | None = None) -> list[tuple[np.ndarray, np.ndarray]]:
         """Enclose every output over B boxes: as :meth:`IntervalFunction.__call__`."""
+        if self._fn is None:
+            self._ensure()
+            if self.numpy:
+                return self.F(lo, hi, flags)
         if len(lo) != self.n_in or len(hi) != self.n_in:
             raise ValueError(f"{self.name}: {self.n_in} inputs expected, got {len(lo)} and {len(hi)}")
         ins_lo = [np.atleast_2d(np.asarray(a, dtype=float)) for a in lo]

@@ -322,23 +322,14 @@ class Problem:
             raise ParameterError(f"certify backend {spec.backend!r}: 'c' or 'numpy'")
 
     def _use_c(self) -> None:
-        """Replace the box evaluators by generated C (navsym.certify.cinterval: the same rules);
-        numpy stays, with a one-time warning, where no C compiler works.  ``f_abs`` (witness
-        proofs, one point each) stays numpy."""
-        from concurrent.futures import ThreadPoolExecutor
-
-        from ..errors import BuildError
+        """Replace the box evaluators by generated C (navsym.certify.cinterval: the same rules),
+        compiled at their first call; numpy stays, with a one-time warning, where no C compiler
+        works.  ``f_abs`` (witness proofs, one point each) stays numpy."""
         from .cinterval import CIntervalFunction
 
-        names = [n for n in ("f_box", "f_point", "f_log", "f_exp") if getattr(self, n) is not None]
-        try:
-            with ThreadPoolExecutor(2) as pool:  # two gcc processes at a time
-                done = list(pool.map(lambda n: CIntervalFunction(getattr(self, n)), names))
-        except BuildError as exc:
-            _warn_numpy_once(str(exc).splitlines()[0])
-            return
-        for n, C in zip(names, done):
-            setattr(self, n, C)
+        for n in ("f_box", "f_point", "f_log", "f_exp"):
+            if getattr(self, n) is not None:
+                setattr(self, n, CIntervalFunction(getattr(self, n), lazy=True, fallback=True))
 
     # -- constraint propagation ------------------------------------------------------------
     def _coordinate_poly(self, a: int, m: int) -> dict[tuple, Fraction]:
@@ -553,18 +544,6 @@ class Problem:
                 if not sl[0] >= self.eps2_hi:
                     return False
         return True
-
-
-_WARNED: list[str] = []
-
-
-def _warn_numpy_once(reason: str) -> None:
-    if not _WARNED:
-        import warnings
-
-        warnings.warn(f"certify: the C interval backend is unavailable ({reason}); using numpy", RuntimeWarning,
-                      stacklevel=3)
-        _WARNED.append(reason)
 
 
 def problem_for(spec: Spec) -> Problem:
