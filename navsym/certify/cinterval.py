@@ -1,13 +1,16 @@
 """Generated C for :class:`~navsym.certify.interval.IntervalFunction`: the same interval rules, one
-loop over boxes in C.
+loop over boxes in C, several boxes per vector instruction.
 
 :class:`CIntervalFunction` takes an :class:`IntervalFunction` (after its clamps are set), writes C
-source that evaluates its SSA program (``F._prog``) box by box with exactly the rules of
+source that evaluates its SSA program (``F._prog``) with exactly the rules of
 :mod:`navsym.certify.interval` (``i_add``, ``i_mul``, ... the fused ``if_else`` and ``x * x^e``,
 the clamps with their ``clamped``/``empty`` flags and the replacement of an empty intersection by
-[hi, hi], and the monotone univariate chains of ``_Chain.tighten``, one C function per piece),
-compiles it once into navsym's compile cache and calls it through ctypes (one call per batch; ctypes
-releases the GIL).  It is a drop-in replacement: same call signature, same outputs, same ``flags``.
+[hi, hi], and the monotone univariate chains of ``_Chain.tighten``, one C function per piece,
+evaluated on the piece's interval and at its two ends), compiles it once into navsym's compile
+cache and calls it through ctypes (one call per batch; ctypes releases the GIL).  It is a drop-in
+replacement: same call signature, same outputs, same ``flags``.  The boxes go through the program
+W at a time (GCC vector extensions, one lane per box: W = 8 with AVX-512F, 4 with AVX2, else 2;
+:func:`target`), every rule written branch-free with lane selects.
 
 Soundness (the same argument as the numpy module)
 -------------------------------------------------
@@ -18,23 +21,26 @@ Soundness (the same argument as the numpy module)
   ``FLT_EVAL_METHOD != 0`` (x87 double rounding).  Round-to-nearest is assumed as in numpy; every
   call checks it (``fegetround``) and, on x86, that the SSE flush-to-zero / denormals-are-zero
   modes are off (either would void the 2^-1074 absolute term); otherwise it raises.
-* ``exp`` and ``log`` are glibc's libm: glibc documents their maximal known errors as at most a few
-  ulp (exp, log: <= 1 ulp on x86_64 in the glibc manual's table "Known Maximum Errors in Math
-  Functions"); the relative widening ``LIB_REL = 2^-40`` (about 4000 ulp) covers that with a wide
+* ``exp`` and ``log`` are glibc's libm (scalar, per lane): the glibc manual's table "Known Maximum
+  Errors in Math Functions" lists errors of at most a few ulp for them (1 ulp for exp and log on
+  x86_64); the relative widening ``LIB_REL = 2^-40`` (about 4000 ulp) covers that with a wide
   margin, exactly as it covers numpy's SIMD kernels.  The C bounds differ from numpy's only where
   the two libraries round exp/log differently in the last bits.
-* NaN and infinity conventions are those of the numpy rules (their general branches; numpy's
-  batch-wide fast paths are optimisations with the same results, except the division fast path,
-  which also clips a lower end at 0: the C takes that path box by box, numpy only when the whole
-  batch qualifies, so the two can differ there by a subnormal, both sound).
+* NaN and infinity conventions are those of the numpy rules' general branches (numpy's batch-wide
+  fast paths are optimisations with the same results, except the division fast path, which also
+  clips a lower end at 0: the C applies that clip box by box, numpy only when the whole batch
+  qualifies, so the two can differ there by a subnormal, both sound).  Interval values never hold
+  NaN (the inputs are checked), so plain min/max are np.minimum/np.maximum there.
 
 Compiler flags
 --------------
-``-O1 -fno-fast-math -ffp-contract=off -fno-math-errno``.  Measured (gcc 12.2, this machine class,
-``benchmarks/bench_cinterval.py --compile-times``) on triangle_complete's ``cert_box``
-(~390 SSA values, 16 chains): -O1 compiles in ~0.5 s, -O2 in ~1.1 s; the evaluation speeds
-differ by a few per cent (see the benchmark), so -O1 (a worker that finds the library
-missing pays the compile once per content hash).
+``-O2 -fno-fast-math -ffp-contract=off -fno-math-errno`` (+ the vector unit's flag, + with gcc
+``-fdisable-rtl-combine``).  Measured with gcc 12.2 on this machine class (2 shared cores, load
+about 6, ``benchmarks/bench_cinterval.py --compile-times``) on triangle_complete's ``cert_box``
+(390 instructions, 16 chains): -O1 compiles in 4.4 s and evaluates 103k boxes/s, -O2 in 5.4 s and
+434k boxes/s: -O1 leaves the vector values in memory, so -O2.  The program is cut into functions
+of :data:`SEGMENT` instructions (one ~1000-instruction function took gcc 27 s) and gcc's RTL
+combiner is disabled (half of the remaining compile time, no measurable run-time gain).
 
 Cache
 -----
