@@ -9,6 +9,7 @@ triangle_complete (relative coordinates) and of a one-obstacle scenario (absolut
 
 from __future__ import annotations
 
+import functools
 import json
 import pickle
 import subprocess
@@ -103,22 +104,34 @@ def _compare(F, C, lo, hi):
     return rc, fc
 
 
-@pytest.mark.parametrize("monotone", [False, True])
-@pytest.mark.parametrize("name,expr,rx,ry", CASES, ids=[c[0] for c in CASES])
-def test_small_functions_equal_numpy_and_contain_samples(name, expr, rx, ry, monotone):
-    f = ca.Function("f", [X, Y], [expr])
+@functools.cache
+def _all_cases(monotone: bool):
+    """One function with every case as an output: one compilation for all of them (the numpy and
+    C evaluators are compared on every output, whatever the boxes)."""
+    f = ca.Function("cases", [X, Y], [c[1] for c in CASES])
     F = IntervalFunction(f, monotone=monotone)
-    C = CIntervalFunction(F)
+    return f, F, CIntervalFunction(F)
+
+
+@pytest.mark.parametrize("monotone", [False, True])
+@pytest.mark.parametrize("i", range(len(CASES)), ids=[c[0] for c in CASES])
+def test_small_functions_equal_numpy_and_contain_samples(i, monotone):
+    name, expr, rx, ry = CASES[i]
+    fall, F, C = _all_cases(monotone)
     rng = np.random.default_rng(zlib.crc32(name.encode()))
     B = 400
     (xl, xh), (yl, yh) = _boxes(rng, rx, B), _boxes(rng, ry, B)
-    ((lo, hi),), _ = _compare(F, C, [xl[:, None], yl[:, None]], [xh[:, None], yh[:, None]])
+    res, _ = _compare(F, C, [xl[:, None], yl[:, None]], [xh[:, None], yh[:, None]])
+    lo, hi = res[i]
+    f = ca.Function("f", [X, Y], [expr])
     u, v = rng.random((2, 40, B))
     xs, ys = (xl + u * (xh - xl)).reshape(-1), (yl + v * (yh - yl)).reshape(-1)
     vals = np.asarray(f.map(B * 40)(xs[None], ys[None])).reshape(40, B)
     ok = np.isfinite(vals)
     assert ok.mean() > 0.8
     assert np.all((lo[:, 0] <= vals) | ~ok) and np.all((vals <= hi[:, 0]) | ~ok), name
+    if monotone and name == "chain_piecewise":
+        assert F.chains
 
 
 @pytest.mark.parametrize("lanes", [1, 2, 4])
