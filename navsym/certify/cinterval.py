@@ -36,9 +36,9 @@ Compiler flags
 --------------
 ``-O2 -fno-fast-math -ffp-contract=off -fno-math-errno`` (+ the vector unit's flag, + with gcc
 ``-fdisable-rtl-combine``).  Measured with gcc 12.2 on this machine class (2 shared cores, load
-about 6, ``benchmarks/bench_cinterval.py --compile-times``) on triangle_complete's ``cert_box``
-(390 instructions, 16 chains): -O1 compiles in 4.4 s and evaluates 103k boxes/s, -O2 in 5.4 s and
-434k boxes/s: -O1 leaves the vector values in memory, so -O2.  The program is cut into functions
+about 6, ``benchmarks/bench_cinterval.py --compile-times``, 2026-12-15) on triangle_complete's
+``cert_box`` (390 instructions, 16 chains): -O1 compiles in 2.4 s and evaluates 106k boxes/s,
+-O2 in 2.8 s and 318k boxes/s (-O1 keeps the vector values in memory), so -O2.  The program is cut into functions
 of :data:`SEGMENT` instructions (one ~1000-instruction function took gcc 27 s) and gcc's RTL
 combiner is disabled (half of the remaining compile time, no measurable run-time gain).
 
