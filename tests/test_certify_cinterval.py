@@ -145,6 +145,18 @@ def test_other_vector_widths_give_the_same_bounds(lanes):
     _compare(F, C, [xl[:, None], yl[:, None]], [xh[:, None], yh[:, None]])
 
 
+def test_subdivided_chains_equal_numpy():
+    # chains whose derivative enclosure has no sign on wide boxes: exp(-x^2) (x + 2) / (1 + x^2)
+    f = ca.Function("f", [X, Y], [ca.if_else(X < 1, ca.exp(-X * X) * (X + 2) / (1 + X * X), ca.log(1 + X) - 2) + Y])
+    rng = np.random.default_rng(8)
+    (xl, xh), (yl, yh) = _boxes(rng, (-3, 3), 300), _boxes(rng, (0, 1), 300)
+    args = ([xl[:, None], yl[:, None]], [xh[:, None], yh[:, None]])
+    F1, F3 = IntervalFunction(f, monotone=True), IntervalFunction(f, monotone=True, subdivide=3)
+    (a1, b1), = _compare(F1, CIntervalFunction(F1), *args)[0]
+    (a3, b3), = _compare(F3, CIntervalFunction(F3), *args)[0]
+    assert np.all(a3 >= a1) and np.all(b3 <= b1) and np.any(b3 < b1 - 1e-3)  # the subdivision acts
+
+
 def test_chains_act_in_C_as_in_numpy():
     # if_else(x < 1, x^2 + x, 2) on [0.5, 2]: fused rule [0.75, 6], chain rule [0.75, 2]
     f = ca.Function("f", [X, Y], [ca.if_else(X < 1, X * X + X, 2.0)])
@@ -197,7 +209,8 @@ def _problems():
     out = []
     for sc, coords in ((tc, "relative"), (ob, "absolute")):
         spec = Spec(json.dumps(sc.to_dict(), sort_keys=True), json.dumps(region.to_dict(), sort_keys=True),
-                    "S", coords, True, mean_value=True, expanded_form="square", backend="numpy")
+                    "S", coords, True, mean_value=True, log_form=True, model_form=True, expanded_form="square",
+                    backend="numpy")
         out.append((sc, Problem(spec)))
     return out
 
@@ -226,14 +239,16 @@ def test_the_certifiers_functions_equal_numpy_and_contain_model_values():
     rng = np.random.default_rng(11)
     for sc, pb in _problems():
         xl, xh, kl, kh = _real_boxes(sc, pb, rng, 600)
-        names = [n for n in ("f_box", "f_log", "f_point", "f_exp") if getattr(pb, n) is not None]
-        assert set(names) == {"f_box", "f_log", "f_point", "f_exp"}
+        names = [n for n in ("f_box", "f_log", "f_point", "f_exp", "f_r3") if getattr(pb, n, None) is not None]
+        assert {"f_box", "f_log", "f_point", "f_exp"} <= set(names)
         for name in names:
             F = getattr(pb, name)
             C = CIntervalFunction(F)
             res, fl = _compare(F, C, [xl, kl], [xh, kh])
             if name == "f_box":
                 assert fl["clamped"].any() and F.chains
+            if name == "f_r3":
+                continue  # compared with numpy above; its outputs are parts of f_exp's
             # containment: CasADi's point values at sampled points of box ∩ region, finite k
             f = _point_function(pb, name)
             lo, hi = res[0]
@@ -318,13 +333,14 @@ def test_problem_uses_C_lazily_and_falls_back_to_numpy_without_a_compiler(tmp_pa
     region = Region(epsilon=0.02, boundary_clearance=0.2)
     args = (json.dumps(sc.to_dict(), sort_keys=True), json.dumps(region.to_dict(), sort_keys=True),
             "S", "relative", False)
-    ref = Problem(Spec(*args, mean_value=False, backend="numpy"))
+    forms = dict(mean_value=False, model_form=True, log_form=True, expanded_form=False)
+    ref = Problem(Spec(*args, **forms, backend="numpy"))
     assert isinstance(ref.f_box, IntervalFunction)
     with pytest.raises(ValueError, match="backend"):
         Problem(Spec(*args, backend="fortran"))
     monkeypatch.setenv("NAVSYM_CC", str(tmp_path / "no-such-cc"))
     monkeypatch.setattr(cinterval, "_WARNED", [])
-    pb = Problem(Spec(*args, mean_value=False))  # default backend "c": nothing compiled yet
+    pb = Problem(Spec(*args, **forms))  # default backend "c": nothing compiled yet
     assert isinstance(pb.f_box, CIntervalFunction) and pb.f_box._fn is None
     assert pb.f_abs is not None and isinstance(pb.f_abs, IntervalFunction)
     rng = np.random.default_rng(1)
@@ -338,7 +354,7 @@ def test_problem_uses_C_lazily_and_falls_back_to_numpy_without_a_compiler(tmp_pa
     want = ref.enclose(lo, hi, k, k)
     assert all(np.array_equal(a, b) for a, b in zip(got, want))
     monkeypatch.delenv("NAVSYM_CC")
-    pc = Problem(Spec(*args, mean_value=False))
+    pc = Problem(Spec(*args, **forms))
     got = pc.enclose(lo, hi, k, k)  # compiled now
     assert pc.f_box._fn is not None and not pc.f_box.numpy
     assert np.all(_close(got[0], want[0])) and np.all(_close(got[1], want[1]))

@@ -320,6 +320,33 @@ def _offsets(sizes: Sequence[int]) -> list[int]:
 SEGMENT = 48
 
 
+# _Chain._subdivided: where the derivative enclosure on the piece has no sign (finite, non-point
+# root interval), the union over m equal parts [pts_q, pts_q+1] (shared endpoints, made monotone
+# inside [sl, sh] as numpy does), each by its endpoint values where its own derivative has a sign
+_SUBDIVIDE = """
+            M rest = ok & ~(inc | dec) & (vabs(sl) < PINF) & (vabs(sh) < PINF) & (sl < sh);
+            if (any(rest)) {{
+                V pts[{m} + 1], el[{m} + 1], eh[{m} + 1], wd = sh - sl, ql = PINF, qh = NINF;
+                for (int k = 0; k <= {m}; k++) pts[k] = sl + wd * splat((double)k / (double){m});
+                pts[0] = sl; pts[{m}] = sh;
+                for (int k = 0; k <= {m}; k++) pts[k] = mn(pts[k], sh);
+                for (int k = 1; k <= {m}; k++) pts[k] = mx(pts[k], pts[k - 1]);
+                for (int k = 0; k <= {m}; k++) {{
+                    V o_l[2], o_h[2];
+                    {piece}(&pts[k], &pts[k], o_l, o_h, &c0, &e0);
+                    el[k] = o_l[0]; eh[k] = o_h[0];
+                }}
+                for (int q = 0; q < {m}; q++) {{
+                    V o_l[2], o_h[2];
+                    {piece}(&pts[q], &pts[q + 1], o_l, o_h, &c0, &e0);
+                    M i2 = o_l[1] >= ZERO, d2 = o_h[1] <= ZERO;
+                    ql = mn(ql, sel(i2, mx(o_l[0], el[q]), sel(d2, mx(o_l[0], el[q + 1]), o_l[0])));
+                    qh = mx(qh, sel(i2, mn(o_h[0], eh[q + 1]), sel(d2, mn(o_h[0], eh[q]), o_h[0])));
+                }}
+                pl = sel(rest, mx(pl, ql), pl); ph = sel(rest, mn(ph, qh), ph);
+            }}"""
+
+
 class _Emitter:
     """Writes one C function per IntervalFunction (the main one and every chain piece), each on
     W boxes at once; inputs and outputs are flat arrays of vectors (input i, nonzero j at
@@ -403,7 +430,9 @@ class _Emitter:
         self.count += 1
         edges = [-math.inf, *ch.breaks, math.inf]
         L = [f"static void {name}(V a, V b, V *l, V *h)", "{", "    V lo = PINF, hi = NINF;"]
+        m = int(getattr(ch, "subdivide", 1))
         for j, pname in enumerate(pieces):
+            sub = "" if m <= 1 else _SUBDIVIDE.format(m=m, piece=pname)
             # lanes where the piece misses the root's interval compute garbage that is discarded
             L.append(f"""    {{
         V sl = mx(a, splat({_lit(edges[j])})), sh = mn(b, splat({_lit(edges[j + 1])}));
@@ -414,7 +443,7 @@ class _Emitter:
             for (int m = 0; m < 3; m++) {pname}(&xl[m], &xh[m], fl[m], fh[m], &c0, &e0);
             M inc = fl[0][1] >= ZERO, dec = fh[0][1] <= ZERO;
             V pl = sel(inc, mx(fl[0][0], fl[1][0]), sel(dec, mx(fl[0][0], fl[2][0]), fl[0][0]));
-            V ph = sel(inc, mn(fh[0][0], fh[2][0]), sel(dec, mn(fh[0][0], fh[1][0]), fh[0][0]));
+            V ph = sel(inc, mn(fh[0][0], fh[2][0]), sel(dec, mn(fh[0][0], fh[1][0]), fh[0][0]));{sub}
             lo = sel(ok, mn(lo, pl), lo); hi = sel(ok, mx(hi, ph), hi);
         }}
     }}""")

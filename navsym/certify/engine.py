@@ -208,6 +208,8 @@ def certify(
     witness_samples: int = 4096,
     seed: int = 0,
     clock: str = "wall",
+    formation_rule: bool = True,
+    witness_search: str = "sample",
 ) -> CertifyResult:
     """Decide S(q) > 0 (``statement="S"``) or every P_i(q) > 0 (``"P"``) on ``region``.
 
@@ -247,6 +249,15 @@ def certify(
     clock : {"wall", "cpu"}
         What ``time_limit`` counts: wall-clock seconds, or CPU seconds of this process (for
         single-process benchmarks on a shared machine).
+    formation_rule : bool
+        Use rule 3 (formation, docs/certificate.md) where it applies (statement "S", exactly
+        consistent offsets); off, every box away from contact is closed by rules 0 and 2.
+    witness_search : {"sample", "optimise"}
+        "optimise": when sampling finds no witness, also run navsym's worst-case search
+        (:class:`navsym.search.ConditionChecker`: start families and IPOPT, about a second for
+        three agents) and try its violations as witnesses (each sign proved by the interval
+        walk).  Worth it near the threshold k, where the branch and bound finds a witness late;
+        ``find_k`` uses it.  The search only proposes: a witness is always proved.
 
     Returns
     -------
@@ -285,12 +296,14 @@ def certify(
         raise ParameterError(f"coordinates {coordinates!r} not allowed here (relative needs no obstacles and "
                              "boundary clearance >= d)")
     spec = Spec(json.dumps(scenario.to_dict(), sort_keys=True), json.dumps(region.to_dict(), sort_keys=True),
-                statement, coordinates, tcoord, mean_value, monotone)
+                statement, coordinates, tcoord, mean_value, monotone, formation_rule=formation_rule)
     dom_lo, dom_hi = domain_of(scenario, region, coordinates, k_lo, k_hi, tcoord)
     dom_w = dom_hi - dom_lo
     gamma_min = gamma_min_of(scenario)
+    if witness_search not in ("sample", "optimise"):
+        raise ParameterError(f"witness_search must be 'sample' or 'optimise', got {witness_search!r}")
     if witness_samples:
-        w = search_witness(spec, k_lo, witness_samples, seed)
+        w = search_witness(spec, k_lo, witness_samples, seed, optimise=witness_search == "optimise")
         if w is not None:
             w["arb"] = _arb_witness_check(scenario, region, w, statement)
             return CertifyResult("refuted", statement=statement, k_lo=k_lo, k_hi=k_hi, region=region,
@@ -456,13 +469,24 @@ def certify(
             "region": region.to_dict(), "coordinates": coordinates,
             "k": {"lo": k_lo, "hi": k_hi}, "k_coordinate": "t" if tcoord else None,
             "domain": {"lo": dom_lo.tolist(), "hi": dom_hi.tolist()},
-            "gamma_min": gamma_min, "verdict": "certified", "seconds": seconds, "boxes": boxes,
+            "gamma_min": gamma_min, "laplacian_floor": _laplacian_floor(spec, scenario, gamma_min),
+            "verdict": "certified", "seconds": seconds, "boxes": boxes,
             "created": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()),
             "navsym_version": _version(), "rules": {str(c): n for c, n in RULES.items()},
         }
         write_certificate(path, header, pre_split, rule_arr[leaves], bound_arr[leaves], info_arr[leaves])
         res.certificate = str(path)
     return res
+
+
+def _laplacian_floor(spec: Spec, scenario: Scenario, gamma_min: float) -> float | None:
+    """The lambda of rule 3 (the same value the workers' Problem uses), None where it does not apply."""
+    if not (spec.formation_rule and spec.statement == "S" and scenario.edges and gamma_min == 0.0):
+        return None
+    from ..bounds import laplacian_floor
+
+    lam = laplacian_floor(scenario)[0]
+    return lam if lam > 0 else None
 
 
 def _preorder(split: np.ndarray, child: np.ndarray) -> np.ndarray:
@@ -499,12 +523,43 @@ def _version() -> str:
     return __version__
 
 
-def search_witness(spec: Spec, k: float, samples: int, seed: int = 0, tries: int = 16) -> dict[str, Any] | None:
+def search_witness(spec: Spec, k: float, samples: int, seed: int = 0, tries: int = 16,
+                   optimise: bool = False) -> dict[str, Any] | None:
     """Sample the region, evaluate S (or P) with CasADi, prove the sign of the most negative points.
 
-    Sampling only proposes; a configuration is returned only when it lies in the region and the
-    outward-rounded interval enclosure of S (or of some P_i) at it has an upper end < 0.
+    Sampling (and, with ``optimise``, navsym's worst-case search) only proposes; a configuration is
+    returned only when it lies in the region and the outward-rounded interval enclosure of S (or
+    of some P_i) at it has an upper end < 0.
     """
+    w = _sampled_witness(spec, k, samples, seed, tries)
+    if w is None and optimise and spec.statement == "S":
+        w = _optimised_witness(spec, k, samples, seed, tries)
+    return w
+
+
+def _optimised_witness(spec: Spec, k: float, samples: int, seed: int, tries: int) -> dict[str, Any] | None:
+    """Witness candidates from :class:`navsym.search.ConditionChecker` (sampling, start families,
+    IPOPT) at k, most negative S first, each proved by the interval walk."""
+    from ..model import build_model
+    from ..search import ConditionChecker
+    from .problem import problem_for
+
+    pb = problem_for(spec)
+    try:
+        model = build_model(pb.scenario.replace(k=float(k)), backend="interpreted")
+        res = ConditionChecker(model, pb.region, samples=max(64, samples // 2), seed=seed).run(k=float(k))
+    except (ParameterError, ArithmeticError, RuntimeError):
+        return None
+    cases = sorted((c for c in res.worst_cases if c.S < 0), key=lambda c: c.S)
+    for c in cases[:tries]:
+        q = np.asarray(c.configuration, dtype=float)
+        ok, upper, inside = pb.prove_witness(q, k)
+        if ok:
+            return {"configuration": q.copy(), "S_upper": upper, "k": float(k)}
+    return None
+
+
+def _sampled_witness(spec: Spec, k: float, samples: int, seed: int, tries: int) -> dict[str, Any] | None:
     from .problem import problem_for
 
     pb = problem_for(spec)
