@@ -1,9 +1,9 @@
 """Benchmark: the numpy interval evaluator against its generated-C backend, same run, same boxes.
 
 For triangle_complete's certifier functions (``navsym.certify.problem.Problem`` in relative
-coordinates, epsilon 0.02, boundary clearance 0.2, k = 100; ``f_box`` with its 16 monotone chains
-and 3 clamps, ``f_log``, ``f_point``) on B boxes (default 4096) around the formation: boxes/s of
-each backend, and the ratio.  ``--compile-times`` also compiles ``f_box`` at -O1 and -O2 into a
+coordinates, epsilon 0.02, boundary clearance 0.2, k = 100, every enclosure form on: ``f_box``
+with its 16 monotone chains and 3 clamps, ``f_log``, ``f_exp``, ``f_point``) on B boxes (default
+4096) around the formation: boxes/s of each backend, and the ratio.  ``--compile-times`` also compiles ``f_box`` at -O1 and -O2 into a
 temporary cache and prints gcc's seconds and the speed of each.
 
 Run: ``python benchmarks/bench_cinterval.py [--boxes 4096] [--repeat 20] [--compile-times]``.
@@ -45,7 +45,8 @@ def main() -> None:
     tc = navsym.load_scenario("triangle_complete")
     region = Region(epsilon=0.02, boundary_clearance=0.2)
     spec = Spec(json.dumps(tc.to_dict(), sort_keys=True), json.dumps(region.to_dict(), sort_keys=True),
-                "S", "relative", False, mean_value=False, monotone=True, backend="numpy")
+                "S", "relative", False, mean_value=False, monotone=True, log_form=True, model_form=True,
+                backend="numpy")
     pb = Problem(spec)
     rng = np.random.default_rng(0)
     q0 = tc.formation().reshape(tc.n_agents, tc.dim)
@@ -57,15 +58,17 @@ def main() -> None:
           f"{lanes} boxes per vector ({' '.join(cinterval.compile_flags())}); CPU seconds, best of 3 blocks")
     print(f"{'function':<10} {'instr':>6} {'chains':>6} {'numpy boxes/s':>14} {'C boxes/s':>12} {'ratio':>7}")
     tot_n = tot_c = 0.0
-    for name in ("f_box", "f_log", "f_point"):
-        F = getattr(pb, name)
+    for name in ("f_box", "f_log", "f_exp", "f_point"):
+        F = getattr(pb, name, None)
+        if F is None:
+            continue
         C = CIntervalFunction(F)
         a = ([c - w, k], [c + w, k])
         rn, rc = _rate(F, a, max(1, args.repeat // 4)), _rate(C, a, args.repeat)
         tot_n += args.boxes / rn
         tot_c += args.boxes / rc
         print(f"{name:<10} {len(F._prog):>6} {len(F.chains):>6} {rn:>14,.0f} {rc:>12,.0f} {rc / rn:>7.1f}")
-    print(f"{'all three':<10} {'':>6} {'':>6} {args.boxes / tot_n:>14,.0f} {args.boxes / tot_c:>12,.0f} "
+    print(f"{'all':<10} {'':>6} {'':>6} {args.boxes / tot_n:>14,.0f} {args.boxes / tot_c:>12,.0f} "
           f"{tot_n / tot_c:>7.1f}")
     if args.compile_times:
         for opt in ("-O1", "-O2"):
