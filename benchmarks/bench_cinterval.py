@@ -3,8 +3,9 @@
 For triangle_complete's certifier functions (``navsym.certify.problem.Problem`` in relative
 coordinates, epsilon 0.02, boundary clearance 0.2, k = 100, every enclosure form on: ``f_box``
 with its 16 monotone chains and 3 clamps, ``f_log``, ``f_exp``, ``f_point``) on B boxes (default
-4096) around the formation: boxes/s of each backend, and the ratio.  ``--compile-times`` also compiles ``f_box`` at -O1 and -O2 into a
-temporary cache and prints gcc's seconds and the speed of each.
+4096) around the formation: boxes/s of each backend, and the ratio.  ``--compile-times`` also
+compiles ``f_box`` at -O1 and -O2 into a temporary cache and prints gcc's seconds and the speed of
+each.
 
 Run: ``python benchmarks/bench_cinterval.py [--boxes 4096] [--repeat 20] [--compile-times]``.
 """
