@@ -63,12 +63,14 @@ class Spec:
     expanded_form: bool | str = "square3"
     formation_rule: bool = True  # rule 3 (docs/certificate.md) where it applies
     subdivide: int = 4  # parts of a chain's root interval where its derivative has no sign
+    backend: str = "c"      # "c": generated C (navsym.certify.cinterval), "numpy": navsym.certify.interval
 
     @property
     def key(self) -> tuple:
         return ("navsym.certify", self.scenario_json, self.region_json, self.statement,
                 self.coordinates, self.k_coordinate, self.mean_value, self.monotone, self.clamp,
-                self.log_form, self.model_form, self.expanded_form, self.formation_rule, self.subdivide)
+                self.log_form, self.model_form, self.expanded_form, self.formation_rule, self.subdivide,
+                self.backend)
 
 
 def gamma_min_of(sc: Scenario) -> float:
@@ -444,6 +446,20 @@ class Problem:
             self._clamp_distances(self.f_exp)
         if spec.clamp and self.f_r3 is not None:
             self._clamp_distances(self.f_r3)
+        if spec.backend == "c":  # after the clamps: they are compiled in
+            self._use_c()
+        elif spec.backend != "numpy":
+            raise ParameterError(f"certify backend {spec.backend!r}: 'c' or 'numpy'")
+
+    def _use_c(self) -> None:
+        """Replace the box evaluators by generated C (navsym.certify.cinterval: the same rules),
+        compiled at their first call; numpy stays, with a one-time warning, where no C compiler
+        works.  ``f_abs`` (witness proofs, one point each) stays numpy."""
+        from .cinterval import CIntervalFunction
+
+        for n in ("f_box", "f_point", "f_log", "f_exp", "f_r3"):
+            if getattr(self, n) is not None:
+                setattr(self, n, CIntervalFunction(getattr(self, n), lazy=True, fallback=True))
 
     # -- constraint propagation ------------------------------------------------------------
     def _coordinate_poly(self, a: int, m: int) -> dict[tuple, Fraction]:
