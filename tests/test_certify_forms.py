@@ -202,3 +202,29 @@ def test_arb_square_form_equals_the_model_S_and_the_product_form(name):
         ref = float(S(x, [k, sc.K]))
         assert vs.overlaps(vp), (vs, vp)
         assert abs(float(vs.mid()) - ref) <= 1e-9 * (1 + abs(ref)), (vs, ref)
+
+
+def test_exp_enclosure_covers_subnormal_results():
+    """exp of arguments near -745 has subnormal results, where the relative widening vanishes:
+    the enclosure still contains arb's exp (128 bits), in numpy and in the generated C."""
+    from flint import arb as A
+
+    from navsym.certify.interval import i_exp
+
+    xs = np.array([-745.0, -744.4, -740.123, -730.5, -708.7, -700.0])
+    lo, hi = i_exp((xs, xs))
+    for x, a, b in zip(xs, lo, hi):
+        e = A(float(x)).exp()
+        assert A(float(a)) <= e <= A(float(b)), (x, a, b, e)
+        assert b - a >= 2.0**-1060  # the absolute term is there
+    from navsym.certify.cinterval import CIntervalFunction
+
+    y = ca.SX.sym("y")
+    try:
+        F = CIntervalFunction(IntervalFunction(ca.Function("e", [y], [ca.exp(y)])))
+        (cl, ch), = F([xs[:, None]], [xs[:, None]])
+    except RuntimeError as exc:  # no C compiler: the numpy rule above is what runs
+        pytest.skip(f"no C backend: {exc}")
+    for x, a, b in zip(xs, cl[:, 0], ch[:, 0]):
+        e = A(float(x)).exp()
+        assert A(float(a)) <= e <= A(float(b)), (x, a, b, e)

@@ -81,7 +81,7 @@ import numpy as np
 
 from .. import build as _build
 from ..errors import BuildError
-from .interval import _BINARY, _IF_ELSE, _POWMUL, _UNARY, LIB_REL, IntervalFunction, op_name
+from .interval import _BINARY, _IF_ELSE, _POWMUL, _UNARY, LIB_ABS, LIB_REL, IntervalFunction, op_name
 
 __all__ = ["CIntervalFunction", "generate_c", "CFLAGS", "compile_c", "compile_flags", "target"]
 
@@ -170,8 +170,8 @@ RULE V upr(V x) {
     return sel(r != r, sel(x == NINF, splat(-DBL_MAX), PINF), r);
 }
 /* interval._lib_down / _lib_up: libm results, relative widening LIB_REL first */
-RULE V lib_dn(V x) { V y = dn(x - vabs(x) * splat(%(librel)s)); return sel(y != y, NINF, y); }
-RULE V lib_up(V x) { V y = upr(x + vabs(x) * splat(%(librel)s)); return sel(y != y, PINF, y); }
+RULE V lib_dn(V x) { V y = dn(x - (vabs(x) * splat(%(librel)s) + splat(%(libabs)s))); return sel(y != y, NINF, y); }
+RULE V lib_up(V x) { V y = upr(x + (vabs(x) * splat(%(librel)s) + splat(%(libabs)s))); return sel(y != y, PINF, y); }
 
 RULE void i_add(V al, V ah, V bl, V bh, V *l, V *h) {
     V lo = al + bl, hi = ah + bh;
@@ -483,7 +483,7 @@ def generate_c(F: IntervalFunction, lanes: int | None = None) -> str:
     W = target()[0] if lanes is None else int(lanes)
     lane = {"splat": "((V){" + ", ".join(["(c)"] * W) + "})", "any": " | ".join(f"m[{j}]" for j in range(W)),
             **{fn: ", ".join(f"{fn}(x[{j}])" for j in range(W)) for fn in ("sqrt", "exp", "log")}}
-    return (head + _PRELUDE % {"librel": _lit(LIB_REL), "w": W, **lane} + "\n\n".join(em.parts)
+    return (head + _PRELUDE % {"librel": _lit(LIB_REL), "libabs": _lit(LIB_ABS), "w": W, **lane} + "\n\n".join(em.parts)
             + _EPILOGUE % {"entry": _ENTRY, "nin": max(sum(F.sizes_in), 1), "nout": max(sum(F.sizes_out), 1),
                            "gather": gather, "scatter": scatter, "main": main})
 

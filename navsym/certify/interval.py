@@ -14,7 +14,8 @@ outward:
 * ``+ - * / sqrt`` (IEEE 754 correctly rounded): each bound moved outward by |x| 2^-51 + 2^-1074
   (at least one ulp, see :func:`down`);
 * ``exp log`` (numpy's SIMD kernels, documented error a few ulp): a relative widening of
-  2^-40 (about 4000 ulp) plus the step above;
+  2^-40 (about 4000 ulp) and an absolute one of 2^-1060 (a few ulp of a subnormal result), plus
+  the step above;
 * ``pow`` through ``exp(y log x)`` with the two rules above;
 * comparisons give [0, 0], [1, 1] or [0, 1]; ``if_else_zero(c, x)`` is x, 0 or hull(x, 0);
   the pattern ``if_else_zero(c, x) + if_else_zero(!c, y)`` (CasADi's ``if_else``) is fused
@@ -48,11 +49,14 @@ from fractions import Fraction
 import casadi as ca
 import numpy as np
 
-__all__ = ["IntervalFunction", "down", "up", "LIB_REL"]
+__all__ = ["IntervalFunction", "down", "up", "LIB_REL", "LIB_ABS"]
 
 _INF = np.inf
 #: Relative widening applied to numpy's exp and log (their error is a few ulp).
 LIB_REL = 2.0**-40
+#: Absolute widening of the same results: covers a few ulp of a subnormal result (exp of an
+#: argument below about -708), where the relative term vanishes.
+LIB_ABS = 2.0**-1060
 
 
 _REL = 2.0**-51   # >= 2 ulp relative to |x| for normal numbers
@@ -87,13 +91,13 @@ def up(x: np.ndarray) -> np.ndarray:
 
 def _lib_down(x: np.ndarray) -> np.ndarray:
     with np.errstate(invalid="ignore", over="ignore"):
-        y = down(x - np.abs(x) * LIB_REL)
+        y = down(x - (np.abs(x) * LIB_REL + LIB_ABS))
     return np.where(np.isnan(y), -_INF, y)
 
 
 def _lib_up(x: np.ndarray) -> np.ndarray:
     with np.errstate(invalid="ignore", over="ignore"):
-        y = up(x + np.abs(x) * LIB_REL)
+        y = up(x + (np.abs(x) * LIB_REL + LIB_ABS))
     return np.where(np.isnan(y), _INF, y)
 
 
