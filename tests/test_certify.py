@@ -262,13 +262,15 @@ def test_certified_k_api_for_kbound_and_verify(monkeypatch, pair):
     # a region with a delta: certified_k keeps only the clearances
     ck = certified_k(build_model(pair, backend="interpreted"), Region(epsilon=0.02, delta=0.05,
                                                                           boundary_clearance=0.2), time_limit=5)
-    assert ck.status == "refuted" and ck.k_refuted == 8.0 and ck.k_certified is None
-    assert ck.undecided == {"k": 16.0, "fraction": 0.25, "reason": "time limit"}
+    # witness searches climb the refuted end below the fake threshold 10; the certification above
+    # it is undecided (and so are the doubled k after it)
+    assert ck.status == "refuted" and 8.0 <= ck.k_refuted < 10.0 and ck.k_certified is None
+    assert ck.undecided["k"] >= 10.0 and ck.undecided["fraction"] == 0.25 and ck.undecided["reason"] == "time limit"
     line = ck.summary()
-    assert "\n" not in line and "refuted at k = 8" in line and "undecided at k = 16" in line
+    assert "\n" not in line and f"refuted at k = {ck.k_refuted:.4g}" in line and "undecided at k = " in line
     assert "0.25 of the" in line
     d = ck.to_dict()
-    assert d["k_refuted"] == 8.0 and d["k_certified"] is None and d["kind"] == "refutation"
+    assert d["k_refuted"] == ck.k_refuted and d["k_certified"] is None and d["kind"] == "refutation"
     assert d["region"]["delta"] is None and d["region"]["boundary_clearance"] == 0.2
     json.dumps(d, allow_nan=False)
 

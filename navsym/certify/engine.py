@@ -210,6 +210,7 @@ def certify(
     clock: str = "wall",
     formation_rule: bool = True,
     witness_search: str = "sample",
+    witness_only: bool = False,
 ) -> CertifyResult:
     """Decide S(q) > 0 (``statement="S"``) or every P_i(q) > 0 (``"P"``) on ``region``.
 
@@ -258,6 +259,9 @@ def certify(
         three agents) and try its violations as witnesses (each sign proved by the interval
         walk).  Worth it near the threshold k, where the branch and bound finds a witness late;
         ``find_k`` uses it.  The search only proposes: a witness is always proved.
+    witness_only : bool
+        Stop after the witness search: ``refuted`` or ``undecided`` (no branch and bound; the
+        whole domain is left).  ``find_k`` climbs the refuted end this way.
 
     Returns
     -------
@@ -311,6 +315,11 @@ def certify(
                                  seconds=now() - t0, witness=w, gamma_min=gamma_min,
                                  best_upper=w["S_upper"], reason="witness found by sampling, sign proved",
                                  executor="this process")
+    if witness_only:
+        return CertifyResult("undecided", statement=statement, k_lo=k_lo, k_hi=k_hi, region=region,
+                             scenario=scenario, coordinates=coordinates, boxes=0, seconds=now() - t0,
+                             gamma_min=gamma_min, undecided_fraction=1.0, undecided_boxes=1,
+                             reason="witness search only: no witness found", executor="this process")
     own = executor is None
     ex = get_executor(workers) if own else executor
     show = progress if callable(progress) else _Progress(bool(progress), f"certify {scenario.name} k={k_lo:g}"

@@ -134,6 +134,14 @@ def find_k(
 ) -> CertifiedK:
     """Bracket the threshold k on ``region``: largest refuted and smallest certified k.
 
+    Refutations are cheap (a witness search proposes, the interval walk proves) and certificates
+    near the threshold are not, so: (1) the grid is walked with witness searches only until a k
+    without a witness; (2) the refuted end is raised by witness searches (geometric bisection
+    towards that k) until the gap is within ``rel_width``; (3) one certification at the refuted
+    end times (1 + rel_width) (a refutation by the branch and bound moves the refuted end; an
+    undecided k is doubled, at most four times); (4) geometric bisection with full runs if the
+    bracket is still wider than asked.  Every end is backed by its witness or certificate.
+
     Parameters
     ----------
     rel_width : float
@@ -172,7 +180,7 @@ def find_k(
     def left() -> float | None:
         return None if time_limit is None else max(time_limit - (now() - t0), 1e-3)
 
-    def run(k: float, share: float = 1.0) -> CertifyResult:
+    def run(k: float, share: float = 1.0, witness_only: bool = False) -> CertifyResult:
         target = None
         if out is not None:
             target = Path(out) / f"certificate_k{len(runs)}.npz"
@@ -180,31 +188,66 @@ def find_k(
         if budget is not None:
             budget = max(budget * share, 1e-3)
         r = certify(scenario, region, k=k, statement=statement, time_limit=budget, max_boxes=max_boxes,
-                    executor=ex, out=target, progress=progress, clock=clock, witness_search="optimise")
+                    executor=ex, out=target, progress=progress, clock=clock, witness_search="optimise",
+                    witness_only=witness_only)
         runs.append({"k": k, "verdict": r.verdict, "boxes": r.boxes, "seconds": round(r.seconds, 3),
-                     "undecided_fraction": r.undecided_fraction})
+                     "undecided_fraction": r.undecided_fraction, "witness_only": witness_only})
         return r
 
+    def out_of_time() -> bool:
+        return time_limit is not None and now() - t0 >= time_limit
+
+    def wide() -> bool:
+        return best_cert.k_lo / best_ref.k_lo - 1.0 > rel_width
+
+    # Refutations are cheap (a witness search, seconds) and certificates near the threshold are
+    # not (the branch and bound's cost grows as S's margin shrinks): climb with witness searches
+    # first, then certify once, at the largest refuted k times (1 + rel_width).
+    no_witness: float | None = None  # the smallest k tried where the witness search found nothing
     try:
-        for k in grid:
-            if time_limit is not None and now() - t0 >= time_limit:
+        for k in grid:  # 1. the grid, witness search only
+            if out_of_time():
                 break
-            # each grid k gets half of what is left (refutations by sampling take a fraction of a
-            # second); an undecided k does not end the search: a larger k is usually easier
-            r = run(k, 0.5)
+            r = run(k, 0.25, witness_only=True)
             if r.verdict == "refuted":
                 best_ref = r
                 continue
             if r.verdict == "certified":
                 best_cert = r
-                break
-            if undecided is None:
-                undecided = {"k": k, "fraction": r.undecided_fraction, "reason": r.reason}
-        # geometric bisection between the two ends
-        while (best_ref is not None and best_cert is not None
-               and best_cert.k_lo / best_ref.k_lo - 1.0 > rel_width):
-            if time_limit is not None and now() - t0 >= time_limit:
-                break
+            else:
+                no_witness = k
+            break
+        # 2. raise the refuted end by witness searches between it and the first k without a witness
+        while (best_cert is None and best_ref is not None and no_witness is not None
+               and no_witness / best_ref.k_lo - 1.0 > rel_width and not out_of_time()):
+            k = math.sqrt(best_ref.k_lo * no_witness)
+            r = run(k, 0.25, witness_only=True)
+            if r.verdict == "refuted":
+                best_ref = r
+            elif r.verdict == "certified":
+                best_cert = r
+            else:
+                no_witness = k
+        # 3. certify: at the refuted end times (1 + rel_width), else at the first k without a witness;
+        # a refutation by the branch and bound moves the refuted end, an undecided k is doubled
+        if best_cert is None and no_witness is not None:
+            k = no_witness if best_ref is None else best_ref.k_lo * (1.0 + rel_width) * (1.0 - 1e-12)
+            doublings = 0
+            while not out_of_time() and doublings <= 4:
+                r = run(k, 1.0 if best_ref is None else 0.6)
+                if r.verdict == "certified":
+                    best_cert = r
+                    break
+                if r.verdict == "refuted":
+                    best_ref = r
+                    k = best_ref.k_lo * (1.0 + rel_width) * (1.0 - 1e-12)
+                    continue
+                if undecided is None:
+                    undecided = {"k": k, "fraction": r.undecided_fraction, "reason": r.reason}
+                k *= 2.0
+                doublings += 1
+        # 4. bisection with full runs where the bracket is still wider than asked
+        while best_ref is not None and best_cert is not None and wide() and not out_of_time():
             k = math.sqrt(best_ref.k_lo * best_cert.k_lo)
             r = run(k)
             if r.verdict == "refuted":
@@ -214,6 +257,17 @@ def find_k(
             else:
                 undecided = {"k": k, "fraction": r.undecided_fraction, "reason": r.reason}
                 break
+        if best_cert is not None and best_ref is not None and undecided is not None \
+                and undecided["k"] < best_cert.k_lo:
+            undecided = None  # superseded: a larger k was certified after it
+        if best_cert is None and undecided is None:
+            if no_witness is not None:
+                undecided = {"k": no_witness, "fraction": 1.0,
+                             "reason": "no witness found there and no certificate within the budget"}
+            else:  # every k tried was refuted: the next one was not decided
+                above = [k for k in grid if best_ref is None or k > best_ref.k_lo]
+                undecided = {"k": above[0] if above else 2.0 * best_ref.k_lo, "fraction": 1.0,
+                             "reason": "not tried within the budget" if above else "above the k grid"}
     finally:
         if own:
             ex.close()
