@@ -74,8 +74,10 @@ def main() -> None:
         _row("triangle_complete --find-k (15 %)", fk.status, boxes, time.monotonic() - t0,
              time.process_time() - c0, 60.0, fk.summary())
         for x in fk.runs:
-            print(f"    k = {x['k']:<10.4g} {x['verdict']:<10} {x['boxes']:>9} boxes {x['seconds']:>8.1f} s "
-                  f"(left {x['undecided_fraction']:.3g})")
+            v = "no witness" if x.get("witness_only") and x["verdict"] == "undecided" else x["verdict"]
+            how = "witness search" if x.get("witness_only") else "branch and bound"
+            print(f"    k = {x['k']:<10.4g} {v:<10} {x['boxes']:>9} boxes {x['seconds']:>8.1f} s "
+                  f"(left {x['undecided_fraction']:.3g}; {how})")
     if 3 in args.cases:
         d = tc.to_dict()
         d["name"] = "triangle_complete_obstacle"
