@@ -110,7 +110,8 @@ def run(args: argparse.Namespace) -> int:
                          "undecided_fraction": und, "scenario": sc.name})
             if data["witness"] is not None:
                 data["witness"] = {"configuration": data["witness"]["configuration"],
-                                   "S_upper": data["witness"]["S_upper"], "k": data["witness"]["k"]}
+                                   "S_upper": data["witness"]["S_upper"], "k": data["witness"]["k"],
+                                   "arb": data["witness"].get("arb")}  # the independent confirmation
             line = res.summary()
         else:
             r = certify(sc, region, k=args.k, k_all_above=args.all_k_above, statement=statement,
