@@ -41,7 +41,7 @@ from .validate import check_int, check_number
 __all__ = [
     "BatchEvaluator", "CheckResult", "ConditionChecker", "LocalSolve", "WorstCase", "WorstCaseSearch",
     "check_condition", "classify", "distinct_indices", "inner_bounds", "ipopt_solver", "jsonable",
-    "plot_configuration", "DEFAULT_CHUNK", "IPOPT_OPTIONS", "check_int", "check_number",
+    "plot_configuration", "make_checker", "DEFAULT_CHUNK", "IPOPT_OPTIONS", "check_int", "check_number",
 ]
 
 Progress = Callable[[str, float], None]
@@ -124,10 +124,9 @@ def check_condition(
     k = check_number("k", model.scenario.k if k is None else k, minimum=0.0, strict=True)
     n_starts = check_int("n_starts", n_starts, minimum=0)
     continuation = [check_number("continuation factor", f, minimum=0.0, strict=True) for f in continuation]
-    checker = ConditionChecker(model, region, samples=samples, method=method, seed=seed,
-                               progress=progress, **options)
-    extra = [np.asarray(q, dtype=float) for q in extra_starts
-             if checker.region.contains(model.scenario, q, tol=1e-9)]
+    checker = make_checker(model, region, samples=samples, method=method, seed=seed, progress=progress,
+                           **options)
+    extra = [np.asarray(q, dtype=float) for q in extra_starts if _contains(checker, q)]
     if optimise and n_starts > 0:
         for factor in continuation:
             r = checker.run(k * factor, n_starts=max(2, n_starts // 2), agents=False, extra_starts=extra)
@@ -141,6 +140,28 @@ def check_condition(
     res.seconds = time.perf_counter() - t0
     return res
 
+
+
+def make_checker(model, region: Region | None = None, **kwargs: Any):
+    """The search of ``model``'s form: :class:`ConditionChecker` (dense) or, for a
+    :class:`~navsym.sparse.SparseModel`, :class:`~navsym.sparse_check.SparseConditionChecker`
+    (no dense model is built)."""
+    from .sparse import SparseModel
+
+    if isinstance(model, SparseModel):
+        from .sparse_check import SparseConditionChecker
+
+        return SparseConditionChecker(model, region, **kwargs)
+    return ConditionChecker(model, region, **kwargs)
+
+
+def _contains(checker, q: np.ndarray, tol: float = 1e-9) -> bool:
+    """Region membership of one configuration, in O(N log N) for the sparse checker."""
+    from .sparse_check import SparseConditionChecker, sparse_contains
+
+    if isinstance(checker, SparseConditionChecker):
+        return sparse_contains(checker.model.scenario, checker.region, q, tol=tol)
+    return bool(checker.region.contains(checker.model.scenario, q, tol=tol))
 
 
 def plot_configuration(model: NavModel, q: np.ndarray, ax=None, title: str | None = None):

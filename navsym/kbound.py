@@ -35,7 +35,8 @@ import numpy as np
 from . import bounds
 from .errors import ParameterError
 from .model import NavModel
-from .region import Region, default_region, tightest_clearance
+from .region import Region, default_region
+from .region import tightest_clearance as _dense_clearance
 from .results import CheckResult, fmt
 from .results import jsonable as _jsonable
 from .search import ConditionChecker, Progress
@@ -258,6 +259,15 @@ class KBoundResult:
             "corrected_details": self.corrected_details, "empirical": self.empirical.to_dict(),
             "epsilon_table": self.epsilon_table, "seconds": self.seconds,
         })
+
+
+def tightest_clearance(sc, q):
+    """The tightest clearance; in O(N log N) for large N (the pairwise list is N^2)."""
+    if sc.n_agents <= 64:
+        return _dense_clearance(sc, q)
+    from .sparse_check import sparse_tightest_clearance
+
+    return sparse_tightest_clearance(sc, q)
 
 
 def _row(res: CheckResult, sc) -> dict[str, Any]:

@@ -14,7 +14,7 @@ from rich.table import Table
 
 from ..check import check_condition
 from ..model import build_model
-from ..region import tightest_clearance
+from ..region import tightest_clearance as _dense_clearance
 from ..results import fmt, fmt_config
 from ..textsafe import escape_markup, literal
 from . import _common
@@ -75,6 +75,36 @@ def _run_and_write(args: argparse.Namespace, sc, region, out_dir):
     return res, data, model
 
 
+def tightest_clearance(sc, q):
+    """The tightest clearance; in O(N log N) for large N (the pairwise list is N^2)."""
+    if sc.n_agents <= 64:
+        return _dense_clearance(sc, q)
+    from ..sparse_check import sparse_tightest_clearance
+
+    return sparse_tightest_clearance(sc, q)
+
+
+def _config(sc, q) -> str:
+    """The configuration as printed: every agent up to 64, else the agents near the tightest spot."""
+    if sc.n_agents <= 64:
+        return fmt_config(q)
+    import numpy as np
+    from scipy.spatial import cKDTree
+
+    Q = np.asarray(q, dtype=float)
+    dd, jj = cKDTree(Q).query(Q, k=2)
+    i = int(np.argmin(dd[:, 1]))
+    rb = sc.R - np.linalg.norm(Q, axis=1)
+    if rb.min() < dd[i, 1]:
+        i = int(np.argmin(rb))
+    near = sorted(cKDTree(Q).query_ball_point(Q[i], sc.d))[:12]
+    names = sc.agent_names
+    shown = " ".join(f"{literal(names[j], limit=12)}:({Q[j, 0]:.3f}, " + ", ".join(f"{x:.3f}" for x in Q[j, 1:]) + ")"
+                     for j in near)
+    return (f"[{sc.n_agents} agents; those within d of the tightest spot: {shown}; the full configuration: "
+            "--json or --out]")
+
+
 def print_check(res, sc) -> None:
     """The human summary: verdict and evidence first, then the tables."""
     out = _common.console()
@@ -83,7 +113,7 @@ def print_check(res, sc) -> None:
     if res.violated:
         w = res.worst
         gap, between = tightest_clearance(sc, w.configuration)
-        out.print(f"[red]S(q) > 0 VIOLATED[/red]: S = {fmt(w.S, 4)} < 0 at {fmt_config(w.configuration)} "
+        out.print(f"[red]S(q) > 0 VIOLATED[/red]: S = {fmt(w.S, 4)} < 0 at {_config(sc, w.configuration)} "
                   f"(||grad phi|| = {fmt(w.grad_norm, 3)}: phi increases there; S/sum||grad_i phi|| "
                   f"||grad_i phi_i|| = {fmt(w.normalised, 3)}; clearance {fmt(gap, 3)}, "
                   f"{escape_markup(between)}; found by "
@@ -93,7 +123,7 @@ def print_check(res, sc) -> None:
         t = res.tightest
         if t is not None:
             out.print(f"closest approach off the formation set: margin S/||grad gamma_d||^2 = {fmt(t.margin, 3)} "
-                      f"(S = {fmt(t.S, 3)}, gamma_d = {fmt(t.gamma_d, 3)}) at {fmt_config(t.configuration)}",
+                      f"(S = {fmt(t.S, 3)}, gamma_d = {fmt(t.gamma_d, 3)}) at {_config(sc, t.configuration)}",
                       markup=False)
         if res.worst.on_formation:
             out.print("the smallest S found lies on the formation set, where S = 0 trivially: not a margin",
@@ -106,7 +136,7 @@ def print_check(res, sc) -> None:
     for n, c in enumerate(res.worst_cases[:6]):
         margin = "on formation set" if c.on_formation else fmt(c.margin, 3)
         t.add_row(str(n + 1), fmt(c.S, 4), c.kind, margin, fmt(c.grad_norm, 3), fmt(c.normalised, 3),
-                  fmt(c.start_value, 3), c.family or "samples", fmt_config(c.configuration))
+                  fmt(c.start_value, 3), c.family or "samples", _config(sc, c.configuration))
     out.print(t)
     if res.agents:
         a = Table(title="per agent: the smallest P_i = <grad_i phi, grad_i phi_i> found")
@@ -114,5 +144,5 @@ def print_check(res, sc) -> None:
             a.add_column(col)
         for row in res.agents:
             a.add_row(literal(row["agent"], limit=40), fmt(row["min_P"], 4), "yes" if row["P_negative"] else "no",
-                      fmt(row["S_there"], 3), row["source"], fmt_config(row["configuration"]))
+                      fmt(row["S_there"], 3), row["source"], _config(sc, row["configuration"]))
         out.print(a)
