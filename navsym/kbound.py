@@ -33,6 +33,7 @@ from typing import Any
 import numpy as np
 
 from . import bounds
+from .check import _contains, make_checker
 from .errors import ParameterError
 from .model import NavModel
 from .region import Region, default_region
@@ -196,6 +197,10 @@ class KBoundResult:
     #: The certified k from :func:`navsym.certify.certified_k` (``CertifiedK.to_dict()`` plus its
     #: ``summary``), when the caller gave a certification time budget.
     certified: dict[str, Any] | None = None
+    #: Why the certifier was not attempted (large N, sparse model), or None.
+    certify_skipped: str | None = None
+    #: What was left out by default, in words.
+    notes: list[str] = dataclasses.field(default_factory=list)
 
     def values(self) -> list[KValue]:
         """Every k with its kind, in the order a report shows them."""
@@ -211,6 +216,8 @@ class KBoundResult:
                       "smallest k at which the search found no violation"
                       + ("; confirmed by a larger search" if self.empirical.confirmed else ""))]
         c = self.certified
+        if self.certify_skipped:
+            out.append(KValue("certifier", None, "not attempted", self.certify_skipped))
         if c is not None:
             where = "on " + Region.from_dict(c["region"]).describe() if c.get("region") else ""
             if c.get("k_refuted") is not None:
@@ -251,7 +258,8 @@ class KBoundResult:
         """JSON-ready: paper_bound, corrected_bound, empirical_k, region, ratios, ..."""
         return _jsonable({
             "scenario": self.scenario, "values": [dataclasses.asdict(v) for v in self.values()],
-            "certified": self.certified, "aggregate_bound": self.aggregate_bound,
+            "certified": self.certified, "certify_skipped": self.certify_skipped, "notes": self.notes,
+            "aggregate_bound": self.aggregate_bound,
             "aggregate_details": self.aggregate_details, "warnings": self.warnings, "paper_bound": self.paper_bound,
             "corrected_bound": self.corrected_bound, "empirical_k": self.empirical_k,
             "ratios": self.ratios, "delta": self.delta, "region": self.region.to_dict(),
@@ -324,12 +332,12 @@ class EmpiricalKSearch:
         self.bisection_steps = check_count("bisection_steps", bisection_steps, LIMITS["bisection"])
         self.confirm_factor = check_int("confirm_factor", confirm_factor, minimum=1, maximum=16)
         self.agents, self.progress, self.method, self.seed = agents, progress, method, seed
-        self.checker = checker if checker is not None else ConditionChecker(model, region, samples=samples,
-                                                                            method=method, seed=seed)
+        self.checker = checker if checker is not None else make_checker(model, region, samples=samples,
+                                                                        method=method, seed=seed)
         self.region = self.checker.region
         #: Every violating configuration found so far, at any k (and the caller's candidates).
         self.pool: list[np.ndarray] = [np.asarray(q, dtype=float) for q in extra_starts
-                                       if self.region.contains(self.sc, q, tol=1e-9)]
+                                       if _contains(self.checker, q)]
         self.tested: dict[float, dict[str, Any]] = {}
         self.results: list[CheckResult] = []
         self.bisected: list[float] = []
@@ -416,9 +424,9 @@ class EmpiricalKSearch:
         """Re-check the candidate k with a larger budget; a violation there moves it up."""
         if self.confirm_factor <= 1:
             return
-        big = ConditionChecker(self.model, self.region, samples=min(self.samples * self.confirm_factor,
-                                                                     LIMITS["samples"].maximum),
-                               method=self.method, seed=self.seed + 1)
+        big = make_checker(self.model, self.region, samples=min(self.samples * self.confirm_factor,
+                                                                 LIMITS["samples"].maximum),
+                           method=self.method, seed=self.seed + 1)
         for _ in range(rounds):
             k = self.candidate()
             if k is None:
@@ -669,7 +677,12 @@ def k_bounds(
     aggregate = float(agg.k) if math.isfinite(agg.k) else None
     agg_details = agg.to_dict()
     certified = None
-    if certify_time:
+    certify_skipped = None
+    notes: list[str] = []
+    if certify_time and _is_sparse(model):
+        certify_skipped = (f"certifier not attempted: exact branch and bound in {sc.n_agents * sc.dim} coordinates "
+                           f"is out of reach at N = {sc.n_agents} (and needs the dense model)")
+    elif certify_time:
         from .certify import certified_k
 
         if progress:
@@ -689,6 +702,11 @@ def k_bounds(
             return None
         return lambda msg, f: progress(msg, lo + (hi - lo) * f)
 
+    if epsilons is None and _is_sparse(model):
+        # Each row repeats the whole empirical search: at large N pass the clearances explicitly.
+        epsilons = []
+        notes.append("epsilon table skipped by default for the sparse model (each row repeats the empirical "
+                     "search; pass epsilons / --epsilons to get it)")
     eps_list = [sc.d / 20, sc.d / 10, sc.d / 4, sc.d / 2] if epsilons is None else list(epsilons)
     share = 1.0 / (1 + len(eps_list))
     emp = empirical_k(model, region, k_grid=k_grid, samples=samples, seed=seed, n_starts=n_starts,
@@ -720,5 +738,11 @@ def k_bounds(
         scenario=sc.name, delta=float(delta), region=region, paper_bound=paper, corrected_bound=corrected,
         corrected_details=details, empirical_k=emp.k, empirical=emp, ratios=ratios, epsilon_table=table,
         seconds=time.perf_counter() - t0, aggregate_bound=aggregate, aggregate_details=agg_details,
-        certified=certified,
+        certified=certified, certify_skipped=certify_skipped, notes=notes,
     )
+
+
+def _is_sparse(model) -> bool:
+    from .sparse import SparseModel
+
+    return isinstance(model, SparseModel)

@@ -13,7 +13,7 @@ from ..errors import ParameterError
 from ..kbound import DEFAULT_K_GRID, check_k_grid, k_bounds
 from ..model import build_model
 from ..report import KBOUND_FIGURES
-from ..results import fmt, fmt_config
+from ..results import fmt
 from ..textsafe import escape_markup, literal
 from ..validate import LIMITS, check_count, check_number
 from . import _common
@@ -98,12 +98,27 @@ def fmt_k(v) -> str:
     return fmt(v, 4)
 
 
+def _degrees(sc) -> str:
+    deg = [int(v) for v in sc.degrees]
+    if len(deg) <= 64:
+        return str(deg)
+    from collections import Counter
+
+    return ", ".join(f"{c} agents of degree {d}" for d, c in sorted(Counter(deg).items()))
+
+
+def _config(sc, q) -> str:
+    from .check import _config as short
+
+    return short(sc, q)
+
+
 def print_kbound(res, sc) -> None:
     """The human summary: every k with its kind, then the search's trail."""
     out = _common.console()
     emp = res.empirical
     out.print(f"[bold]{escape_markup(sc.name)}[/bold]: N = {sc.n_agents}, R = {sc.R:g}, s = {sc.n_obstacles}, "
-              f"d = {sc.d:g}, degrees n_i = {list(map(int, sc.degrees))}")
+              f"d = {sc.d:g}, degrees n_i = {_degrees(sc)}")
     out.print(f"region: {res.region.describe(sc)}", markup=False)
     t = Table(title="how large must k be?")
     for col in ("k", "value", "kind", "note"):
@@ -117,13 +132,17 @@ def print_kbound(res, sc) -> None:
               f"per-agent corrected / empirical {fmt_k(r['corrected_over_empirical'])}", markup=False)
     if res.certified is not None:
         out.print(res.certified["summary"], markup=False)
+    if res.certify_skipped:
+        out.print(res.certify_skipped, markup=False)
+    for note in res.notes:
+        out.print(note, markup=False)
     for w in res.warnings:
         out.print(f"[red]warning:[/red] {escape(w)}")
     out.print(str(emp), markup=False)
     if emp.defeating is not None:
         d = emp.defeating
         out.print(f"largest failing k = {fmt(d['k'])}: S = {fmt(d['S'])} ({d['kind']}) at clearance "
-                  f"{fmt(d['clearance'])} ({d['clearance_between']}), configuration {fmt_config(d['configuration'])}",
+                  f"{fmt(d['clearance'])} ({d['clearance_between']}), configuration {_config(sc, d['configuration'])}",
                   markup=False)
     for w in emp.warnings:
         out.print(f"[yellow]warning:[/yellow] {escape(w)}")
