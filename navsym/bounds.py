@@ -671,6 +671,8 @@ def laplacian_floor(scenario: Scenario) -> tuple[float, dict]:
     """
     from fractions import Fraction
 
+    if scenario.n_agents > SPARSE_LAPLACIAN_ABOVE and scenario.edges:
+        return _laplacian_floor_sparse(scenario)
     L = formation_laplacian(scenario)
     if not scenario.edges:
         return 0.0, {"numeric": 0.0, "rational": "0", "connected": scenario.n_agents == 1, "components": 0}
@@ -689,6 +691,86 @@ def laplacian_floor(scenario: Scenario) -> tuple[float, dict]:
         if is_psd_exact(M):
             return lam, {"numeric": mu, "rational": f"{q.numerator}/{q.denominator}", "margin": rel,
                          "connected": n_zero == 1, "zero_eigenvalues": n_zero}
+    raise ArithmeticError(f"could not verify a lower bound of lambda_min^+ near {mu!r}")  # pragma: no cover
+
+
+SPARSE_LAPLACIAN_ABOVE = 150
+"""Above this many agents :func:`laplacian_floor` works on the sparse Laplacian (eigsh and a sparse exact
+elimination): the dense exact check is O(N^3) in Python rationals."""
+
+
+def _sparse_laplacian(scenario: Scenario):
+    import scipy.sparse as sp
+
+    N, E = scenario.n_agents, len(scenario.edges)
+    EI = np.fromiter((i for i, _, _ in scenario.edges), dtype=np.int64, count=E)
+    EJ = np.fromiter((j for _, j, _ in scenario.edges), dtype=np.int64, count=E)
+    B = sp.csr_matrix((np.r_[np.ones(E, dtype=np.int64), -np.ones(E, dtype=np.int64)],
+                       (np.r_[EI, EJ], np.r_[np.arange(E), np.arange(E)])), shape=(N, E))
+    return (B @ B.T).tocsr()
+
+
+def _is_psd_exact_sparse(rows: list[dict]) -> bool:
+    """:func:`is_psd_exact` on a symmetric matrix given as rows {column: fmpq} (fill kept sparse)."""
+    n = len(rows)
+    for p in range(n):
+        rp = rows[p]
+        piv = rp.get(p, 0)
+        tail = {j: v for j, v in rp.items() if j > p and v != 0}
+        if piv < 0:
+            return False
+        if piv == 0:
+            if tail:
+                return False
+            continue
+        for i, a in tail.items():
+            f = a / piv
+            ri = rows[i]
+            for j, v in tail.items():
+                ri[j] = ri.get(j, 0) - f * v
+            ri.pop(p, None)
+        rows[p] = {}
+    return True
+
+
+def _laplacian_floor_sparse(scenario: Scenario) -> tuple[float, dict]:
+    """:func:`laplacian_floor` for large N: eigsh for the number, a sparse exact check of L^2 - lambda L >= 0.
+
+    The check is the dense one's (symmetric elimination in python-flint fmpq, no rounding), on the
+    nonzeros of L^2 - lambda L after a reverse Cuthill-McKee ordering (a symmetric permutation: the same
+    inertia), so its fill stays near the band.
+    """
+    from fractions import Fraction
+
+    import flint
+    from scipy.sparse.csgraph import connected_components, reverse_cuthill_mckee
+    from scipy.sparse.linalg import eigsh
+
+    L = _sparse_laplacian(scenario)
+    N = scenario.n_agents
+    n_comp, _ = connected_components(L, directed=False)
+    # the n_comp zero eigenvalues and the smallest nonzero one: shift-invert around -1 (L + I is definite)
+    ev = np.sort(eigsh(L.astype(float), k=min(n_comp + 1, N - 1), sigma=-1.0, which="LM",
+                       return_eigenvectors=False))
+    mu = float(ev[n_comp])
+    perm = reverse_cuthill_mckee(L, symmetric_mode=True)
+    Lp = L[perm][:, perm].tocsr()
+    L2 = (Lp @ Lp).tocsr()
+    for rel in (1e-12, 1e-9, 1e-6, 1e-3):
+        lam = math.nextafter(mu * (1.0 - rel), 0.0)
+        q = Fraction(lam)
+        qf = flint.fmpq(q.numerator, q.denominator)
+        rows = []
+        for i in range(N):
+            r = {}
+            for j, v in zip(L2.indices[L2.indptr[i]:L2.indptr[i + 1]], L2.data[L2.indptr[i]:L2.indptr[i + 1]]):
+                r[int(j)] = flint.fmpq(int(v))
+            for j, v in zip(Lp.indices[Lp.indptr[i]:Lp.indptr[i + 1]], Lp.data[Lp.indptr[i]:Lp.indptr[i + 1]]):
+                r[int(j)] = r.get(int(j), flint.fmpq(0)) - qf * int(v)
+            rows.append(r)
+        if _is_psd_exact_sparse(rows):
+            return lam, {"numeric": mu, "rational": f"{q.numerator}/{q.denominator}", "margin": rel,
+                         "connected": n_comp == 1, "zero_eigenvalues": int(n_comp), "method": "sparse"}
     raise ArithmeticError(f"could not verify a lower bound of lambda_min^+ near {mu!r}")  # pragma: no cover
 
 
