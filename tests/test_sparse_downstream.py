@@ -1,0 +1,172 @@
+"""check and kbound on a SparseModel (navsym/sparse_check.py), against the dense model where both exist."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+import navsym
+from navsym import bounds, formations
+from navsym.check import check_condition
+from navsym.evaluate import BatchEvaluator
+from navsym.kbound import k_bounds
+from navsym.region import Region, tightest_clearance
+from navsym.search import ConditionChecker
+from navsym.sparse import SparseModel
+from navsym.sparse_check import (
+    SparseConditionChecker,
+    _ClusterNLP,
+    _neighbour_lists,
+    sparse_contains,
+    sparse_fields,
+    sparse_tightest_clearance,
+)
+
+
+@pytest.fixture(scope="module")
+def triangle():
+    sc = navsym.load_scenario("triangle")
+    return sc, navsym.build_model(sc, form="dense", backend="interpreted"), SparseModel(sc, backend="interpreted")
+
+
+def test_fields_match_the_dense_batch_evaluator(triangle):
+    sc, dense, sparse = triangle
+    Q = Region(epsilon=0.02).sample(sc, 64, seed=3)
+    for k in (1.0, 4.0):
+        a = BatchEvaluator(dense, chunk=64).evaluate(Q, k)
+        b = sparse_fields(sparse.with_k(k), Q)
+        for key in ("P", "P_scale", "S", "grad_norm", "gamma_d", "scale", "goal_grad_sq", "margin"):
+            np.testing.assert_allclose(b[key], a[key], rtol=1e-11, atol=1e-12, err_msg=key)
+
+
+@pytest.mark.parametrize("region", [Region(epsilon=0.05), Region(epsilon=0.02, delta=0.1, gamma_floor=0.05),
+                                    Region(epsilon=0.01, grad_floor=0.3, box=(-0.9, 0.9))])
+def test_containment_and_clearance_match_the_region(region):
+    sc = formations.random_geometric(9, seed=2)
+    rng = np.random.default_rng(0)
+    Q = sc.positions[None] + rng.normal(size=(300, *sc.positions.shape)) * sc.R * rng.random((300, 1, 1)) ** 3
+    want = region.contains(sc, Q)
+    got = np.array([sparse_contains(sc, region, q) for q in Q])
+    assert want.any() and not want.all()
+    np.testing.assert_array_equal(got, want)
+    for q in Q[:40]:
+        a, b = tightest_clearance(sc, q), sparse_tightest_clearance(sc, q)
+        assert a[0] == pytest.approx(b[0], abs=1e-15) and a[1] == b[1]
+
+
+def test_cluster_objective_is_the_sparse_S_inside_the_trust_ball():
+    """The restricted NLP's S (kernel on the affected agents, the rest as constants) is the full S."""
+    sc = formations.ring(60, seed=1)
+    m = SparseModel(sc, backend="interpreted")
+    Q0 = np.array(sc.positions)
+    Q0[1] = Q0[0] + [0.05, 0.02]                      # a close pair: proximity terms active
+    cl = [0, 1, 2]
+    rho = sc.d / 2
+    nlp = _ClusterNLP(m, Region(epsilon=0.02), Q0, cl, sc.k, rho, _neighbour_lists(sc))
+    rng = np.random.default_rng(4)
+    for _ in range(20):
+        Q = Q0.copy()
+        step = rng.normal(size=(3, 2))
+        Q[cl] += step / np.linalg.norm(step, axis=1, keepdims=True) * rho * rng.random((3, 1))
+        assert float(nlp.S(Q[cl].ravel())) == pytest.approx(m.S(Q), rel=1e-11, abs=1e-13)
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("k, expect", [(1.0, "violated"), (2.0, None)])
+def test_sparse_check_finds_what_the_dense_check_finds(triangle, k, expect):
+    sc, dense, sparse = triangle
+    region = Region(epsilon=0.02, delta=0.05)
+    rd = ConditionChecker(dense, region, samples=256, chunk=64).run(k, n_starts=2, agents=False)
+    rs = SparseConditionChecker(sparse, region, samples=256).run(k, n_starts=2)
+    if expect is not None:
+        assert rd.verdict == expect
+    assert rs.verdict == rd.verdict
+    assert rs.evidence == "optimised" and rs.n_samples == rd.n_samples
+    if rs.violated:  # the witness is judged by the dense model
+        assert dense.with_k(k).S(rs.worst_configuration) < 0
+        assert region.contains(sc, rs.worst_configuration, tol=1e-9)
+    # the same samples: the sampled minimum agrees
+    assert rs.sampled_min == pytest.approx(rd.sampled_min, rel=1e-10)
+
+
+@pytest.mark.slow
+def test_sparse_check_on_random_scenarios_agrees_with_dense():
+    region = Region(epsilon=0.02)
+    for seed in (0, 1):
+        sc = formations.random_geometric(5, seed=seed, k=1.0)
+        dense = navsym.build_model(sc, form="dense", backend="interpreted")
+        sparse = SparseModel(sc, backend="interpreted")
+        rd = check_condition(dense, region, samples=128, n_starts=2, agents=False, continuation=())
+        rs = check_condition(sparse, region, samples=128, n_starts=2, continuation=())
+        if rd.violated:
+            assert rs.violated
+        if rs.violated:
+            assert dense.S(rs.worst_configuration) < 0
+
+
+def test_kbound_numbers_equal_between_forms(triangle):
+    sc, dense, sparse = triangle
+    kw = dict(epsilons=(), k_grid=(1.0, 4.0), samples=64, n_starts=1, bisection_steps=1, confirm_factor=1)
+    a = k_bounds(dense, **kw)
+    b = k_bounds(sparse, **kw)
+    assert b.paper_bound == a.paper_bound
+    assert b.aggregate_bound == a.aggregate_bound
+    assert b.corrected_bound == a.corrected_bound
+    assert b.certify_skipped is None and b.certified is None  # no certify_time given
+
+
+def test_kbound_skips_the_certifier_on_the_sparse_model(triangle):
+    sc, _, sparse = triangle
+    r = k_bounds(sparse, epsilons=(), k_grid=(4.0,), samples=32, n_starts=0, bisection_steps=0,
+                 confirm_factor=1, certify_time=5.0)
+    assert r.certified is None and "not attempted" in r.certify_skipped
+    assert any(v.kind == "not attempted" for v in r.values())
+
+
+@pytest.mark.parametrize("make", [lambda: formations.ring(170), lambda: formations.grid(180, seed=1)])
+def test_sparse_laplacian_floor_matches_dense_eigenvalues(make):
+    sc = make()
+    lam, info = bounds._laplacian_floor_sparse(sc)
+    ev = np.linalg.eigvalsh(bounds.formation_laplacian(sc))
+    mu = ev[ev > 1e-9].min()
+    assert info["zero_eigenvalues"] == int(np.sum(ev < 1e-9))
+    assert lam <= mu and lam == pytest.approx(mu, rel=1e-8)
+
+
+def test_sparse_psd_check_refutes_a_too_large_lambda():
+    from fractions import Fraction
+
+    import flint
+
+    sc = formations.ring(12)
+    L = bounds.formation_laplacian(sc).astype(int)
+    L2 = L @ L
+    mu = 2 * (1 - math.cos(2 * math.pi / 12))
+    for lam, ok in ((mu * 0.999, True), (mu * 1.001, False)):
+        q = Fraction(lam)
+        rows = [{j: flint.fmpq(int(L2[i, j])) - flint.fmpq(q.numerator, q.denominator) * int(L[i, j])
+                 for j in range(12) if L2[i, j] or L[i, j]} for i in range(12)]
+        assert bounds._is_psd_exact_sparse(rows) is ok
+        assert bounds.is_psd_exact([[Fraction(int(L2[i, j])) - q * int(L[i, j]) for j in range(12)]
+                                    for i in range(12)]) is ok
+
+
+@pytest.mark.slow
+def test_large_ring_runs_without_the_dense_model(monkeypatch):
+    import navsym.model
+
+    def refuse(*a, **k):
+        raise AssertionError("the dense model was built")
+
+    monkeypatch.setattr(navsym.model, "symbolic_functions", refuse)
+    sc = formations.ring(220)
+    m = navsym.build_model(sc, backend="interpreted")
+    assert isinstance(m, SparseModel)
+    res = check_condition(m, samples=64, n_starts=1, continuation=())
+    assert res.evidence == "optimised" and res.worst_configuration.shape == (220, 2)
+    assert math.isfinite(res.worst_value)
+    assert res.worst_value == pytest.approx(m.S(res.worst_configuration), rel=1e-12)
+    kb = k_bounds(m, k_grid=(2.0,), samples=32, n_starts=0, bisection_steps=0, confirm_factor=1, certify_time=1.0)
+    assert kb.aggregate_bound is not None and "not attempted" in kb.certify_skipped
