@@ -164,6 +164,8 @@ class SearchSpace:
         hi = np.array([b[1] for b in self._bounds])
         sc = self.scenario
         nx = sc.n_agents * sc.dim
+        if sc.n_agents > _LARGE:
+            return self._sample_per_agent(rng, m, lo, hi, max_tries)
         out: list[np.ndarray] = []
         drawn = 0
         while len(out) < m:
@@ -173,6 +175,41 @@ class SearchSpace:
             out.extend(X[ok][:m - len(out)])
             drawn += batch
             if not out and drawn >= max_tries:
+                raise ParameterError(f"no collision-free start with clearance {self.clearance:g} found in "
+                                     f"{drawn} draws from the search box")
+        return np.array(out).reshape(m, self.dim)
+
+    def _sample_per_agent(self, rng: np.random.Generator, m: int, lo: np.ndarray, hi: np.ndarray,
+                          max_tries: int) -> np.ndarray:
+        """Large N: each agent uniform on its box cut to its own constraints (boundary, obstacles), by
+        rejection per agent, then whole configurations rejected for pair clearance.  The product of
+        uniform distributions on the per-agent sets, conditioned on the pair constraints, is the
+        uniform distribution on the admissible set (the same law as the whole-draw rejection, which
+        at large N almost never accepts a draw: every agent must fall in the disk at once)."""
+        sc = self.scenario
+        N, n = sc.n_agents, sc.dim
+        nx = N * n
+        L, H = lo[:nx].reshape(N, n), hi[:nx].reshape(N, n)
+        out: list[np.ndarray] = []
+        drawn = 0
+        while len(out) < m:
+            Q = np.empty((N, n))
+            todo = np.arange(N)
+            for _ in range(max_tries):
+                Q[todo] = rng.uniform(L[todo], H[todo])
+                bad = np.linalg.norm(Q[todo], axis=1) > sc.R - self.clearance
+                if sc.n_obstacles:
+                    bad |= np.min(np.linalg.norm(Q[todo, None] - sc.obstacles[None], axis=2), axis=1) < self.clearance
+                todo = todo[bad]
+                if not len(todo):
+                    break
+            drawn += 1
+            if len(todo) == 0 and _admissible(sc, Q[None], self.clearance)[0]:
+                x = Q.ravel()
+                if self.k_range is not None:
+                    x = np.append(x, rng.uniform(lo[nx], hi[nx]))
+                out.append(x)
+            elif not out and drawn >= max_tries:
                 raise ParameterError(f"no collision-free start with clearance {self.clearance:g} found in "
                                      f"{drawn} draws from the search box")
         return np.array(out).reshape(m, self.dim)
@@ -192,6 +229,8 @@ def _admissible(sc: Scenario, Q: np.ndarray, clear: float) -> np.ndarray:
     """Which of the configurations Q (M, N, n) keep the clearance (vectorised :func:`_violation` == 0)."""
     N = sc.n_agents
     ok = np.all(np.linalg.norm(Q, axis=2) <= sc.R - clear, axis=1)
+    if N > _LARGE:  # a k-d tree per configuration instead of the N^2 pair list
+        return ok & np.array([_violation(sc, q, clear)[0] == 0.0 for q in Q], dtype=bool)
     iu, ju = np.triu_indices(N, 1)
     if iu.size:
         ok &= np.all(np.linalg.norm(Q[:, iu] - Q[:, ju], axis=2) >= clear, axis=1)
@@ -206,6 +245,8 @@ def _violation(sc: Scenario, q: np.ndarray, clear: float) -> tuple[float, np.nda
     g = np.zeros_like(q)
     total = 0.0
     N = sc.n_agents
+    if N > _LARGE:
+        return _violation_tree(sc, q, clear)
     for i in range(N):
         for j in range(i + 1, N):
             e = q[i] - q[j]
@@ -229,12 +270,47 @@ def _violation(sc: Scenario, q: np.ndarray, clear: float) -> tuple[float, np.nda
     return total, g
 
 
+_LARGE = 30
+"""Above this many agents the admissibility tests use a k-d tree (the same deficits, O(N log N))."""
+
+
+def _violation_tree(sc: Scenario, q: np.ndarray, clear: float) -> tuple[float, np.ndarray]:
+    """:func:`_violation` with the close pairs and obstacles found by a k-d tree (large N)."""
+    from scipy.spatial import cKDTree
+
+    g = np.zeros_like(q)
+    total = 0.0
+    pairs = cKDTree(q).query_pairs(clear, output_type="ndarray")
+    for i, j in pairs.tolist():
+        e = q[i] - q[j]
+        r = float(np.linalg.norm(e))
+        if r < clear:
+            total += clear - r
+            if r > 0:
+                g[i] -= e / r
+                g[j] += e / r
+    if sc.n_obstacles:
+        for i, lst in enumerate(cKDTree(sc.obstacles).query_ball_point(q, clear)):
+            for t in lst:
+                e = q[i] - sc.obstacles[t]
+                r = float(np.linalg.norm(e))
+                if r < clear:
+                    total += clear - r
+                    if r > 0:
+                        g[i] -= e / r
+    r = np.linalg.norm(q, axis=1)
+    out = r > sc.R - clear
+    total += float(np.sum(r[out] - (sc.R - clear)))
+    g[out] += q[out] / r[out, None]
+    return total, g
+
+
 # -- evaluating many starts on an executor ------------------------------------------------------------------
 
 def _model_for(spec: dict) -> NavModel:
-    return worker_cache(("navsym.falsify", spec["scenario_toml"], spec["backend"], spec["cache"]),
+    return worker_cache(("navsym.falsify", spec["scenario_toml"], spec["backend"], spec["cache"], spec.get("form")),
                         lambda: build_model(Scenario.from_toml(spec["scenario_toml"]), backend=spec["backend"],
-                                            cache=spec["cache"]))
+                                            cache=spec["cache"], form=spec.get("form", "auto")))
 
 
 def _robustness_task(task: tuple[dict, list[tuple[list[float], float]]]) -> list[tuple[float, str]]:
@@ -353,6 +429,8 @@ class FalsificationResult:
     budget: int
     seed: int
     executor: str
+    #: Why the local stage did not run, when it was asked for ("" otherwise).
+    local_note: str = ""
 
     @property
     def verdict(self) -> str:
@@ -373,6 +451,7 @@ class FalsificationResult:
             "stop_reason": self.trajectory.stop_reason, "contact": self.trajectory.contact,
             "neighbourhood": self.neighbourhood, "seconds": float(self.seconds), "seed": int(self.seed),
             "search_space": self.space.to_dict(), "scenario": self.scenario.name, "executor": self.executor,
+            "local_note": self.local_note,
         }
 
     def summary_text(self) -> str:
@@ -388,6 +467,8 @@ class FalsificationResult:
                  f"{self.k:g}"]
         if self.trajectory.contact:
             lines[-1] += f" ({self.trajectory.contact['label']})"
+        if self.local_note:
+            lines.append(self.local_note)
         if not self.falsified:
             lines.append("not falsified within the budget: this is evidence about the starts tried, not a proof")
         for nb in self.neighbourhood:
@@ -456,8 +537,11 @@ def falsify(
         For a bad budget, method, search space or option.
     """
     t_start = time.perf_counter()
-    if not isinstance(model, NavModel):
-        raise ParameterError(f"falsify needs a NavModel, got {type(model).__name__}")
+    from .sparse import SparseModel
+
+    sparse = isinstance(model, SparseModel)
+    if not isinstance(model, NavModel) and not sparse:
+        raise ParameterError(f"falsify needs a NavModel or a SparseModel, got {type(model).__name__}")
     prop = make_property(prop) if isinstance(prop, str) else prop
     if not isinstance(prop, Property):
         raise ParameterError(f"prop must be a Property or a property name, got {type(prop).__name__}")
@@ -476,7 +560,15 @@ def falsify(
             "cache": cache if cache is not None else (str(model.build_info.path.parent.parent)
                                                       if model.build_info is not None else None),
             "property": prop.name,
-            "property_options": {k: v for k, v in dataclasses.asdict(prop).items()}, "simulate": sim_opts}
+            "property_options": {k: v for k, v in dataclasses.asdict(prop).items()}, "simulate": sim_opts,
+            "form": "sparse" if sparse else "dense"}
+    local_note = ""
+    if local and sparse:
+        # The local stage differentiates a fixed-step RK4 run of the whole-model CasADi function
+        # (reverse-mode AD through the scheme); the sparse model has none.  The global stage needs
+        # no gradients.
+        local, local_note = False, ("local stage not run: its sensitivities need AD through the whole-model "
+                                    "CasADi function, which the sparse model does not build")
     rng = np.random.default_rng(seed)
     D = space.dim
     with get_executor(workers, scheduler) as ex:
@@ -549,7 +641,7 @@ def falsify(
         scenario=witness, trajectory=tr, property=prop, space=space, runs=ev.runs, local_evaluations=n_local,
         stage=ev.best_stage, global_method=method, global_best=float(global_best), local_best=local_best,
         neighbourhood=nb, seconds=time.perf_counter() - t_start, budget=int(budget), seed=int(seed),
-        executor=ex.describe())
+        executor=ex.describe(), local_note=local_note)
 
 
 def _witness_notes(sc: Scenario, prop: Property, rho: float, seed: int) -> str:

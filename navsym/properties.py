@@ -169,6 +169,8 @@ def _min_along(tr: Trajectory, term_fn, kind: str, n_refine: int = 3, per_step: 
     if dense.shape[0] == 0:
         v = term_fn(tr.positions[0].reshape(N, n))
         return float(np.min(v)), float(tr.times[0])
+    if tr.info.get("model") == "sparse":  # large N: only the terms that can reach the minimum
+        return _min_along_pruned(tr, kind, n_refine, per_step)
     times, X = dense_states(tr, per_step)
     vals = term_fn(X.reshape(*X.shape[:2], N, n))  # (S, m, T)
     per_sample = vals.min(axis=2)
@@ -190,6 +192,88 @@ def _min_along(tr: Trajectory, term_fn, kind: str, n_refine: int = 3, per_step: 
     return best, t_best
 
 
+def _min_along_pruned(tr: Trajectory, kind: str, n_refine: int = 3, per_step: int = _SAMPLES_PER_STEP
+                      ) -> tuple[float, float]:
+    """:func:`_min_along` in O(N log N) per step, for the sparse simulator's runs (large N).
+
+    The same samples and the same exact refinement, over only the terms that can attain the
+    minimum: on step s agent i stays within D_si = sum_{j >= 1} ||C_sj,i|| of its start (theta in
+    [0, 1]), so a pair farther apart than r + D_si + D_sj at the step's start (r an upper bound of
+    the minimum: the smallest recorded value) stays above r along the whole step; likewise for
+    agent-obstacle terms and for the boundary (R - ||q_i|| >= R - ||q_i(0)|| - D_si).  Every term
+    pruned is provably above the minimum, so the smallest sample and its refinement are the
+    unpruned ones.
+    """
+    from scipy.spatial import cKDTree
+
+    sc = tr.scenario
+    N, n = sc.n_agents, sc.dim
+    dense = _dense(tr)
+    S = dense.shape[0]
+    C = dense.reshape(S, dense.shape[1], N, n)
+    D = np.linalg.norm(C[:, 1:], axis=3).sum(axis=1)        # (S, N) displacement bounds
+    starts = C[:, 0]
+    if kind == "boundary":
+        rb = sc.R - np.linalg.norm(tr.positions.reshape(-1, N, n), axis=2)
+        r = float(rb.min())
+    else:
+        r = math.inf
+        otree = cKDTree(sc.obstacles) if sc.n_obstacles else None
+        for Q in tr.positions.reshape(-1, N, n):
+            if N > 1:
+                r = min(r, float(cKDTree(Q).query(Q, k=2)[0][:, 1].min()))
+            if otree is not None:
+                r = min(r, float(otree.query(Q)[0].min()))
+        if not math.isfinite(r):
+            return math.inf, float(tr.times[0])
+    th = np.linspace(0.0, 1.0, per_step + 1)
+    V = th[:, None] ** np.arange(dense.shape[1])[None, :]
+    t0, h = tr.times[:-1][:S], np.diff(tr.times)[:S]
+    samples = []  # (value, step, sample index, term vector coefficients)
+    slack = 1e-12 * max(1.0, sc.R)
+    for s_ in range(S):
+        terms = []
+        if kind == "boundary":
+            for i in np.flatnonzero(sc.R - np.linalg.norm(starts[s_], axis=1) - D[s_] <= r + slack):
+                terms.append(C[s_, :, i])
+        else:
+            reach = r + 2.0 * float(D[s_].max()) + slack
+            if N > 1:
+                for i, j in cKDTree(starts[s_]).query_pairs(reach, output_type="ndarray"):
+                    terms.append(C[s_, :, i] - C[s_, :, j])
+            if sc.n_obstacles:
+                for i, lst in enumerate(cKDTree(sc.obstacles).query_ball_point(starts[s_], r + float(D[s_].max())
+                                                                               + slack)):
+                    for o in lst:
+                        E = C[s_, :, i].copy()
+                        E[0] -= sc.obstacles[o]
+                        terms.append(E)
+        if not terms:
+            continue
+        E = np.array(terms)                                   # (T, deg + 1, n)
+        X = np.einsum("mj,tjx->mtx", V, E)                    # (m, T, n)
+        norms = np.linalg.norm(X, axis=2)
+        vals = sc.R - norms if kind == "boundary" else norms
+        for j in range(len(th)):
+            t = int(np.argmin(vals[j]))
+            samples.append((float(vals[j, t]), s_, j, E[t]))
+    if not samples:
+        return r, float(tr.times[0])
+    samples.sort(key=lambda x: x[0])
+    best, _, _, _ = samples[0]
+    t_best = float(t0[samples[0][1]] + h[samples[0][1]] * th[samples[0][2]])
+    m = len(th)
+    for _val, s_, j, E in samples[:n_refine]:
+        lo, hi = max(0.0, (j - 1) / (m - 1)), min(1.0, (j + 1) / (m - 1))
+        if kind == "boundary":
+            v = sc.R - _poly_extreme_norm(E, lo, hi, largest=True)
+        else:
+            v = _poly_extreme_norm(E, lo, hi, largest=False)
+        if v < best:
+            best, t_best = v, float(t0[s_] + h[s_] * th[j])
+    return best, t_best
+
+
 def recorded_min_distance(tr: Trajectory, n_refine: int = 3) -> float:
     """Smallest agent-agent / agent-obstacle distance: the recorded states, refined on the dense output.
 
@@ -205,7 +289,7 @@ def recorded_min_distance(tr: Trajectory, n_refine: int = 3) -> float:
     if D is None:
         return math.inf
     best = float(D.min())
-    if getattr(tr, "dense", None) is None and tr.info.get("events") == "chord":
+    if tr.info.get("events") == "chord":
         # The sparse (large-N) simulator keeps no dense output and records only the pairs that came
         # within d: the recorded minimum is what is known (weaker; its info says "chord").
         return best
@@ -344,6 +428,11 @@ class Monotone(Property):
             return 0.0, float(tr.phi[0])
         _, X = dense_states(tr, self.samples_per_step)
         Q = X.reshape(-1, X.shape[-1])
+        if _sparse_phi(tr, model) is not None:
+            phi = np.array([_sparse_phi(tr, model).phi(q) for q in Q])
+            phi = phi[np.isfinite(phi)]
+            rise = float(np.max(phi - np.minimum.accumulate(phi))) if phi.size else 0.0
+            return rise, float(np.max(phi)) if phi.size else 0.0
         f = model.functions["phi"] if model is not None else _phi_function(tr)
         p = np.array([tr.scenario.k, tr.scenario.K])
         phi = np.asarray(f.map(Q.shape[0])(Q.T, p)).reshape(-1)
@@ -358,6 +447,20 @@ class Monotone(Property):
 
 
 _PHI_CACHE: dict[str, ca.Function] = {}
+
+
+def _sparse_phi(tr: Trajectory, model):
+    """The sparse model that evaluates phi along a run (None for the dense form)."""
+    from .sparse import SparseModel
+
+    if isinstance(model, SparseModel):
+        return model if model.scenario.k == tr.scenario.k else model.with_k(tr.scenario.k)
+    if model is None and tr.info.get("model") == "sparse":
+        key = ("sparse", tr.scenario.content_hash())
+        if key not in _PHI_CACHE:
+            _PHI_CACHE[key] = SparseModel(tr.scenario)
+        return _PHI_CACHE[key]
+    return None
 
 
 def _phi_function(tr: Trajectory) -> ca.Function:

@@ -13,6 +13,9 @@
   the boundary at the ends (the norm is convex along a chord).  This is evidence about the
   path, weaker than the dense simulator's certified bound on the integrator's own interpolant;
   the Trajectory's ``info["events"]`` says ``"chord"``;
+* ``tr.dense`` holds the integrator's continuous solution as :func:`navsym.simulate` does (the
+  Dormand-Prince quartic of each accepted step, or the cubic Hermite of RK4), so the robustness of
+  :mod:`navsym.properties` is computed along the whole run;
 * ``pair_distances`` covers only the pairs that were closer than d at some recorded state
   (``pairs`` lists them); every other pair stayed at least d apart at every recorded state.
 """
@@ -30,7 +33,7 @@ from .trajectory import Trajectory
 
 __all__ = ["simulate_sparse"]
 
-from .simulate import _A, _E  # the one Dormand-Prince 5(4) tableau (simulate imports this module lazily)
+from .simulate import _A, _DEG, _E, _P, _hermite  # the one Dormand-Prince 5(4) tableau and its dense output
 
 
 def _segment_min(r0: np.ndarray, r1: np.ndarray) -> np.ndarray:
@@ -137,6 +140,7 @@ def simulate_sparse(model, q_start: np.ndarray, t_final: float, *, method: str, 
     t0_wall = time.perf_counter()
     last_progress = t0_wall
     times, states = [0.0], [Q0.copy()]
+    dense: list[np.ndarray] = []  # per accepted step: q(theta) = sum_j C[j] theta^j (as navsym.simulate)
     ev.record(near[0])
     reason, contact, message = "time_limit", None, ""
     n_steps = n_rej = 0
@@ -162,6 +166,7 @@ def simulate_sparse(model, q_start: np.ndarray, t_final: float, *, method: str, 
                 reason, contact = ("left_workspace" if hit["kind"] == "agent-boundary" else "contact"), hit
                 break
             t = (step + 1) * h
+            dense.append(_hermite(Q.ravel(), k1.ravel(), Qn.ravel(), k1n.ravel(), h))
             Q, k1, near = Qn, k1n, near_n
             n_steps += 1
             times.append(t)
@@ -210,6 +215,11 @@ def simulate_sparse(model, q_start: np.ndarray, t_final: float, *, method: str, 
                 reason, contact = ("left_workspace" if hit["kind"] == "agent-boundary" else "contact"), hit
                 break
             t += h
+            C = np.empty((_DEG + 1, N * n))
+            C[0] = Q.ravel()
+            for j in range(_DEG):
+                C[j + 1] = h * sum(_P[s][j] * ks[s] for s in range(7) if _P[s][j] != 0.0).ravel()
+            dense.append(C)
             Q, k1, near = Qn, k7, near_n
             n_steps += 1
             times.append(t)
@@ -228,7 +238,11 @@ def simulate_sparse(model, q_start: np.ndarray, t_final: float, *, method: str, 
                 formation_tol=formation_tol, speed_tol=speed_tol, n_steps=n_steps, n_rejected=n_rej,
                 n_u_evals=n_evals, wall_seconds=wall, backend=model.backend, message=message,
                 model="sparse", events="chord")
-    return _trajectory(model, np.array(times), np.array(states), reason, contact, info, ev)
+    tr = _trajectory(model, np.array(times), np.array(states), reason, contact, info, ev)
+    # The integrator's continuous solution (Dormand-Prince dense output, or RK4's cubic Hermite), the
+    # layout of navsym.simulate's: step s covers [times[s], times[s + 1]], flat positions.
+    tr.dense = np.array(dense).reshape(len(dense), _DEG + 1, N * n)
+    return tr
 
 
 def _trajectory(model, times, X, reason, contact, info, ev: _Events) -> Trajectory:
