@@ -750,7 +750,8 @@ def _laplacian_floor_sparse(scenario: Scenario) -> tuple[float, dict]:
     N = scenario.n_agents
     n_comp, _ = connected_components(L, directed=False)
     # the n_comp zero eigenvalues and the smallest nonzero one: shift-invert around -1 (L + I is definite)
-    ev = np.sort(eigsh(L.astype(float), k=min(n_comp + 1, N - 1), sigma=-1.0, which="LM",
+    v0 = np.random.default_rng(0).standard_normal(N)  # a fixed start: the same number every run
+    ev = np.sort(eigsh(L.astype(float), k=min(n_comp + 1, N - 1), sigma=-1.0, which="LM", v0=v0,
                        return_eigenvectors=False))
     mu = float(ev[n_comp])
     perm = reverse_cuthill_mckee(L, symmetric_mode=True)

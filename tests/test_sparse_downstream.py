@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import importlib
 import math
 
 import numpy as np
@@ -170,3 +171,118 @@ def test_large_ring_runs_without_the_dense_model(monkeypatch):
     assert res.worst_value == pytest.approx(m.S(res.worst_configuration), rel=1e-12)
     kb = k_bounds(m, k_grid=(2.0,), samples=32, n_starts=0, bisection_steps=0, confirm_factor=1, certify_time=1.0)
     assert kb.aggregate_bound is not None and "not attempted" in kb.certify_skipped
+
+
+# -- falsify and properties on the sparse model ------------------------------------------------------
+
+from navsym import properties as props  # noqa: E402
+from navsym.falsify import SearchSpace, _admissible, _violation, _violation_tree, falsify  # noqa: E402
+
+
+@pytest.fixture(scope="module")
+def diamond():
+    sc = navsym.load_scenario("diamond")
+    return sc, navsym.build_model(sc, form="dense"), SparseModel(sc)
+
+
+@pytest.mark.parametrize("method", [{}, {"method": "rk4", "dt": 0.02}])
+def test_sparse_simulator_dense_output_interpolates_the_steps(diamond, method):
+    _, _, sparse = diamond
+    tr = navsym.simulate(sparse, t_final=2.0, **method)
+    X = tr.positions.reshape(len(tr.times), -1)
+    assert tr.dense.shape == (len(tr.times) - 1, 5, X.shape[1])
+    np.testing.assert_allclose(tr.dense[:, 0], X[:-1], rtol=0, atol=0)
+    np.testing.assert_allclose(tr.dense.sum(axis=1), X[1:], rtol=0, atol=1e-13)
+    # the slope at theta = 0 is h u(q): the interpolant follows the vector field
+    h = np.diff(tr.times)
+    U = np.array([sparse.u(q).ravel() for q in tr.positions[:-1]])
+    np.testing.assert_allclose(tr.dense[:, 1], h[:, None] * U, rtol=1e-12, atol=1e-14)
+
+
+@pytest.mark.parametrize("name", ["collision", "workspace", "monotone", "convergence"])
+def test_robustness_equals_dense_with_the_same_integrator(diamond, name):
+    """RK4 with the same dt is the same integrator: the robustness agrees to round-off; the adaptive
+    Dormand-Prince runs differ in their step-size control, so only to the integration tolerance."""
+    _, dense, sparse = diamond
+    p = props.make_property(name, t_final=8.0)
+    a, ta = props.evaluate(dense, p, method="rk4", dt=0.01)
+    b, tb = props.evaluate(sparse, p, method="rk4", dt=0.01)
+    assert len(ta.times) == len(tb.times)
+    assert b == pytest.approx(a, rel=1e-9, abs=1e-12)
+    a, _ = props.evaluate(dense, p)
+    b, _ = props.evaluate(sparse, p)
+    assert b == pytest.approx(a, rel=1e-4, abs=1e-5)
+
+
+@pytest.mark.parametrize("name", ["collision", "workspace"])
+def test_pruned_robustness_equals_the_full_term_list(diamond, name):
+    sc, _, _ = diamond
+    ring = formations.ring(24, seed=3, perturbation=0.45)
+    for scen in (sc, ring):
+        m = SparseModel(scen)
+        tr = navsym.simulate(m, t_final=3.0)
+        p = props.make_property(name, t_final=3.0)
+        pruned = p.robustness(tr)
+        tr.info["model"] = "full"  # the generic path: every term at every sample
+        full = p.robustness(tr)
+        assert pruned == full
+
+
+def test_large_n_admissibility_matches_the_pairwise_tests():
+    sc = formations.ring(40, seed=1)
+    rng = np.random.default_rng(2)
+    for _ in range(30):
+        q = sc.positions + rng.normal(size=sc.positions.shape) * rng.random() * 0.4
+        v1, g1 = _violation_tree(sc, q, 0.05)
+        # the O(N^2) loop on the same configuration
+        fz = importlib.import_module("navsym.falsify")  # the module (navsym.falsify is also a function)
+        saved, fz._LARGE = fz._LARGE, 10 ** 9
+        try:
+            v0, g0 = _violation(sc, q, 0.05)
+            ok0 = _admissible(sc, q[None], 0.05)[0]
+        finally:
+            fz._LARGE = saved
+        assert v1 == pytest.approx(v0, rel=1e-12, abs=1e-15)
+        np.testing.assert_allclose(g1, g0, atol=1e-12)
+        assert _admissible(sc, q[None], 0.05)[0] == ok0
+
+
+def test_large_n_search_space_samples_are_admissible_and_inside_the_box():
+    sc = formations.ring(60, seed=0)
+    sp = SearchSpace(sc, around=0.5)
+    X = sp.sample(np.random.default_rng(0), 5)
+    lo = np.array([b[0] for b in sp.bounds])
+    hi = np.array([b[1] for b in sp.bounds])
+    assert np.all(X >= lo) and np.all(X <= hi)
+    assert all(sp.violation(sp.decode(x)[0]) == 0.0 for x in X)
+
+
+@pytest.mark.slow
+def test_falsify_on_the_sparse_model(diamond):
+    sc, dense, sparse = diamond
+    p = props.make_property("collision", t_final=5.0)
+    space = SearchSpace(sc, around=0.05)
+    r = falsify(sparse, p, space, budget=8, seed=1, workers=1, neighbourhood=())
+    assert "local stage not run" in r.local_note and r.runs <= 8
+    # the reported robustness is the one of an adaptive sparse run from the reported start
+    again, _ = props.evaluate(sparse, p, r.start)
+    assert again == pytest.approx(r.robustness, rel=1e-12)
+    # and the dense model agrees on that start to the integration tolerance
+    d, _ = props.evaluate(dense, p, r.start)
+    assert d == pytest.approx(r.robustness, abs=1e-5)
+
+
+@pytest.mark.slow
+def test_large_ring_falsify_without_the_dense_model(monkeypatch):
+    import navsym.model
+
+    def refuse(*a, **k):
+        raise AssertionError("the dense model was built")
+
+    monkeypatch.setattr(navsym.model, "symbolic_functions", refuse)
+    sc = formations.ring(220)
+    m = navsym.build_model(sc)
+    for name in ("collision", "monotone"):
+        p = props.make_property(name, t_final=0.5)
+        r = falsify(m, p, SearchSpace(sc, around=0.01), budget=2, seed=0, workers=1, neighbourhood=())
+        assert math.isfinite(r.robustness) and r.runs >= 1
