@@ -277,6 +277,12 @@ def find_equilibria(
     """
     t0 = time.perf_counter()
     if not isinstance(model, NavModel):
+        from .sparse import SparseModel
+
+        if isinstance(model, SparseModel):  # IPOPT on the whole-model symbolic grad phi / u
+            raise ParameterError(f"find_equilibria needs the dense model (IPOPT with the whole-model symbolic "
+                                 f"u and its Jacobian), not built for {model.n_agents} agents; a sparse root "
+                                 "finder is not implemented")
         raise ParameterError(f"find_equilibria needs a NavModel, got {type(model).__name__}")
     if isinstance(starts, bool) or not isinstance(starts, (int, np.integer)) or starts < 1:
         raise ParameterError(f"argument --starts: a positive integer, got {starts!r}")

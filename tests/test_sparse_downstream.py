@@ -286,3 +286,47 @@ def test_large_ring_falsify_without_the_dense_model(monkeypatch):
         p = props.make_property(name, t_final=0.5)
         r = falsify(m, p, SearchSpace(sc, around=0.01), budget=2, seed=0, workers=1, neighbourhood=())
         assert math.isfinite(r.robustness) and r.runs >= 1
+
+
+# -- the commands on a generated ring (sparse form) -------------------------------------------------
+
+@pytest.fixture(scope="module")
+def ring_file(tmp_path_factory):
+    p = tmp_path_factory.mktemp("ring") / "ring16.toml"
+    p.write_text(formations.ring(16, seed=0).to_toml())
+    return p
+
+
+def test_verify_refuses_a_sparse_scenario_in_one_line(ring_file, capsys, tmp_path):
+    from navsym.cli import main
+
+    assert main(["verify", str(ring_file), "--quick", "--out", str(tmp_path / "v")]) == 2
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1 and "need the dense model" in err and "16 agents" in err
+    assert not (tmp_path / "v").exists()
+
+
+def test_equilibria_says_why_it_does_not_run_on_the_sparse_model(ring_file, capsys):
+    from navsym.cli import main
+
+    assert main(["equilibria", str(ring_file)]) == 2
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1 and "dense model" in err
+
+
+@pytest.mark.slow
+def test_check_and_kbound_commands_on_the_sparse_model(ring_file, capsys):
+    import json
+
+    from navsym.cli import main
+
+    rc = main(["check", str(ring_file), "--samples", "64", "--starts", "1", "--json"])
+    data = json.loads(capsys.readouterr().out)
+    assert rc == (1 if data["violated"] else 0)
+    assert data["evidence"] == "optimised" and data["settings"]["model"] == "sparse"
+    m = SparseModel(formations.ring(16, seed=0))
+    assert data["worst_value"] == pytest.approx(m.S(np.array(data["worst_configuration"])), rel=1e-12)
+    rc = main(["kbound", str(ring_file), "--samples", "32", "--starts", "0", "--k-grid", "2", "--bisection", "0",
+               "--certify-time", "1"])
+    out = capsys.readouterr().out
+    assert "certifier not attempted" in out and rc in (0, 3)

@@ -27,6 +27,15 @@ def register(sub: argparse._SubParsersAction) -> None:
 
 def run(args: argparse.Namespace) -> int:
     sc = _common.scenario_from_args(args)
+    from ..errors import ParameterError
+    from ..sparse import SPARSE_ABOVE
+
+    if sc.n_agents > SPARSE_ABOVE:
+        # The report's lemma checks (proofs_check) and certifier work on the dense model's symbolic
+        # functions, whose build grows like N^3: refuse before anything is built or written.
+        raise ParameterError(f"verify: {args.scenario}: {sc.n_agents} agents; the report's lemma checks and "
+                             f"certifier need the dense model (built up to {SPARSE_ABOVE} agents); use navsym "
+                             "check, kbound and falsify, which run on the sparse model")
     region = _common.region_from_args(args, sc)
     _common.check_search_budget(args, sc)  # before anything is built or written
     out_ctx = _common.output_dir(args.out or f"verify-{slug(sc.name)}", REPORT_FILES, args.force)
