@@ -23,7 +23,8 @@ the two sums.  So the search
    shape, or two formation neighbours swapped;
 2. **refines** the worst of them by IPOPT over the coordinates of the agents involved only: the
    cluster (the agent with the lowest P_i and the agents within d of it, at most
-   :data:`CLUSTER_SIZE`; every agent for N <= :data:`FULL_NLP_LIMIT`), the others fixed.  The
+   :data:`CLUSTER_SIZE`; every agent, with every term and no trust ball, for N <= :data:`FULL_NLP_LIMIT`:
+   the dense checker's NLP), the others fixed.  The
    NLP's objective is the exact S restricted to those coordinates: the per-agent kernel
    (:func:`navsym.kernel.agent_function`, CasADi SX, exact derivatives by AD) on every agent
    whose terms can change, the fixed agents' sums as constants.  It is exact inside a trust
@@ -354,7 +355,11 @@ class _ClusterNLP:
         X = ca.SX.sym("x", len(C) * n)
         self.X = X
         tree = cKDTree(Q0)
-        wide = d * (1 + 1e-6) + 2 * rho
+        every = not math.isfinite(rho)  # every agent moves, no trust ball: every term listed
+        wide = math.inf if every else d * (1 + 1e-6) + 2 * rho
+
+        def ball(p: np.ndarray, r: float) -> list[int]:
+            return list(range(N)) if not math.isfinite(r) else tree.query_ball_point(p, r)
 
         def pos(j: int):
             s = where.get(j)
@@ -365,19 +370,24 @@ class _ClusterNLP:
         aff = set(C)
         for c in C:
             aff.update(nbrs[c])
-            aff.update(tree.query_ball_point(Q0[c], wide))
+            aff.update(ball(Q0[c], wide))
         aff_l = sorted(aff)
         # Per affected agent: candidate sensed agents (generous; the kernel's r^2 < d^2 decides).
         cand, ocand = {}, {}
         otree = cKDTree(sc.obstacles) if sc.n_obstacles else None
         for a in aff_l:
-            near = set(tree.query_ball_point(Q0[a], wide if inC[a] else d * (1 + 1e-6)))
+            near = set(ball(Q0[a], wide if inC[a] else d * (1 + 1e-6)))
             near |= {c for c in C if np.linalg.norm(Q0[c] - Q0[a]) < wide}
             near.discard(a)
             if not inC[a]:  # a fixed agent sees fixed agents only as they are now
                 near = {j for j in near if inC[j] or np.linalg.norm(Q0[j] - Q0[a]) < d * (1 + 1e-6)}
             cand[a] = sorted(near, key=lambda j: (j < a, j))  # owned (j > a) first
-            ocand[a] = [] if otree is None else sorted(otree.query_ball_point(Q0[a], wide if inC[a] else d * 1.000001))
+            if otree is None:
+                ocand[a] = []
+            elif every:
+                ocand[a] = list(range(sc.n_obstacles))
+            else:
+                ocand[a] = sorted(otree.query_ball_point(Q0[a], wide if inC[a] else d * (1 + 1e-6)))
         Mcap = model.capacities[0]
         A = max(1, max(len(v) for v in cand.values()))
         B = max([len(v) for v in ocand.values()] + [0])
@@ -427,14 +437,15 @@ class _ClusterNLP:
         for c in C:
             xc = pos(c)
             con(ca.sumsqr(xc), 0.0, (sc.R - region.boundary_margin) ** 2)
-            con(ca.sumsqr(xc - ca.DM(Q0[c])), 0.0, rho ** 2)
+            if not every:
+                con(ca.sumsqr(xc - ca.DM(Q0[c])), 0.0, rho ** 2)
             if region.epsilon > 0:
-                for j in tree.query_ball_point(Q0[c], region.epsilon + 2 * rho):
+                for j in ball(Q0[c], region.epsilon + 2 * rho):
                     if j == c or (inC[j] and j < c):
                         continue
                     con(ca.sumsqr(xc - pos(j)), eps2, np.inf)
                 if otree is not None:
-                    for t in otree.query_ball_point(Q0[c], region.epsilon + rho):
+                    for t in (range(sc.n_obstacles) if every else otree.query_ball_point(Q0[c], region.epsilon + rho)):
                         con(ca.sumsqr(xc - ca.DM(sc.obstacles[t])), eps2, np.inf)
         if region.delta is not None:
             for lab in labels:
@@ -581,10 +592,11 @@ class SparseConditionChecker:
         f_start = sparse_fields(mk, Q[None])
         best, fbest = Q, float(f_start["S"][0])
         status, iters, note = "", 0, ""
-        for _ in range(rounds):
+        full = sc.n_agents <= FULL_NLP_LIMIT  # every agent moves: the dense checker's NLP, no trust ball
+        for _ in range(1 if full else rounds):
             P = sparse_fields(mk, best[None])["P"][0]
             cl = self._cluster(best, P)
-            nlp = _ClusterNLP(mk, self.region, best, cl, k, self.rho, self.nbrs)
+            nlp = _ClusterNLP(mk, self.region, best, cl, k, math.inf if full else self.rho, self.nbrs)
             Qn, status, it = nlp.solve()
             iters += it
             fn = float(sparse_fields(mk, Qn[None])["S"][0])
@@ -593,7 +605,7 @@ class SparseConditionChecker:
                 break
             moved = np.linalg.norm(Qn[cl] - best[cl], axis=1).max()
             best, fbest = Qn, fn
-            if moved < 0.99 * self.rho:  # an interior end point: a local minimum of the restricted S
+            if full or moved < 0.99 * self.rho:  # an interior end point: a local minimum of the restricted S
                 break
         return best, status, iters, note
 
