@@ -67,8 +67,11 @@ def check_condition(
 
     Parameters
     ----------
-    model : NavModel
-        The scenario's model (compiled for speed; interpreted works too).
+    model : NavModel or SparseModel
+        The scenario's model (compiled for speed; interpreted works too).  A
+        :class:`~navsym.sparse.SparseModel` is searched by
+        :class:`~navsym.sparse_check.SparseConditionChecker` (no dense model is built; P_i
+        objectives are not minimised there, ``agents`` is ignored).
     region : Region, optional
         Default :func:`~navsym.region.default_region`: clearance epsilon = d / 10,
         no label floor.  Always stated in the result.

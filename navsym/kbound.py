@@ -611,7 +611,10 @@ def k_bounds(
 
     Parameters
     ----------
-    model : NavModel
+    model : NavModel or SparseModel
+        For a SparseModel the empirical k uses :class:`~navsym.sparse_check.SparseConditionChecker`,
+        the certifier is not attempted (``certify_skipped`` says why) and the epsilon table is
+        skipped unless ``epsilons`` are given (``notes`` says so).
     region : Region, optional
         Default :func:`navsym.region.default_region` (clearance d / 10, no floors), the region
         ``check`` searches by default: the same region and budget give the same number.
