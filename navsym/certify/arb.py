@@ -1468,6 +1468,10 @@ class _LeafChecker:
             cv = self._lower(mid, mid, self._t(mid, mid))
             if cv is not None and cv.upper() <= 0:
                 return f"the function is <= {_upper_float(cv):.6g} at a point of the box"
+        return self._bisect(self._prove, lo, hi, depth)
+
+    def _bisect(self, check, lo: np.ndarray, hi: np.ndarray, depth: int) -> str | None:
+        """``check`` on both halves of the box, split at the midpoint of its widest scaled coordinate."""
         c = int(np.argmax((hi - lo) / self.scale))
         m = np.float64(0.5) * (lo[c] + hi[c])
         if not lo[c] < m < hi[c]:
@@ -1475,7 +1479,7 @@ class _LeafChecker:
         a_hi, b_lo = hi.copy(), lo.copy()
         a_hi[c] = m
         b_lo[c] = m
-        return self._prove(lo, a_hi, depth + 1) or self._prove(b_lo, hi, depth + 1)
+        return check(lo, a_hi, depth + 1) or check(b_lo, hi, depth + 1)
 
     def _bound_at_centre(self, lo: np.ndarray, hi: np.ndarray, bound: float) -> str | None:
         mid = np.float64(0.5) * (lo + hi)
@@ -1571,11 +1575,4 @@ class _LeafChecker:
                 return None
         if depth >= self.max_depth:
             return f"rule 3 (formation) not proved within {self.max_depth} bisection levels"
-        c = int(np.argmax((hi - lo) / self.scale))
-        m = np.float64(0.5) * (lo[c] + hi[c])
-        if not lo[c] < m < hi[c]:
-            return "the box cannot be bisected further"
-        a_hi, b_lo = hi.copy(), lo.copy()
-        a_hi[c] = m
-        b_lo[c] = m
-        return self._formation(lo, a_hi, depth + 1) or self._formation(b_lo, hi, depth + 1)
+        return self._bisect(self._formation, lo, hi, depth)
