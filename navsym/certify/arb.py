@@ -216,13 +216,17 @@ def _proximity(z: arb, lam: arb) -> tuple[arb, arb, arb | None]:
     return f, g, h
 
 
-def _h2s4(z: arb, d2: arb, lam: arb, parts: int = 8) -> arb | None:
+def _h2s4(z: arb, d2: arb, lam: arb, parts: int = 16) -> arb | None:
     """h(z)^2 * 4 (z + d^2) over the ball z (h = (dbeta/dz)/beta): the union over ``parts`` equal
     sub-balls of the products of their enclosures (h and z + d^2 move in opposite directions, so
-    the product of the two enclosures over the whole ball is loose).  The sub-balls' ends are
-    exact points, they cover the ball."""
+    the product of the two enclosures over the whole ball is loose).  The sub-balls cover the part
+    z < 0 of the ball (h = 0 exactly for z >= 0, which joins as the value 0)."""
     a, b = z.lower(), z.upper()
+    if a >= 0:
+        return _ZERO
     out = None
+    if b > 0:
+        out, b = _ZERO, _ZERO
     for m in range(parts):
         lo_ = a + (b - a) * m / parts if m else a
         hi_ = a + (b - a) * (m + 1) / parts if m + 1 < parts else b
@@ -271,6 +275,9 @@ class ArbValues:
     beta_t: arb | None = None
     beta_i_t: list[arb] | None = None
     sigma: list[list[arb]] | None = None
+    #: square form only: |sigma_i|^2 (the tighter of the expanded form, with every h_f^2 |grad z_f|^2
+    #: enclosed by sub-balls, and the squared norm of the summed ratio vectors)
+    sigma2: list[arb] | None = None
 
 
 def _t_ball(k_lo: float, k_hi: float) -> arb:
@@ -563,6 +570,7 @@ def _finish_square(out: ArbValues, factors, extra, labels, sc: Scenario, grad_ga
     E = (-bt).exp()
     P = []
     S = _ZERO
+    bts, sig2 = [], []
     for i in range(N):
         mine = [(F, X) for F, X in zip(factors, extra) if i in F[1]]
         others = _ONE
@@ -606,7 +614,12 @@ def _finish_square(out: ArbValues, factors, extra, labels, sc: Scenario, grad_ga
         p = _mul(E * Ei, sum((_sq(x) for x in vec), _ZERO) - _mul(_sq(half_diff), quad))
         P.append(p)
         S += p
+        bts.append(bti)
+        # |sigma_i|^2 also as the squared norm of the summed ratio vectors: keep the tighter top
+        direct = sum((_sq(sum((F[2][i][m] for F, _ in mine), _ZERO)) for m in range(n)), _ZERO)
+        sig2.append(quad if quad.upper() < direct.upper() else direct)
     out.P, out.S = P, S
+    out.beta_t, out.beta_i_t, out.sigma2 = bt, bts, sig2
     return out
 
 
@@ -1553,21 +1566,22 @@ class _LeafChecker:
 
     def _formation(self, lo: np.ndarray, hi: np.ndarray, depth: int) -> str | None:
         """Rule 3 on box ∩ region: gamma_d |c|^2 < 4 lambda min_i E_i^2, with E_i = e^{-beta^t - beta_i^t}
-        and c_i = E_i (beta^t + beta_i^t) t |sigma_i| (docs/certificate.md), bisecting if needed."""
+        and c_i = E_i (beta^t + beta_i^t) t |sigma_i| (docs/certificate.md), |sigma_i|^2 from the square
+        form, bisecting if needed."""
         self.evaluations += 1
         region = (self.eps2, self.Rb2 if self.coords == "absolute" else None)
         try:
-            v = _evaluate(self.sc, self.coords, lo[:self.D], hi[:self.D], self._t(lo, hi), form="ratio",
+            v = _evaluate(self.sc, self.coords, lo[:self.D], hi[:self.D], self._t(lo, hi), form="square",
                           region=region)
         except _NoRegionPoint:
             return None
-        if v.sigma is not None:
+        if v.sigma2 is not None:
             t = self._t(lo, hi)
             E = [(-(v.beta_t + b)).exp() for b in v.beta_i_t]
             c2 = _ZERO
-            for Ei, bi, sg in zip(E, v.beta_i_t, v.sigma):
+            for Ei, bi, s2 in zip(E, v.beta_i_t, v.sigma2):
                 ci = _mul(_mul(Ei, v.beta_t + bi), t)
-                c2 += _mul(_sq(ci), sum((_sq(x) for x in sg), _ZERO))
+                c2 += _mul(_sq(ci), s2.max(_ZERO))  # |sigma_i|^2 >= 0: its enclosure's lower end may not be
             emin = E[0]
             for Ei in E[1:]:
                 emin = emin.min(Ei)
