@@ -16,6 +16,7 @@ import pkgutil
 import sys
 import warnings
 from collections.abc import Sequence
+from concurrent.futures.process import BrokenProcessPool
 
 import numpy as np
 
@@ -87,6 +88,12 @@ def _dispatch(args: argparse.Namespace) -> int:
     except OSError as exc:  # a file system problem (disk full, permissions): one line, not a traceback
         where = f" {exc.filename!r}" if getattr(exc, "filename", None) else ""
         print(f"navsym: error: {exc.strerror or exc}{where}", file=sys.stderr)
+        return EXIT_FAILURE
+    except (BrokenProcessPool, MemoryError) as exc:
+        # a worker killed by the system (out of memory, most often) or this process out of memory
+        what = "a worker process died" if isinstance(exc, BrokenProcessPool) else "out of memory"
+        print(f"navsym: error: {what} (most likely out of memory): use fewer --workers or a smaller "
+              "search space (e.g. falsify --around R on a large formation)", file=sys.stderr)
         return EXIT_FAILURE
     except KeyboardInterrupt:
         print("navsym: interrupted", file=sys.stderr)

@@ -34,3 +34,20 @@ def test_optimised_witness_refutes_near_the_threshold_and_arb_confirms():
 def test_witness_search_option_is_checked():
     with pytest.raises(ParameterError, match="witness_search"):
         certify(navsym.load_scenario("triangle_complete"), REGION, k=50.0, witness_search="dense")
+
+
+def test_a_dead_worker_is_one_line_not_a_traceback(monkeypatch, capsys):
+    """A worker killed by the system (out of memory) ends the command with one line, exit 1."""
+    from concurrent.futures.process import BrokenProcessPool
+
+    from navsym import cli
+
+    def boom(args):
+        raise BrokenProcessPool("A process in the process pool was terminated abruptly")
+
+    parser = cli.build_parser()
+    args = parser.parse_args(["check", "triangle"])
+    monkeypatch.setattr(args, "func", boom)
+    assert cli._dispatch(args) == 1
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "worker process died" in err[0] and "--workers" in err[0]
