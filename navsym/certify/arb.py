@@ -593,7 +593,9 @@ def _finish_square(out: ArbValues, factors, extra, labels, sc: Scenario, grad_ga
             else:
                 quad += sum((_sq(x) for x in rf), _ZERO)
             for G, _ in mine[f + 1:]:
-                quad += 2 * _dot(rf, G[2][i])
+                # products, not _dot's polarization: a zero ratio vector (a factor equal to 1) must
+                # give exactly 0, not |other|^2 - |other|^2 as a ball
+                quad += 2 * sum((_mul(x, y) for x, y in zip(rf, G[2][i])), _ZERO)
         # x_i - m_i sigma_i by difference vector; the edge constants
         vec = [_ZERO] * n
         for a, b, c in sc.edges:
