@@ -221,12 +221,7 @@ def log_derivative_P(sc: Scenario, q: ca.SX, k: ca.SX, boundary: bool = True, ex
         bti = ca.exp(logs_i[i] / k)
         if parts is not None:
             Ei = ca.exp(-bt - bti)
-            quad = ca.SX(0)
-            T = terms[i]
-            for f, (hf, gf, sf) in enumerate(T):
-                quad = quad + 4 * sf * (hf * hf)
-                for hg, gg, _ in T[f + 1:]:
-                    quad = quad + 2 * (hf * hg) * ca.dot(gf, gg)
+            quad = _expanded_norm2(terms[i])
             L2 = ca.fmin(quad, ca.dot(L[i], L[i]))
             parts["E"].append(Ei)
             parts["c"].append(Ei * (bt + bti) / k * ca.sqrt(L2))
@@ -245,11 +240,7 @@ def log_derivative_P(sc: Scenario, q: ca.SX, k: ca.SX, boundary: bool = True, ex
             else:
                 half_diff, half_sum = (a - b) / 2, (a + b) / 2
             T = terms[i]
-            quad = ca.SX(0)
-            for f, (hf, gf, sf) in enumerate(T):
-                quad = quad + 4 * sf * (hf * hf)
-                for hg, gg, _ in T[f + 1:]:
-                    quad = quad + 2 * (hf * hg) * ca.dot(gf, gg)
+            quad = _expanded_norm2(T)
             if expanded == "square3":
                 # x_i - m L_i grouped by difference vector: sum_j 2 ([ij in E] - m h_ij)(q_i - q_j)
                 # + sum_t (-2 m h_it)(q_i - p_t) + (-2 m h_i0) q_i - 2 sum_j +-c_ij, so that each
@@ -284,18 +275,26 @@ def log_derivative_P(sc: Scenario, q: ca.SX, k: ca.SX, boundary: bool = True, ex
             a, b = gamma / k * bt, g_i / k * bti
             T = terms[i]
             cross = ca.SX(0)
-            quad = ca.SX(0)
-            for f, (hf, gf, sf) in enumerate(T):
+            quad = _expanded_norm2(T)
+            for hf, gf, _ in T:
                 cross = cross + hf * ca.dot(x, gf)
-                quad = quad + 4 * sf * (hf * hf)
-                for hg, gg, _ in T[f + 1:]:
-                    quad = quad + 2 * (hf * hg) * ca.dot(gf, gg)
             P.append(ca.exp(-bt - bti) * (ca.dot(x, x) - (a + b) * cross + a * b * quad))
             continue
         gp = ca.exp(-bt) * (x - gamma / k * bt * L[i])
         gpi = ca.exp(-bti) * (x - g_i / k * bti * L[i])
         P.append(ca.dot(gp, gpi))
     return ca.vertcat(*P)
+
+
+def _expanded_norm2(T: list[tuple]) -> ca.SX:
+    """|L_i|^2 = sum_f 4 s_f h_f^2 + 2 sum_{f<g} h_f h_g <g_f, g_g> for the terms (h_f, g_f, s_f) of
+    agent i (|g_f|^2 = 4 s_f): the dominant term near a contact is univariate in s_f."""
+    quad = ca.SX(0)
+    for f, (hf, gf, sf) in enumerate(T):
+        quad = quad + 4 * sf * (hf * hf)
+        for hg, gg, _ in T[f + 1:]:
+            quad = quad + 2 * (hf * hg) * ca.dot(gf, gg)
+    return quad
 
 
 def _boundary_log_factor(s: ca.SX, sc: Scenario) -> ca.Function:
