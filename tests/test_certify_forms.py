@@ -36,17 +36,9 @@ def _obstacle_scenario():
     return navsym.Scenario.from_dict(d)
 
 
-def _three_d():
-    return navsym.formations.ring(4, dim=3) if hasattr(navsym.formations, "ring") else None
-
-
 def _scenarios():
-    out = [("triangle", navsym.load_scenario("triangle")), ("diamond", navsym.load_scenario("diamond")),
-           ("obstacle", _obstacle_scenario())]
-    sc3 = _three_d()
-    if sc3 is not None:
-        out.append(("ring4_3d", sc3))
-    return out
+    return [("triangle", navsym.load_scenario("triangle")), ("diamond", navsym.load_scenario("diamond")),
+            ("obstacle", _obstacle_scenario()), ("ring4_3d", navsym.formations.ring(4, dim=3))]
 
 
 def _region_point(sc, rng, near_boundary: bool):
