@@ -463,7 +463,9 @@ def _finalize(value):
 
 @functools.lru_cache(maxsize=1)
 def _environment():
-    import jinja2
+    from .extras import require
+
+    jinja2 = require("jinja2", "embedded", "navsym codegen")
 
     return jinja2.Environment(loader=jinja2.PackageLoader("navsym", "templates"), autoescape=False,
                               keep_trailing_newline=True, undefined=jinja2.StrictUndefined,

@@ -168,7 +168,9 @@ class DaskExecutor(_FutureExecutor):
     kind = "dask"
 
     def __init__(self, scheduler: Any):
-        from distributed import Client
+        from .extras import require
+
+        Client = require("distributed", "distributed", "--scheduler (a Dask cluster)").Client
 
         self._own = not isinstance(scheduler, Client)
         try:

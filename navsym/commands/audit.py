@@ -192,7 +192,9 @@ def run(args: argparse.Namespace) -> int:
 
 
 def _audit_text(args: argparse.Namespace) -> tuple[str, int]:
-    from derivations import report
+    from ..paperchecks import load
+
+    report = load("derivations.report")  # installed as navsym.derivations; the short names resolve to it
 
     rows = bound_rows(args.epsilon, args.floor)  # first: bad --epsilon/--floor fail before the long part
     with _common.status("deriving every claim with sympy", enabled=args.out is not None):

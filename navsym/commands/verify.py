@@ -46,7 +46,9 @@ def run(args: argparse.Namespace) -> int:
     else:
         settings = VerifySettings(samples=args.samples, seed=args.seed, n_starts=args.starts,
                                   certify_time=args.certify_time)
-    import proofs_check
+    from ..paperchecks import load
+
+    proofs_check = load("proofs_check", "navsym verify")  # installed as navsym.proofs_check
 
     with out_ctx as staged, _common.progress(f"verify {escape_markup(sc.name)}") as update:
         data = run_verify(sc, staged.path, settings, step=update, lemma_checks=proofs_check.run_all, region=region)
