@@ -27,8 +27,8 @@ Example
 -------
 >>> import navsym
 >>> m = navsym.build_model(navsym.load_scenario("triangle_k1.2"))
->>> res = navsym.falsify(m, "collision", budget=60, seed=0, workers=1)   # doctest: +SKIP
->>> res.falsified, res.runs <= 60                                       # doctest: +SKIP
+>>> res = navsym.falsify(m, "collision", budget=60, seed=0, workers=1)
+>>> res.falsified, res.runs <= 60
 (False, True)
 """
 
@@ -76,8 +76,9 @@ class SearchSpace:
 
     Example
     -------
-    >>> sp = SearchSpace(navsym.load_scenario("triangle"), around=0.05)   # doctest: +SKIP
-    >>> sp.dim                                                              # doctest: +SKIP
+    >>> import navsym
+    >>> sp = SearchSpace(navsym.load_scenario("triangle"), around=0.05)
+    >>> sp.dim
     6
     """
 

@@ -289,9 +289,9 @@ def grid(n_agents: int, dim: int = 2, *, spacing: float | None = None, d: float 
 
     Example
     -------
-    >>> sc = grid(16, dim=3)
+    >>> sc = grid(16, dim=3)       # a full 3 x 3 layer (12 edges), 7 points above (8 + 7 edges)
     >>> sc.dim, len(sc.edges)
-    (3, 33)
+    (3, 27)
     """
     return _generate("grid", n_agents, dim, spacing, d, k, K, perturbation, seed, R, name)
 

@@ -76,7 +76,11 @@ def plot_trajectories(tr: Trajectory, ax: Axes | None = None, *, sensing: str = 
 
     Example
     -------
-    >>> ax = plot_trajectories(tr)            # doctest: +SKIP
+    >>> import navsym
+    >>> tr = navsym.simulate(navsym.build_model(navsym.load_scenario("triangle")), t_final=5.0)
+    >>> ax = plot_trajectories(tr)
+    >>> len([a for a in ax.get_children() if (a.get_gid() or '').startswith('path-')])
+    3
     """
     from matplotlib.patches import Circle, FancyArrowPatch
 
@@ -416,7 +420,9 @@ def plot_configuration(model, q: np.ndarray, ax: Axes | None = None, title: str 
 
     Example
     -------
-    >>> ax = plot_configuration(model, model.scenario.positions)   # doctest: +SKIP
+    >>> import navsym
+    >>> model = navsym.build_model(navsym.load_scenario("triangle"))
+    >>> ax = plot_configuration(model, model.scenario.positions)
     """
     import matplotlib.pyplot as plt
     from matplotlib.lines import Line2D

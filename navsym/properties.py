@@ -98,7 +98,11 @@ def dense_states(tr: Trajectory, per_step: int = _SAMPLES_PER_STEP) -> tuple[np.
 
     Example
     -------
-    >>> t, X = dense_states(tr)            # doctest: +SKIP
+    >>> import navsym
+    >>> tr = navsym.simulate(navsym.build_model(navsym.load_scenario("triangle")), t_final=2.0)
+    >>> t, X = dense_states(tr)
+    >>> t.shape == X.shape[:2] and X.shape[2] == tr.positions[0].size
+    True
     """
     dense = _dense(tr)
     th = np.linspace(0.0, 1.0, per_step + 1)
@@ -502,7 +506,11 @@ def evaluate(model: NavModel, prop: Property, q0: np.ndarray | None = None, **si
 
     Example
     -------
-    >>> rho, tr = evaluate(m, make_property("collision"))      # doctest: +SKIP
+    >>> import navsym
+    >>> m = navsym.build_model(navsym.load_scenario("triangle"))
+    >>> rho, tr = evaluate(m, make_property("collision"))
+    >>> isinstance(rho, float) and tr.scenario is m.scenario
+    True
     """
     opts = {**prop.simulate_options(), **simulate_options}
     tr = simulate(model, q0, **opts)
@@ -528,8 +536,12 @@ def fixed_step_robustness(model: NavModel, prop: Property, n_steps: int = 400) -
 
     Example
     -------
-    >>> f = fixed_step_robustness(m, make_property("collision"))    # doctest: +SKIP
-    >>> rho, g, dk = f(q0.ravel(), 1.2)                              # doctest: +SKIP
+    >>> import navsym
+    >>> m = navsym.build_model(navsym.load_scenario("triangle_k1.2"))
+    >>> f = fixed_step_robustness(m, make_property("collision"))
+    >>> rho, g, dk = f(m.scenario.positions.ravel(), 1.2)
+    >>> g.shape == (m.scenario.positions.size, 1)   # casadi DM column: d rho / d q0
+    True
     """
     if isinstance(n_steps, bool) or not isinstance(n_steps, int) or n_steps < 1:
         raise ParameterError(f"n_steps must be a positive integer, got {n_steps!r}")

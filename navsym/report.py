@@ -431,7 +431,7 @@ def markdown_to_html(md: str, title: str, images: dict[str, Path] | None = None)
 
     Example
     -------
-    >>> "<td>1</td>" in markdown_to_html("| a |\n|---|\n| 1 |", "t")
+    >>> "<td>1</td>" in markdown_to_html("| a |\\n|---|\\n| 1 |", "t")
     True
     """
     from markdown_it import MarkdownIt

@@ -99,8 +99,8 @@ def mpl_text(text: object, limit: int = 60) -> str:
 
     Example
     -------
-    >>> mpl_text("$x^$")
-    '\\$x^\\$'
+    >>> print(mpl_text("$x^$"))
+    \\$x^\\$
     """
     return one_line(text, limit).replace("$", r"\$")
 
