@@ -78,6 +78,7 @@ def _version() -> str:
 
 
 def __getattr__(name: str) -> Any:
+    value: Any
     if name == "__version__":
         value = globals()["__version__"] = _version()
         return value

@@ -518,15 +518,21 @@ def falsify(
     local : bool
         Run the local stage (L-BFGS-B with fixed-step AD sensitivities) from the ``local_starts``
         best global points.
+    local_starts : int
+        How many of the best global points start a local search.
     local_steps : int
         RK4 steps of the fixed-step scheme.
     neighbourhood : tuple of float
         Radii at which random perturbations of the best start are simulated (extra runs, not
         counted in the budget); empty to skip.
+    neighbourhood_samples : int
+        Perturbed starts simulated at each radius of ``neighbourhood``.
     workers, scheduler
         The executor (see :func:`navsym.executor.get_executor`).
     simulate_options : dict, optional
         Extra keyword arguments of :func:`navsym.simulate` (rtol, atol, ...).
+    cache : str, optional
+        The compiled-model cache directory the workers use (default: the model's own).
 
     Returns
     -------

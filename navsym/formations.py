@@ -285,7 +285,28 @@ def grid(n_agents: int, dim: int = 2, *, spacing: float | None = None, d: float 
          name: str | None = None) -> Scenario:
     """The first ``n_agents`` points of a square (cubic in 3-D) lattice, edges to lattice neighbours.
 
-    Parameters and returns as :func:`ring` (default name ``grid_<N>_<n>d``).
+    Parameters
+    ----------
+    n_agents : int
+        Number of agents (the first ``n_agents`` points).
+    dim : {2, 3}
+        Dimension.
+    spacing : float, optional
+        Lattice spacing / minimum separation, as in :func:`ring`.
+    d, k, K : float
+        Sensing radius, tuning parameter, gain.
+    perturbation : float
+        Start = formation + uniform noise of amplitude ``perturbation * spacing`` per coordinate.
+    seed : int
+        Seed of the start's noise.
+    R : float, optional
+        Workspace radius, as in :func:`ring`.
+    name : str, optional
+        Default ``grid_<N>_<n>d``.
+
+    Returns
+    -------
+    Scenario
 
     Example
     -------
@@ -305,7 +326,30 @@ def random_geometric(n_agents: int, dim: int = 2, *, spacing: float | None = Non
     neighbours each, plus the links of the points' minimum spanning tree between components,
     so it is connected; offsets are read off the points, so they are consistent.
 
-    Parameters and returns as :func:`ring`, plus ``degree`` (default name ``random_<N>_<n>d``).
+    Parameters
+    ----------
+    n_agents : int
+        Number of agents (the first ``n_agents`` points).
+    dim : {2, 3}
+        Dimension.
+    spacing : float, optional
+        Lattice spacing / minimum separation, as in :func:`ring`.
+    d, k, K : float
+        Sensing radius, tuning parameter, gain.
+    degree : float
+        Mean number of formation neighbours aimed for.
+    perturbation : float
+        Start = formation + uniform noise of amplitude ``perturbation * spacing`` per coordinate.
+    seed : int
+        Seed of the start's noise and of the points.
+    R : float, optional
+        Workspace radius, as in :func:`ring`.
+    name : str, optional
+        Default ``random_<N>_<n>d``.
+
+    Returns
+    -------
+    Scenario
 
     Example
     -------
@@ -320,6 +364,17 @@ def random_geometric(n_agents: int, dim: int = 2, *, spacing: float | None = Non
 def generate(kind: str, n_agents: int, dim: int = 2, **kwargs) -> Scenario:
     """Dispatch to :func:`ring`, :func:`grid` or :func:`random_geometric` by ``kind``.
 
+    Parameters
+    ----------
+    kind : {"ring", "grid", "random"}
+        The generator.
+    n_agents : int
+        Number of agents.
+    dim : {2, 3}
+        Dimension.
+    **kwargs
+        The generator's keyword arguments.
+
     Example
     -------
     >>> generate("grid", 4).n_agents
@@ -332,7 +387,19 @@ def generate(kind: str, n_agents: int, dim: int = 2, **kwargs) -> Scenario:
 
 
 def offsets_consistent(sc: Scenario, F: np.ndarray | None = None) -> float:
-    """gamma_d at the formation (should be 0): sum over edges of ||F_i - F_j - c_ij||^2."""
+    """gamma_d at the formation (should be 0): sum over edges of ||F_i - F_j - c_ij||^2.
+
+    Parameters
+    ----------
+    sc : Scenario
+    F : ndarray, shape (N, n), optional
+        The formation points (default ``sc.formation()``).
+
+    Examples
+    --------
+    >>> offsets_consistent(ring(6)) < 1e-20
+    True
+    """
     if F is None:
         F = sc.formation()
     return float(sum(float(np.sum((F[i] - F[j] - c) ** 2)) for i, j, c in sc.edges))

@@ -211,6 +211,8 @@ def montecarlo(
         Horizon of each run (runs stop early at convergence, contact or leaving).
     clearance : float, optional
         Starts keep this distance from agents, obstacles and the boundary (default d / 4).
+    contact_tol : float
+        A run whose closest pair comes within this distance counts as a contact.
     keep_worst : int
         How many runs closest to contact to keep (as scenarios: :meth:`MonteCarloResult.worst_scenario`).
     phi_rise : bool
@@ -219,6 +221,10 @@ def montecarlo(
         Runs per task (default: about 8 tasks per worker, at most 200 runs).
     workers, scheduler
         The executor (:func:`navsym.executor.get_executor`).
+    simulate_options : dict, optional
+        Extra keyword arguments of :func:`navsym.simulate` (rtol, atol, ...).
+    cache : str, optional
+        The compiled-model cache directory the workers use (default: the model's own).
 
     Returns
     -------

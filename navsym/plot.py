@@ -40,7 +40,13 @@ def _axes(ax: Axes | None, figsize=(5.5, 5.0)) -> Axes:
 
 
 def agent_colors(n: int) -> list:
-    """One colour per agent (matplotlib's default cycle, repeated if needed)."""
+    """One colour per agent (matplotlib's default cycle, repeated if needed).
+
+    Parameters
+    ----------
+    n : int
+        The number of agents.
+    """
     import matplotlib.pyplot as plt
 
     cycle = plt.rcParams["axes.prop_cycle"].by_key().get("color", ["C0"])
@@ -165,6 +171,13 @@ def plot_trajectories(tr: Trajectory, ax: Axes | None = None, *, sensing: str = 
 def plot_projections(tr: Trajectory, title: str | None = None):
     """A 3-D run as its three coordinate-plane projections (x-y, x-z, y-z) side by side.
 
+    Parameters
+    ----------
+    tr : Trajectory
+        A run of :func:`navsym.simulate`.
+    title : str, optional
+        The figure's title (default: the scenario, its k and how the run stopped).
+
     Returns
     -------
     Figure
@@ -220,8 +233,14 @@ def plot_distances(tr: Trajectory, ax: Axes | None = None, *, obstacles: bool = 
 
     Parameters
     ----------
+    tr : Trajectory
+        A run of :func:`navsym.simulate`.
+    ax : Axes, optional
+        Draw into these axes (default: a new figure).
     obstacles : bool
         Also draw each agent's distance to its nearest obstacle (dashed).
+    title : str, optional
+        The axes' title.
 
     Returns
     -------
@@ -261,7 +280,23 @@ def plot_distances(tr: Trajectory, ax: Axes | None = None, *, obstacles: bool = 
 
 
 def plot_phi(tr: Trajectory, ax: Axes | None = None, *, log: bool = True, title: str | None = None) -> Axes:
-    """phi(t) along the run (log scale by default), with its increases (if any) marked."""
+    """phi(t) along the run (log scale by default), with its increases (if any) marked.
+
+    Parameters
+    ----------
+    tr : Trajectory
+        A run of :func:`navsym.simulate`.
+    ax : Axes, optional
+        Draw into these axes (default: a new figure).
+    log : bool
+        Logarithmic phi axis.
+    title : str, optional
+        The axes' title.
+
+    Returns
+    -------
+    Axes
+    """
     ax = _axes(ax, figsize=(6.0, 3.5))
     sc = tr.scenario
     (ln,) = ax.plot(tr.times, tr.phi, color="C0", lw=1.5, label="phi")
@@ -281,7 +316,21 @@ def plot_phi(tr: Trajectory, ax: Axes | None = None, *, log: bool = True, title:
 
 
 def plot_S(tr: Trajectory, ax: Axes | None = None, *, title: str | None = None) -> Axes:
-    """S(t) = sum_i <grad_i phi, grad_i phi_i> (phi' = -K S) with the zero line (symlog scale)."""
+    """S(t) = sum_i <grad_i phi, grad_i phi_i> (phi' = -K S) with the zero line (symlog scale).
+
+    Parameters
+    ----------
+    tr : Trajectory
+        A run of :func:`navsym.simulate`.
+    ax : Axes, optional
+        Draw into these axes (default: a new figure).
+    title : str, optional
+        The axes' title.
+
+    Returns
+    -------
+    Axes
+    """
     ax = _axes(ax, figsize=(6.0, 3.5))
     sc = tr.scenario
     (ln,) = ax.plot(tr.times, tr.S, color="C1", lw=1.5, label="S")
@@ -305,6 +354,13 @@ def plot_summary(tr: Trajectory, trajectories: bool = True):
     """A 2x2 figure: trajectories, distances, phi, S; with ``trajectories=False`` the three time
     series in one row (for a report that shows the paths in a figure of their own).
 
+    Parameters
+    ----------
+    tr : Trajectory
+        A run of :func:`navsym.simulate`.
+    trajectories : bool
+        Include the trajectories panel.
+
     Returns
     -------
     Figure
@@ -325,7 +381,23 @@ def plot_summary(tr: Trajectory, trajectories: bool = True):
 
 
 def save_figure(fig_or_ax, path: str | Path, formats: tuple[str, ...] = ("png", "svg"), dpi: int = 150) -> list[Path]:
-    """Save a figure (or an Axes' figure) as ``path.<fmt>`` for each format; returns the files."""
+    """Save a figure (or an Axes' figure) as ``path.<fmt>`` for each format; returns the files.
+
+    Parameters
+    ----------
+    fig_or_ax : Figure or Axes
+        What to save (an Axes saves its whole figure).
+    path : str or Path
+        The file name without the format's suffix.
+    formats : tuple of str
+        Matplotlib formats, e.g. ``("png", "svg")``.
+    dpi : int
+        Resolution of raster formats.
+
+    Returns
+    -------
+    list of Path
+    """
     fig = getattr(fig_or_ax, "figure", fig_or_ax)
     base = Path(path)
     out = []
@@ -343,6 +415,24 @@ def animate(tr: Trajectory, path: str | Path, *, fps: int = 15, duration: float 
 
     The run is resampled to ``fps * duration`` evenly spaced times (linear interpolation of
     the recorded states).
+
+    Parameters
+    ----------
+    tr : Trajectory
+        A run of :func:`navsym.simulate`.
+    path : str or Path
+        The file to write; its suffix (``.gif`` or ``.mp4``) picks the writer.
+    fps : int
+        Frames per second.
+    duration : float
+        Length of the animation in seconds.
+    dpi : int
+        Resolution of the frames.
+
+    Returns
+    -------
+    Path
+        The file written.
 
     Raises
     ------

@@ -482,6 +482,17 @@ PROPERTIES: dict[str, type[Property]] = {c.name: c for c in (Collision, Converge
 def make_property(name: str, **options: Any) -> Property:
     """The property called ``name`` (collision, convergence, monotone, workspace) with ``options``.
 
+    Parameters
+    ----------
+    name : {"collision", "convergence", "monotone", "workspace"}
+        The property.
+    **options
+        Its fields (e.g. ``t_final``, ``contact_tol``), as keywords.
+
+    Returns
+    -------
+    Property
+
     Raises
     ------
     ParameterError

@@ -113,7 +113,18 @@ _CONSISTENCY_RTOL = 1e-9
 
 
 def default_lambda(d: float) -> float:
-    """lambda = (1 + d^4) / d^4, eq. (5): the value that makes beta_it vanish at r = 0."""
+    """lambda = (1 + d^4) / d^4, eq. (5): the value that makes beta_it vanish at r = 0.
+
+    Parameters
+    ----------
+    d : float
+        The sensing radius.
+
+    Examples
+    --------
+    >>> default_lambda(1.0)
+    2.0
+    """
     return (1.0 + d**4) / d**4
 
 
@@ -290,6 +301,20 @@ class Scenario:
         "name", "positions", "edges", "obstacles", "R", "d", "k", "K",
         "lam_override", "notes", "agent_names", "allow_inconsistent_offsets", "_frozen",
     )
+
+    # the attributes' types, for type checkers (set once in __init__; the instance is frozen)
+    name: str
+    positions: np.ndarray
+    edges: tuple[tuple[int, int, np.ndarray], ...]
+    obstacles: np.ndarray
+    R: float
+    d: float
+    k: float
+    K: float
+    lam_override: float | None
+    notes: str
+    agent_names: tuple[str, ...]
+    allow_inconsistent_offsets: bool
 
     def __init__(
         self,

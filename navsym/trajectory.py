@@ -103,6 +103,21 @@ class Trajectory:
         Integrator settings and statistics (method, rtol, atol, dt, contact_tol, n_steps, ...).
     """
 
+    # the arrays' types, for type checkers (set from _ARRAYS in __init__)
+    times: np.ndarray
+    positions: np.ndarray
+    phi: np.ndarray
+    phi_i: np.ndarray
+    S: np.ndarray
+    gamma_d: np.ndarray
+    beta: np.ndarray
+    speeds: np.ndarray
+    edge_errors: np.ndarray
+    pair_distances: np.ndarray
+    pairs: np.ndarray
+    obstacle_distances: np.ndarray
+    boundary_distances: np.ndarray
+
     def __init__(self, scenario: Scenario, arrays: dict[str, np.ndarray], stop_reason: str,
                  contact: dict | None, info: dict[str, Any]):
         self.scenario = scenario

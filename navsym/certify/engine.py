@@ -223,10 +223,14 @@ def certify(
         One k (default: the scenario's).  Exclusive with ``k_all_above``.
     k_all_above : float, optional
         Certify every k >= this at once (t = 1/k in [0, 1/k_all_above] is a coordinate).
+    statement : {"S", "P"}
+        What is decided: S > 0, or every P_i > 0.
     time_limit, max_boxes : optional
         Budget; when exhausted the verdict is ``undecided``.
     executor : Executor, optional
         Where the batches run (default: ``get_executor(workers)``).
+    workers : int, optional
+        Local processes when no ``executor`` is given (1: this process).
     out : path, optional
         Write ``certificate.npz`` here when certified (a directory, or a file path ending .npz).
     progress : bool

@@ -144,12 +144,25 @@ def find_k(
 
     Parameters
     ----------
+    scenario : Scenario
+    region : Region
+        Only the clearances (``epsilon``, ``boundary_clearance``), as in :func:`~navsym.certify.certify`.
     rel_width : float
         Stop when k_certified / k_refuted - 1 <= rel_width.
     k_grid : tuple of float
         Ascending grid tried first.
     time_limit : float, optional
         Total budget in seconds (each certify call gets what is left).
+    max_boxes : int, optional
+        Box budget of each certify call.
+    statement : {"S", "P"}
+        S > 0, or every P_i > 0 (see :func:`~navsym.certify.certify`).
+    executor : Executor, optional
+        Where the batches run (default: ``get_executor(workers)``).
+    workers : int, optional
+        Local processes when no ``executor`` is given.
+    progress : bool
+        A status line on stderr.
     out : path, optional
         Directory for the certificate of the smallest certified k (``certificate.npz``).
     clock : {"wall", "cpu"}
@@ -301,6 +314,10 @@ def certified_k(model: Any, region: Region, time_limit: float = 20.0, executor: 
         Total budget; what is not decided in it is reported as undecided with the fraction left.
     executor : Executor, optional
         Default: this process.
+    rel_width : float
+        Target relative width of the bracket, as in :func:`find_k`.
+    out : path, optional
+        Directory for the certificate of the smallest certified k, as in :func:`find_k`.
 
     Returns
     -------
