@@ -35,6 +35,8 @@ def register(sub: argparse._SubParsersAction) -> None:
                       help="certify every k >= K at once (t = 1/k is a coordinate)")
     mode.add_argument("--recheck", default=None, metavar="FILE",
                       help="re-verify a certificate with the independent arb evaluator")
+    p.add_argument("--recheck-engine", choices=("fast", "arb"), default="fast",
+                   help="--recheck: 'fast' (C on FLINT's arb, the default) or 'arb' (the python-flint reference)")
     p.add_argument("--epsilon", type=_common.nonnegative, default=None,
                    help="clearance between agents, to obstacles and to the boundary (default d/10)")
     p.add_argument("--delta", type=_common.positive, default=None,
@@ -152,7 +154,11 @@ def recheck(args: argparse.Namespace) -> int:
                              "of this build") from None
     executor = get_executor(args.workers, args.scheduler)
     try:
-        res = arb.recheck_certificate(path, executor=executor)
+        if args.recheck_engine == "fast":
+            from ..certify import fastcheck
+            res = fastcheck.recheck_certificate(path, executor=executor)
+        else:
+            res = arb.recheck_certificate(path, executor=executor)
     except (ValueError, KeyError, OSError) as exc:
         print(f"navsym: error: --recheck {str(path)!r}: {exc}", file=sys.stderr)
         return 2
@@ -160,7 +166,8 @@ def recheck(args: argparse.Namespace) -> int:
         executor.close()
     if args.json:
         _common.print_json({"ok": res.ok, "leaves": res.leaves, "failures": list(res.failures),
-                            "seconds": res.seconds, "certificate": str(path)})
+                            "seconds": res.seconds, "certificate": str(path),
+                           "engine": getattr(res, "engine", "arb")})
     else:
         _common.console().print(res.summary())
     return 0 if res.ok else 1
