@@ -224,6 +224,9 @@ class _Lib:
         self.dll.nsr_check.argtypes = [I, P, P, P, P, P, P, P]
         self.dll.nsr_check.restype = I
         self.dll.nsr_arb_version.restype = ctypes.c_char_p
+        self.dll.nsr_prepass.argtypes = [I]
+        self.dll.nsr_enclose_d.argtypes = [P, P, P]
+        self.dll.nsr_enclose_d.restype = I
         self._setup_key = None
 
     def setup(self, cx: dict[str, Any]) -> None:
@@ -245,6 +248,19 @@ class _Lib:
         if rc != 0:
             raise BuildError("the fast re-check library does not match the certificate's dimensions")
         self._setup_key = key
+
+    def prepass(self, on: bool) -> None:
+        """Switch the double-interval pre-pass on (the default) or off (arb only)."""
+        self.dll.nsr_prepass(int(bool(on)))
+
+    def enclose_double(self, lo: np.ndarray, hi: np.ndarray) -> tuple[int, float, float]:
+        """The pre-pass's enclosure over box ∩ region (after :meth:`setup`): (code, lower, upper),
+        code 0 proved > 0, 1 an enclosure, 2 none, 3 no point of the region."""
+        lo = np.ascontiguousarray(lo, dtype=np.float64)
+        hi = np.ascontiguousarray(hi, dtype=np.float64)
+        out = np.zeros(2)
+        rc = self.dll.nsr_enclose_d(lo.ctypes.data, hi.ctypes.data, out.ctypes.data)
+        return int(rc), float(out[0]), float(out[1])
 
     def check(self, LO: np.ndarray, HI: np.ndarray, rule: np.ndarray, bound: np.ndarray, info: np.ndarray):
         L = len(rule)
