@@ -5,12 +5,13 @@ and on corrupted certificates, which both must reject."""
 from __future__ import annotations
 
 import json
+import math
 from pathlib import Path
 
 import numpy as np
 import pytest
 
-from navsym import Region, Scenario
+from navsym import Region, Scenario, load_scenario
 from navsym.certify import arb as A
 from navsym.certify import certify
 from navsym.certify import fastcheck as F
@@ -225,3 +226,71 @@ def test_fallback_when_arb_missing(certs, monkeypatch, capsys):
 def test_generated_source_is_the_template_with_the_scenario():
     src = F.generate_c(PAIR_OBS)
     assert "#define NA 2" in src and "#define NO 1" in src and 0.5.hex() in src
+
+
+def test_prepass_changes_no_verdict(certs):
+    """The double-interval pre-pass only accepts: on and off give the same leaf codes and counts."""
+    for name in ("rel0", "rel3", "d3", "tall"):
+        cx, LO, HI, rule, bound, info = _leaves(certs[name])
+        lib = F.library_for(Scenario.from_dict(cx["scenario"]))
+        lib.setup(cx)
+        on, st_on = lib.check(LO, HI, rule, bound, info)
+        lib.prepass(False)
+        try:
+            off, st_off = lib.check(LO, HI, rule, bound, info)
+        finally:
+            lib.prepass(True)
+        assert (on == off).all() and st_on[:2].tolist() == st_off[:2].tolist(), name
+        assert st_off[2] == 0 and (st_on[2] > 0 or name == "tall"), (name, st_on)
+
+
+def _context(sc, coordinates, statement, k, b, t_coordinate=False):
+    D = (sc.n_agents - (coordinates == "relative")) * sc.dim
+    return {"hash": sc.content_hash(), "coordinates": coordinates, "statement": statement,
+            "t_coordinate": t_coordinate, "epsilon": 0.02, "boundary_clearance": b, "k_lo": k,
+            "k_hi": math.inf if t_coordinate else k, "max_subdivision": 10, "laplacian_floor": None,
+            "offsets_consistent": True, "scale": [1.0] * (D + t_coordinate), "D": D}
+
+
+@pytest.mark.parametrize("case", range(4))
+def test_prepass_encloses_arb_point_values(case):
+    """Soundness of the pre-pass: on random boxes (near contact, near the boundary, obstacles, 3-D,
+    t = 1/k) its enclosure of S / min P_i over box ∩ region contains the arb value at sampled points
+    of the box that are in the region."""
+    rng = np.random.default_rng(100 + case)
+    sc = [PAIR_OBS, PAIR3, load_scenario("triangle"), load_scenario("diamond")][case]
+    coords = "relative" if case == 1 else "absolute"
+    b = 0.2 if coords == "relative" else 0.02
+    statement = "P" if case == 3 else "S"
+    tcoord = case == 2
+    cx = _context(sc, coords, statement, 30.0, b, tcoord)
+    lib = F.library_for(sc)
+    lib.setup(cx)
+    N, n = sc.n_agents, sc.dim
+    checked = 0
+    for _ in range(40):
+        q = sc.positions + rng.normal(0, 0.15, sc.positions.shape)
+        if rng.random() < 0.5:   # two agents near each other (proximity terms active)
+            a, c = rng.choice(N, 2, replace=False)
+            q[c] = q[a] + rng.normal(0, 0.08, n)
+        x = (q[1:] - q[0]).reshape(-1) if coords == "relative" else q.reshape(-1)
+        w = rng.choice([1e-4, 1e-3, 1e-2])
+        lo, hi = x - w, x + w
+        if tcoord:
+            lo, hi = np.append(lo, 1 / 40), np.append(hi, 1 / 30)
+        code, elo, ehi = lib.enclose_double(lo, hi)
+        if code in (2, 3):
+            continue
+        for _ in range(4):
+            y = rng.uniform(lo, hi)
+            Q = np.vstack([np.zeros(n), y[:(N - 1) * n].reshape(N - 1, n)]) if coords == "relative" else \
+                y[:N * n].reshape(N, n)
+            if A.verify_witness(sc, {"epsilon": 0.02, "boundary_clearance": b}, Q, 30.0).in_region is False:
+                continue
+            k = 1 / y[-1] if tcoord else 30.0
+            v = A.enclose(sc, "absolute", Q.reshape(-1), Q.reshape(-1), k, k, statement=statement)
+            vlo = v[0] if statement == "S" else v[:, 0].min()
+            vhi = v[1] if statement == "S" else v[:, 1].min()
+            assert elo <= vlo and vhi <= ehi, (case, lo, hi, (elo, ehi), (vlo, vhi))
+            checked += 1
+    assert checked >= 20
