@@ -83,11 +83,13 @@ class FastRecheckResult(_ref.RecheckResult):
 
     ``engine`` is "fast" (the C evaluator decided the leaves) or "arb" (the python-flint
     reference, the fallback); ``deferred`` leaves (unknown rule codes) and ``disputed`` leaves
-    (rejected by the C, accepted by the reference) were decided by the reference; ``workers``
+    (rejected by the C, accepted by the reference) were decided by the reference; ``prepass``
+    counts the enclosures closed by the double-interval pre-pass (the others by arb); ``workers``
     is the number of processes that checked leaves.
     """
 
     engine: str = "fast"
+    prepass: int = 0
     deferred: int = 0
     disputed: int = 0
     workers: int = 1
@@ -96,7 +98,8 @@ class FastRecheckResult(_ref.RecheckResult):
     def summary(self) -> str:
         line = super().summary()
         if self.engine == "fast":
-            line = line.replace("verified in arb", "verified in arb (fast C evaluator)")
+            line = line.replace("verified in arb", "verified by the fast C engine (double-interval pre-pass: "
+                                f"{self.prepass} of {self.evaluations} enclosures; arb: the rest)")
             extra = []
             if self.deferred:
                 extra.append(f"{self.deferred} leaves with rule codes unknown to the C checked by the reference")
@@ -276,7 +279,8 @@ class _Lib:
         return res, stats
 
 
-def library_for(sc: Scenario, cache: str | os.PathLike | None = None) -> _Lib:
+def library_for(sc: Scenario, cache: str | os.PathLike | None = None,
+                flavour: tuple[str, list[str]] | None = None) -> _Lib:
     """Compile (or find in the cache) and load the evaluator of scenario ``sc``.
 
     Raises
@@ -284,7 +288,7 @@ def library_for(sc: Scenario, cache: str | os.PathLike | None = None) -> _Lib:
     BuildError
         FLINT's arb is not available for C, or the compilation failed.
     """
-    f = _flavour()
+    f = _flavour() if flavour is None else flavour
     if isinstance(f, str):
         raise BuildError(f)
     header, libs = f
@@ -295,7 +299,8 @@ def _worker_lib(cx: dict[str, Any]) -> _Lib:
     from ..executor import worker_cache
 
     def make() -> _Lib:
-        return library_for(Scenario.from_dict(cx["scenario"]))
+        fl = cx.get("fast_flavour")
+        return library_for(Scenario.from_dict(cx["scenario"]), flavour=None if fl is None else (fl[0], list(fl[1])))
 
     return worker_cache(("navsym.certify.fastcheck", cx["hash"]), make)
 
@@ -308,7 +313,7 @@ def _check_chunk(task: tuple) -> dict[str, Any]:
     t0 = time.process_time()
     res, stats = lib.check(LO, HI, rules, bounds, infos)
     return {"start": start, "result": res, "subdivided": int(stats[0]), "evaluations": int(stats[1]),
-            "cpu": time.process_time() - t0}
+            "prepass": int(stats[2]), "cpu": time.process_time() - t0}
 
 
 # ---------------------------------------------------------------------------------------------
@@ -409,6 +414,7 @@ def recheck_certificate(path: str | Path, executor: Any = None,
     if isinstance(probe[0], str):
         return reject(*probe)
     cx, LO, HI, rule, bound, info = probe
+    cx = dict(cx, fast_flavour=_flavour())     # the workers need not probe the compiler again
     L = len(LO)
     if chunk_size is None:
         chunk_size = int(min(65536, max(256, math.ceil(L / (8 * workers)))))
@@ -416,11 +422,12 @@ def recheck_certificate(path: str | Path, executor: Any = None,
               bound[s:s + chunk_size], info[s:s + chunk_size]) for s in range(0, L, chunk_size))
     results = map(_check_chunk, tasks) if executor is None else executor.imap(_check_chunk, tasks)
     codes = np.zeros(L, dtype=np.int32)
-    subdivided = evaluations = 0
+    subdivided = evaluations = prepass = 0
     for res in results:
         codes[res["start"]:res["start"] + len(res["result"])] = res["result"]
         subdivided += res["subdivided"]
         evaluations += res["evaluations"]
+        prepass += res["prepass"]
     # the reference decides the leaves the C does not know, and confirms (and words) its rejections
     deferred = np.flatnonzero(codes == 2)
     rejected = np.flatnonzero(codes == 1)
@@ -448,5 +455,6 @@ def recheck_certificate(path: str | Path, executor: Any = None,
                             f"(not re-worded by the reference: more than {MAX_CONFIRM} rejected leaves)")
     counts = {int(a): int(c) for a, c in zip(*np.unique(rule, return_counts=True))}
     return FastRecheckResult(n_fail == 0, L, failures, time.perf_counter() - t0, n_fail, counts, subdivided,
-                             evaluations, max_subdivision, str(p), engine="fast", deferred=int(len(deferred)),
+                             evaluations, max_subdivision, str(p), engine="fast", prepass=prepass,
+                             deferred=int(len(deferred)),
                              disputed=disputed, workers=workers)
