@@ -294,3 +294,27 @@ def test_prepass_encloses_arb_point_values(case):
             assert elo <= vlo and vhi <= ehi, (case, lo, hi, (elo, ehi), (vlo, vhi))
             checked += 1
     assert checked >= 20
+
+
+def test_subdivided_leaves_agree(tmp_path):
+    """Leaves too wide for a direct enclosure make both engines bisect: the rule-0 leaves of a
+    plain-bisection certificate, each enlarged 6 times about its centre (claimed bound 1e-9):
+    the same verdicts, the same numbers of subdivided leaves and of evaluations."""
+    import sys
+    sys.path.insert(0, str(Path(__file__).parent))
+    from test_certify_arb import REGION, bisect_certificate, write_certificate
+
+    h, a = bisect_certificate(PAIR, REGION, k=60.0)
+    cx, LO, HI, rule, bound, info = _leaves(write_certificate(tmp_path / "c.npz", h, a))
+    sel = np.flatnonzero(rule == 0)[::2]
+    mid, half = 0.5 * (LO[sel] + HI[sel]), 3.0 * (HI[sel] - LO[sel])
+    lo, hi = mid - half, mid + half
+    r0, b0, i0 = np.zeros(len(sel), dtype=np.int64), np.full(len(sel), 1e-9), np.zeros((len(sel), 3), dtype=np.int64)
+    lib = F.library_for(PAIR)
+    lib.setup(cx)
+    fast, st = lib.check(lo, hi, r0, b0, i0)
+    ref = A._check_batch((cx, 0, lo, hi, r0, b0, i0))
+    assert ref["subdivided"] > 5
+    assert (int(st[0]), int(st[1])) == (ref["subdivided"], ref["evaluations"])
+    failed = {int(line.split()[1]) for line in ref["failures"]}
+    assert {int(x) for x in np.flatnonzero(fast)} == failed
