@@ -318,3 +318,28 @@ def test_subdivided_leaves_agree(tmp_path):
     assert (int(st[0]), int(st[1])) == (ref["subdivided"], ref["evaluations"])
     failed = {int(line.split()[1]) for line in ref["failures"]}
     assert {int(x) for x in np.flatnonzero(fast)} == failed
+
+
+def test_prepass_exp_and_log_enclose_arb():
+    """The pre-pass's own exp and log (basic operations only) contain arb's values, over the whole
+    double range they accept, including subnormal and boundary arguments."""
+    from flint import arb, ctx
+
+    lib = F.library_for(PAIR)
+    lib.setup(_context(PAIR, "relative", "S", 30.0, 0.2))
+    rng = np.random.default_rng(7)
+    xs = np.concatenate([rng.uniform(-745, 705, 1500), rng.uniform(-1, 1, 1500), rng.normal(0, 1e-8, 200),
+                         [0.0, -700.0, 700.0, 1e-310, -1e-310, 5e-324, 0.6931471805599453]])
+    ys = np.concatenate([10.0 ** rng.uniform(-300, 300, 1500), rng.uniform(0.5, 2, 1500),
+                         [1.0, 1 + 2**-52, 1 - 2**-53, 5e-324, 2.2250738585072014e-308, 1.7e308]])
+    with ctx.workprec(200):     # arb's own balls far narrower than the enclosures tested
+        for x in xs:
+            elo, ehi, _, _, failed = lib.explog(float(x))
+            assert failed == (x > 700)
+            if not failed:
+                assert arb(elo) <= arb(float(x)).exp() <= arb(ehi), x
+                assert ehi - elo <= 1e-11 * ehi + 1e-300, x
+        for y in ys:
+            _, _, llo, lhi, _ = lib.explog(float(y))
+            assert arb(llo) <= arb(float(y)).log() <= arb(lhi), y
+            assert lhi - llo <= 1e-11, y

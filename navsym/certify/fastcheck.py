@@ -230,6 +230,7 @@ class _Lib:
         self.dll.nsr_prepass.argtypes = [I]
         self.dll.nsr_enclose_d.argtypes = [P, P, P]
         self.dll.nsr_enclose_d.restype = I
+        self.dll.nsr_explog.argtypes = [D, P]
         self._setup_key = None
 
     def setup(self, cx: dict[str, Any]) -> None:
@@ -264,6 +265,13 @@ class _Lib:
         out = np.zeros(2)
         rc = self.dll.nsr_enclose_d(lo.ctypes.data, hi.ctypes.data, out.ctypes.data)
         return int(rc), float(out[0]), float(out[1])
+
+    def explog(self, x: float) -> tuple[float, float, float, float, bool]:
+        """The pre-pass's enclosures of exp(x) and log(x) (after :meth:`setup`): (exp lo, exp hi,
+        log lo, log hi, failed)."""
+        out = np.zeros(5)
+        self.dll.nsr_explog(float(x), out.ctypes.data)
+        return float(out[0]), float(out[1]), float(out[2]), float(out[3]), bool(out[4])
 
     def check(self, LO: np.ndarray, HI: np.ndarray, rule: np.ndarray, bound: np.ndarray, info: np.ndarray):
         L = len(rule)
