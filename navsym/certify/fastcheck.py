@@ -31,7 +31,20 @@ compiles.  Without either, :func:`recheck_certificate` falls back to the python-
 and says so in one line on stderr.  The library is compiled with gcc at first use into navsym's
 compile cache, keyed by a SHA-256 of the source, the flags and the compiler's identity.
 
-Why arb and not MPFI: see ``benchmarks/bench_recheck.py --engines`` (measured there).
+Speed.  Each leaf is decided in two stages (docs/certificate.md, "The two re-check engines"): a
+pre-pass in IEEE double intervals (outward by one ulp per operation, exp and log from the basic
+operations) that only ever accepts, then, where it cannot, the arb evaluation that decides as the
+reference.  Measured on the 279 k-leaf ``--find-k --rel-width 1`` certificate of triangle_complete
+(``benchmarks/bench_recheck.py --engines``, one core, CPU seconds, loaded machine): the
+python-flint reference about 900-1000 leaves/s, the C with arb only about 5 700 leaves/s (the
+reference's arb operations without the interpreter), the C as it runs about 60 000 leaves/s
+(the pre-pass closes about 98 % of the enclosures).
+
+Why arb and not MPFI.  Measured in C (``bench_recheck.py --engines``, one core): a ball/interval
+multiply-add costs about 210 ns in arb (with the construction of the ball) and 130 ns in MPFI, but
+log + exp 460 ns in arb against 8 700 ns in MPFI; the hot path is now the double pre-pass, and what
+is left to the library must decide as the reference does, which is arb: python-flint's methods are
+arb's C functions, so the same calls at the same precision give the same balls.
 
 Example
 -------
