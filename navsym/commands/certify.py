@@ -167,7 +167,7 @@ def recheck(args: argparse.Namespace) -> int:
     if args.json:
         _common.print_json({"ok": res.ok, "leaves": res.leaves, "failures": list(res.failures),
                             "seconds": res.seconds, "certificate": str(path),
-                           "engine": getattr(res, "engine", "arb")})
+                            "engine": getattr(res, "engine", "arb")})
     else:
         _common.console().print(res.summary())
     return 0 if res.ok else 1
