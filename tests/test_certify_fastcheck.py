@@ -343,3 +343,29 @@ def test_prepass_exp_and_log_enclose_arb():
             _, _, llo, lhi, _ = lib.explog(float(y))
             assert arb(llo) <= arb(float(y)).log() <= arb(lhi), y
             assert lhi - llo <= 1e-11, y
+
+
+def test_rejections_are_confirmed_by_the_reference(certs, tmp_path, monkeypatch):
+    """A leaf the C rejects is re-decided by the reference (here a valid leaf flipped to 'rejected':
+    accepted and counted as disputed); beyond MAX_CONFIRM rejections the C's verdict stands."""
+    real = F._check_chunk
+
+    def flip_first(task):
+        out = real(task)
+        if out["start"] == 0:
+            out["result"] = out["result"].copy()
+            out["result"][0] = 1
+        return out
+
+    monkeypatch.setattr(F, "_check_chunk", flip_first)
+    f = F.recheck_certificate(certs["rel3"])
+    assert f.ok and f.disputed == 1
+    monkeypatch.setattr(F, "_check_chunk", real)
+    z = np.load(certs["rel0"])
+    raised = np.where(z["rule"] == 0, z["bound"] * 1e6, z["bound"])
+    bad = _copy(certs["rel0"], tmp_path, "b.npz", bound=raised)
+    n0 = int((z["rule"] == 0).sum())
+    monkeypatch.setattr(F, "MAX_CONFIRM", 1)
+    f = F.recheck_certificate(bad)
+    assert not f.ok and f.n_failures == n0 and f.disputed == 0
+    assert any("not re-worded by the reference" in line for line in f.failures)
