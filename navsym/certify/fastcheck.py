@@ -244,14 +244,10 @@ class _Lib:
         self.dll.nsr_enclose_d.argtypes = [P, P, P]
         self.dll.nsr_enclose_d.restype = I
         self.dll.nsr_explog.argtypes = [D, P]
-        self._setup_key = None
 
     def setup(self, cx: dict[str, Any]) -> None:
-        key = (cx["hash"], cx["coordinates"], cx["statement"], cx["t_coordinate"], cx["epsilon"],
-               cx["boundary_clearance"], cx["k_lo"], cx["k_hi"], cx["max_subdivision"],
-               cx["laplacian_floor"], cx["offsets_consistent"], tuple(cx["scale"]))
-        if key == self._setup_key:
-            return
+        """Pass the certificate's context to the library (its state is global to the loaded library,
+        shared by every :class:`_Lib` of the same file: so it is set before every check)."""
         scale = np.ascontiguousarray(cx["scale"], dtype=np.float64)
         k_hi_inf = math.isinf(cx["k_hi"])
         lap = cx["laplacian_floor"]
@@ -264,7 +260,6 @@ class _Lib:
                                 scale.ctypes.data)
         if rc != 0:
             raise BuildError("the fast re-check library does not match the certificate's dimensions")
-        self._setup_key = key
 
     def prepass(self, on: bool) -> None:
         """Switch the double-interval pre-pass on (the default) or off (arb only)."""
