@@ -34,11 +34,13 @@ compile cache, keyed by a SHA-256 of the source, the flags and the compiler's id
 Speed.  Each leaf is decided in two stages (docs/certificate.md, "The two re-check engines"): a
 pre-pass in IEEE double intervals (outward by one ulp per operation, exp and log from the basic
 operations) that only ever accepts, then, where it cannot, the arb evaluation that decides as the
-reference.  Measured on the 279 k-leaf ``--find-k --rel-width 1`` certificate of triangle_complete
-(``benchmarks/bench_recheck.py --engines``, one core, CPU seconds, loaded machine): the
-python-flint reference about 900-1000 leaves/s, the C with arb only about 5 700 leaves/s (the
-reference's arb operations without the interpreter), the C as it runs about 60 000 leaves/s
-(the pre-pass closes about 98 % of the enclosures).
+reference.  Measured on the ``--find-k`` certificates of triangle_complete (279 k and 2.4 M
+leaves; ``benchmarks/bench_recheck.py --engines``, one core, CPU seconds, a loaded machine): the
+python-flint reference 860-970 leaves/s, the C with arb only about 5 500 leaves/s (the reference's
+arb operations without the interpreter), the C as it runs 45 000-70 000 leaves/s (the pre-pass
+closes 97-99 % of the enclosures).  Certificates whose rule-3 leaves must be bisected (absolute
+coordinates, boundary term active) gain less (about 2x over arb-only C): every bisection node the
+pre-pass cannot close is evaluated in arb too, as the reference's procedure requires.
 
 Why arb and not MPFI.  Measured in C (``bench_recheck.py --engines``, one core): a ball/interval
 multiply-add costs about 210 ns in arb (with the construction of the ball) and 130 ns in MPFI, but
