@@ -1,61 +1,84 @@
-"""Which global stage, and does the local stage help?  Same problems, budgets and seeds for each.
+"""Share of known-violating cases that ``falsify`` finds, against the simulations it may use.
 
-Problems:
-* ``headon``: two agents that must swap sides on a line (offset 0.1 < d, k = 1.2), search box
-  +-0.06 around a passing start; a contact exists (exactly head-on starts and a thin set around
-  them).  Reported: falsified or not and the simulations used, per seed.
-* ``triangle_k1.2``, property collision over the whole workspace (clearance d/4): no contact is
-  known; reported: the best robustness reached (smaller is closer to a contact).
+Known-violating cases (each has a contact confirmed by a tight re-integration; thin sets near
+symmetric configurations, searched over the whole collision-free workspace, clearance d/4):
 
-Methods: differential evolution (scipy, the population evaluated as one batch) and dual annealing
-(scipy, one run at a time), each with and without the local stage (L-BFGS-B with fixed-step AD
-sensitivities).  A CMA-ES package (``cma`` on PyPI) was not added: DE already evaluates in
-parallel batches on the executor and, below, reaches the headon contact within the budget.
+* ``swap_k1.2``: two agents that must swap sides on a line (start x = -0.3 / +0.3, edge offset
+  (0.1, 0), k = 1.2): the exactly head-on starts and a thin set around them make contact;
+* ``swap_k1.6``: the same at k = 1.6;
+* ``triangle_k1.2``: the built-in 2-edge triangle at k = 1.2: a finite-time collision of agents
+  2 and 3 on the Prop. IV.3 invariant line and near it.
 
-    .venv/bin/python benchmarks/bench_falsify.py
+Strategies (same budgets and seeds for each):
+
+* ``DE only``: differential evolution on the nominal robustness, no local stage;
+* ``DE + shooting 25%`` (the default): 25 % of the budget for DE, the rest near-miss shooting
+  (Gauss-Newton on the closest approach with AD sensitivities, restarts around stalled near
+  misses; navsym.shooting);
+* ``DE + shooting 50%``.
+
+A case counts as found only with a confirmed contact.  The scenario's own start (which passes
+in every case) is one candidate.  Prints the share found per strategy and budget, and the mean
+simulations used by the successful searches; measured CPU seconds.
+
+    .venv/bin/python benchmarks/bench_falsify.py [--seeds 5]
 """
 
 from __future__ import annotations
 
+import argparse
 import time
 
 import numpy as np
 
 import navsym
-from navsym.falsify import SearchSpace, falsify
+from navsym.falsify import DEFAULT_BUDGET, falsify
 
 
-def headon() -> navsym.Scenario:
-    return navsym.Scenario(positions=[[-0.3, 0.05], [0.3, 0.0]], edges=[(0, 1, (0.1, 0.0))], R=1.0, d=0.2, k=1.2,
-                           name="headon")
+def swap(k: float) -> navsym.Scenario:
+    return navsym.Scenario(positions=[[-0.3, 0.05], [0.3, 0.0]], edges=[(0, 1, (0.1, 0.0))], R=1.0, d=0.2, k=k,
+                           name=f"swap_k{k:g}")
 
 
-def main(seeds=(0, 1, 2)) -> None:
-    configs = [("de", False), ("de", True), ("annealing", False), ("annealing", True)]
-    sc = headon()
-    m = navsym.build_model(sc)
-    print("headon, collision, box +-0.06, budget 60: falsified? (simulations used) per seed")
-    for method, local in configs:
-        cells, t0 = [], time.perf_counter()
-        for seed in seeds:
-            r = falsify(m, "collision", SearchSpace(sc, around=0.06), budget=60, seed=seed, method=method,
-                        local=local, neighbourhood=(), workers=1)
-            cells.append(f"{'yes' if r.falsified else 'no '} ({r.runs:3d}, {r.stage})")
-        print(f"  {method:9s} local={'on ' if local else 'off'}  " + "  ".join(cells)
-              + f"   {time.perf_counter() - t0:.1f} s")
-    tri = navsym.load_scenario("triangle_k1.2")
-    mt = navsym.build_model(tri)
-    print("\ntriangle_k1.2, collision, whole workspace, budget 120: best robustness per seed (min distance - 1e-3)")
-    for method, local in configs:
-        vals, stages, t0 = [], [], time.perf_counter()
-        for seed in seeds:
-            r = falsify(mt, "collision", budget=120, seed=seed, method=method, local=local, neighbourhood=(),
-                        workers=1)
-            vals.append(r.robustness)
-            stages.append(r.stage)
-        print(f"  {method:9s} local={'on ' if local else 'off'}  " + "  ".join(f"{v:9.3g}" for v in vals)
-              + f"   median {np.median(vals):.3g}   best found by {','.join(stages)}"
-              + f"   {time.perf_counter() - t0:.1f} s")
+def cases() -> dict[str, navsym.Scenario]:
+    return {"swap_k1.2": swap(1.2), "swap_k1.6": swap(1.6), "triangle_k1.2": navsym.load_scenario("triangle_k1.2")}
+
+
+STRATEGIES = {"DE only": {"local": False, "global_share": 1.0},
+              "DE + shooting 25% (default)": {"local": True, "global_share": 0.25},
+              "DE + shooting 50%": {"local": True, "global_share": 0.5}}
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser()
+    ap.add_argument("--seeds", type=int, default=5)
+    ap.add_argument("--budgets", type=int, nargs="+", default=[100, DEFAULT_BUDGET, 400])
+    args = ap.parse_args()
+    models = {name: navsym.build_model(sc) for name, sc in cases().items()}
+    for name, m in models.items():
+        start = navsym.contact.confirm(m, m.scenario.positions)
+        print(f"{name}: the scenario's own start: {start.text()}")
+    print(f"\nshare of (case, seed) searches with a confirmed contact; {args.seeds} seeds x {len(models)} cases")
+    print(f"{'strategy':30s} " + "  ".join(f"budget {b:4d}" for b in args.budgets) + "   (mean runs when found; CPU s)")
+    for label, opts in STRATEGIES.items():
+        cells = []
+        for b in args.budgets:
+            found, runs = 0, []
+            t0 = time.process_time()
+            for m in models.values():
+                for seed in range(args.seeds):
+                    r = falsify(m, "collision", budget=b, seed=seed, neighbourhood=(), workers=1, **opts)
+                    if r.falsified:
+                        found += 1
+                        runs.append(r.runs)
+            total = len(models) * args.seeds
+            cells.append(f"{found:2d}/{total} ({np.mean(runs) if runs else float('nan'):5.0f} runs, "
+                         f"{time.process_time() - t0:5.1f} s)")
+        print(f"{label:30s} " + "  ".join(cells))
+    print("\nper case at the default budget (default strategy): found / seeds")
+    for name, m in models.items():
+        ok = sum(falsify(m, "collision", seed=s, neighbourhood=(), workers=1).falsified for s in range(args.seeds))
+        print(f"  {name:14s} {ok}/{args.seeds}")
 
 
 if __name__ == "__main__":

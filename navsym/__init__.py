@@ -15,7 +15,7 @@ certify, find_k, certified_k                -- rigorous proof / refutation of S 
 SparseModel, formations                     -- large formations: per-agent kernel, generators
 """
 
-from . import formations, plot
+from . import contact, formations, plot
 from .bounds import corrected_k_bound, paper_k_bound
 from .certify import CertifiedK, CertifyResult, certified_k, certify, find_k
 from .check import CheckResult, check_condition

@@ -42,7 +42,7 @@ from typing import Any
 import numpy as np
 from scipy.optimize import differential_evolution, dual_annealing, minimize
 
-from .errors import ParameterError
+from .errors import ParameterError, SingularityError
 from .executor import get_executor, worker_cache
 from .model import NavModel, build_model
 from .properties import Monotone, Property, fixed_step_robustness, make_property
@@ -330,8 +330,9 @@ def _robustness_task(task: tuple[dict, list[tuple[list[float], float]]]) -> list
 class _Evaluator:
     """Counts runs, keeps the history, batches starts onto the executor, applies the budget and stop rule."""
 
-    def __init__(self, space: SearchSpace, spec: dict, ex, budget: int):
+    def __init__(self, space: SearchSpace, spec: dict, ex, budget: int, confirmer=None):
         self.space, self.spec, self.ex, self.budget = space, spec, ex, budget
+        self.confirmer = confirmer
         self.runs = 0
         self.history: list[tuple[np.ndarray, float, str]] = []
         self.best: tuple[float, np.ndarray | None, str] = (math.inf, None, "")
@@ -340,6 +341,8 @@ class _Evaluator:
 
     @property
     def done(self) -> bool:
+        if self.confirmer is not None:
+            return self.runs >= self.budget or self.confirmer.confirmed is not None
         return self.runs >= self.budget or self.best[0] < 0.0
 
     def __call__(self, X: np.ndarray) -> np.ndarray:
@@ -352,7 +355,7 @@ class _Evaluator:
             v = self.space.violation(q)
             if v > 0.0:
                 vals[r] = self.penalty + v
-            elif self.runs + len(todo) >= self.budget or self.best[0] < 0.0:
+            elif self.runs + len(todo) >= self.budget or self.done:
                 vals[r] = self.penalty  # out of budget (or already falsified): not simulated
             else:
                 todo.append(r)
@@ -372,6 +375,13 @@ class _Evaluator:
                 if rho < self.best[0]:
                     self.best = (rho, X[r].copy(), reason)
                     self.best_stage = self.stage
+            if self.confirmer is not None:
+                # nominal contacts, most violating first: confirmed by a tight re-integration (2 runs each)
+                for r in sorted((r for r in todo if vals[r] < 0.0), key=lambda r: vals[r])[:3]:
+                    if self.runs + 2 > self.budget or self.confirmer.confirmed is not None:
+                        break
+                    self.confirmer.offer(X[r].copy(), self.stage)
+                    self.runs += 2
         return vals
 
 
@@ -384,30 +394,38 @@ class FalsificationResult:
     Attributes
     ----------
     falsified : bool
-        A simulated run violates the property (robustness < 0).  False means "not falsified
-        within the budget", never "verified".
+        A run violates the property.  For ``collision`` and ``workspace`` only a *confirmed*
+        contact counts (:func:`navsym.contact.confirm`: a tight re-integration reaches the
+        contact); a nominal run below ``contact_tol`` that the tight run does not confirm is a
+        near miss (``near_miss``).  False means "not falsified within the budget", never "verified".
     robustness : float
-        The smallest robustness of an adaptive run found (the falsifying one if falsified).
+        The robustness of the reported run: for collision / workspace, the confirmed run's true
+        minimum distance minus the confirmation tolerance (< 0 exactly for a confirmed contact);
+        for the other properties the adaptive run's robustness.
+    search_robustness : float
+        The smallest robustness of a nominal run during the search (contact_tol 1e-3).
     start : ndarray, shape (N, n)
         The start of that run; ``k`` its k.
     scenario : Scenario
         The same scenario with that start (and k): ``scenario.to_toml()`` reproduces the run
         with ``navsym simulate``.
     trajectory : Trajectory
-        That run, simulated again in the calling process.
+        That run (nominal tolerances), simulated again in the calling process.
+    contact : dict or None
+        :meth:`navsym.contact.ContactCheck.to_dict` of the reported run (collision / workspace).
     runs : int
-        Adaptive simulations of the search (global and local stage, excluding the neighbourhood).
+        Adaptive simulations of the search (every stage and the confirmations; not the
+        neighbourhood).
     local_evaluations : int
-        Fixed-step robustness + sensitivity evaluations of the local stage.
+        Sensitivity evaluations (variational equation along a run) of the local stage.
     stage : str
-        Which stage found the best start: "global", "local" (or "start": the scenario's own start).
-    global_best, local_best : float
-        The best adaptive robustness after the global stage; the best of the local stage's
-        verified optima (None if it did not run).
+        Which stage found the reported start: "scenario start" (the scenario's own start, one
+        candidate among the others), "global", "local" or "near-miss restart".
+    start_robustness : float or None
+        The nominal robustness of the scenario's own start (None if it was not a candidate).
     neighbourhood : list of dict
         For each radius: ``radius``, ``samples``, ``violated``, ``min_robustness``,
         ``median_robustness`` of random admissible starts at that distance from ``start``.
-    seconds : float
     """
 
     falsified: bool
@@ -431,6 +449,15 @@ class FalsificationResult:
     executor: str
     #: Why the local stage did not run, when it was asked for ("" otherwise).
     local_note: str = ""
+    search_robustness: float = math.nan
+    contact: dict[str, Any] | None = None
+    start_robustness: float | None = None
+    near_misses: int = 0
+    confirmations: int = 0
+
+    @property
+    def near_miss(self) -> bool:
+        return bool(self.contact is not None and self.contact["verdict"] == "near miss")
 
     @property
     def verdict(self) -> str:
@@ -441,14 +468,19 @@ class FalsificationResult:
     def to_dict(self) -> dict[str, Any]:
         return {
             "falsified": bool(self.falsified), "verdict": self.verdict,
-            "evidence": "simulation (a numerical counterexample; integration error not bounded rigorously)"
-            if self.falsified else "search (no violation among the runs tried; not a proof)",
+            "evidence": "simulation (a numerical counterexample confirmed by a tight re-integration; integration "
+                        "error estimated, not bounded rigorously)"
+            if self.falsified else "search (no confirmed violation among the runs tried; not a proof)",
             "property": self.property.to_dict(), "robustness": float(self.robustness),
+            "search_robustness": float(self.search_robustness),
             "start": self.start.tolist(), "k": float(self.k), "runs": int(self.runs),
             "local_evaluations": int(self.local_evaluations), "budget": int(self.budget),
             "stage": self.stage, "global_method": self.global_method, "global_best": float(self.global_best),
             "local_best": None if self.local_best is None else float(self.local_best),
-            "stop_reason": self.trajectory.stop_reason, "contact": self.trajectory.contact,
+            "scenario_start_robustness": self.start_robustness,
+            "stop_reason": self.trajectory.stop_reason, "nominal_contact": self.trajectory.contact,
+            "contact": self.contact, "near_miss": self.near_miss, "near_misses_seen": int(self.near_misses),
+            "confirmations": int(self.confirmations),
             "neighbourhood": self.neighbourhood, "seconds": float(self.seconds), "seed": int(self.seed),
             "search_space": self.space.to_dict(), "scenario": self.scenario.name, "executor": self.executor,
             "local_note": self.local_note,
@@ -458,15 +490,22 @@ class FalsificationResult:
         p = self.property
         lines = [f"property {p.name} ({p.description}) on {self.scenario.name}, horizon {p.t_final:g}",
                  f"verdict: {self.verdict.upper()} after {self.runs} simulations (budget {self.budget}) "
-                 f"+ {self.local_evaluations} fixed-step sensitivity evaluations in {self.seconds:.3g} s "
-                 f"({self.executor})",
-                 f"best robustness {self.robustness:.6g} (found by the {self.stage} stage; global "
-                 f"{self.global_method} best {self.global_best:.6g}"
-                 + (f", local best {self.local_best:.6g}" if self.local_best is not None else "") + ")",
-                 f"its run: stop reason {self.trajectory.stop_reason} at t = {self.trajectory.t_end:.6g}, k = "
-                 f"{self.k:g}"]
-        if self.trajectory.contact:
-            lines[-1] += f" ({self.trajectory.contact['label']})"
+                 f"+ {self.local_evaluations} sensitivity evaluations in {self.seconds:.3g} s ({self.executor})",
+                 f"reported start found by the {self.stage} stage; robustness {self.robustness:.6g} "
+                 f"(best nominal robustness of the search {self.search_robustness:.6g}; global {self.global_method} "
+                 f"best {self.global_best:.6g}"
+                 + (f", local best {self.local_best:.6g}" if self.local_best is not None else "") + ")"]
+        if self.start_robustness is not None:
+            lines.append(f"the scenario's own start was one candidate: nominal robustness {self.start_robustness:.6g}")
+        if self.contact is not None:
+            from .contact import ContactCheck
+
+            lines.append(ContactCheck(**{**{k: None for k in ContactCheck.__dataclass_fields__},
+                                         **_check_fields(self.contact)}).text())
+        lines.append(f"its nominal run: stop reason {self.trajectory.stop_reason} at t = {self.trajectory.t_end:.6g}, "
+                     f"k = {self.k:g}" + (f" ({self.trajectory.contact['label']})" if self.trajectory.contact else ""))
+        if self.near_misses:
+            lines.append(f"{self.near_misses} nominal contacts were near misses (not confirmed by the tight run)")
         if self.local_note:
             lines.append(self.local_note)
         if not self.falsified:
@@ -477,19 +516,38 @@ class FalsificationResult:
         return "\n".join(lines) + "\n"
 
 
+def _check_fields(d: dict) -> dict:
+    return {"verdict": d["verdict"], "distance": d["distance"], "error": d["error_estimate"], "time": d["time"],
+            "kind": d["kind"], "label": d["label"], "agents": d["agents"], "obstacle": d["obstacle"],
+            "confirm_tol": d["confirm_tol"], "nominal_tol": d["nominal_contact_tol"], "tight_stop": d["tight_run_stop"],
+            "tight_t_end": d["tight_run_t_end"], "rtol": d["rtol"], "atol": d["atol"]}
+
+
 # -- the search -----------------------------------------------------------------------------------------
+
+DEFAULT_BUDGET = 200
+"""Default simulations of a search (benchmarks/bench_falsify.py: the share of the known-violating
+cases found against the budget)."""
+DEFAULT_GLOBAL_SHARE = 0.25
+"""Share of the budget for the global stage when the local stage shoots at near misses."""
+DEFAULT_LOCAL_STARTS = 6
+_CONTACT_KINDS = {"collision": ("agent-agent", "agent-obstacle"), "workspace": ("agent-boundary",)}
+
 
 def falsify(
     model: NavModel,
     prop: Property | str = "collision",
     space: SearchSpace | None = None,
-    budget: int = 200,
+    budget: int = DEFAULT_BUDGET,
     *,
     seed: int = 0,
     method: str = "de",
     local: bool = True,
-    local_starts: int = 2,
+    local_starts: int = DEFAULT_LOCAL_STARTS,
     local_steps: int = 400,
+    global_share: float = DEFAULT_GLOBAL_SHARE,
+    local_iterations: int = 12,
+    include_start: bool = True,
     neighbourhood: tuple[float, ...] = (1e-2, 1e-3, 1e-4),
     neighbourhood_samples: int = 8,
     workers: int | None = 1,
@@ -508,17 +566,24 @@ def falsify(
     space : SearchSpace, optional
         Default: the whole workspace with clearance d / 4.
     budget : int
-        Adaptive simulations of the search (global + verification of local optima).
+        Adaptive simulations of the search (every stage and the confirmations).
     seed : int
         Seeds the initial population and the optimiser: the same seed gives the same result on
         every executor.
     method : {"de", "annealing"}
         The global stage.
     local : bool
-        Run the local stage (L-BFGS-B with fixed-step AD sensitivities) from the ``local_starts``
-        best global points.
-    local_steps : int
-        RK4 steps of the fixed-step scheme.
+        Run the local stage from the ``local_starts`` best global points: for ``collision`` and
+        ``workspace`` near-miss shooting (:mod:`navsym.shooting`: Gauss-Newton on the closest
+        approach with AD sensitivities, restarts around stalled near misses); for the other
+        properties L-BFGS-B on a fixed-step RK4 robustness with AD gradients (``local_steps``).
+    global_share : float
+        Share of the budget of the global stage when the local stage shoots (default 0.25,
+        chosen by ``benchmarks/bench_falsify.py``).
+    local_iterations : int
+        Shooting runs per local start before it is abandoned.
+    include_start : bool
+        Simulate the scenario's own start as one candidate (reported as such).
     neighbourhood : tuple of float
         Radii at which random perturbations of the best start are simulated (extra runs, not
         counted in the budget); empty to skip.
@@ -551,6 +616,8 @@ def falsify(
         raise ParameterError(f"method must be one of {', '.join(GLOBAL_METHODS)}, got {method!r}")
     if isinstance(seed, bool) or not isinstance(seed, (int, np.integer)) or seed < 0:
         raise ParameterError(f"argument --seed: must be a non-negative integer, got {seed!r}")
+    if not (isinstance(global_share, (int, float)) and 0.0 < global_share <= 1.0):
+        raise ParameterError(f"global_share must be in (0, 1], got {global_share!r}")
     sc = model.scenario
     space = SearchSpace(sc) if space is None else space
     if space.scenario.content_hash() != sc.content_hash():
@@ -562,90 +629,256 @@ def falsify(
             "property": prop.name,
             "property_options": {k: v for k, v in dataclasses.asdict(prop).items()}, "simulate": sim_opts,
             "form": "sparse" if sparse else "dense"}
+    kinds = _CONTACT_KINDS.get(prop.name)
+    shoot = local and kinds is not None and not sparse
     local_note = ""
     if local and sparse:
-        # The local stage differentiates a fixed-step RK4 run of the whole-model CasADi function
-        # (reverse-mode AD through the scheme); the sparse model has none.  The global stage needs
-        # no gradients.
-        local, local_note = False, ("local stage not run: its sensitivities need AD through the whole-model "
-                                    "CasADi function, which the sparse model does not build")
+        # The local stage differentiates the whole-model CasADi function (jac_u or a fixed-step RK4
+        # run); the sparse model has none.  The global stage needs no gradients.
+        local, shoot, local_note = False, False, (
+            "local stage not run: its sensitivities need AD through the whole-model CasADi function, which the "
+            "sparse model does not build")
     rng = np.random.default_rng(seed)
     D = space.dim
+    confirmer = _Confirmer(model, space, prop, kinds, sim_opts) if kinds is not None else None
     with get_executor(workers, scheduler) as ex:
-        ev = _Evaluator(space, spec, ex, int(budget))
-        start_x = space.encode(sc.positions)
-        if space.violation(sc.positions) == 0.0:
-            ev(start_x[None, :])
+        ev = _Evaluator(space, spec, ex, int(budget), confirmer)
+        start_rho = None
+        ev.stage = "scenario start"
+        if include_start and space.violation(sc.positions) == 0.0:
+            start_x = space.encode(sc.positions)
+            start_rho = float(ev(start_x[None, :])[0])
         ev.stage = "global"
-        global_budget = max(1, int(budget) - (local_starts if local else 0) - ev.runs)
+        if shoot:
+            global_budget = max(1, int(math.ceil(global_share * int(budget))))
+        else:
+            global_budget = max(1, int(budget) - (local_starts if local else 0) - ev.runs)
         pop = max(5, min(15 * D, global_budget // 4)) if method == "de" else 0
-        ev.budget = ev.runs + global_budget  # the rest is kept for verifying the local stage's optima
+        ev.budget = min(int(budget), ev.runs + global_budget)
         if not ev.done:
-            if method == "de":
-                init = space.sample(rng, min(pop, global_budget))
-                # Generations until the budget is spent (admissibility-penalised points cost no run, so
-                # the count is not known in advance: the evaluator's budget stops DE through the callback).
-                maxiter = max(1, 4 * global_budget // init.shape[0])
-            if method == "de" and init.shape[0] < 5:  # too small for DE: the random starts only
-                ev(init)
-            elif method == "de":
-                differential_evolution(
-                    lambda X: ev(np.asarray(X).T), space.bounds, init=init, maxiter=maxiter,
-                    seed=int(rng.integers(2 ** 31)), polish=False, tol=0.0, atol=0.0,
-                    vectorized=True, updating="deferred", callback=lambda *a, **kw: ev.done)
-            else:
-                x0 = space.sample(rng, 1)[0]
-                dual_annealing(lambda x: float(ev(x[None, :])[0]), space.bounds, x0=x0,
-                               maxfun=global_budget * 4, seed=int(rng.integers(2 ** 31)),
-                               no_local_search=True, callback=lambda *a, **kw: ev.done)
+            _global_stage(ev, space, rng, method, pop, global_budget)
         global_best = ev.best[0]
         ev.budget = int(budget)
         local_best = None
         n_local = 0
         ev.stage = "local"
-        if local and not ev.best[0] < 0.0 and ev.history:
-            f_fs = fixed_step_robustness(model, prop, local_steps)
-            order = sorted(range(len(ev.history)), key=lambda i: ev.history[i][1])
-            picked: list[np.ndarray] = []
-            for i in order:
-                x = ev.history[i][0]
-                if all(np.linalg.norm(x - y) > 1e-6 for y in picked):
-                    picked.append(x)
-                if len(picked) >= local_starts:
-                    break
-            for x0 in picked:
-                if ev.runs >= ev.budget:
-                    break
-                x_loc, n = _local_search(f_fs, space, x0, prop)
-                n_local += n
-                if np.array_equal(x_loc, x0):  # no admissible improvement: its run is already known
-                    rho_loc = next(r for x, r, _ in ev.history if np.array_equal(x, x0))
-                else:
-                    rho_loc = float(ev(x_loc[None, :])[0])
-                local_best = rho_loc if local_best is None else min(local_best, rho_loc)
-                if ev.best[0] < 0.0:
-                    break
-        best_rho, best_x, _ = ev.best
-        if best_x is None:
+        if shoot and not ev.done and ev.history:
+            local_best, n_local = _shooting_stage(model, ev, space, prop, rng, local_starts, local_iterations,
+                                                  confirmer)
+        elif local and not ev.best[0] < 0.0 and ev.history:
+            local_best, n_local = _lbfgs_stage(model, ev, space, prop, local_starts, local_steps)
+        if ev.best[1] is None:
             raise ParameterError("no admissible start was simulated (is the budget too small?)")
+        chosen = confirmer.confirmed if confirmer is not None and confirmer.confirmed is not None else None
+        if chosen is not None:
+            best_x, check, stage = chosen
+        else:
+            best_x, stage = ev.best[1], ev.best_stage
+            check = None
         q_best, k_best = space.decode(best_x)
-        # Thin findings: how close do random nearby starts come (only for a counterexample).
+        if confirmer is not None and check is None:
+            check = confirmer.check(best_x, count=False)
+        if check is not None:
+            falsified = check.confirmed
+            rho = float(check.distance - check.confirm_tol) if not check.confirmed else -check.confirm_tol
+        else:
+            falsified = bool(ev.best[0] < 0.0)
+            rho = float(ev.best[0])
         nb = _neighbourhood(space, spec, ex, best_x, neighbourhood, neighbourhood_samples, rng) \
-            if best_rho < 0.0 else []
+            if falsified else []
     m_best = model if k_best == sc.k else model.with_k(k_best)
     tr = simulate(m_best, q_best, **prop.simulate_options(), **sim_opts)
     witness = sc.replace(positions=q_best, k=k_best, name=f"{sc.name}_falsify_{prop.name}",
-                         notes=_witness_notes(sc, prop, best_rho, seed))
+                         notes=_witness_notes(sc, prop, rho, seed, check))
     return FalsificationResult(
-        falsified=bool(best_rho < 0.0), robustness=float(best_rho), start=q_best, k=float(k_best),
+        falsified=bool(falsified), robustness=float(rho), start=q_best, k=float(k_best),
         scenario=witness, trajectory=tr, property=prop, space=space, runs=ev.runs, local_evaluations=n_local,
-        stage=ev.best_stage, global_method=method, global_best=float(global_best), local_best=local_best,
+        stage=stage, global_method=method, global_best=float(global_best), local_best=local_best,
         neighbourhood=nb, seconds=time.perf_counter() - t_start, budget=int(budget), seed=int(seed),
-        executor=ex.describe(), local_note=local_note)
+        executor=ex.describe(), local_note=local_note, search_robustness=float(ev.best[0]),
+        contact=None if check is None else check.to_dict(), start_robustness=start_rho,
+        near_misses=0 if confirmer is None else confirmer.near_misses,
+        confirmations=0 if confirmer is None else confirmer.count)
 
 
-def _witness_notes(sc: Scenario, prop: Property, rho: float, seed: int) -> str:
+class _Confirmer:
+    """Confirms nominal contacts by a tight re-integration (each confirmation costs 2 runs of the budget)."""
+
+    def __init__(self, model, space, prop, kinds, sim_opts):
+        self.model, self.space, self.prop, self.kinds = model, space, prop, kinds
+        self.confirmed: tuple[np.ndarray, Any, str] | None = None
+        self.near_misses = 0
+        self.count = 0
+        self.runs = 0
+
+    def check(self, x: np.ndarray, count: bool = True):
+        from .contact import confirm
+
+        q, k = self.space.decode(x)
+        m = self.model if k == self.model.scenario.k else self.model.with_k(k)
+        c = confirm(m, q, t_final=self.prop.t_final, kinds=self.kinds, nominal_tol=self.prop.contact_tol)
+        if count:
+            self.count += 1
+            self.runs += 2
+            if not c.confirmed:
+                self.near_misses += 1
+        return c
+
+    def offer(self, x: np.ndarray, stage: str) -> bool:
+        """Confirm a nominal violation at x; True if it is a confirmed contact."""
+        if self.confirmed is not None:
+            return True
+        c = self.check(x)
+        if c.confirmed:
+            self.confirmed = (x.copy(), c, stage)
+        return c.confirmed
+
+
+def _global_stage(ev, space, rng, method, pop, global_budget) -> None:
+    if method == "de":
+        init = space.sample(rng, min(pop, global_budget))
+        # Generations until the budget is spent (admissibility-penalised points cost no run, so
+        # the count is not known in advance: the evaluator's budget stops DE through the callback).
+        maxiter = max(1, 4 * global_budget // init.shape[0])
+        if init.shape[0] < 5:  # too small for DE: the random starts only
+            ev(init)
+        else:
+            differential_evolution(
+                lambda X: ev(np.asarray(X).T), space.bounds, init=init, maxiter=maxiter,
+                seed=int(rng.integers(2 ** 31)), polish=False, tol=0.0, atol=0.0,
+                vectorized=True, updating="deferred", callback=lambda *a, **kw: ev.done)
+    else:
+        x0 = space.sample(rng, 1)[0]
+        dual_annealing(lambda x: float(ev(x[None, :])[0]), space.bounds, x0=x0,
+                       maxfun=global_budget * 4, seed=int(rng.integers(2 ** 31)),
+                       no_local_search=True, callback=lambda *a, **kw: ev.done)
+
+
+def _distinct_best(ev, count: int) -> list[np.ndarray]:
+    order = sorted(range(len(ev.history)), key=lambda i: ev.history[i][1])
+    picked: list[np.ndarray] = []
+    for i in order:
+        x = ev.history[i][0]
+        if all(np.linalg.norm(x - y) > 1e-3 for y in picked):
+            picked.append(x)
+        if len(picked) >= count:
+            break
+    return picked
+
+
+def _shooting_stage(model, ev, space, prop, rng, local_starts, iterations, confirmer) -> tuple[float | None, int]:
+    """Near-miss shooting from the best global points, with restarts around stalled near misses."""
+    from .contact import TIGHT_ATOL, closest_approach
+    from .shooting import newton_step
+
+    sc = space.scenario
+    nx = sc.n_agents * sc.dim
+    step_cap = sc.d / 2
+    confirm_tol = 1e-9 * sc.R
+    local_best = None
+    n_sens = 0
+    queue = [(x, "local") for x in _distinct_best(ev, local_starts)]
+    used = [x for x, _ in queue]
+    restarts = 0
+    while not ev.done:
+        if not queue:
+            # budget left: the next best distinct points of the whole history (global and shooting runs)
+            fresh = [x for x in _distinct_best(ev, len(used) + local_starts)
+                     if all(np.linalg.norm(x - y) > 1e-3 for y in used)][:local_starts]
+            if not fresh:
+                fresh = list(space.sample(rng, local_starts))
+            queue = [(x, "local") for x in fresh]
+            used += fresh
+        x, stage = queue.pop(0)
+        prev = math.inf
+        best_here = (math.inf, x)
+        stalls = 0
+        for _ in range(iterations):
+            if ev.done:
+                break
+            q, k = space.decode(x)
+            m = model if k == sc.k else model.with_k(k)
+            try:
+                tr = simulate(m, q, t_final=prop.t_final, rtol=1e-8, atol=TIGHT_ATOL * 100, contact_tol=confirm_tol,
+                              stop_when_converged=True)
+            except (ParameterError, SingularityError):
+                break
+            ev.runs += 1
+            ap = closest_approach(tr, confirmer.kinds, passing=True)
+            dist = ap["distance"]
+            rho = dist - prop.contact_tol
+            ev.history.append((x.copy(), rho, tr.stop_reason))
+            if rho < ev.best[0]:
+                ev.best = (rho, x.copy(), tr.stop_reason)
+                ev.best_stage = stage
+            local_best = rho if local_best is None else min(local_best, rho)
+            if dist < best_here[0]:
+                best_here = (dist, x.copy())
+            if tr.contact is not None and tr.contact.get("kind") in confirmer.kinds:
+                if confirmer.offer(x, stage):
+                    ev.runs += 2
+                    return local_best, n_sens
+                ev.runs += 2
+            stalls = stalls + 1 if dist > 0.7 * prev else 0
+            if stalls >= 2:
+                break
+            prev = min(prev, dist)
+            dq = newton_step(m, tr, ap)
+            n_sens += 1
+            if dq is None or not np.all(np.isfinite(dq)):
+                break
+            nrm = float(np.linalg.norm(dq))
+            if nrm > step_cap:
+                dq *= step_cap / nrm
+            moved = False
+            for a in (1.0, 0.5, 0.25, 0.125):
+                xn = x.copy()
+                xn[:nx] = x[:nx] + a * dq
+                if space.violation(space.decode(xn)[0]) == 0.0 and _in_bounds(space, xn):
+                    x, moved = xn, True
+                    break
+            if not moved:
+                break
+        # restart around a stalled near miss: random starts at the scale of its miss distance
+        if best_here[0] < 0.05 * sc.d and restarts < 2 * local_starts and not ev.done:
+            restarts += 1
+            r = max(best_here[0], 1e-4)
+            v = rng.normal(size=nx)
+            xr = best_here[1].copy()
+            xr[:nx] += r * v / np.linalg.norm(v)
+            if space.violation(space.decode(xr)[0]) == 0.0:
+                queue.insert(0, (xr, "near-miss restart"))
+    return local_best, n_sens
+
+
+def _in_bounds(space, x) -> bool:
+    return all(lo - 1e-12 <= v <= hi + 1e-12 for v, (lo, hi) in zip(x, space.bounds))
+
+
+def _lbfgs_stage(model, ev, space, prop, local_starts, local_steps) -> tuple[float | None, int]:
+    """L-BFGS-B on the fixed-step RK4 robustness (AD gradients) from the best global points."""
+    f_fs = fixed_step_robustness(model, prop, local_steps)
+    local_best = None
+    n_local = 0
+    for x0 in _distinct_best(ev, local_starts):
+        if ev.runs >= ev.budget:
+            break
+        x_loc, n = _local_search(f_fs, space, x0, prop)
+        n_local += n
+        if np.array_equal(x_loc, x0):  # no admissible improvement: its run is already known
+            rho_loc = next(r for x, r, _ in ev.history if np.array_equal(x, x0))
+        else:
+            rho_loc = float(ev(x_loc[None, :])[0])
+        local_best = rho_loc if local_best is None else min(local_best, rho_loc)
+        if ev.best[0] < 0.0:
+            break
+    return local_best, n_local
+
+
+def _witness_notes(sc: Scenario, prop: Property, rho: float, seed: int, check=None) -> str:
     verdict = "violates" if rho < 0 else "is the closest to violating (not a violation)"
+    if check is not None:
+        verdict += f" ({check.text()})"
     return (f"Written by navsym falsify from scenario {sc.name} (seed {seed}): this start {verdict} the "
             f"{prop.name} property over [0, {prop.t_final:g}], robustness {rho:.6g} "
             f"(contact_tol {prop.contact_tol:g}). Reproduce with `navsym simulate` on this file.")
