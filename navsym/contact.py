@@ -13,8 +13,9 @@ a run can pass within 1e-3 and then converge.  :func:`confirm` decides what happ
    (root finding on the distance's derivative);
 3. the same is done at 100 times looser tolerances; the difference of the two minima is the
    error estimate (the looser run's error dominates it, so it over-estimates the tight run's);
-4. verdict ``contact`` when the tight run stops below ``confirm_tol`` (the distance reaches 0
-   within the integration error: a collision, the event the paper excludes), otherwise
+4. verdict ``contact`` when the tight run stops below ``confirm_tol`` and the looser run comes
+   within 1e-3 ``nominal_tol`` as well (the distance reaches 0 within the integration error: a
+   collision, the event the paper excludes), otherwise
    ``near miss`` with the true minimum distance, its time and error estimate, and how the tight
    run ended (e.g. converged).
 
@@ -265,6 +266,8 @@ def confirm(model, q0: Any, *, t_final: float = 20.0, kinds: tuple[str, ...] = (
     (tr, ca), (_, ca2) = runs
     stopped = tr.contact is not None and tr.contact.get("kind") in kinds
     err = abs(ca["distance"] - ca2["distance"])
+    # both runs must agree that the distance collapses (the looser one within 1e-3 nominal_tol)
+    stopped = stopped and ca2["distance"] < 1e-3 * nominal_tol
     if stopped:
         verdict, dist = "contact", min(ca["distance"], confirm_tol)
         c = tr.contact

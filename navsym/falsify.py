@@ -525,9 +525,10 @@ def _check_fields(d: dict) -> dict:
 
 # -- the search -----------------------------------------------------------------------------------------
 
-DEFAULT_BUDGET = 200
-"""Default simulations of a search (benchmarks/bench_falsify.py: the share of the known-violating
-cases found against the budget)."""
+DEFAULT_BUDGET = 400
+"""Default simulations of a search, by measurement (benchmarks/bench_falsify.py, 4 seeds x 3
+known-violating cases, measured under load): DE alone found 0/12 at budgets 100-400; DE + shooting
+found 10/12 at 100, 9/12 at 200 and 12/12 at 400."""
 DEFAULT_GLOBAL_SHARE = 0.25
 """Share of the budget for the global stage when the local stage shoots at near misses."""
 DEFAULT_LOCAL_STARTS = 6

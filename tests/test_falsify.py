@@ -35,22 +35,78 @@ def test_exact_headon_start_makes_contact(get_model):
     assert navsym.simulate(m).stop_reason == "converged"
 
 
-def test_headon_contact_is_falsified_and_reproduced(get_model):
-    sc = headon()
+def _independent_min_distance(sc, q0, t_final=20.0):
+    """Smallest pair distance of an independent integration: scipy DOP853 (rtol 1e-12) on the
+    interpreted model's u, stopped by a terminal event at distance 1e-7."""
+    from scipy.integrate import solve_ivp
+
+    m = navsym.build_model(sc, backend="interpreted")
+    N, n = sc.n_agents, sc.dim
+    iu, ju = np.triu_indices(N, 1)
+
+    def dist(t, x):
+        Q = x.reshape(N, n)
+        return float(np.min(np.linalg.norm(Q[iu] - Q[ju], axis=1)))
+
+    def ev(t, x):
+        return dist(t, x) - 1e-7
+    ev.terminal = True
+
+    def rhs(t, x):
+        try:
+            return m.u(x.reshape(N, n)).ravel()
+        except navsym.SingularityError:
+            return np.zeros_like(x)
+    sol = solve_ivp(rhs, (0.0, t_final), np.asarray(q0, float).ravel(), method="DOP853", rtol=1e-12, atol=1e-14,
+                    events=ev, dense_output=True)
+    if sol.status == 1:
+        return dist(0.0, sol.y[:, -1]), True
+    from scipy.optimize import minimize_scalar
+
+    ts = np.linspace(0.0, sol.t[-1], 20001)
+    vals = [dist(t, sol.sol(t)) for t in ts]
+    i = int(np.argmin(vals))
+    lo, hi = ts[max(0, i - 1)], ts[min(len(ts) - 1, i + 1)]
+    r = minimize_scalar(lambda t: dist(t, sol.sol(t)), bounds=(lo, hi), method="bounded",
+                        options={"xatol": 1e-15})
+    return min(vals[i], float(r.fun)), False
+
+
+def test_headon_swap_is_falsified_on_the_whole_workspace_with_defaults(get_model):
+    sc = headon()                                          # its own start passes (a lateral offset)
     m = get_model(sc)
-    res = falsify(m, "collision", SearchSpace(sc, around=0.06), budget=60, seed=3)
+    own = navsym.contact.confirm(m, sc.positions)
+    assert own.verdict == "clear" and own.distance > 0.02
+    res = falsify(m, "collision", seed=0)                  # defaults: whole workspace, default budget
     assert res.falsified and res.robustness < 0
-    assert res.runs <= 60
-    assert res.trajectory.stop_reason == "contact"
-    # The written scenario reproduces the contact with a fresh simulation.
+    assert res.stage != "scenario start" and res.start_robustness is not None and res.start_robustness > 0
+    assert res.contact["verdict"] == "contact" and res.runs <= res.budget
+    # The confirmed run makes contact under an independent tight integration (scipy DOP853).
+    dmin, stopped = _independent_min_distance(sc, res.start)
+    assert dmin < 1e-6
+    # The written scenario reproduces it with a fresh simulation.
     again = navsym.Scenario.from_toml(res.scenario.to_toml())
     assert np.array_equal(again.positions, res.start)
-    tr = navsym.simulate(navsym.build_model(again, backend="interpreted"))
-    assert tr.stop_reason == "contact"
-    # Thin finding: nearby starts are reported (how many still violate, how close they come).
+    assert navsym.simulate(navsym.build_model(again, backend="interpreted")).stop_reason == "contact"
     assert res.neighbourhood and all(nb["samples"] > 0 for nb in res.neighbourhood)
-    d = res.to_dict()
-    assert d["falsified"] is True and len(d["start"]) == 2 and len(d["start"][0]) == 2
+
+
+def test_near_miss_is_reported_as_a_near_miss(get_model):
+    # The 2-edge triangle at k = 1.2, 1e-7 off its invariant line: the nominal run (rtol 1e-6,
+    # contact_tol 1e-3) stops with a "contact"; the true minimum distance is ~3.3e-5.
+    from proofs_check.closed_loop import _invariant_line_start
+
+    sc = navsym.load_scenario("triangle_k1.2")
+    m = get_model(sc)
+    q = _invariant_line_start(sc)
+    q[1, 1] += 1e-7
+    assert navsym.simulate(m, q).stop_reason == "contact"
+    c = navsym.contact.confirm(m, q)
+    assert c.verdict == "near miss" and not c.confirmed
+    dmin, stopped = _independent_min_distance(sc, q, t_final=3.0)
+    assert not stopped and 1e-5 < dmin < 1e-4
+    assert abs(c.distance - dmin) < 1e-3 * dmin + c.error + 1e-9
+    assert "near miss" in c.text() and f"{c.distance:.4g}" in c.text()
 
 
 def test_holding_property_is_not_falsified(get_model):
@@ -66,11 +122,11 @@ def test_holding_property_is_not_falsified(get_model):
 
 
 def test_k_range_is_searched(get_model):
-    sc = headon(k=1.5, dy=0.0)
+    sc = headon(k=1.5)
     m = get_model(sc)
-    space = SearchSpace(sc, around=0.01, k_range=(1.0, 1.5))
-    res = falsify(m, "collision", space, budget=20, seed=0, neighbourhood=())
-    assert res.falsified and 1.0 <= res.k <= 1.5
+    res = falsify(m, "collision", SearchSpace(sc, k_range=(1.0, 1.5)), budget=200, seed=0, neighbourhood=())
+    assert res.search_robustness < 0 and 1.0 <= res.k <= 1.5   # a nominal contact at a searched k
+    assert res.falsified or (res.near_miss and res.contact["distance"] < 1e-6)
     assert res.scenario.k == res.k
 
 
@@ -96,7 +152,7 @@ def test_cli_falsify_writes_a_reproducible_start(tmp_path, cache_dir, monkeypatc
     f = tmp_path / "headon.toml"
     f.write_text(headon().to_toml())
     monkeypatch.setenv("NAVSYM_CACHE_DIR", cache_dir)
-    r = _cli("falsify", str(f), "--property", "collision", "--around", "0.06", "--budget", "60", "--seed", "3",
+    r = _cli("falsify", str(f), "--property", "collision", "--seed", "0",
              "--workers", "1", "--out", str(tmp_path / "out"), "--no-animation", "--json", cwd=tmp_path)
     assert r.returncode == 1, r.stderr
     d = json.loads(r.stdout)

@@ -1,7 +1,8 @@
 """``navsym falsify SCENARIO --property P``: search for a start whose closed-loop run violates P.
 
-Exit status: 1 falsified (a simulated counterexample), 3 not falsified within the budget
-(undecided: never "verified"), 2 bad input.
+Exit status: 1 falsified (a counterexample; for collision / workspace a contact confirmed by a
+tight re-integration), 3 not falsified within the budget (undecided: never "verified"; a near
+miss is not falsified), 2 bad input.
 """
 
 from __future__ import annotations
@@ -10,7 +11,7 @@ import argparse
 from pathlib import Path
 
 from ..errors import ParameterError
-from ..falsify import GLOBAL_METHODS, SearchSpace, falsify
+from ..falsify import DEFAULT_BUDGET, GLOBAL_METHODS, SearchSpace, falsify
 from ..model import build_model
 from ..properties import PROPERTIES, make_property
 from . import _common
@@ -51,12 +52,17 @@ def write_run(tr, out_dir: Path, stem: str, animate: bool) -> list[str]:
 
 
 def register(sub: argparse._SubParsersAction) -> None:
-    p = sub.add_parser("falsify", help="search starts (and k) for a run violating a closed-loop property")
+    p = sub.add_parser("falsify", help="search starts (and k) for a run violating a closed-loop property",
+                       description="Search starts (and k) for a run violating a closed-loop property. Exit status: "
+                                   "1 falsified (a confirmed counterexample), 3 not falsified within the budget "
+                                   "(undecided), 2 bad input.")
     _common.add_scenario_argument(p)
     p.add_argument("--property", required=True, choices=tuple(PROPERTIES), help="the property to falsify")
     p.add_argument("--k-range", type=float, nargs=2, metavar=("A", "B"), default=None,
                    help="also search k in [A, B]")
-    p.add_argument("--budget", type=int, default=200, help="adaptive simulations of the search (default 200)")
+    p.add_argument("--budget", type=int, default=DEFAULT_BUDGET,
+                   help=f"adaptive simulations of the search (default {DEFAULT_BUDGET}, chosen by "
+                        "benchmarks/bench_falsify.py)")
     p.add_argument("--around", type=float, default=None, metavar="SCALE",
                    help="search the scenario's start +- SCALE per coordinate (default: the whole workspace)")
     p.add_argument("--clearance", type=float, default=None,
