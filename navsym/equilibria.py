@@ -15,8 +15,9 @@ Classification by the eigenvalues of ``jac_u`` (the linearisation of q' = u(q)):
   together, ``jac_u`` maps the n translation directions to 0, and the remaining eigenvalues are
   those of Q^T jac_u Q with Q an orthonormal basis of their complement (the block triangular
   form in the basis [translations, Q]);
-* ``stable``: every remaining real part < -tol; ``unstable``: all > tol; ``saddle``: both signs,
-  none within tol; ``degenerate``: some |real part| <= tol (tol = 1e-7 max |lambda|).
+* ``stable``: every remaining real part < -tol; ``unstable``: all > tol; ``saddle``: some > tol
+  and not all (whatever the others are: a positive real eigenvalue makes it unstable);
+  ``degenerate``: none > tol and some |real part| <= tol (tol = 1e-7 max |lambda|).
 
 For stable equilibria the basin is estimated by simulation: random starts at a few distances
 from the point, and the share that comes back to it (evidence, sampling).
@@ -117,7 +118,9 @@ class EquilibriaResult:
         sc = self.scenario
         lines = [f"equilibria of {sc.name} (k = {sc.k:g}) other than the formation: {len(self.equilibria)} found "
                  f"from {self.starts} starts + stalled run ends ({self.tried} tried: "
-                 f"{self.converged_to_formation} reached the formation, {self.failed} did not converge) in "
+                 f"{self.converged_to_formation} reached the formation, "
+                 f"{self.tried - self.converged_to_formation - self.failed} reached a non-formation equilibrium, "
+                 f"{self.failed} did not converge) in "
                  f"{self.seconds:.3g} s; residual ||u|| < {self.residual_tol:g}"]
         for idx, e in enumerate(self.equilibria):
             re = np.sort(e.eigenvalues.real)
@@ -159,14 +162,16 @@ def classify(model: NavModel, q: np.ndarray, tol: float = 1e-7) -> tuple[np.ndar
     eig = np.linalg.eigvals(J)
     scale = max(1e-300, float(np.max(np.abs(eig)))) if eig.size else 1.0
     re = eig.real
-    if np.any(np.abs(re) <= tol * scale):
-        kind = "degenerate"
-    elif np.all(re < 0):
+    pos = re > tol * scale
+    neg = re < -tol * scale
+    # a positive real part decides "unstable"/"saddle" whatever the near-zero ones are;
+    # "degenerate" only when no eigenvalue is clearly positive and some is near zero
+    if np.any(pos):
+        kind = "unstable" if np.all(pos) else "saddle"
+    elif np.all(neg):
         kind = "stable"
-    elif np.all(re > 0):
-        kind = "unstable"
     else:
-        kind = "saddle"
+        kind = "degenerate"
     return eig[np.argsort(eig.real)], kind, removed
 
 

@@ -98,8 +98,23 @@ def test_cli_equilibria_json(tmp_path, cache_dir):
     r = subprocess.run([sys.executable, "-m", "navsym.cli", "equilibria", "triangle", "--starts", "10", "--json",
                         "--out", str(tmp_path / "eq")], capture_output=True, text=True, cwd=tmp_path,
                        env={**__import__("os").environ, "NAVSYM_CACHE_DIR": cache_dir})
-    assert r.returncode == 0, r.stderr
     d = json.loads(r.stdout)
+    assert r.returncode == (1 if d["equilibria"] else 0), r.stderr  # 1: non-formation equilibria found
     for e in d["equilibria"]:
         assert set(e) >= {"configuration", "phi", "gamma_d", "residual", "eigenvalues", "kind"}
     assert (tmp_path / "eq" / "equilibria.json").exists()
+
+
+def test_positive_real_eigenvalue_is_never_degenerate():
+    from navsym import equilibria as eqm
+
+    class M:  # a model stub whose jac_u has eigenvalues 1, 0 and -1
+        class scenario:
+            n_agents, dim, n_obstacles, R, d = 3, 1, 1, 1.0, 0.2
+
+        @staticmethod
+        def jac_u(q):
+            return np.diag([1.0, 0.0, -1.0])
+
+    _, kind, _ = eqm.classify(M, np.zeros((3, 1)))
+    assert kind == "saddle"

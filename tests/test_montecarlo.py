@@ -89,8 +89,8 @@ def test_cli_montecarlo_json(tmp_path, cache_dir):
     r = subprocess.run([sys.executable, "-m", "navsym.cli", "montecarlo", "diamond", "--runs", "6", "--workers", "1",
                         "--json", "--out", str(tmp_path / "mc")], capture_output=True, text=True, cwd=tmp_path,
                        env={**os.environ, "NAVSYM_CACHE_DIR": cache_dir})
-    assert r.returncode == 0, r.stderr
     d = json.loads(r.stdout)
+    assert r.returncode == (0 if d["converged"] == 6 else 1), r.stderr
     assert d["runs"] == 6
     assert sum(d[k] for k in ("converged", "contact", "stalled", "left_workspace", "failed")) == 6
     assert (tmp_path / "mc" / "hist_min_distance.png").exists()

@@ -58,7 +58,8 @@ def load_closed_loop() -> dict | None:
         mod = importlib.import_module("proofs_check.closed_loop")
     except ImportError:
         return None
-    return mod.run_all()
+    # the runs only: the equilibria come from navsym.find_equilibria (equilibria_results)
+    return {"runs": mod.runs(n_perturbed=4), "equilibria": [], "strength": "evidence (numerical integration)"}
 
 
 def closed_loop_records(cl: dict | None) -> list[dict]:
@@ -92,29 +93,86 @@ def closed_loop_records(cl: dict | None) -> list[dict]:
         explanation=f"navsym.simulate (adaptive Dormand-Prince, contact decided on each step's path); the closest "
                     f"encounter from a stored start is {closest['scenario']} at k = {closest['k']:g}.",
         module="proofs_check.closed_loop", evidence={"runs": cl["runs"]})
-    eqs = [e for row in cl["equilibria"] for e in row["equilibria"]]
-    stable = [e for e in eqs if e["n_unstable"] == 0]
-    eq_txt = "; ".join(f"{row['scenario']} k = {row['k']:g}: {len(row['equilibria'])} (max real parts "
-                       + ", ".join(f"{e['max real part']:.3g}" for e in row["equilibria"]) + ")"
-                       for row in cl["equilibria"])
-    conv = verdict(
+    conv = convergence_verdict(equilibria_results(builtin_scenarios()))
+    return [ca.to_dict(), conv.to_dict()]
+
+
+EQUILIBRIA_STARTS = 50
+"""Random starts per built-in of the audit's equilibrium search: the default of `navsym equilibria`."""
+
+
+def equilibria_results(names: list[str]) -> list:
+    """navsym.find_equilibria on each built-in at its own k (the same search as ``navsym equilibria``)."""
+    from ..equilibria import find_equilibria
+    from ..model import build_model
+
+    return [find_equilibria(build_model(load_scenario(n)), EQUILIBRIA_STARTS, seed=0, basin_radii=())
+            for n in names]
+
+
+def convergence_verdict(results: list):
+    """The convergence claim judged from equilibrium searches (navsym.equilibria.EquilibriaResult list).
+
+    A stable equilibrium other than the formation has an open basin that never reaches the
+    formation: it refutes almost global convergence for that scenario (evidence: the equilibrium
+    and its eigenvalues are computed in floating point; ``certified`` is the hook for a rigorous
+    existence-and-stability proof, None until one is attached).
+    """
+    from derivations.verdict import Check, verdict
+
+    rows, stable_rows = [], []
+    for res in results:
+        sc = res.scenario
+        kinds: dict[str, int] = {}
+        for e in res.equilibria:
+            kinds[e.kind] = kinds.get(e.kind, 0) + 1
+        stable = [e for e in res.equilibria if e.kind == "stable"]
+        row = {"scenario": sc.name, "k": float(sc.k), "starts": res.starts, "found": len(res.equilibria),
+               "kinds": kinds, "certified": None,
+               "equilibria": [{"kind": e.kind, "phi": float(e.phi), "gamma_d": float(e.gamma_d),
+                               "max real part": float(np.max(e.eigenvalues.real)),
+                               "eigenvalues": [[float(z.real), float(z.imag)] for z in e.eigenvalues],
+                               "q": e.configuration.tolist()} for e in res.equilibria]}
+        rows.append(row)
+        if stable:
+            stable_rows.append((row, stable))
+    desc = "; ".join(
+        f"{r['scenario']} k = {r['k']:g}: {r['found']} from {r['starts']} starts ("
+        + (", ".join(f"{v} {kd}" for kd, v in sorted(r["kinds"].items())) or "none") + ")"
+        for r in rows)
+    if stable_rows:
+        names = ", ".join(r["scenario"] for r, _ in stable_rows)
+        detail = "; ".join(
+            f"{r['scenario']}: " + ", ".join(f"phi {e.phi:.4g}, max Re(eig) {float(np.max(e.eigenvalues.real)):.3g}"
+                                              for e in st) for r, st in stable_rows)
+        correct = (f"phi non-increasing gives convergence to the largest invariant set in {{S = 0}}; navsym equilibria "
+                   f"finds stable equilibria other than the formation ({detail}), each with an open basin that never "
+                   f"reaches the formation: almost global convergence is refuted for {names} (evidence: floating-point "
+                   f"equilibria and eigenvalues). All found: {desc}")
+        refutes = [Check(f"stable non-formation equilibria found ({names})", True, "evidence")]
+        cex = {"scenario": stable_rows[0][0]["scenario"], "q": stable_rows[0][1][0].configuration.tolist(),
+               "phi": float(stable_rows[0][1][0].phi),
+               "eigenvalues": [[float(z.real), float(z.imag)] for z in stable_rows[0][1][0].eigenvalues]}
+    else:
+        n = sum(r["found"] for r in rows)
+        correct = ("phi non-increasing gives convergence to the largest invariant set in {S = 0}, which contains "
+                   f"equilibria other than the formation: {desc}. "
+                   + ("None found is stable (each has an eigenvalue with positive real part), so the evidence refutes "
+                      "convergence from every start but is consistent with almost global convergence (not a proof)"
+                      if n else "none was found (evidence, not a proof that there are none)"))
+        refutes = [Check("non-formation equilibria found (navsym equilibria)", True, "evidence")] if n else None
+        cex = None
+    return verdict(
         "convergence: what S = 0 contains (LaSalle)", "Prop. IV.3, Sec. VI",
         paper=("if the inner products are positive, phi decreases monotonically, 'implying that the system will "
-               "eventually reach its desired configuration' (proof of Prop. IV.3)"),
-        correct=("phi non-increasing gives convergence to the largest invariant set in {S = 0}, which contains "
-                 f"equilibria of the decentralized flow other than the formation: {eq_txt}. "
-                 + (f"{len(stable)} of them have no unstable eigenvalue" if stable else
-                    "every one found has an eigenvalue with positive real part (a saddle), so the evidence refutes "
-                    "convergence from every start but is consistent with the abstract's 'almost global' (not a "
-                    "proof of it)")),
-        refutes=[Check("equilibria with gamma_d > 0 and |u| < 1e-9 found (IPOPT + Newton)", bool(eqs), "evidence")],
-        counterexample=({"scenario": cl["equilibria"][0]["scenario"], **{k: eqs[0][k] for k in
-                         ("q", "gamma_d", "|u|", "max real part", "n_unstable")}} if eqs else None),
-        explanation="IPOPT on ||u||^2 / (gamma_d + 1e-3) from seeded starts, Newton refinement on u = 0, "
-                    "eigenvalues of du/dq; not exhaustive (evidence). For k > 2 the Prop. IV.3 family "
-                    "(derivations.prop_iv3_family) has an equilibrium at V/X = 1.",
-        module="proofs_check.closed_loop", evidence={"equilibria": cl["equilibria"]})
-    return [ca.to_dict(), conv.to_dict()]
+               "eventually reach its desired configuration' (proof of Prop. IV.3); the abstract claims almost global "
+               "convergence"),
+        correct=correct, refutes=refutes, counterexample=cex,
+        holds=None if refutes else [Check("no non-formation equilibrium found (not a proof)", True, "evidence")],
+        explanation=(f"navsym.find_equilibria (Levenberg-Marquardt with the AD Jacobian from {EQUILIBRIA_STARTS} "
+                     "random starts and the ends of stalled runs, Newton refinement, eigenvalues of du/dq) on every "
+                     "built-in at its own k; the same search as `navsym equilibria`. Not exhaustive (evidence)."),
+        module="navsym.equilibria", evidence={"equilibria": rows})
 
 
 _FIELDS = ("positions", "edges", "obstacles", "R", "d", "k", "K", "lam")

@@ -1,6 +1,7 @@
 """``navsym equilibria SCENARIO``: equilibria u(q) = 0 other than the formation, classified.
 
-Exit status 0 (a search result: evidence, not a verdict), 2 bad input.
+Exit status 0 no equilibrium other than the formation found, 1 non-formation equilibria found
+(evidence), 2 bad input.
 """
 
 from __future__ import annotations
@@ -16,7 +17,9 @@ from .falsify import positive_int
 
 
 def register(sub: argparse._SubParsersAction) -> None:
-    p = sub.add_parser("equilibria", help="find equilibria u(q) = 0 other than the formation and classify them")
+    p = sub.add_parser("equilibria", help="find equilibria u(q) = 0 other than the formation and classify them",
+                       description="Find equilibria u(q) = 0 other than the formation and classify them. Exit "
+                                   "status: 0 none found, 1 non-formation equilibria found, 2 bad input.")
     _common.add_scenario_argument(p)
     p.add_argument("--starts", default=50, type=_common.count,
                    help="random collision-free starts of the search for equilibria, u = 0 (default 50)")
@@ -61,4 +64,4 @@ def run(args: argparse.Namespace) -> int:
         text = res.summary_text()
         _common.write_results(out_dir, "equilibria", d, text)
     _common.print_results(args, d, text, staged.final)
-    return 0
+    return 1 if res.equilibria else 0

@@ -1,6 +1,7 @@
 """``navsym montecarlo SCENARIO --runs N``: outcome shares of random collision-free starts.
 
-Exit status 0 (sampling evidence, not a verdict), 2 bad input.
+Exit status 0 every run converged, 1 contacts, stalls, departures or failed runs found
+(sampling evidence), 2 bad input.
 """
 
 from __future__ import annotations
@@ -21,7 +22,9 @@ HISTOGRAMS = ("hist_t_converged", "hist_min_distance", "hist_phi_rise")
 
 def register(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("montecarlo", help="simulate random collision-free starts; outcome shares with Wilson "
-                       "intervals")
+                       "intervals", description="Simulate random collision-free starts; outcome shares with Wilson "
+                       "intervals. Exit status: 0 every run converged, 1 contacts, stalls, departures or failed runs "
+                       "found, 2 bad input.")
     _common.add_scenario_argument(p)
     p.add_argument("--runs", type=int, required=True, help="number of random starts")
     p.add_argument("--seed", type=_common.count, default=0,
@@ -75,7 +78,7 @@ def run(args: argparse.Namespace) -> int:
         text = res.summary_text()
         _common.write_results(out_dir, "montecarlo", d, text)
     _common.print_results(args, d, text, staged.final)
-    return 0
+    return 0 if res.counts["converged"] == res.runs else 1
 
 
 def _histograms(res, out_dir: Path) -> None:

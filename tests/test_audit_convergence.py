@@ -1,0 +1,39 @@
+"""The audit's convergence entry is computed from the equilibrium search, not written."""
+
+from __future__ import annotations
+
+import numpy as np
+
+import navsym
+from navsym.commands import audit
+from navsym.equilibria import EquilibriaResult, Equilibrium
+
+
+def _result(kinds: list[str]) -> EquilibriaResult:
+    sc = navsym.load_scenario("diamond")
+    eqs = []
+    for j, kind in enumerate(kinds):
+        re = [-1.0, -0.5] if kind == "stable" else [-1.0, 0.3]
+        eqs.append(Equilibrium(configuration=sc.positions + 0.01 * j, phi=0.1 + j, gamma_d=0.2, residual=1e-12,
+                               eigenvalues=np.array(re, dtype=complex), kind=kind, translation_removed=False))
+    return EquilibriaResult(scenario=sc, equilibria=eqs, starts=13, tried=13, converged_to_formation=11,
+                            failed=0, residual_tol=1e-10, seconds=0.0, seed=0)
+
+
+def test_convergence_entry_follows_the_equilibria(monkeypatch):
+    saddles = audit.convergence_verdict([_result(["saddle", "saddle"])]).to_dict()
+    stable = audit.convergence_verdict([_result(["saddle", "stable"])]).to_dict()
+    assert "consistent with almost global convergence" in saddles["correct"]
+    assert "consistent with almost global" not in stable["correct"]
+    assert "refuted for diamond" in stable["correct"] and "max Re(eig) -0.5" in stable["correct"]
+    assert stable["counterexample"]["phi"] == 1.1
+    # closed_loop_records uses the search's results (monkeypatched here), not a template
+    monkeypatch.setattr(audit, "equilibria_results", lambda names: [_result(["stable"])])
+    cl = {"runs": [{"scenario": "diamond", "k": 2.0, "contact_run": None, "n_runs": 1, "n_converged": 1,
+                    "n_phi_not_monotone": 0,
+                    "stored start run": {"stop_reason": "converged", "min inter-agent distance": 0.2}}],
+          "equilibria": []}
+    conv = audit.closed_loop_records(cl)[1]
+    assert "refuted for diamond" in conv["correct"]
+    monkeypatch.setattr(audit, "equilibria_results", lambda names: [_result(["saddle"])])
+    assert "consistent with almost global" in audit.closed_loop_records(cl)[1]["correct"]
