@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import numpy as np
+import pytest
 
 import navsym
 from navsym.commands import audit
@@ -37,3 +38,30 @@ def test_convergence_entry_follows_the_equilibria(monkeypatch):
     assert "refuted for diamond" in conv["correct"]
     monkeypatch.setattr(audit, "equilibria_results", lambda names: [_result(["saddle"])])
     assert "consistent with almost global" in audit.closed_loop_records(cl)[1]["correct"]
+
+
+@pytest.mark.slow
+def test_stable_equilibrium_is_proved_in_arb_and_a_saddle_is_not(get_model):
+    from navsym.equilibrium_proof import prove_stable_equilibrium
+
+    m = get_model("diamond")
+    res = navsym.find_equilibria(m, 50, seed=0, basin_radii=())
+    stable = [e for e in res.equilibria if e.kind == "stable"]
+    others = [e for e in res.equilibria if e.kind != "stable"]
+    assert stable and others
+    # independent check of the floating-point classification: numpy eigenvalues of a central
+    # finite-difference Jacobian of u
+    for e in stable:
+        q = e.configuration
+        h = 1e-6
+        J = np.column_stack([(m.u(q + h * v.reshape(q.shape)) - m.u(q - h * v.reshape(q.shape))).ravel() / (2 * h)
+                             for v in np.eye(q.size)])
+        assert np.max(np.linalg.eigvals(J).real) < 0
+        assert prove_stable_equilibrium(m, q).status == "proved"
+    for e in others:
+        assert prove_stable_equilibrium(m, e.configuration).status == "undecided"
+    # a box that holds no equilibrium is not "proved"
+    moved = stable[0].configuration + 1e-4
+    assert prove_stable_equilibrium(m, moved).status == "undecided"
+    v = audit.convergence_verdict([res]).to_dict()
+    assert v["strength"].startswith("refutation") and "proved in arb" in v["correct"]

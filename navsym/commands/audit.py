@@ -110,13 +110,15 @@ def equilibria_results(names: list[str]) -> list:
             for n in names]
 
 
-def convergence_verdict(results: list):
+def convergence_verdict(results: list, prove: bool = True):
     """The convergence claim judged from equilibrium searches (navsym.equilibria.EquilibriaResult list).
 
     A stable equilibrium other than the formation has an open basin that never reaches the
     formation: it refutes almost global convergence for that scenario (evidence: the equilibrium
     and its eigenvalues are computed in floating point; ``certified`` is the hook for a rigorous
-    existence-and-stability proof, None until one is attached).
+    existence-and-stability proof, None until one is attached).  With ``prove`` each stable one is
+    put to :func:`navsym.equilibrium_proof.prove_stable_equilibrium` (Krawczyk and Lyapunov in
+    arb); a proved one makes the refutation a proof.
     """
     from derivations.verdict import Check, verdict
 
@@ -127,12 +129,20 @@ def convergence_verdict(results: list):
         for e in res.equilibria:
             kinds[e.kind] = kinds.get(e.kind, 0) + 1
         stable = [e for e in res.equilibria if e.kind == "stable"]
+        proofs = {}
+        if stable and prove:
+            from ..equilibrium_proof import prove_stable_equilibrium
+            from ..model import build_model
+
+            m = build_model(sc)
+            proofs = {id(e): prove_stable_equilibrium(m, e.configuration).to_dict() for e in stable}
         row = {"scenario": sc.name, "k": float(sc.k), "starts": res.starts, "found": len(res.equilibria),
                "kinds": kinds, "certified": None,
                "equilibria": [{"kind": e.kind, "phi": float(e.phi), "gamma_d": float(e.gamma_d),
                                "max real part": float(np.max(e.eigenvalues.real)),
                                "eigenvalues": [[float(z.real), float(z.imag)] for z in e.eigenvalues],
-                               "q": e.configuration.tolist()} for e in res.equilibria]}
+                               "q": e.configuration.tolist(), "proof": proofs.get(id(e))} for e in res.equilibria]}
+        row["proved stable"] = sum(1 for p in proofs.values() if p["status"] == "proved")
         rows.append(row)
         if stable:
             stable_rows.append((row, stable))
@@ -145,11 +155,16 @@ def convergence_verdict(results: list):
         detail = "; ".join(
             f"{r['scenario']}: " + ", ".join(f"phi {e.phi:.4g}, max Re(eig) {float(np.max(e.eigenvalues.real)):.3g}"
                                               for e in st) for r, st in stable_rows)
+        n_proved = sum(r["proved stable"] for r, _ in stable_rows)
+        strength = (f"proof: {n_proved} of them proved in arb (Krawczyk existence in a box of radius 1e-8, "
+                    "gamma_d > 0, Lyapunov stability by interval Cholesky)" if n_proved else
+                    "evidence: floating-point equilibria and eigenvalues; no arb proof succeeded")
         correct = (f"phi non-increasing gives convergence to the largest invariant set in {{S = 0}}; navsym equilibria "
                    f"finds stable equilibria other than the formation ({detail}), each with an open basin that never "
-                   f"reaches the formation: almost global convergence is refuted for {names} (evidence: floating-point "
-                   f"equilibria and eigenvalues). All found: {desc}")
-        refutes = [Check(f"stable non-formation equilibria found ({names})", True, "evidence")]
+                   f"reaches the formation: almost global convergence is refuted for {names} ({strength}). "
+                   f"All found: {desc}")
+        refutes = [Check(f"stable non-formation equilibrium proved in arb ({names})", True, "proof")] if n_proved \
+            else [Check(f"stable non-formation equilibria found ({names})", True, "evidence")]
         cex = {"scenario": stable_rows[0][0]["scenario"], "q": stable_rows[0][1][0].configuration.tolist(),
                "phi": float(stable_rows[0][1][0].phi),
                "eigenvalues": [[float(z.real), float(z.imag)] for z in stable_rows[0][1][0].eigenvalues]}
