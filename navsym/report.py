@@ -232,12 +232,39 @@ def run_verify(scenario: Scenario, out: Path, settings: VerifySettings | None = 
     step("lemma checks (proofs_check)", 0.9)
     data["lemmas"] = [] if lemma_checks is None else lemma_checks(
         scenario, epsilon=region.epsilon, delta=delta, samples=s["lemma_samples"], seed=s["seed"], model=model)
+    _decide_lemmas(data["lemmas"], scenario)
     times["lemmas"] = time.perf_counter() - t
     data["seconds"] = {key: round(v, 2) for key, v in times.items()}  # no 17-digit floats in the report
     step("writing the report", 0.98)
     paths = write_report(out, data, figs, scenario, chk, kb, kb_g)
     data["report"] = {k: str(v) for k, v in paths.items()}
     return data
+
+
+def _decide_lemmas(rows: list[dict], scenario: Scenario) -> None:
+    """Each row's decision at a stated tolerance and the audit's verdict on its general statement
+    (navsym.decisions); ``holds`` becomes "not a failure" (rounding and the formation set included)."""
+    from .decisions import FAILING, REL_TOL, audit_statuses, decide_row
+
+    audit = audit_statuses(r.get("equation") for r in rows)
+    for r in rows:
+        r["decision"] = decide_row(r, scenario.d)
+        r["tolerance"] = f"relative {REL_TOL:g} of max(|value|, |bound|)"
+        r["holds"] = r["decision"] not in FAILING and r["decision"] != "undecided"
+        st = audit.get(r.get("equation"))
+        if st is not None:
+            r["audit"] = {"status": st[0], "claim": st[1]}
+
+
+def _audit_cell(r: dict) -> str:
+    a = r.get("audit")
+    if not a:
+        return ""
+    words = {"false": "refuted by the audit", "holds_with_correction": "holds only with a correction (audit)",
+             "holds": "holds (audit)", "unclear": "undecided (audit)"}[a["status"]]
+    if a["status"] != "holds" and r.get("holds"):
+        words += ": this row checks the printed statement at this scenario only"
+    return f"{words} ({a['claim']})"
 
 
 def _fmt(v: Any, digits: int = 4) -> str:
@@ -395,9 +422,13 @@ def _markdown(data: dict[str, Any], figs: dict[str, Path], sc: Scenario, chk: Ch
     L += ["", f"![violations as k grows]({figs['kbound_trail'].name})", "",
           f"![worst configurations of the k search]({figs['kbound_worst'].name})", ""]
     L += ["## 4. Lemma checks (optimised values against the printed bounds)", ""]
-    L += _table(["equation", "claim", "optimised value", "bound", "holds", "attained at"],
-                [[r["equation"], r["claim"], r["value"], r["bound"], r["holds"],
+    L += _table(["equation", "claim", "optimised value", "bound", "decision", "the general statement",
+                 "attained at"],
+                [[r["equation"], r["claim"], r["value"], r["bound"], r.get("decision", r["holds"]), _audit_cell(r),
                   _config(np.atleast_2d(r["configuration"]))] for r in data["lemmas"]])
+    L += ["", "Decisions: 'holds (rounding)' is a shortfall within a relative 1e-12 of the quantity's scale "
+              "(round-off, not a violation); 'zero at the formation set' is a strict positivity claim met with 0 "
+              "where the quantity vanishes identically (outside the claim); 'fails' is a genuine violation.", ""]
     L += ["", "## Settings and timings", "", "```", json.dumps(jsonable({"settings": data["settings"],
                                                                          "seconds": data["seconds"]}), indent=1),
           "```", ""]

@@ -36,5 +36,6 @@ def check(model: NavModel, epsilon: float, delta: float, samples: int = 2048, se
             "equation": "(22)-(23)", "kind": "minimum", "agent": a["agent"], "value": a["min_P"],
             "bound": 0.0, "holds": not a["P_negative"], "configuration": a["configuration"].tolist(), "k": k,
             "region": {**region.to_dict(), "description": region.describe(sc)}, "details": {"source": a["source"]},
+            "gamma_d": float(model.gamma_d(a["configuration"])),
         })
     return out

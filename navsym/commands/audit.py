@@ -45,9 +45,14 @@ def load_evidence(scenario_names: list[str]) -> list[dict] | None:
     run_all = getattr(mod, "run_all", None)
     if run_all is None:
         return None
+    from ..decisions import FAILING, decide_row
+
     out = []
     for name in scenario_names:
-        for rec in run_all(load_scenario(name)):
+        sc = load_scenario(name)
+        for rec in run_all(sc):
+            rec["decision"] = decide_row(rec, sc.d)   # at a stated tolerance (navsym.decisions)
+            rec["holds"] = rec["decision"] not in FAILING and rec["decision"] != "undecided"
             out.append({"scenario": name, **rec})
     return out
 
