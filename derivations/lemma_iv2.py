@@ -52,19 +52,23 @@ def critical_points() -> dict[str, sp.Expr]:
 
 
 def true_max(dv: float) -> tuple[float, float]:
-    """(z*, max |grad beta_it|) at d = dv with lambda (5), from the cubic (mpmath, 30 digits)."""
+    """(z*, max |grad beta_it|) at d = dv with lambda (5): (16) at the roots in (-d^2, 0) of the
+    cubic (mpmath, 30 digits).  Both come from the module's expressions (PAPER_16, CRITICAL_CUBIC,
+    LAMBDA_PAPER), the one copy of each formula."""
     with mpmath.workdps(30):
         dm = mpmath.mpf(dv)
-        roots = mpmath.polyroots([5, 6 * dm**2, -3, -2 * dm**2], maxsteps=200, extraprec=60)
+        coeffs = [sp.Float(c, 30) for c in sp.Poly(CRITICAL_CUBIC.subs(d, sp.Float(dv, 30)), z).all_coeffs()]
+        roots = mpmath.polyroots([mpmath.mpf(str(c)) for c in coeffs], maxsteps=200, extraprec=60)
         zs = [mpmath.re(x) for x in roots if abs(mpmath.im(x)) < mpmath.mpf(10) ** -20 and -dm**2 < mpmath.re(x) < 0]
-        lamv = (1 + dm**4) / dm**4
-        vals = [-4 * lamv * zr * mpmath.sqrt(zr + dm**2) / (1 + zr**2) ** 2 for zr in zs]
+        g = sp.lambdify((z, d), PAPER_16.subs(lam, LAMBDA_PAPER), "mpmath")
+        vals = [g(zr, dm) for zr in zs]
     j = max(range(len(vals)), key=vals.__getitem__)
     return float(zs[j]), float(vals[j])
 
 
 def _paper18(dv: float) -> float:
-    return 8 * (1 + dv**4) / (3 * 3**0.5 * dv**7)
+    """The printed (18) at d = dv (from PAPER_18)."""
+    return float(sp.lambdify(d, PAPER_18, "mpmath")(mpmath.mpf(dv)))
 
 
 def crossover() -> float:
@@ -97,7 +101,7 @@ def verdicts() -> tuple[Verdict, ...]:
     dstar = crossover()
     z02, m02 = true_max(0.2)
     z2, m2 = true_max(2.0)
-    p02, p2 = float(PAPER_18.subs(d, 0.2)), float(PAPER_18.subs(d, 2))
+    p02, p2 = _paper18(0.2), _paper18(2.0)
     out = [
         verdict("Lemma IV.2: gradient of beta_it", "(15)", holds={"(15)": c["(15)"]},
                 paper="grad_i beta_it = -2 lambda z_it / (1 + z_it^2)^2 grad z_it", correct="holds",

@@ -151,3 +151,28 @@ def test_sup_ratio_is_an_upper_bound():
             vals = [float(prop_iv3_family._ratio_mp(prop_iv3_family.mp.mpf(x), prop_iv3_family.mp.mpf(kk.p) / kk.q,
                                                    data)) for x in np.geomspace(1e-6, 0.1999, 400)]
         assert max(vals) <= bound < max(vals) + 0.01     # an upper bound, and a tight one
+
+
+def _numbers(text: str) -> list[str]:
+    import re
+
+    return re.findall(r"\d+\.\d+|\d{3,}", text)
+
+
+def test_mutated_derivation_changes_the_numbers_of_its_text(monkeypatch):
+    # The (18) verdict quotes the true max (from PAPER_16), the printed bound (PAPER_18) and d*
+    # (where they cross): each number is computed from the one copy of the formula.
+    lemma_iv2.verdicts.cache_clear()
+    base = lemma_iv2.verdicts()[-1]
+    _fresh(lemma_iv2, monkeypatch, "PAPER_18", 2 * lemma_iv2.PAPER_18)
+    doubled = lemma_iv2.verdicts()[-1]
+    assert base.evidence["d*"] != doubled.evidence["d*"]
+    assert f"{doubled.evidence['d*']:.6f}" in doubled.explanation
+    assert f"{base.evidence['d=2']['paper']:.6g}" not in doubled.explanation
+    assert f"{2 * base.evidence['d=2']['paper']:.6g}" in doubled.explanation
+    monkeypatch.undo()
+    _fresh(lemma_iv2, monkeypatch, "PAPER_16", 3 * lemma_iv2.PAPER_16)
+    tripled = lemma_iv2.verdicts()[-1]
+    assert abs(tripled.evidence["d=2"]["max"] - 3 * base.evidence["d=2"]["max"]) < 1e-9
+    assert f"{tripled.evidence['d=2']['max']:.6g}" in tripled.explanation
+    assert _numbers(tripled.explanation) != _numbers(base.explanation)
