@@ -7,8 +7,10 @@ back in task order, so the same seed gives the same numbers serially, on local p
 Dask.  Each run ends in one outcome:
 
 * ``converged``: the simulator's convergence stop (edge errors and speeds below their tolerances);
-* ``contact``: an agent-agent or agent-obstacle contact (the simulator's rigorous path check);
-* ``left_workspace``: an agent reached the boundary;
+* ``contact``: an agent-agent or agent-obstacle contact, confirmed by a tight re-integration
+  (:func:`navsym.contact.confirm`); a nominal contact that the tight run does not confirm is a
+  *near miss*: counted in ``near_misses`` and given the tight run's outcome;
+* ``left_workspace``: an agent reached the boundary (confirmed the same way);
 * ``stalled``: none of these by ``t_final`` (stuck near an equilibrium or too slow);
 * ``failed``: the integration gave up (never seen on the built-ins).
 
@@ -78,8 +80,9 @@ def _model_for(spec: dict) -> NavModel:
                                             cache=spec["cache"]))
 
 
-def _run_task(task: tuple[dict, list[list[float]]]) -> list[tuple[str, float, float, float]]:
-    """Module-level task: (spec, [flat start, ...]) -> [(outcome, t_converged, min distance, phi rise), ...]."""
+def _run_task(task: tuple[dict, list[list[float]]]) -> list[tuple[str, float, float, float, bool]]:
+    """Module-level task: (spec, [flat start, ...]) -> [(outcome, t_converged, min distance, phi rise,
+    near miss), ...]."""
     spec, starts = task
     m = _model_for(spec)
     out = []
@@ -87,6 +90,21 @@ def _run_task(task: tuple[dict, list[list[float]]]) -> list[tuple[str, float, fl
         tr = simulate(m, np.asarray(q0).reshape(m.n_agents, m.dim), t_final=spec["t_final"],
                       contact_tol=spec["contact_tol"], **spec["simulate"])
         outcome = _REASON.get(tr.stop_reason, "failed")
+        near = False
+        if outcome in ("contact", "left_workspace") and tr.contact is not None and spec.get("confirm", True):
+            # honest contact: a tight re-integration confirms it, or the run is a near miss and
+            # takes the outcome of the tight run (docs/maths.md, "Confirming a contact")
+            from .contact import confirm
+
+            kinds = ("agent-boundary",) if outcome == "left_workspace" else ("agent-agent", "agent-obstacle")
+            chk = confirm(m, np.asarray(q0).reshape(m.n_agents, m.dim), t_final=spec["t_final"], kinds=kinds,
+                          nominal_tol=spec["contact_tol"], keep_trajectory=True)
+            if not chk.confirmed:
+                near = True
+                tr = chk.trajectory
+                outcome = _REASON.get(tr.stop_reason, "failed")
+                if outcome in ("contact", "left_workspace"):  # another event of the tight run
+                    outcome = "failed"
         t_conv = tr.t_end if outcome == "converged" else math.nan
         # The cheap measurements (see the module docstring): recorded states refined on the dense output.
         dmin = recorded_min_distance(tr)
@@ -94,7 +112,7 @@ def _run_task(task: tuple[dict, list[list[float]]]) -> list[tuple[str, float, fl
             dmin = min(dmin, 0.0 if tr.contact.get("u_undefined") else tr.contact["distance"])
         phi = tr.phi[np.isfinite(tr.phi)]
         rise = float(np.max(phi - np.minimum.accumulate(phi))) if spec["phi_rise"] and phi.size else math.nan
-        out.append((outcome, float(t_conv), float(dmin), float(rise)))
+        out.append((outcome, float(t_conv), float(dmin), float(rise), near))
     return out
 
 
@@ -130,6 +148,8 @@ class MonteCarloResult:
     seconds: float
     executor: str
     clearance: float
+    #: Nominal contacts (or departures) that the tight re-integration did not confirm.
+    near_misses: int = 0
 
     def share(self, outcome: str) -> tuple[float, float, float]:
         """(share, Wilson 95% low, high) of ``outcome``."""
@@ -156,6 +176,7 @@ class MonteCarloResult:
             "phi_rose_in": int(np.sum(self.phi_rise > 1e-8)),
             "worst": [{"run": int(i), "outcome": self.outcomes[i], "min_distance": float(self.min_distance[i]),
                        "start": self.starts[i].tolist()} for i in self.worst],
+            "near_misses": int(self.near_misses),
             "seed": self.seed, "t_final": self.t_final, "clearance": self.clearance, "seconds": self.seconds,
             "executor": self.executor,
         }
@@ -167,7 +188,10 @@ class MonteCarloResult:
         for o in OUTCOMES:
             s, lo, hi = self.share(o)
             lines.append(f"  {o:15s} {self.counts[o]:7d}  {100 * s:6.2f}%  [{100 * lo:.2f}%, {100 * hi:.2f}%]")
-        lines.append("  (Wilson 95% intervals; evidence from sampling, not a proof)")
+        lines.append(f"  ({self.runs} runs in all; Wilson 95% intervals; evidence from sampling, not a proof)")
+        if self.near_misses:
+            lines.append(f"{self.near_misses} nominal contacts were near misses (a tight re-integration passes; "
+                         "counted by the tight run's outcome)")
         md = self.min_distance
         lines.append(f"smallest distance over all runs {np.min(md):.4g} (median of per-run minima {np.median(md):.4g})")
         pr = self.phi_rise[np.isfinite(self.phi_rise)]
@@ -265,4 +289,4 @@ def montecarlo(
         scenario=sc, runs=int(runs), counts=counts, starts=starts, outcomes=outcomes,
         t_converged=np.array([r[1] for r in results]), min_distance=md, phi_rise=np.array([r[3] for r in results]),
         worst=worst, seed=int(seed), t_final=float(t_final), seconds=time.perf_counter() - t0, executor=desc,
-        clearance=space.clearance)
+        clearance=space.clearance, near_misses=int(sum(r[4] for r in results)))

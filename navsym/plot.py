@@ -26,7 +26,7 @@ if TYPE_CHECKING:  # pragma: no cover
 
     from .trajectory import Trajectory
 
-__all__ = ["plot_trajectories", "plot_projections", "plot_configuration", "plot_distances",
+__all__ = ["plot_trajectories", "plot_projections", "plot_configuration", "plot_distances", "plot_clearances",
            "plot_phi", "plot_S", "plot_summary", "animate",
            "save_figure", "agent_colors"]
 
@@ -253,6 +253,57 @@ def plot_distances(tr: Trajectory, ax: Axes | None = None, *, obstacles: bool = 
     ax.set_ylabel("distance (length units of R)")
     ax.set_title(title if title is not None else f"{mpl_text(sc.name)}: inter-agent distances (k = {sc.k:g})")
     ax.legend(loc="best", fontsize="small", ncol=2)
+    return ax
+
+
+def plot_clearances(tr: Trajectory, ax: Axes | None = None, *, closest: dict | None = None,
+                    title: str | None = None) -> Axes:
+    """Smallest agent-agent, agent-obstacle and agent-boundary distances over time (log scale),
+    with the closest approach marked.
+
+    Parameters
+    ----------
+    closest : dict, optional
+        A closest approach (:func:`navsym.contact.closest_approach` or a
+        :meth:`~navsym.contact.ContactCheck.to_dict`); default: the run's own closest approach of
+        every kind, localised on its dense output.
+
+    Returns
+    -------
+    Axes
+        Lines with gid "agent-agent", "agent-obstacle", "agent-boundary"; the marker "closest".
+    """
+    from .contact import closest_approach
+
+    ax = _axes(ax, figsize=(6.0, 3.8))
+    sc = tr.scenario
+    series = []
+    if tr.pair_distances.size:
+        series.append(("agent-agent", tr.pair_distances.min(axis=1)))
+    if sc.n_obstacles:
+        series.append(("agent-obstacle", tr.obstacle_distances.reshape(len(tr.times), -1).min(axis=1)))
+    Q = tr.positions.reshape(len(tr.times), sc.n_agents, sc.dim)
+    series.append(("agent-boundary", sc.R - np.linalg.norm(Q, axis=2).max(axis=1)))
+    floor = max(1e-12, 1e-3 * tr.contact_tol)
+    for label, y in series:
+        (ln,) = ax.plot(tr.times, np.maximum(y, floor), lw=1.5, label=f"smallest {label} distance")
+        ln.set_gid(label)
+    if closest is None:
+        try:
+            closest = closest_approach(tr, ("agent-agent", "agent-obstacle", "agent-boundary"))
+        except Exception:  # noqa: BLE001 - a reloaded run without dense output: no marker
+            closest = None
+    if closest is not None:
+        (mk,) = ax.plot([closest["time"]], [max(closest["distance"], floor)], "kv", ms=8,
+                        label=f"closest approach {closest['distance']:.3g} ({mpl_text(closest['label'])})")
+        mk.set_gid("closest")
+    tol = ax.axhline(tr.contact_tol, color="r", lw=0.8, ls="-.", label=f"contact tol {tr.contact_tol:g}")
+    tol.set_gid("contact_tol")
+    ax.set_yscale("log")
+    ax.set_xlabel("t (time units of 1/K)")
+    ax.set_ylabel("distance (length units of R)")
+    ax.set_title(title if title is not None else f"{mpl_text(sc.name)}: clearances (k = {sc.k:g})")
+    ax.legend(loc="best", fontsize="small")
     return ax
 
 

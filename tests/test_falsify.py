@@ -107,6 +107,29 @@ def test_near_miss_is_reported_as_a_near_miss(get_model):
     assert not stopped and 1e-5 < dmin < 1e-4
     assert abs(c.distance - dmin) < 1e-3 * dmin + c.error + 1e-9
     assert "near miss" in c.text() and f"{c.distance:.4g}" in c.text()
+    # montecarlo applies the same rule: the run counts by the tight run's outcome, as a near miss
+    from navsym.montecarlo import _run_task
+
+    spec = {"scenario_toml": sc.to_toml(), "backend": m.backend, "cache": None, "t_final": 20.0,
+            "contact_tol": 1e-3, "phi_rise": False, "simulate": {}}
+    outcome, _, dist, _, near = _run_task((spec, [q.ravel().tolist()]))[0]
+    assert near and outcome == "converged" and 1e-5 < dist < 1e-4
+
+
+@pytest.mark.slow
+def test_cli_simulate_reports_a_near_miss(tmp_path, cache_dir, monkeypatch):
+    from proofs_check.closed_loop import _invariant_line_start
+
+    sc = navsym.load_scenario("triangle_k1.2")
+    q = _invariant_line_start(sc)
+    q[1, 1] += 1e-7
+    f = tmp_path / "near.toml"
+    f.write_text(sc.replace(positions=q, name="near").to_toml())
+    monkeypatch.setenv("NAVSYM_CACHE_DIR", cache_dir)
+    r = _cli("simulate", str(f), "--json", cwd=tmp_path)
+    d = json.loads(r.stdout)
+    assert d["stop_reason"] == "contact" and d["contact_check"]["verdict"] == "near miss"
+    assert 1e-5 < d["contact_check"]["distance"] < 1e-4
 
 
 def test_holding_property_is_not_falsified(get_model):

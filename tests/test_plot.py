@@ -160,3 +160,19 @@ def test_labels_of_nearly_coinciding_agents_do_not_collide(get_model):
     ax = plot.plot_configuration(m, q)
     offsets = {t.get_text(): tuple(np.round(t.xyann, 6)) for t in ax.texts if t.get_text() in ("1", "2", "3")}
     assert offsets["1"] != offsets["2"]
+
+
+def test_clearances_mark_the_closest_approach(get_model):
+    import navsym
+    from navsym.contact import closest_approach
+    from navsym.plot import plot_clearances
+
+    m = get_model("diamond")
+    tr = navsym.simulate(m)
+    ax = plot_clearances(tr)
+    gids = {ln.get_gid() for ln in ax.lines}
+    assert {"agent-agent", "agent-obstacle", "agent-boundary", "closest", "contact_tol"} <= gids
+    mk = next(ln for ln in ax.lines if ln.get_gid() == "closest")
+    ca = closest_approach(tr, ("agent-agent", "agent-obstacle", "agent-boundary"))
+    # the marker sits at the localised minimum, at or below every recorded distance
+    assert mk.get_ydata()[0] == ca["distance"] <= min(tr.pair_distances.min(), tr.obstacle_distances.min())

@@ -16,7 +16,7 @@ from ..model import build_model
 from ..properties import PROPERTIES, make_property
 from . import _common
 
-FIGURES = ("trajectories", "distances", "phi", "S")
+FIGURES = ("trajectories", "distances", "clearances", "phi", "S")
 EXIT_FALSIFIED, EXIT_UNDECIDED = 1, 3
 
 
@@ -26,8 +26,10 @@ def positive_int(flag: str, value: int) -> int:
     return value
 
 
-def write_run(tr, out_dir: Path, stem: str, animate: bool) -> list[str]:
-    """Figures (``{stem}_{name}.png/.svg``) and, for planar runs, ``{stem}_animation.gif`` of one run."""
+def write_run(tr, out_dir: Path, stem: str, animate: bool, closest: dict | None = None) -> list[str]:
+    """Figures (``{stem}_{name}.png/.svg``) and, for planar runs, ``{stem}_animation.gif`` of one run.
+
+    ``closest``: the confirmed closest approach, marked on the clearances figure."""
     import matplotlib
 
     matplotlib.use("Agg", force=False)
@@ -40,7 +42,7 @@ def write_run(tr, out_dir: Path, stem: str, animate: bool) -> list[str]:
         if name == "trajectories" and tr.scenario.dim != 2:
             notes.append(f"{stem}_trajectories not written: the path plot is planar (dim = {tr.scenario.dim})")
             continue
-        ax = getattr(plot, f"plot_{name}")(tr)
+        ax = plot.plot_clearances(tr, closest=closest) if name == "clearances" else getattr(plot, f"plot_{name}")(tr)
         plot.save_figure(ax.figure, out_dir / f"{stem}_{name}")
         plt.close(ax.figure)
     if animate:
@@ -114,7 +116,7 @@ def run(args: argparse.Namespace) -> int:
         shown_file = final / name
         scenario_file.write_text(res.scenario.to_toml())
         text = res.summary_text() + f"start written to {shown_file} (reproduce: navsym simulate {shown_file})\n"
-        notes = write_run(res.trajectory, out_dir, "run", animate)
+        notes = write_run(res.trajectory, out_dir, "run", animate, closest=res.contact)
         d = {**res.to_dict(), "scenario_file": str(shown_file), "out": str(final)}
         if notes:
             d["notes"] = notes

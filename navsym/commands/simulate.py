@@ -99,6 +99,16 @@ def run(args: argparse.Namespace) -> int:
                           **options)
             summary = tr.summary()
             text = tr.summary_text()
+            if tr.stop_reason in ("contact", "left_workspace") and tr.contact is not None:
+                # honest contact: confirmed by a tight re-integration, or called a near miss
+                from ..contact import confirm
+
+                kinds = ("agent-boundary",) if tr.contact["kind"] == "agent-boundary" else \
+                    ("agent-agent", "agent-obstacle")
+                chk = confirm(model, sc.positions, t_final=args.t_final, kinds=kinds, nominal_tol=args.contact_tol,
+                              stop_when_converged=not args.no_stop)
+                summary["contact_check"] = chk.to_dict()
+                text += chk.text() + "\n"
             notes = _write_outputs(tr, staged.path, text, summary, args.animate) if staged is not None else []
         finally:
             progress.close()
