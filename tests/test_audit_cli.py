@@ -52,12 +52,13 @@ def test_strongest_forms_in_the_report(json_report):
                   "index notation: gamma_il, c_il and the obstacle index"):
         assert by[claim]["verdict"] == "holds_with_correction", claim
     # closed loop (evidence): the invariant-line start collides at the paper's k; equilibria besides the formation
-    ca = by["collision avoidance in closed-loop runs at the paper's k"]
+    ca = by["collision avoidance in closed-loop runs at the scenario's k"]
     assert ca["verdict"] == "false" and ca["strength"] == "evidence"
-    assert ca["counterexample"]["stop_reason"] == "contact"
+    assert ca["counterexample"]["scenario"] == "triangle_k1.2" and ca["counterexample"]["contact"]["confirmed"]
     conv = by["convergence: what S = 0 contains (LaSalle)"]
-    assert conv["verdict"] == "false" and conv["counterexample"]["gamma_d"] > 0
-    assert conv["counterexample"]["|u|"] < 1e-9
+    assert conv["verdict"] == "false" and conv["counterexample"]["scenario"] == "diamond"
+    assert "refuted for diamond" in conv["correct"] and "proved in arb" in conv["correct"]
+    assert "consistent with almost global" not in conv["correct"]
 
 
 def test_json_records(json_report):

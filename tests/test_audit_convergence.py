@@ -30,12 +30,14 @@ def test_convergence_entry_follows_the_equilibria(monkeypatch):
     assert stable["counterexample"]["phi"] == 1.1
     # closed_loop_records uses the search's results (monkeypatched here), not a template
     monkeypatch.setattr(audit, "equilibria_results", lambda names: [_result(["stable"])])
-    cl = {"runs": [{"scenario": "diamond", "k": 2.0, "contact_run": None, "n_runs": 1, "n_converged": 1,
-                    "n_phi_not_monotone": 0,
-                    "stored start run": {"stop_reason": "converged", "min inter-agent distance": 0.2}}],
-          "equilibria": []}
-    conv = audit.closed_loop_records(cl)[1]
-    assert "refuted for diamond" in conv["correct"]
+    cl = {"findings": [{"scenario": "diamond", "k": 2.0, "falsified": False, "runs": 10, "start": [],
+                        "contact": {"verdict": "clear", "distance": 0.1, "label": "agents 1 and 2", "time": 1.0},
+                        "montecarlo": {"runs": 10, "converged": 9, "contact": 0, "stalled": 1, "left_workspace": 0,
+                                       "failed": 0, "near_misses": 0, "smallest distance": 0.1},
+                        "certified": None}]}
+    col, conv = audit.closed_loop_records(cl)
+    assert "refuted for diamond" in conv["correct"] and "diamond: 1 of 10 random starts stalled" in conv["correct"]
+    assert col["verdict"] == "holds" and "clear (closest 0.1)" in col["correct"]
     monkeypatch.setattr(audit, "equilibria_results", lambda names: [_result(["saddle"])])
     assert "consistent with almost global" in audit.closed_loop_records(cl)[1]["correct"]
 

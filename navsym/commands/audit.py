@@ -58,47 +58,89 @@ def load_evidence(scenario_names: list[str]) -> list[dict] | None:
 
 
 def load_closed_loop() -> dict | None:
-    """Closed-loop evidence from proofs_check.closed_loop.run_all (runs, equilibria), or None if absent."""
+    """The closed-loop findings of every built-in (falsify, montecarlo), or None without proofs_check
+    (the audit's closed-loop rows need the derivations' Check/verdict types and proofs_check)."""
     try:
-        mod = importlib.import_module("proofs_check.closed_loop")
+        importlib.import_module("proofs_check.closed_loop")
     except ImportError:
         return None
-    # the runs only: the equilibria come from navsym.find_equilibria (equilibria_results)
-    return {"runs": mod.runs(n_perturbed=4), "equilibria": [], "strength": "evidence (numerical integration)"}
+    return {"findings": collision_findings(builtin_scenarios())}
+
+
+AUDIT_FALSIFY_BUDGET = 150
+"""Simulations of the audit's falsify search per built-in (navsym falsify's default is 400)."""
+AUDIT_MONTECARLO_RUNS = 100
+"""Random starts of the audit's Monte Carlo per built-in."""
+
+
+def collision_findings(names: list[str]) -> list[dict]:
+    """navsym.falsify (collision, whole workspace) and navsym.montecarlo on each built-in at its own k.
+
+    Each row has ``certified``: the hook for a safe-set certificate (None until one is attached).
+    """
+    from ..falsify import falsify
+    from ..model import build_model
+    from ..montecarlo import montecarlo
+
+    out = []
+    for name in names:
+        m = build_model(load_scenario(name))
+        f = falsify(m, "collision", budget=AUDIT_FALSIFY_BUDGET, seed=0, neighbourhood=())
+        mc = montecarlo(m, AUDIT_MONTECARLO_RUNS, seed=0, phi_rise=False)
+        out.append({"scenario": name, "k": float(m.scenario.k), "falsified": bool(f.falsified),
+                    "runs": int(f.runs), "contact": f.contact, "start": f.start.tolist(),
+                    "montecarlo": {"runs": mc.runs, **mc.counts, "near_misses": mc.near_misses,
+                                   "smallest distance": float(mc.min_distance.min())},
+                    "certified": None})
+    return out
+
+
+def collision_verdict(findings: list[dict]):
+    """Collision avoidance judged from falsify and montecarlo (see :func:`collision_findings`)."""
+    from derivations.verdict import Check, verdict
+
+    hit = [r for r in findings if r["falsified"] or r["montecarlo"]["contact"]]
+
+    def one(r: dict) -> str:
+        c = r["contact"] or {}
+        mc = r["montecarlo"]
+        found = (f"falsify ({r['runs']} runs): contact confirmed ({c.get('label')} at t = {c.get('time', 0):.4g})"
+                 if r["falsified"] else
+                 f"falsify ({r['runs']} runs): {c.get('verdict', 'no contact')} (closest {c.get('distance', 0):.3g})")
+        return (f"{r['scenario']} k = {r['k']:g}: {found}; montecarlo: {mc['contact']} contacts, {mc['near_misses']} "
+                f"near misses, {mc['stalled']} stalled, {mc['converged']} converged of {mc['runs']} random starts")
+    text = "; ".join(one(r) for r in findings)
+    cert = [r for r in findings if r.get("certified")]
+    return verdict(
+        "collision avoidance in closed-loop runs at the scenario's k", "abstract, Sec. V",
+        paper="collision avoidance is guaranteed (runs at k = 2 and k = 1.2)",
+        correct=(f"{text}. " + (f"A confirmed contact refutes avoidance for {', '.join(r['scenario'] for r in hit)} "
+                                "(a tight re-integration reaches the contact; evidence). " if hit else
+                                "No confirmed contact (not a proof of avoidance). ")
+                 + ("Safe-set certificates: " + "; ".join(f"{r['scenario']}: {r['certified']}" for r in cert) + ". "
+                    if cert else "")
+                 + "The guarantee is refuted analytically (row 'collision avoidance is guaranteed')"),
+        refutes=[Check("a confirmed contact (navsym falsify / montecarlo)", True, "evidence")] if hit else None,
+        holds=None if hit else [Check("no confirmed contact found (not a proof of avoidance)", True, "evidence")],
+        counterexample=({"scenario": hit[0]["scenario"], "start": hit[0]["start"], "contact": hit[0]["contact"]}
+                        if hit else None),
+        explanation=(f"navsym.falsify (collision, whole workspace, budget {AUDIT_FALSIFY_BUDGET}, seed 0; contacts "
+                     f"confirmed by a tight re-integration) and navsym.montecarlo ({AUDIT_MONTECARLO_RUNS} random "
+                     "starts, seed 0) on every built-in at its own k: the same searches as the commands."),
+        module="navsym.falsify", evidence={"findings": findings})
 
 
 def closed_loop_records(cl: dict | None) -> list[dict]:
-    """The closed-loop claims (collision avoidance at the paper's k, LaSalle's set) as audit records."""
+    """The closed-loop claims (collision avoidance, LaSalle's set) as audit records, computed from
+    navsym's falsify, montecarlo and equilibria on every built-in."""
     if not cl:
         return []
-    from derivations.verdict import Check, verdict
-
-    contacts = [r for r in cl["runs"] if r["contact_run"]]
-    n_runs = sum(r["n_runs"] for r in cl["runs"])
-    closest = min(cl["runs"], key=lambda r: r["stored start run"]["min inter-agent distance"])
-    run_txt = "; ".join(f"{r['scenario']} k = {r['k']:g}: stored start {r['stored start run']['stop_reason']}, "
-                        f"min inter-agent distance {r['stored start run']['min inter-agent distance']:.3g}, "
-                        f"{r['n_converged']}/{r['n_runs']} converged, {r['n_phi_not_monotone']} with phi not monotone"
-                        for r in cl["runs"])
-    ca = verdict(
-        "collision avoidance in closed-loop runs at the paper's k", "abstract, Sec. V",
-        paper="collision avoidance is guaranteed (runs at k = 2 and k = 1.2)",
-        correct=(f"{n_runs} runs (stored, perturbed and invariant-line starts): {len(contacts)} (scenario, k) pairs "
-                 f"have a run that makes contact: "
-                 + (", ".join(f"{r['scenario']} k = {r['k']:g} from the {r['contact_run']['start kind']} start "
-                              f"(agents {'-'.join(r['contact_run']['pair'] or [])}, distance "
-                              f"{r['contact_run']['min inter-agent distance']:.3g})" for r in contacts) or "none")
-                 + ". " + run_txt
-                 + ". Runs sample starts; the guarantee is refuted analytically (row 'collision avoidance is "
-                   "guaranteed')"),
-        refutes=[Check("a run stopped with a contact", bool(contacts), "evidence")] if contacts else None,
-        holds=None if contacts else [Check(f"no contact in {n_runs} runs (not a proof of avoidance)", True,
-                                           "evidence")],
-        counterexample=contacts[0]["contact_run"] if contacts else None,
-        explanation=f"navsym.simulate (adaptive Dormand-Prince, contact decided on each step's path); the closest "
-                    f"encounter from a stored start is {closest['scenario']} at k = {closest['k']:g}.",
-        module="proofs_check.closed_loop", evidence={"runs": cl["runs"]})
-    conv = convergence_verdict(equilibria_results(builtin_scenarios()))
+    findings = cl.get("findings")
+    if findings is None:
+        findings = collision_findings(builtin_scenarios())
+    ca = collision_verdict(findings)
+    mc = {r["scenario"]: r["montecarlo"] for r in findings}
+    conv = convergence_verdict(equilibria_results(builtin_scenarios()), montecarlo=mc)
     return [ca.to_dict(), conv.to_dict()]
 
 
@@ -115,7 +157,7 @@ def equilibria_results(names: list[str]) -> list:
             for n in names]
 
 
-def convergence_verdict(results: list, prove: bool = True):
+def convergence_verdict(results: list, prove: bool = True, montecarlo: dict | None = None):
     """The convergence claim judged from equilibrium searches (navsym.equilibria.EquilibriaResult list).
 
     A stable equilibrium other than the formation has an open basin that never reaches the
@@ -155,6 +197,10 @@ def convergence_verdict(results: list, prove: bool = True):
         f"{r['scenario']} k = {r['k']:g}: {r['found']} from {r['starts']} starts ("
         + (", ".join(f"{v} {kd}" for kd, v in sorted(r["kinds"].items())) or "none") + ")"
         for r in rows)
+    if montecarlo:
+        desc += ". Monte Carlo: " + "; ".join(
+            f"{name}: {c['stalled']} of {c['runs']} random starts stalled, {c['converged']} converged"
+            for name, c in montecarlo.items())
     if stable_rows:
         names = ", ".join(r["scenario"] for r, _ in stable_rows)
         detail = "; ".join(
@@ -192,7 +238,7 @@ def convergence_verdict(results: list, prove: bool = True):
         explanation=(f"navsym.find_equilibria (Levenberg-Marquardt with the AD Jacobian from {EQUILIBRIA_STARTS} "
                      "random starts and the ends of stalled runs, Newton refinement, eigenvalues of du/dq) on every "
                      "built-in at its own k; the same search as `navsym equilibria`. Not exhaustive (evidence)."),
-        module="navsym.equilibria", evidence={"equilibria": rows})
+        module="navsym.equilibria", evidence={"equilibria": rows, "montecarlo": montecarlo})
 
 
 _FIELDS = ("positions", "edges", "obstacles", "R", "d", "k", "K", "lam")
@@ -275,7 +321,7 @@ def _audit_text(args: argparse.Namespace) -> tuple[str, int]:
     rows = bound_rows(args.epsilon, args.floor)  # first: bad --epsilon/--floor fail before the long part
     with _common.status("deriving every claim with sympy", enabled=args.out is not None):
         records = report.to_records()
-    with _common.status("closed-loop runs and equilibria (proofs_check.closed_loop)", enabled=args.out is not None):
+    with _common.status("closed-loop findings: falsify, montecarlo, equilibria", enabled=args.out is not None):
         records += closed_loop_records(load_closed_loop())
     evidence = load_evidence(builtin_scenarios())
     if args.format == "json":
