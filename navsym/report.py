@@ -34,7 +34,7 @@ __all__ = ["KBOUND_FIGURES", "REPORT_FILES", "VerifySettings", "run_verify", "wr
 
 REPORT_FILES = ("report.md", "report.html", "verify.json", "fig_trajectory.png", "fig_simulation.png",
                 "fig_worst_configuration.png", "fig_kbound_epsilon.png", "fig_kbound_trail.png",
-                "fig_kbound_worst.png")
+                "fig_kbound_worst.png", "fig_equilibria.png")
 
 #: The figures :func:`kbound_figures` writes, by key, after its prefix.
 KBOUND_FIGURES = {"epsilon": "epsilon.png", "trail": "trail.png", "worst": "worst.png"}
@@ -50,7 +50,7 @@ class VerifySettings(dict):
     # The epsilon table (the empirical k at four more clearances) is `navsym kbound`'s; verify's
     # default run searches the region it reports on, so it stays a first command (see README).
     DEFAULTS = {"samples": 4096, "seed": 0, "n_starts": 8, "bisection_steps": 6, "epsilons": (),
-                "lemma_samples": 2048, "t_final": 20.0, "certify_time": 20.0}
+                "lemma_samples": 2048, "t_final": 20.0, "certify_time": 20.0, "equilibria_starts": 50}
 
     def __init__(self, **kw: Any):
         unknown = set(kw) - set(self.DEFAULTS)
@@ -234,6 +234,12 @@ def run_verify(scenario: Scenario, out: Path, settings: VerifySettings | None = 
         scenario, epsilon=region.epsilon, delta=delta, samples=s["lemma_samples"], seed=s["seed"], model=model)
     _decide_lemmas(data["lemmas"], scenario)
     times["lemmas"] = time.perf_counter() - t
+    t = time.perf_counter()
+    step("equilibria (navsym.find_equilibria)", 0.95)
+    from .report_equilibria import equilibria_data
+
+    data["equilibria"], figs["equilibria"] = equilibria_data(model, out, s["equilibria_starts"], s["seed"])
+    times["equilibria"] = time.perf_counter() - t
     data["seconds"] = {key: round(v, 2) for key, v in times.items()}  # no 17-digit floats in the report
     step("writing the report", 0.98)
     paths = write_report(out, data, figs, scenario, chk, kb, kb_g)
@@ -429,6 +435,9 @@ def _markdown(data: dict[str, Any], figs: dict[str, Path], sc: Scenario, chk: Ch
     L += ["", "Decisions: 'holds (rounding)' is a shortfall within a relative 1e-12 of the quantity's scale "
               "(round-off, not a violation); 'zero at the formation set' is a strict positivity claim met with 0 "
               "where the quantity vanishes identically (outside the claim); 'fails' is a genuine violation.", ""]
+    from .report_equilibria import equilibria_markdown
+
+    L += equilibria_markdown(data.get("equilibria"), figs.get("equilibria"))
     L += ["", "## Settings and timings", "", "```", json.dumps(jsonable({"settings": data["settings"],
                                                                          "seconds": data["seconds"]}), indent=1),
           "```", ""]

@@ -32,12 +32,18 @@ def test_verify_writes_every_report_file(tmp_path, capsys, cache_dir, monkeypatc
     # every figure the Markdown names is embedded in the HTML (markdown-it-py rendering)
     assert html.count("<img") == md.count("![") >= 4 and html.count('src="data:image/png;base64,') == md.count("![")
     for section in ("## 1. Simulation", "## 2. The decrease condition", "## 3. How large must k be?",
-                    "## 4. Lemma checks"):
+                    "## 4. Lemma checks", "## 5. Equilibria other than the formation"):
         assert section in md
+    assert "| decision |" in md
     data = json.loads((out / "verify.json").read_text())
     assert data["scenario"] == "triangle"
     assert data["check"]["verdict"] in ("violated", "no violation found") and data["lemmas"]
     assert data["check"]["violated"] == (data["check"]["verdict"] == "violated")
+    # no rounding-noise failure: a "fails" row misses its bound by more than the stated tolerance
+    for r in data["lemmas"]:
+        short = (r["value"] - r["bound"]) if r["kind"] == "maximum" else (r["bound"] - r["value"])
+        assert (r["decision"] == "fails") == (short > 1e-12 * max(abs(r["value"]), abs(r["bound"]))
+                                             and r["decision"] != "zero at the formation set"), r["claim"]
     # A second run refuses to overwrite the report.
     assert main(["verify", "--out", str(out), "--quick"]) == 2
 
