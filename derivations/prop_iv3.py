@@ -85,7 +85,17 @@ def ab_bound_counterexample() -> dict:
     gd, gdi = float(ev["gamma_d"]), float(ev["gamma_di"][0])
     N, gam_max = sc.n_agents, max(float(v) for v in ev["gamma_di"])
     gbeta, gbeta_i = nrm(ev["grad_beta"][0]), nrm(ev["grad_beta_i"][0])
-    return {"scenario": "triangle", "k": float(sc.k), "q": q, "agent": "1", "beta": float(ev["beta"]),
+    # the same formulas on arb balls (python-flint): the margins of the witness, proved
+    eb = _mpeval.evaluate(q, offsets, [], sc.R, repr(sc.d), sc.k, dps=30, arith="arb")
+    anrm = lambda v: sum(t * t for t in v).sqrt()  # noqa: E731
+    gda, gdia = eb["gamma_d"], eb["gamma_di"][0]
+    ratio_a = anrm(eb["a"][0]) / (gda * anrm(eb["grad_beta"][0]))
+    ratio_b = anrm(eb["b"][0]) / (gdia * anrm(eb["grad_beta_i"][0]))
+    ratio_g = anrm(eb["grad_beta_i"][0]) / anrm(eb["grad_beta"][0])
+    proved = {"|a_1| / (gamma_d |grad_1 beta|) lower bound (arb)": float(ratio_a.lower()),
+              "|b_1| / (gamma_d1 |grad_1 beta_1|) lower bound (arb)": float(ratio_b.lower()),
+              "|grad_1 beta_1| / |grad_1 beta| lower bound (arb)": float(ratio_g.lower())}
+    return {"scenario": "triangle", "k": float(sc.k), "q": q, "agent": "1", "beta": float(ev["beta"]), **proved,
             "beta_1": float(ev["beta_i"][0]), "bar_beta_1": float(ev["bar_beta"][0]), "gamma_d": gd,
             "gamma_d1": gdi, "|a_1|": nrm(ev["a"][0]), "gamma_d |grad_1 beta|": gd * gbeta,
             "|b_1|": nrm(ev["b"][0]), "gamma_d1 |grad_1 beta_1|": gdi * gbeta_i,
@@ -260,12 +270,12 @@ def verdicts() -> tuple[Verdict, ...]:
                             "factorization X^2 - (1+mu) X V + mu V^2 = (X - V)(X - mu V) is a sympy identity.",
                 module=M),
         verdict("bounds on |a_i| and |b_i|", "Prop. IV.3",
-                refutes=[Check("|a_1| > gamma_d |grad_1 beta| (30-digit mpmath)",
-                               bool(ab["|a_1|"] > ab["gamma_d |grad_1 beta|"]), "evidence"),
-                         Check("|b_1| > gamma_d1 |grad_1 beta_1| (30-digit mpmath)",
-                               bool(ab["|b_1|"] > ab["gamma_d1 |grad_1 beta_1|"]), "evidence"),
-                         Check("|grad_1 beta| < |grad_1 beta_1| (30-digit mpmath)",
-                               bool(ab["|grad_1 beta|"] < ab["|grad_1 beta_1|"]), "evidence"),
+                refutes=[Check("|a_1| > gamma_d |grad_1 beta| (arb: the ratio's lower bound > 1)",
+                               bool(ab["|a_1| / (gamma_d |grad_1 beta|) lower bound (arb)"] > 1), "proof"),
+                         Check("|b_1| > gamma_d1 |grad_1 beta_1| (arb: the ratio's lower bound > 1)",
+                               bool(ab["|b_1| / (gamma_d1 |grad_1 beta_1|) lower bound (arb)"] > 1), "proof"),
+                         Check("|grad_1 beta| < |grad_1 beta_1| (arb: the ratio's lower bound > 1)",
+                               bool(ab["|grad_1 beta_1| / |grad_1 beta| lower bound (arb)"] > 1), "proof"),
                          Check("a_i = mu_i b_i", par)],
                 paper="|a_i| <= gamma_d |grad_i beta| <= (N/2) max gamma_di |grad_i beta|, "
                 "|b_i| <= gamma_di |grad_i beta_i| <= (N/2) max gamma_di |grad_i beta|",
@@ -280,8 +290,13 @@ def verdicts() -> tuple[Verdict, ...]:
                              f" = {ab['gamma_d1 |grad_1 beta_1|']:.6g}; |grad_1 beta| = {ab['|grad_1 beta|']:.6g} <"
                              f" |grad_1 beta_1| = {ab['|grad_1 beta_1|']:.6g} (bar_beta_1 = {ab['bar_beta_1']:.4g}); "
                              f"both exceed (N/2) max gamma_di |grad_1 beta| = "
-                             f"{ab['(N/2) max gamma_di |grad_1 beta|']:.6g}. The dropped factor beta^(1/k-1) grows"
-                             " like 1/r^(2 - 2/k) at contact."),
+                             f"{ab['(N/2) max gamma_di |grad_1 beta|']:.6g}. Proved on arb balls (python-flint, the "
+                             f"same formulas): |a_1| / (gamma_d |grad_1 beta|) >= "
+                             f"{ab['|a_1| / (gamma_d |grad_1 beta|) lower bound (arb)']:.4g}, |b_1| / (gamma_d1 "
+                             f"|grad_1 beta_1|) >= {ab['|b_1| / (gamma_d1 |grad_1 beta_1|) lower bound (arb)']:.4g}, "
+                             f"|grad_1 beta_1| / |grad_1 beta| >= "
+                             f"{ab['|grad_1 beta_1| / |grad_1 beta| lower bound (arb)']:.4g}. The dropped factor "
+                             "beta^(1/k-1) grows like 1/r^(2 - 2/k) at contact."),
                 module=M),
         verdict("assembly of (23) from the proof's chain", "(23)",
                 refutes={"intermediate line reproduced": chain["intermediate matches print"],
