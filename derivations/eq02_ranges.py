@@ -60,14 +60,26 @@ def verdicts() -> tuple[Verdict, ...]:
     b0_big = sp.simplify(inside(sp.Integer(0), d, lam_big))  # = -1 for every d
     checks = {"factorisation with lambda (5)": factor_ok, "only zero in [0, d] is r = 0": zeros_in == [0],
               "1 - beta = lambda z^2/(1+z^2)": one_minus_ok, "beta(0) = -1 for lambda = 2 (5)": b0_big == -1}
+    # beta(0) for a general lambda: zero exactly at lambda = (5), positive below (no vanishing at contact)
+    b0 = sp.simplify(inside(sp.Integer(0), d, lam))
+    lam_zero = sp.solve(sp.Eq(b0, 0), lam)
+    b0_small = sp.simplify(inside(sp.Integer(0), d, LAMBDA_PAPER / 2))
+    refutes = {"beta(0) = -1 < 0 for lambda = 2 (5) (range fails)": is_zero(b0_big + 1),
+               "beta(0) > 0 for lambda = (5)/2 (no zero at contact), at d = 1/5":
+                   bool(b0_small.subs(d, sp.Rational(1, 5)) > 0)}
+    only_root = len(lam_zero) == 1 and is_zero(lam_zero[0] - LAMBDA_PAPER)
+    corrects = {"lambda = (5) is the only root of beta(0) = 0": only_root,
+                **{k_: v for k_, v in checks.items() if k_ != "beta(0) = -1 for lambda = 2 (5)"}}
     out.append(verdict(
-        "range of beta_it and b_ij", "(4), (6)", holds=checks,
-        paper="beta_it, b_ij in [0, 1], vanishing only at contact",
-        correct=("with lambda = (1+d^4)/d^4: beta = r^2 (2 d^2 - r^2) / (d^4 (1 + (r^2-d^2)^2)) in [0, 1] "
-                 "on 0 <= r <= d, zero only at r = 0; requires lambda <= (1+d^4)/d^4"),
+        "range of beta_it and b_ij", "(4), (6)", refutes=refutes, corrects=corrects,
+        paper="beta_it, b_ij in [0, 1], vanishing only at contact (lambda a tuning parameter)",
+        correct=("only for lambda = (1+d^4)/d^4 exactly: then beta = r^2 (2 d^2 - r^2) / (d^4 (1 + (r^2-d^2)^2)) in "
+                 f"[0, 1] on 0 <= r <= d, zero only at r = 0. beta(0) = {b0}: for a larger lambda beta(0) < 0 (the "
+                 "range fails), for a smaller one beta(0) > 0 (beta does not vanish at contact)"),
         explanation=("sympy factors the inside branch with lambda (5); its numerator r^2 (2d^2 - r^2) is >= 0 on "
-                     "[0, d] and 1 - beta = lambda z^2/(1+z^2) >= 0. With a larger lambda (e.g. twice (5)) "
-                     f"beta(0) = {b0_big}, so the range depends on lambda <= (5)."),
+                     f"[0, d] and 1 - beta = lambda z^2/(1+z^2) >= 0. beta(0) = {b0} has the single root lambda = "
+                     f"{lam_zero[0] if lam_zero else '?'}; with twice (5) beta(0) = {b0_big}, with half of it "
+                     f"beta(0) = {b0_small} > 0."),
         module=__name__, evidence={"factored": str(FACTORED), "zeros_in_[0,d]": [str(x) for x in zeros_in],
                                    "beta(0) for lambda = 2 (5)": b0_big},
     ))

@@ -31,10 +31,14 @@ def nav_gradient_identity() -> bool:
 @cache
 def verdicts() -> tuple[Verdict, ...]:
     return (verdict(
-        "gradient of phi_i", "(10)", holds={"sympy gradient = (10) componentwise": nav_gradient_identity()},
-        paper="grad_i phi_i = (1/e^(beta_i^(1/k))) [grad_i gamma_di - (gamma_di/k) beta_i^(1/k-1) grad_i beta_i]",
-        correct="holds (prefactor exp(-beta_i^(1/k)); the extracted '1/rho_i^(1/k)' is a garbled e^(beta_i^(1/k)))",
+        "gradient of phi_i", "(10)",
+        gap="the printed prefactor 1/rho_i^(1/k) uses a rho_i the paper never defines",
+        corrects={"sympy gradient = (10) with the prefactor exp(-beta_i^(1/k)), componentwise":
+                  nav_gradient_identity()},
+        paper="grad_i phi_i = (1/rho_i^(1/k)) [grad_i gamma_di - (gamma_di/k) beta_i^(1/k-1) grad_i beta_i]",
+        correct="grad_i phi_i = e^(-beta_i^(1/k)) [grad_i gamma_di - (gamma_di/k) beta_i^(1/k-1) grad_i beta_i] "
+                "(the printed 1/rho_i^(1/k) must be 1/e^(beta_i^(1/k)))",
         explanation="sympy differentiates gamma(x) exp(-beta(x)^(1/k)) for undefined gamma, beta; the difference "
-                    "from the formula simplifies to 0 in every component. Valid wherever beta > 0.",
+                    "from the corrected formula simplifies to 0 in every component. Valid wherever beta > 0.",
         module=__name__,
     ),)

@@ -29,10 +29,10 @@ from derivations._sym import LAMBDA_PAPER, d, lam
 from derivations.verdict import STATUSES, Verdict
 
 EXPECTED = {
-    "eq02_ranges": ["holds", "holds", "holds"],
+    "eq02_ranges": ["holds_with_correction", "holds", "holds"],
     "eq05_lambda": ["false"],
     "eq07_09_local": ["holds"],
-    "eq10_grad_phi_i": ["holds"],
+    "eq10_grad_phi_i": ["holds_with_correction"],
     "eq11_gamma": ["holds", "holds"],
     "eq12_grad_phi": ["holds", "holds"],
     "lemma_iv1": ["false", "false", "holds_with_correction", "false"],
