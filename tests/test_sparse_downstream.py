@@ -264,12 +264,14 @@ def test_falsify_on_the_sparse_model(diamond):
     space = SearchSpace(sc, around=0.05)
     r = falsify(sparse, p, space, budget=8, seed=1, workers=1, neighbourhood=())
     assert "local stage not run" in r.local_note and r.runs <= 8
-    # the reported robustness is the one of an adaptive sparse run from the reported start
+    # the search's best nominal robustness is the one of an adaptive sparse run from the reported start
     again, _ = props.evaluate(sparse, p, r.start)
-    assert again == pytest.approx(r.robustness, rel=1e-12)
+    assert again == pytest.approx(r.search_robustness, rel=1e-12)
     # and the dense model agrees on that start to the integration tolerance
     d, _ = props.evaluate(dense, p, r.start)
-    assert d == pytest.approx(r.robustness, abs=1e-5)
+    assert d == pytest.approx(r.search_robustness, abs=1e-5)
+    # the reported robustness is the confirmed (tight) run's distance minus the confirmation tolerance
+    assert r.contact is not None and r.robustness == pytest.approx(r.contact["distance"] - r.contact["confirm_tol"])
 
 
 @pytest.mark.slow
