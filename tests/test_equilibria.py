@@ -118,3 +118,14 @@ def test_positive_real_eigenvalue_is_never_degenerate():
 
     _, kind, _ = eqm.classify(M, np.zeros((3, 1)))
     assert kind == "saddle"
+
+
+@pytest.mark.slow
+def test_counts_add_up(get_model):
+    m = get_model("triangle")
+    res = find_equilibria(m, starts=4, seed=0, basin_radii=())
+    hits = sum(e.hits for e in res.equilibria)
+    assert res.tried == res.converged_to_formation + res.failed + hits
+    text = res.summary_text()
+    assert f"{res.tried} tried: {res.converged_to_formation} reached the formation, {hits} reached a " \
+           f"non-formation equilibrium, {res.failed} did not converge" in text
