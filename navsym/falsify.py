@@ -510,8 +510,9 @@ class FalsificationResult:
             lines.append(self.local_note)
         if not self.falsified:
             lines.append("not falsified within the budget: this is evidence about the starts tried, not a proof")
+        word = "nominal contacts (not confirmed)" if self.contact is not None else "violate"
         for nb in self.neighbourhood:
-            lines.append(f"  starts at distance {nb['radius']:g}: {nb['violated']}/{nb['samples']} violate, "
+            lines.append(f"  starts at distance {nb['radius']:g}: {nb['violated']}/{nb['samples']} {word}, "
                          f"min robustness {nb['min_robustness']:.4g}, median {nb['median_robustness']:.4g}")
         return "\n".join(lines) + "\n"
 

@@ -284,10 +284,11 @@ def plot_clearances(tr: Trajectory, ax: Axes | None = None, *, closest: dict | N
         series.append(("agent-obstacle", tr.obstacle_distances.reshape(len(tr.times), -1).min(axis=1)))
     Q = tr.positions.reshape(len(tr.times), sc.n_agents, sc.dim)
     series.append(("agent-boundary", sc.R - np.linalg.norm(Q, axis=2).max(axis=1)))
-    floor = max(1e-12, 1e-3 * tr.contact_tol)
+    floor = 1e-12  # the log axis: distances below are drawn at the floor
     for label, y in series:
         (ln,) = ax.plot(tr.times, np.maximum(y, floor), lw=1.5, label=f"smallest {label} distance")
         ln.set_gid(label)
+    given = closest is not None
     if closest is None:
         try:
             closest = closest_approach(tr, ("agent-agent", "agent-obstacle", "agent-boundary"))
@@ -295,7 +296,8 @@ def plot_clearances(tr: Trajectory, ax: Axes | None = None, *, closest: dict | N
             closest = None
     if closest is not None:
         (mk,) = ax.plot([closest["time"]], [max(closest["distance"], floor)], "kv", ms=8,
-                        label=f"closest approach {closest['distance']:.3g} ({mpl_text(closest['label'])})")
+                        label=f"closest approach {closest['distance']:.3g} ({mpl_text(closest['label'])}"
+                              + ("; confirmed run)" if given else ")"))
         mk.set_gid("closest")
     tol = ax.axhline(tr.contact_tol, color="r", lw=0.8, ls="-.", label=f"contact tol {tr.contact_tol:g}")
     tol.set_gid("contact_tol")
