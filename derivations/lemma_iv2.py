@@ -43,6 +43,17 @@ def check_15_16() -> dict[str, bool]:
     return {"(15)": ok15, "(16) squared": ok16}
 
 
+def below_F_check() -> dict[str, bool]:
+    """(17)'s implicit step |grad beta_it| <= F: F - (16) = (16) z^2 (2 + z^2), and (16) >= 0 inside."""
+    identity = is_zero(F - PAPER_16 - PAPER_16 * z**2 * (2 + z**2))
+    # inside the sensing ball z = r^2 - d^2 with r = d / (1 + v), v >= 0: (16) becomes a rational
+    # expression in positive symbols, whose sign sympy decides
+    v, lp, dp = sp.symbols("v lambda_p d_p", positive=True)
+    g = PAPER_16.subs({lam: lp, d: dp}).subs(z, dp**2 / (1 + v) ** 2 - dp**2)
+    nonneg = bool(sp.factor(sp.simplify(g)).is_nonnegative)
+    return {"identity": identity, "nonnegative": nonneg}
+
+
 def critical_points() -> dict[str, sp.Expr]:
     dF = sp.diff(F, z)
     sol_F = sp.solve(sp.numer(sp.together(dF)), z)
@@ -99,6 +110,7 @@ def verdicts() -> tuple[Verdict, ...]:
     g2 = PAPER_16.subs(lam, LAMBDA_PAPER).subs(d, 2).subs(z, z_w)
     witness2 = bool(g2 > PAPER_18.subs(d, 2)) and bool(-4 < z_w < 0)
     dstar = crossover()
+    below_F = below_F_check()
     z02, m02 = true_max(0.2)
     z2, m2 = true_max(2.0)
     p02, p2 = _paper18(0.2), _paper18(2.0)
@@ -112,6 +124,14 @@ def verdicts() -> tuple[Verdict, ...]:
                 correct="holds for every d (z + d^2 = r^2, so sqrt(z + d^2) = r; nonnegative since z <= 0 inside)",
                 explanation="sympy: |grad beta|^2 equals the square of (16) identically; |grad z| = 2r = 2"
                             " sqrt(z + d^2).",
+                module=__name__),
+        verdict("Lemma IV.2: |grad beta_it| <= F(z_it)", "(17)",
+                holds={"F - |grad beta_it| = |grad beta_it| z^2 (2 + z^2) (sympy identity)": below_F["identity"],
+                       "|grad beta_it| >= 0 on (-d^2, 0] (sign of each factor)": below_F["nonnegative"]},
+                paper="||grad_i beta_it|| <= (1 + z_it^2)^2 ||grad_i beta_it|| = F(z_it) ('obviously')",
+                correct="holds: F - |grad beta_it| = |grad beta_it| z^2 (2 + z^2) >= 0, equality only at z = 0 (r = d)",
+                explanation="sympy: the difference is (16) times z^2 (2 + z^2); with r = d / (1 + v), v >= 0, (16) "
+                            "is a rational expression in positive symbols, nonnegative (sympy decides its sign).",
                 module=__name__),
         verdict("Lemma IV.2: maximiser of F", "(17)", holds={"unique interior critical point -2d^2/3": maximiser_ok},
                 paper="F(z) = (1 + z^2)^2 |grad beta_it| is maximised at z = -2 d^2 / 3", correct="holds",

@@ -36,7 +36,7 @@ EXPECTED = {
     "eq11_gamma": ["holds", "holds"],
     "eq12_grad_phi": ["holds", "holds"],
     "lemma_iv1": ["false", "false", "holds_with_correction", "false"],
-    "lemma_iv2": ["holds", "holds", "holds", "false", "false"],
+    "lemma_iv2": ["holds", "holds", "holds", "holds", "false", "false"],
     "eq19_21_product": ["holds", "holds_with_correction", "holds_with_correction"],
     "prop_iv3": ["holds", "holds_with_correction", "holds", "holds_with_correction", "holds", "holds", "false", "false",
                  "false"],
