@@ -52,7 +52,7 @@ STRATEGIES = {"DE only": {"local": False, "global_share": 1.0},
 def main() -> None:
     ap = argparse.ArgumentParser()
     ap.add_argument("--seeds", type=int, default=5)
-    ap.add_argument("--budgets", type=int, nargs="+", default=[100, DEFAULT_BUDGET, 400])
+    ap.add_argument("--budgets", type=int, nargs="+", default=sorted({100, 200, DEFAULT_BUDGET}))
     args = ap.parse_args()
     models = {name: navsym.build_model(sc) for name, sc in cases().items()}
     for name, m in models.items():
