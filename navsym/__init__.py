@@ -45,5 +45,5 @@ __all__ = [
     "Property", "make_property", "SearchSpace", "FalsificationResult", "falsify",
     "EquilibriaResult", "find_equilibria", "MonteCarloResult", "montecarlo",
     "certify", "CertifyResult", "find_k", "certified_k", "CertifiedK",
-    "SparseModel", "formations",
+    "SparseModel", "formations", "contact",
 ]
