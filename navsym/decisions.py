@@ -72,9 +72,12 @@ def decide(value: float, bound: float, sense: str, *, rel_tol: float = REL_TOL, 
 
 
 def decide_row(row: dict[str, Any], d: float | None = None) -> str:
-    """:func:`decide` for a proofs_check row (value, bound, kind; optional gamma_d)."""
-    return decide(row.get("value"), row.get("bound"), row.get("kind", "maximum"),
-                  gamma_d=row.get("gamma_d"), d=d)
+    """:func:`decide` for a proofs_check row (value, bound, kind; optional gamma_d).
+
+    A row without ``kind`` (which side of the bound the claim is on) keeps its own ``holds``."""
+    if row.get("kind") not in ("maximum", "minimum"):
+        return "holds" if row.get("holds", False) else "fails"
+    return decide(row.get("value"), row.get("bound"), row["kind"], gamma_d=row.get("gamma_d"), d=d)
 
 
 def audit_statuses(equations) -> dict[str, tuple[str, str]]:

@@ -112,7 +112,7 @@ def test_evidence_hook_present(monkeypatch):
     monkeypatch.setitem(sys.modules, "proofs_check", fake)
     ev = audit.load_evidence(["triangle"])
     assert ev == [{"scenario": "triangle", "claim": "c", "equation": "(18)", "value": 1.0, "bound": 2.0,
-                   "configuration": []}]
+                   "configuration": [], "decision": "fails", "holds": False}]   # no kind, no holds: not a pass
 
 
 def _fake_run_all(sc):

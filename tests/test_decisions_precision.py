@@ -21,6 +21,7 @@ def test_genuine_violations_fail():
     assert decide(-5.2e-23, 0.0, "minimum", gamma_d=0.01, d=0.2) == "fails"
     assert decide(-1e-3, 0.0, "minimum", gamma_d=1e-24, d=0.2) == "fails"
     assert decide_row({"value": 3.0, "bound": 2.0, "kind": "maximum"}) == "fails"
+    assert decide_row({"value": 3.0, "bound": 2.0, "holds": True}) == "holds"   # no kind: its own flag
 
 
 def test_verify_rows_carry_decisions_and_the_audit():
