@@ -5,18 +5,22 @@ minimised over a search space of collision-free starts:
 
 * a **global stage**: scipy's ``differential_evolution`` (default; the population is evaluated as
   one batch on the executor, so serial, local processes and Dask give the same numbers for one
-  seed) or ``dual_annealing`` (one run at a time).  DE was chosen by measurement:
-  ``benchmarks/bench_falsify.py`` runs both on the same problems and budgets;
-* a **local stage** from the best global points: L-BFGS-B on the robustness of a fixed-step RK4
-  discretisation with exact sensitivities (reverse-mode AD through the scheme,
-  :func:`navsym.properties.fixed_step_robustness`); each local optimum is re-simulated with the
-  adaptive simulator, whose robustness is the one reported.
+  seed) or ``dual_annealing`` (one run at a time); alone it finds none of the known-violating
+  cases of ``benchmarks/bench_falsify.py`` (thin sets near symmetric configurations);
+* a **local stage** from the best global points: for ``collision`` and ``workspace``
+  near-miss shooting (:mod:`navsym.shooting`: Gauss-Newton on the closest approach with the
+  sensitivities of the variational equation and the model's AD Jacobian, restarts around
+  stalled near misses; 75 % of the budget); for the other properties L-BFGS-B on the robustness
+  of a fixed-step RK4 discretisation with exact sensitivities (reverse-mode AD through the
+  scheme, :func:`navsym.properties.fixed_step_robustness`).
 
-Every reported robustness comes from an adaptive run of :func:`navsym.simulate`.  ``falsified``
-means that a simulated run violates the property: a numerical counterexample (its integration
-error, ~rtol, is not bounded rigorously; the margin ``-robustness`` is reported next to the
-tolerance).  A search that finds none reports "not falsified within the budget": evidence about
-the starts tried, never a proof that the property holds.
+The scenario's own start is simulated first as one candidate among the others (reported as
+such).  For ``collision`` and ``workspace`` a nominal contact (a run below ``contact_tol``) is
+only a candidate: ``falsified`` needs a contact confirmed by a tight re-integration
+(:func:`navsym.contact.confirm`); an unconfirmed one is a near miss, reported with its true
+distance.  Evidence, not proof: integration errors are estimated, not bounded rigorously.  A
+search that finds none reports "not falsified within the budget": evidence about the starts
+tried, never a proof that the property holds.
 
 Thin findings (contacts on measure-zero sets such as exactly symmetric starts) are real
 counterexamples; :func:`falsify` reports how close random nearby starts come
@@ -528,8 +532,9 @@ def _check_fields(d: dict) -> dict:
 
 DEFAULT_BUDGET = 400
 """Default simulations of a search, by measurement (benchmarks/bench_falsify.py, 4 seeds x 3
-known-violating cases, measured under load): DE alone found 0/12 at budgets 100-400; DE + shooting
-found 10/12 at 100, 9/12 at 200 and 12/12 at 400."""
+known-violating cases, confirmed contacts only, measured under load): DE alone found 0/12 at
+budgets 100, 200 and 400; DE (25 %) + near-miss shooting found 9/12 at 100, 9/12 at 200 and 12/12
+at 400 (mean 179 runs when found); a 50 % global share found 7/12, 8/12 and 10/12."""
 DEFAULT_GLOBAL_SHARE = 0.25
 """Share of the budget for the global stage when the local stage shoots at near misses."""
 DEFAULT_LOCAL_STARTS = 6
