@@ -200,6 +200,19 @@ def chain_counterexample(k_value: float | None = None, eps: str = "0.05", M: int
         }
 
 
+def b_step_checks() -> dict[str, bool]:
+    """The step {B} <= (1/2)[|x|^2 + (|a| + |b|)^2] with a_i parallel to b_i (a^T b = |a| |b|), and x = 0."""
+    X_, A_, B_ = sp.symbols("X A B", nonnegative=True)
+    brace_b = (X_**2 + A_**2 + B_**2 + 2 * (k - 1) / k * A_ * B_) / 2
+    rhs = (X_**2 + (A_ + B_) ** 2) / 2
+    a3, b3 = vec("a", 3), vec("b", 3)
+    x0 = sp.zeros(3, 1)
+    at_zero = dot(x0 - a3 / k, x0 - b3 / k) - dot(a3, b3) / k**2
+    return {"difference": is_zero(rhs - brace_b - A_ * B_ / k),
+            "equality at a = 0": is_zero((rhs - brace_b).subs(A_, 0)),
+            "x = 0": is_zero(at_zero)}
+
+
 @cache
 def verdicts() -> tuple[Verdict, ...]:
     ip = inner_product_identity()
@@ -221,6 +234,7 @@ def verdicts() -> tuple[Verdict, ...]:
     exp_wrong = (num["(x - a/k).(x - b/k)"] - num["paper expansion"]).is_zero is False   # exact witness
     excess_at = chain["printed/derived excess"].subs({R_: 1, G_: 2, Gamma: 1})
     ab = ab_bound_counterexample()
+    b_gap = b_step_checks()
     M = __name__
     return (
         verdict("inner product <grad_i phi, grad_i phi_i>", "Prop. IV.3", holds={"identity": ip}, paper=
@@ -249,21 +263,30 @@ def verdicts() -> tuple[Verdict, ...]:
                 explanation="sympy: (|x|^2 + |a+b|^2)/2 - x.(a+b) = |x - a - b|^2/2 >= 0, zero at x = a + b.",
                 module=M),
         verdict("role of k > 1/2", "Prop. IV.3",
-                holds={"{k : |1 - 1/k| <= 1} = [1/2, oo)": khalf == sp.Interval(sp.Rational(1, 2), sp.oo),
-                       "a_i = mu_i b_i": par},
+                refutes={"equality {B} = (1/2)[|x|^2 + (|a| + |b|)^2] at a_i = 0 (a_i parallel to b_i)":
+                         b_gap["equality at a = 0"]},
+                corrects={"{k : |1 - 1/k| <= 1} = [1/2, oo)": khalf == sp.Interval(sp.Rational(1, 2), sp.oo),
+                          "a_i = mu_i b_i": par,
+                          "(1/2)[|x|^2 + (|a| + |b|)^2] - {B} = |a| |b| / k >= 0 (a_i parallel to b_i)":
+                          b_gap["difference"]},
                 paper="assuming k > 1/2, {B} < (1/2)[|x|^2 + (|a| + |b|)^2]",
-                correct="holds: {k > 0 : |1 - 1/k| <= 1} = [1/2, oo); since a_i = mu_i b_i (mu_i >= 0), "
-                        "a_i^T b_i >= 0 and the "
-                "step holds for every k > 0",
-                explanation=f"sympy solveset gives {khalf}; a_i = (gamma_d/gamma_di) bar_beta_i^(1/k) b_i identically.",
+                correct="'<=', not '<': since a_i = mu_i b_i (mu_i >= 0), (1/2)[|x|^2 + (|a| + |b|)^2] - {B} = "
+                        "|a_i| |b_i| / k >= 0 for every k > 0, with equality when a_i = 0 or b_i = 0 (nothing "
+                        "within d of agent i); {k > 0 : |1 - 1/k| <= 1} = [1/2, oo)",
+                counterexample={"a_i": 0, "gap": 0},
+                explanation=f"sympy solveset gives {khalf}; a_i = (gamma_d/gamma_di) bar_beta_i^(1/k) b_i identically; "
+                            "with a_i^T b_i = |a_i| |b_i| the difference of the two sides is |a_i| |b_i| / k "
+                            "(sympy identity), zero at a_i = 0.",
                 module=M),
         verdict("condition on k from (22)", "Prop. IV.3",
-                holds={"(22) identity": eq22, "AM-GM step": amgm, "{B} expression": bexp,
-                       "|1 - 1/k| <= 1 for k >= 1/2": khalf == sp.Interval(sp.Rational(1, 2), sp.oo),
-                       "sharp factorization": sharp},
+                gap="the step divides by |x_i|^2 and needs x_i = grad_i gamma_di != 0, which the proof does not "
+                    "state (x_i = 0 at agent i's local formation: there P_i e^(...) = a_i^T b_i / k^2 >= 0)",
+                corrects={"(22) identity": eq22, "AM-GM step": amgm, "{B} expression": bexp,
+                          "|1 - 1/k| <= 1 for k >= 1/2": khalf == sp.Interval(sp.Rational(1, 2), sp.oo),
+                          "sharp factorization": sharp, "at x_i = 0: (x - a/k).(x - b/k) = a.b / k^2": b_gap["x = 0"]},
                 evidence={"random (x, a, b) just above the condition with P <= 0": bad},
                 paper="k > (1/2)[1 + (|a_i| + |b_i|)^2 / |x_i|^2]",
-                correct="holds (sufficient); sharper: k > max(|a_i|, |b_i|) / |x_i|, because "
+                correct="for x_i != 0: sufficient; sharper: k > max(|a_i|, |b_i|) / |x_i|, because "
                 "P_i e^(beta^(1/k)+beta_i^(1/k)) >= (|x_i| - |b_i|/k)(|x_i| - |a_i|/k) when a_i = mu_i b_i",
                 explanation=f"Proof: the chain (22), AM-GM and Cauchy-Schwarz with |1 - 1/k| <= 1 (sympy identities); "
                             f"{N_SAMPLES} random (x, a, b) at k just above the condition: {bad} with P <= 0; the sharp "
