@@ -53,8 +53,10 @@ def sensitivity(model, tr: Trajectory, step: int, theta: float) -> np.ndarray:
     pw = np.arange(deg)
     mids = np.einsum("sj,sjx->sx", th_mid[:, None] ** pw, dense[:step + 1])
     ends = np.einsum("sj,sjx->sx", th_end[:, None] ** pw, dense[:step + 1])
-    J = _jacobians(model, np.vstack([starts, mids, ends]))
-    J0, Jm, J1 = J[:step + 1], J[step + 1:2 * step + 2], J[2 * step + 2:]
+    # a step's end is the next step's start (the dense output is continuous): one Jacobian for both
+    J = _jacobians(model, np.vstack([starts, mids, ends[-1:]]))
+    J0, Jm = J[:step + 1], J[step + 1:2 * step + 2]
+    J1 = np.concatenate([J0[1:], J[2 * step + 2:]])
     Phi = np.eye(nx)
     for s in range(step + 1):
         h = hs[s]

@@ -193,3 +193,26 @@ def test_cli_bad_budget_is_one_line(tmp_path):
     assert r.returncode == 2
     assert r.stderr.strip().count("\n") == 0 and "--budget" in r.stderr
     assert not (tmp_path / "o").exists()
+
+
+def test_shooting_sensitivity_matches_finite_differences(get_model):
+    # Phi = dq(t)/dq0 from the variational equation along the run, against central differences of
+    # independent tight re-integrations to the same time
+    from navsym.contact import closest_approach
+    from navsym.shooting import sensitivity
+
+    sc = headon()
+    m = get_model(sc)
+    q0 = sc.positions.copy()
+    tr = navsym.simulate(m, q0, rtol=1e-10, atol=1e-13, contact_tol=1e-9)
+    ap = closest_approach(tr)
+    Phi = sensitivity(m, tr, ap["step"], ap["theta"])
+
+    def q_at(q):
+        r = navsym.simulate(m, q, t_final=ap["time"], rtol=1e-12, atol=1e-14, contact_tol=1e-9,
+                            stop_when_converged=False)
+        return r.positions[-1].ravel()
+    h = 1e-6
+    FD = np.column_stack([(q_at(q0 + h * e.reshape(q0.shape)) - q_at(q0 - h * e.reshape(q0.shape))) / (2 * h)
+                          for e in np.eye(q0.size)])
+    assert np.max(np.abs(FD - Phi)) < 1e-4 * max(1.0, np.max(np.abs(FD)))
