@@ -29,17 +29,17 @@ from derivations._sym import LAMBDA_PAPER, d, lam
 from derivations.verdict import STATUSES, Verdict
 
 EXPECTED = {
-    "eq02_ranges": ["holds", "holds", "holds"],
+    "eq02_ranges": ["holds_with_correction", "holds", "holds"],
     "eq05_lambda": ["false"],
     "eq07_09_local": ["holds"],
-    "eq10_grad_phi_i": ["holds"],
+    "eq10_grad_phi_i": ["holds_with_correction"],
     "eq11_gamma": ["holds", "holds"],
     "eq12_grad_phi": ["holds", "holds"],
     "lemma_iv1": ["false", "false", "holds_with_correction", "false"],
-    "lemma_iv2": ["holds", "holds", "holds", "false", "false"],
+    "lemma_iv2": ["holds", "holds", "holds", "holds", "false", "false"],
     "eq19_21_product": ["holds", "holds_with_correction", "holds_with_correction"],
-    "prop_iv3": ["holds", "holds_with_correction", "holds", "holds_with_correction", "holds", "holds", "false", "false",
-                 "false"],
+    "prop_iv3": ["holds", "holds_with_correction", "holds", "holds_with_correction", "holds_with_correction",
+                 "holds_with_correction", "false", "false", "false"],
     "prop_iv3_family": ["false", "false", "false"],
     "safety": ["false", "holds_with_correction", "false", "holds_with_correction"],
     "notation": ["holds_with_correction"] * 8,

@@ -28,7 +28,7 @@ from typing import TYPE_CHECKING, Any
 
 #: public name -> the submodule that defines it (a submodule itself when the value is None)
 _EXPORTS: dict[str, str | None] = {
-    "formations": None, "plot": None,
+    "contact": None, "formations": None, "plot": None,
     "corrected_k_bound": "bounds", "paper_k_bound": "bounds",
     "CertifiedK": "certify", "CertifyResult": "certify", "certified_k": "certify",
     "certify": "certify", "find_k": "certify",
@@ -99,7 +99,7 @@ def __dir__() -> list[str]:
 
 
 if TYPE_CHECKING:  # static checkers and IDEs see the eager imports
-    from . import formations, plot  # noqa: F401
+    from . import contact, formations, plot  # noqa: F401
     from .bounds import corrected_k_bound, paper_k_bound  # noqa: F401
     from .certify import CertifiedK, CertifyResult, certified_k, certify, find_k  # noqa: F401
     from .check import CheckResult, check_condition  # noqa: F401

@@ -52,12 +52,13 @@ def test_strongest_forms_in_the_report(json_report):
                   "index notation: gamma_il, c_il and the obstacle index"):
         assert by[claim]["verdict"] == "holds_with_correction", claim
     # closed loop (evidence): the invariant-line start collides at the paper's k; equilibria besides the formation
-    ca = by["collision avoidance in closed-loop runs at the paper's k"]
+    ca = by["collision avoidance in closed-loop runs at the scenario's k"]
     assert ca["verdict"] == "false" and ca["strength"] == "evidence"
-    assert ca["counterexample"]["stop_reason"] == "contact"
+    assert ca["counterexample"]["scenario"] == "triangle_k1.2" and ca["counterexample"]["contact"]["confirmed"]
     conv = by["convergence: what S = 0 contains (LaSalle)"]
-    assert conv["verdict"] == "false" and conv["counterexample"]["gamma_d"] > 0
-    assert conv["counterexample"]["|u|"] < 1e-9
+    assert conv["verdict"] == "false" and conv["counterexample"]["scenario"] == "diamond"
+    assert "refuted for diamond" in conv["correct"] and "proved in arb" in conv["correct"]
+    assert "consistent with almost global" not in conv["correct"]
 
 
 def test_json_records(json_report):
@@ -111,7 +112,7 @@ def test_evidence_hook_present(monkeypatch):
     monkeypatch.setitem(sys.modules, "proofs_check", fake)
     ev = audit.load_evidence(["triangle"])
     assert ev == [{"scenario": "triangle", "claim": "c", "equation": "(18)", "value": 1.0, "bound": 2.0,
-                   "configuration": []}]
+                   "configuration": [], "decision": "fails", "holds": False}]   # no kind, no holds: not a pass
 
 
 def _fake_run_all(sc):

@@ -45,76 +45,200 @@ def load_evidence(scenario_names: list[str]) -> list[dict] | None:
     run_all = getattr(mod, "run_all", None)
     if run_all is None:
         return None
+    from ..decisions import FAILING, decide_row
+
     out = []
     for name in scenario_names:
-        for rec in run_all(load_scenario(name)):
+        sc = load_scenario(name)
+        for rec in run_all(sc):
+            rec["decision"] = decide_row(rec, sc.d)   # at a stated tolerance (navsym.decisions)
+            rec["holds"] = rec["decision"] not in FAILING and rec["decision"] != "undecided"
             out.append({"scenario": name, **rec})
     return out
 
 
 def load_closed_loop() -> dict | None:
-    """Closed-loop evidence from proofs_check.closed_loop.run_all (runs, equilibria), or None if absent."""
+    """The closed-loop findings of every built-in (falsify, montecarlo), or None without proofs_check
+    (the audit's closed-loop rows need the derivations' Check/verdict types and proofs_check)."""
     try:
-        mod = importlib.import_module("proofs_check.closed_loop")
+        importlib.import_module("proofs_check.closed_loop")
     except ImportError:
         return None
-    return mod.run_all()
+    return {"findings": collision_findings(builtin_scenarios())}
+
+
+AUDIT_FALSIFY_BUDGET = 150
+"""Simulations of the audit's falsify search per built-in (navsym falsify's default is 400)."""
+AUDIT_MONTECARLO_RUNS = 100
+"""Random starts of the audit's Monte Carlo per built-in."""
+
+
+def collision_findings(names: list[str]) -> list[dict]:
+    """navsym.falsify (collision, whole workspace) and navsym.montecarlo on each built-in at its own k.
+
+    Each row has ``certified``: the hook for a safe-set certificate (None until one is attached).
+    """
+    from ..falsify import falsify
+    from ..model import build_model
+    from ..montecarlo import montecarlo
+
+    out = []
+    for name in names:
+        m = build_model(load_scenario(name))
+        f = falsify(m, "collision", budget=AUDIT_FALSIFY_BUDGET, seed=0, neighbourhood=())
+        mc = montecarlo(m, AUDIT_MONTECARLO_RUNS, seed=0, phi_rise=False)
+        out.append({"scenario": name, "k": float(m.scenario.k), "falsified": bool(f.falsified),
+                    "runs": int(f.runs), "contact": f.contact, "start": f.start.tolist(),
+                    "montecarlo": {"runs": mc.runs, **mc.counts, "near_misses": mc.near_misses,
+                                   "smallest distance": float(mc.min_distance.min())},
+                    "certified": None})
+    return out
+
+
+def collision_verdict(findings: list[dict]):
+    """Collision avoidance judged from falsify and montecarlo (see :func:`collision_findings`)."""
+    from derivations.verdict import Check, verdict
+
+    hit = [r for r in findings if r["falsified"] or r["montecarlo"]["contact"]]
+
+    def one(r: dict) -> str:
+        c = r["contact"] or {}
+        mc = r["montecarlo"]
+        found = (f"falsify ({r['runs']} runs): contact confirmed ({c.get('label')} at t = {c.get('time', 0):.4g})"
+                 if r["falsified"] else
+                 f"falsify ({r['runs']} runs): {c.get('verdict', 'no contact')} (closest {c.get('distance', 0):.3g})")
+        return (f"{r['scenario']} k = {r['k']:g}: {found}; montecarlo: {mc['contact']} contacts, {mc['near_misses']} "
+                f"near misses, {mc['stalled']} stalled, {mc['converged']} converged of {mc['runs']} random starts")
+    text = "; ".join(one(r) for r in findings)
+    cert = [r for r in findings if r.get("certified")]
+    return verdict(
+        "collision avoidance in closed-loop runs at the scenario's k", "abstract, Sec. V",
+        paper="collision avoidance is guaranteed (runs at k = 2 and k = 1.2)",
+        correct=(f"{text}. " + (f"A confirmed contact refutes avoidance for {', '.join(r['scenario'] for r in hit)} "
+                                "(a tight re-integration reaches the contact; evidence). " if hit else
+                                "No confirmed contact (not a proof of avoidance). ")
+                 + ("Safe-set certificates: " + "; ".join(f"{r['scenario']}: {r['certified']}" for r in cert) + ". "
+                    if cert else "")
+                 + "The guarantee is refuted analytically (row 'collision avoidance is guaranteed')"),
+        refutes=[Check("a confirmed contact (navsym falsify / montecarlo)", True, "evidence")] if hit else None,
+        holds=None if hit else [Check("no confirmed contact found (not a proof of avoidance)", True, "evidence")],
+        counterexample=({"scenario": hit[0]["scenario"], "start": hit[0]["start"], "contact": hit[0]["contact"]}
+                        if hit else None),
+        explanation=(f"navsym.falsify (collision, whole workspace, budget {AUDIT_FALSIFY_BUDGET}, seed 0; contacts "
+                     f"confirmed by a tight re-integration) and navsym.montecarlo ({AUDIT_MONTECARLO_RUNS} random "
+                     "starts, seed 0) on every built-in at its own k: the same searches as the commands."),
+        module="navsym.falsify", evidence={"findings": findings})
 
 
 def closed_loop_records(cl: dict | None) -> list[dict]:
-    """The closed-loop claims (collision avoidance at the paper's k, LaSalle's set) as audit records."""
+    """The closed-loop claims (collision avoidance, LaSalle's set) as audit records, computed from
+    navsym's falsify, montecarlo and equilibria on every built-in."""
     if not cl:
         return []
+    findings = cl.get("findings")
+    if findings is None:
+        findings = collision_findings(builtin_scenarios())
+    ca = collision_verdict(findings)
+    mc = {r["scenario"]: r["montecarlo"] for r in findings}
+    conv = convergence_verdict(equilibria_results(builtin_scenarios()), montecarlo=mc)
+    return [ca.to_dict(), conv.to_dict()]
+
+
+EQUILIBRIA_STARTS = 50
+"""Random starts per built-in of the audit's equilibrium search: the default of `navsym equilibria`."""
+
+
+def equilibria_results(names: list[str]) -> list:
+    """navsym.find_equilibria on each built-in at its own k (the same search as ``navsym equilibria``)."""
+    from ..equilibria import find_equilibria
+    from ..model import build_model
+
+    return [find_equilibria(build_model(load_scenario(n)), EQUILIBRIA_STARTS, seed=0, basin_radii=())
+            for n in names]
+
+
+def convergence_verdict(results: list, prove: bool = True, montecarlo: dict | None = None):
+    """The convergence claim judged from equilibrium searches (navsym.equilibria.EquilibriaResult list).
+
+    A stable equilibrium other than the formation has an open basin that never reaches the
+    formation: it refutes almost global convergence for that scenario (evidence: the equilibrium
+    and its eigenvalues are computed in floating point; ``certified`` is the hook for a rigorous
+    existence-and-stability proof, None until one is attached).  With ``prove`` each stable one is
+    put to :func:`navsym.equilibrium_proof.prove_stable_equilibrium` (Krawczyk and Lyapunov in
+    arb); a proved one makes the refutation a proof.
+    """
     from derivations.verdict import Check, verdict
 
-    contacts = [r for r in cl["runs"] if r["contact_run"]]
-    n_runs = sum(r["n_runs"] for r in cl["runs"])
-    closest = min(cl["runs"], key=lambda r: r["stored start run"]["min inter-agent distance"])
-    run_txt = "; ".join(f"{r['scenario']} k = {r['k']:g}: stored start {r['stored start run']['stop_reason']}, "
-                        f"min inter-agent distance {r['stored start run']['min inter-agent distance']:.3g}, "
-                        f"{r['n_converged']}/{r['n_runs']} converged, {r['n_phi_not_monotone']} with phi not monotone"
-                        for r in cl["runs"])
-    ca = verdict(
-        "collision avoidance in closed-loop runs at the paper's k", "abstract, Sec. V",
-        paper="collision avoidance is guaranteed (runs at k = 2 and k = 1.2)",
-        correct=(f"{n_runs} runs (stored, perturbed and invariant-line starts): {len(contacts)} (scenario, k) pairs "
-                 f"have a run that makes contact: "
-                 + (", ".join(f"{r['scenario']} k = {r['k']:g} from the {r['contact_run']['start kind']} start "
-                              f"(agents {'-'.join(r['contact_run']['pair'] or [])}, distance "
-                              f"{r['contact_run']['min inter-agent distance']:.3g})" for r in contacts) or "none")
-                 + ". " + run_txt
-                 + ". Runs sample starts; the guarantee is refuted analytically (row 'collision avoidance is "
-                   "guaranteed')"),
-        refutes=[Check("a run stopped with a contact", bool(contacts), "evidence")] if contacts else None,
-        holds=None if contacts else [Check(f"no contact in {n_runs} runs (not a proof of avoidance)", True,
-                                           "evidence")],
-        counterexample=contacts[0]["contact_run"] if contacts else None,
-        explanation=f"navsym.simulate (adaptive Dormand-Prince, contact decided on each step's path); the closest "
-                    f"encounter from a stored start is {closest['scenario']} at k = {closest['k']:g}.",
-        module="proofs_check.closed_loop", evidence={"runs": cl["runs"]})
-    eqs = [e for row in cl["equilibria"] for e in row["equilibria"]]
-    stable = [e for e in eqs if e["n_unstable"] == 0]
-    eq_txt = "; ".join(f"{row['scenario']} k = {row['k']:g}: {len(row['equilibria'])} (max real parts "
-                       + ", ".join(f"{e['max real part']:.3g}" for e in row["equilibria"]) + ")"
-                       for row in cl["equilibria"])
-    conv = verdict(
+    rows, stable_rows = [], []
+    for res in results:
+        sc = res.scenario
+        kinds: dict[str, int] = {}
+        for e in res.equilibria:
+            kinds[e.kind] = kinds.get(e.kind, 0) + 1
+        stable = [e for e in res.equilibria if e.kind == "stable"]
+        proofs = {}
+        if stable and prove:
+            from ..equilibrium_proof import prove_stable_equilibrium
+            from ..model import build_model
+
+            m = build_model(sc)
+            proofs = {id(e): prove_stable_equilibrium(m, e.configuration).to_dict() for e in stable}
+        row = {"scenario": sc.name, "k": float(sc.k), "starts": res.starts, "found": len(res.equilibria),
+               "kinds": kinds, "certified": None,
+               "equilibria": [{"kind": e.kind, "phi": float(e.phi), "gamma_d": float(e.gamma_d),
+                               "max real part": float(np.max(e.eigenvalues.real)),
+                               "eigenvalues": [[float(z.real), float(z.imag)] for z in e.eigenvalues],
+                               "q": e.configuration.tolist(), "proof": proofs.get(id(e))} for e in res.equilibria]}
+        row["proved stable"] = sum(1 for p in proofs.values() if p["status"] == "proved")
+        rows.append(row)
+        if stable:
+            stable_rows.append((row, stable))
+    desc = "; ".join(
+        f"{r['scenario']} k = {r['k']:g}: {r['found']} from {r['starts']} starts ("
+        + (", ".join(f"{v} {kd}" for kd, v in sorted(r["kinds"].items())) or "none") + ")"
+        for r in rows)
+    if montecarlo:
+        desc += ". Monte Carlo: " + "; ".join(
+            f"{name}: {c['stalled']} of {c['runs']} random starts stalled, {c['converged']} converged"
+            for name, c in montecarlo.items())
+    if stable_rows:
+        names = ", ".join(r["scenario"] for r, _ in stable_rows)
+        detail = "; ".join(
+            f"{r['scenario']}: " + ", ".join(f"phi {e.phi:.4g}, max Re(eig) {float(np.max(e.eigenvalues.real)):.3g}"
+                                              for e in st) for r, st in stable_rows)
+        n_proved = sum(r["proved stable"] for r, _ in stable_rows)
+        strength = (f"proof: {n_proved} of them proved in arb (Krawczyk existence in a box of radius 1e-8, "
+                    "gamma_d > 0, Lyapunov stability by interval Cholesky)" if n_proved else
+                    "evidence: floating-point equilibria and eigenvalues; no arb proof succeeded")
+        correct = (f"phi non-increasing gives convergence to the largest invariant set in {{S = 0}}; navsym equilibria "
+                   f"finds stable equilibria other than the formation ({detail}), each with an open basin that never "
+                   f"reaches the formation: almost global convergence is refuted for {names} ({strength}). "
+                   f"All found: {desc}")
+        refutes = [Check(f"stable non-formation equilibrium proved in arb ({names})", True, "proof")] if n_proved \
+            else [Check(f"stable non-formation equilibria found ({names})", True, "evidence")]
+        cex = {"scenario": stable_rows[0][0]["scenario"], "q": stable_rows[0][1][0].configuration.tolist(),
+               "phi": float(stable_rows[0][1][0].phi),
+               "eigenvalues": [[float(z.real), float(z.imag)] for z in stable_rows[0][1][0].eigenvalues]}
+    else:
+        n = sum(r["found"] for r in rows)
+        correct = ("phi non-increasing gives convergence to the largest invariant set in {S = 0}, which contains "
+                   f"equilibria other than the formation: {desc}. "
+                   + ("None found is stable (each has an eigenvalue with positive real part), so the evidence refutes "
+                      "convergence from every start but is consistent with almost global convergence (not a proof)"
+                      if n else "none was found (evidence, not a proof that there are none)"))
+        refutes = [Check("non-formation equilibria found (navsym equilibria)", True, "evidence")] if n else None
+        cex = None
+    return verdict(
         "convergence: what S = 0 contains (LaSalle)", "Prop. IV.3, Sec. VI",
         paper=("if the inner products are positive, phi decreases monotonically, 'implying that the system will "
-               "eventually reach its desired configuration' (proof of Prop. IV.3)"),
-        correct=("phi non-increasing gives convergence to the largest invariant set in {S = 0}, which contains "
-                 f"equilibria of the decentralized flow other than the formation: {eq_txt}. "
-                 + (f"{len(stable)} of them have no unstable eigenvalue" if stable else
-                    "every one found has an eigenvalue with positive real part (a saddle), so the evidence refutes "
-                    "convergence from every start but is consistent with the abstract's 'almost global' (not a "
-                    "proof of it)")),
-        refutes=[Check("equilibria with gamma_d > 0 and |u| < 1e-9 found (IPOPT + Newton)", bool(eqs), "evidence")],
-        counterexample=({"scenario": cl["equilibria"][0]["scenario"], **{k: eqs[0][k] for k in
-                         ("q", "gamma_d", "|u|", "max real part", "n_unstable")}} if eqs else None),
-        explanation="IPOPT on ||u||^2 / (gamma_d + 1e-3) from seeded starts, Newton refinement on u = 0, "
-                    "eigenvalues of du/dq; not exhaustive (evidence). For k > 2 the Prop. IV.3 family "
-                    "(derivations.prop_iv3_family) has an equilibrium at V/X = 1.",
-        module="proofs_check.closed_loop", evidence={"equilibria": cl["equilibria"]})
-    return [ca.to_dict(), conv.to_dict()]
+               "eventually reach its desired configuration' (proof of Prop. IV.3); the abstract claims almost global "
+               "convergence"),
+        correct=correct, refutes=refutes, counterexample=cex,
+        holds=None if refutes else [Check("no non-formation equilibrium found (not a proof)", True, "evidence")],
+        explanation=(f"navsym.find_equilibria (Levenberg-Marquardt with the AD Jacobian from {EQUILIBRIA_STARTS} "
+                     "random starts and the ends of stalled runs, Newton refinement, eigenvalues of du/dq) on every "
+                     "built-in at its own k; the same search as `navsym equilibria`. Not exhaustive (evidence)."),
+        module="navsym.equilibria", evidence={"equilibria": rows, "montecarlo": montecarlo})
 
 
 _FIELDS = ("positions", "edges", "obstacles", "R", "d", "k", "K", "lam")
@@ -199,7 +323,7 @@ def _audit_text(args: argparse.Namespace) -> tuple[str, int]:
     rows = bound_rows(args.epsilon, args.floor)  # first: bad --epsilon/--floor fail before the long part
     with _common.status("deriving every claim with sympy", enabled=args.out is not None):
         records = report.to_records()
-    with _common.status("closed-loop runs and equilibria (proofs_check.closed_loop)", enabled=args.out is not None):
+    with _common.status("closed-loop findings: falsify, montecarlo, equilibria", enabled=args.out is not None):
         records += closed_loop_records(load_closed_loop())
     evidence = load_evidence(builtin_scenarios())
     if args.format == "json":

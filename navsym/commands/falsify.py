@@ -1,7 +1,8 @@
 """``navsym falsify SCENARIO --property P``: search for a start whose closed-loop run violates P.
 
-Exit status: 1 falsified (a simulated counterexample), 3 not falsified within the budget
-(undecided: never "verified"), 2 bad input.
+Exit status: 1 falsified (a counterexample; for collision / workspace a contact confirmed by a
+tight re-integration), 3 not falsified within the budget (undecided: never "verified"; a near
+miss is not falsified), 2 bad input.
 """
 
 from __future__ import annotations
@@ -10,12 +11,12 @@ import argparse
 from pathlib import Path
 
 from ..errors import ParameterError
-from ..falsify import GLOBAL_METHODS, SearchSpace, falsify
+from ..falsify import DEFAULT_BUDGET, GLOBAL_METHODS, SearchSpace, falsify
 from ..model import build_model
 from ..properties import PROPERTIES, make_property
 from . import _common
 
-FIGURES = ("trajectories", "distances", "phi", "S")
+FIGURES = ("trajectories", "distances", "clearances", "phi", "S")
 EXIT_FALSIFIED, EXIT_UNDECIDED = 1, 3
 
 
@@ -25,8 +26,10 @@ def positive_int(flag: str, value: int) -> int:
     return value
 
 
-def write_run(tr, out_dir: Path, stem: str, animate: bool) -> list[str]:
-    """Figures (``{stem}_{name}.png/.svg``) and, for planar runs, ``{stem}_animation.gif`` of one run."""
+def write_run(tr, out_dir: Path, stem: str, animate: bool, closest: dict | None = None) -> list[str]:
+    """Figures (``{stem}_{name}.png/.svg``) and, for planar runs, ``{stem}_animation.gif`` of one run.
+
+    ``closest``: the confirmed closest approach, marked on the clearances figure."""
     import matplotlib
 
     matplotlib.use("Agg", force=False)
@@ -39,7 +42,7 @@ def write_run(tr, out_dir: Path, stem: str, animate: bool) -> list[str]:
         if name == "trajectories" and tr.scenario.dim != 2:
             notes.append(f"{stem}_trajectories not written: the path plot is planar (dim = {tr.scenario.dim})")
             continue
-        ax = getattr(plot, f"plot_{name}")(tr)
+        ax = plot.plot_clearances(tr, closest=closest) if name == "clearances" else getattr(plot, f"plot_{name}")(tr)
         plot.save_figure(ax.figure, out_dir / f"{stem}_{name}")
         plt.close(ax.figure)
     if animate:
@@ -51,12 +54,17 @@ def write_run(tr, out_dir: Path, stem: str, animate: bool) -> list[str]:
 
 
 def register(sub: argparse._SubParsersAction) -> None:
-    p = sub.add_parser("falsify", help="search starts (and k) for a run violating a closed-loop property")
+    p = sub.add_parser("falsify", help="search starts (and k) for a run violating a closed-loop property",
+                       description="Search starts (and k) for a run violating a closed-loop property. Exit status: "
+                                   "1 falsified (a confirmed counterexample), 3 not falsified within the budget "
+                                   "(undecided), 2 bad input.")
     _common.add_scenario_argument(p)
     p.add_argument("--property", required=True, choices=tuple(PROPERTIES), help="the property to falsify")
     p.add_argument("--k-range", type=float, nargs=2, metavar=("A", "B"), default=None,
                    help="also search k in [A, B]")
-    p.add_argument("--budget", type=int, default=200, help="adaptive simulations of the search (default 200)")
+    p.add_argument("--budget", type=int, default=DEFAULT_BUDGET,
+                   help=f"adaptive simulations of the search (default {DEFAULT_BUDGET}, chosen by "
+                        "benchmarks/bench_falsify.py)")
     p.add_argument("--around", type=float, default=None, metavar="SCALE",
                    help="search the scenario's start +- SCALE per coordinate (default: the whole workspace)")
     p.add_argument("--clearance", type=float, default=None,
@@ -108,7 +116,7 @@ def run(args: argparse.Namespace) -> int:
         shown_file = final / name
         scenario_file.write_text(res.scenario.to_toml())
         text = res.summary_text() + f"start written to {shown_file} (reproduce: navsym simulate {shown_file})\n"
-        notes = write_run(res.trajectory, out_dir, "run", animate)
+        notes = write_run(res.trajectory, out_dir, "run", animate, closest=res.contact)
         d = {**res.to_dict(), "scenario_file": str(shown_file), "out": str(final)}
         if notes:
             d["notes"] = notes
