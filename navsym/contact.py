@@ -113,6 +113,15 @@ def closest_approach(tr: Trajectory, kinds: tuple[str, ...] = ("agent-agent", "a
     only local minima in time before the run's end count (a pass, not the final formation
     distance), when there is one.
 
+    Parameters
+    ----------
+    tr : Trajectory
+        The run (its dense output is used when it has one, else the recorded states).
+    kinds : tuple of str
+        Which distances count: "agent-agent", "agent-obstacle", "agent-boundary".
+    passing : bool
+        Only local minima in time before the run's end (a pass, not the final distance).
+
     Returns
     -------
     dict
@@ -237,8 +246,11 @@ def confirm(model, q0: Any, *, t_final: float = 20.0, kinds: tuple[str, ...] = (
     Parameters
     ----------
     model : NavModel or SparseModel
+        The model whose closed loop is integrated.
     q0 : array_like (N, n)
+        The start.
     t_final : float
+        Integration horizon.
     kinds : tuple of str
         Which distances count: "agent-agent", "agent-obstacle", "agent-boundary".
     nominal_tol : float
@@ -247,6 +259,10 @@ def confirm(model, q0: Any, *, t_final: float = 20.0, kinds: tuple[str, ...] = (
         Of the tight run (the error estimate uses 100 rtol, 100 atol).
     confirm_tol : float, optional
         Contact tolerance of the tight run (default 1e-9 R).
+    stop_when_converged : bool
+        End the re-integrations when the run has reached the formation.
+    keep_trajectory : bool
+        Keep the tight run's Trajectory in the result.
 
     Raises
     ------

@@ -286,10 +286,16 @@ def plot_clearances(tr: Trajectory, ax: Axes | None = None, *, closest: dict | N
 
     Parameters
     ----------
+    tr : Trajectory
+        The run.
+    ax : Axes, optional
+        Where to draw (a new figure's axes by default).
     closest : dict, optional
         A closest approach (:func:`navsym.contact.closest_approach` or a
         :meth:`~navsym.contact.ContactCheck.to_dict`); default: the run's own closest approach of
         every kind, localised on its dense output.
+    title : str, optional
+        The axes' title.
 
     Returns
     -------
