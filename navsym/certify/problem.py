@@ -214,7 +214,7 @@ def log_derivative_P(sc: Scenario, q: ca.SX, k: ca.SX, boundary: bool = True, ex
         X[b] = X[b] - 2 * v
     P = []
     if parts is not None:
-        parts.update(gamma=gamma, E=[], c=[])
+        parts.update(gamma=gamma, E=[], c=[], w=[], r=[], u=[], phi=gamma * ca.exp(-bt))
     for i in range(N):
         g_i = pot.gamma_di(qs, sc, i)
         x = X[i]
@@ -225,6 +225,11 @@ def log_derivative_P(sc: Scenario, q: ca.SX, k: ca.SX, boundary: bool = True, ex
             L2 = ca.fmin(quad, ca.dot(L[i], L[i]))
             parts["E"].append(Ei)
             parts["c"].append(Ei * (bt + bti) / k * ca.sqrt(L2))
+            # the drift bound of the safe-set statement (docs/maths.md section 9): w_i and
+            # r_i = w_i beta_i^(1/k) |L_i| / k
+            parts.setdefault("w", []).append(ca.exp(-bti))
+            parts.setdefault("r", []).append(ca.exp(-bti) * bti / k * ca.sqrt(L2))
+            parts.setdefault("u", []).append(ca.exp(-bti) * (x - g_i / k * bti * L[i]))  # grad_i phi_i (10)
         if expanded in ("square", "square2", "square3"):
             a, b = gamma / k * bt, g_i / k * bti
             if expanded in ("square2", "square3"):
