@@ -1269,6 +1269,9 @@ def recheck_certificate(path: str | Path, executor: Any = None,
         return reject(f"certificate: missing array(s) {', '.join(missing)}")
     try:
         h = _parse_header(arrays["header"])
+        if h.get("statement") == "safe_set":  # docs/certificate.md, statement "safe_set"
+            from .arb_safeset import recheck_safe_set
+            return recheck_safe_set(p, executor=executor, max_subdivision=max_subdivision, batch_size=batch_size)
         cx = _context(h)
         dom = h["domain"]
         dlo, dhi = np.asarray(dom["lo"], dtype=float), np.asarray(dom["hi"], dtype=float)

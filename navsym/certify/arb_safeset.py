@@ -233,8 +233,27 @@ class _SafeLeafChecker:
             self.subdivided += 1
         return check(lo, a_hi, depth + 1) or check(b_lo, hi, depth + 1)
 
-    def _drift_ok(self, v) -> bool:
-        """M_box <= M (docs/maths.md section 9) from the square form's beta_i^t and |sigma_i|^2."""
+    def _drift_ok(self, v, lo, hi) -> bool:
+        """M_box <= M (docs/maths.md section 9): the structured bound from the square form's beta_i^t
+        and |sigma_i|^2, else the direct one |sum_i grad_i phi~_i| / (N sqrt(gamma_d)) with the
+        gradients of (10) from the ratio form."""
+        if self._drift_structured(v):
+            return True
+        g_lo = v.gamma_d.lower()
+        if not g_lo > 0:
+            return False
+        try:
+            vr = _evaluate(self.sc, "relative", lo, hi, self.t, form="ratio", region=(self.eps2, None))
+        except _NoRegionPoint:
+            return True
+        if vr.grad_phi_i is None:
+            return False
+        V2 = arb(0)
+        for m in range(self.n):
+            V2 += _sq(sum((g[m] for g in vr.grad_phi_i), arb(0)))
+        return bool(_sqrt(V2).upper() <= self.M * self.N * g_lo.sqrt())
+
+    def _drift_structured(self, v) -> bool:
         if v.beta_i_t is None or v.sigma2 is None:
             return False
         w = [(-b).exp() for b in v.beta_i_t]
@@ -262,7 +281,7 @@ class _SafeLeafChecker:
             v = self._eval(lo, hi)
         except _NoRegionPoint:
             return None
-        if v.S is not None and v.S >= _mul(self.alpha, v.gamma_d).upper() and self._drift_ok(v):
+        if v.S is not None and v.S >= _mul(self.alpha, v.gamma_d).upper() and self._drift_ok(v, lo, hi):
             return None
         if depth and self._rate_other(v):
             return None
@@ -287,7 +306,7 @@ class _SafeLeafChecker:
             for Ei in E[1:]:
                 emin = emin.min(Ei)
             val = 4 * self.lam * emin - 2 * _sqrt(self.lam * v.gamma_d) * _sqrt(c2)
-            if val >= self.alpha and self._drift_ok(v):
+            if val >= self.alpha and self._drift_ok(v, lo, hi):
                 return None
         if depth and self._rate_other(v):
             return None
@@ -388,20 +407,51 @@ def recheck_safe_set(path: str | Path, executor: Any = None, max_subdivision: in
                          evaluations, max_subdivision, str(p))
 
 
-def start_in_safe_set(header: dict[str, Any], q: Any) -> dict[str, Any]:
-    """Whether arb proves the start q (N, n) in Omega_c of the certificate ``header``.
+def _box(sc: Scenario, lo: Any, hi: Any | None) -> tuple[np.ndarray, np.ndarray]:
+    N, n = sc.n_agents, sc.dim
+    lo = np.asarray(lo, dtype=float)
+    hi = lo if hi is None else np.asarray(hi, dtype=float)
+    if lo.shape != (N, n) or hi.shape != (N, n) or not (np.all(np.isfinite(lo)) and np.all(np.isfinite(hi))):
+        raise ParameterError(f"start: expected {N} agents x {n} finite coordinates, got shapes {lo.shape}, {hi.shape}")
+    if not np.all(lo <= hi):
+        raise ParameterError("start: a box with lo > hi")
+    return lo, hi
 
-    phi~(q) < c (enclosure over the outward-rounded box of the relative coordinates of q), and for
-    every agent i and obstacle t: ||m + p_i - p_bar|| + D + tau_i < R - d and
-    ||m + p_i - p_bar - o_t|| > d + D + tau_i, with D = 2 M sqrt(e c) / alpha and
-    tau_i = sqrt(e c rho_i) recomputed here (m the centroid of q, p the exact shape).  This decides
-    membership only; the certificate itself is verified by :func:`recheck_safe_set`.
+
+def _relative_box(lo: np.ndarray, hi: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """A box of the relative coordinates q_j - q_1 containing every point of the start box."""
+    return (np.nextafter(lo[1:] - hi[0], -np.inf).reshape(-1), np.nextafter(hi[1:] - lo[0], np.inf).reshape(-1))
+
+
+def phi_inner_box(sc: Scenario, lo: Any, hi: Any | None, k: float) -> float:
+    """An upper end (a double >= every value) of phi~ over a box of starts (N, n), in arb."""
+    lo, hi = _box(sc, lo, hi)
+    rlo, rhi = _relative_box(lo, hi)
+    with ctx.workprec(PRECISION):
+        v = _evaluate(sc.replace(obstacles=[]), "relative", rlo, rhi, _t_ball(float(k), float(k)),
+                      need_gradients=False)
+        if v.phi is None:
+            return math.inf
+        from .arb import _upper_float
+
+        return _upper_float(v.phi)
+
+
+def start_in_safe_set(header: dict[str, Any], lo: Any, hi: Any | None = None) -> dict[str, Any]:
+    """Whether arb proves the start (a point lo (N, n), or every point of the box [lo, hi]) in
+    Omega_c of the certificate ``header``.
+
+    phi~ < c over the outward-rounded box of the relative coordinates, and for every agent i and
+    obstacle t: ||m + p_i - p_bar|| + D + tau_i < R - d and ||m + p_i - p_bar - o_t|| > d + D + tau_i,
+    with D = 2 M sqrt(e c) / alpha and tau_i = sqrt(e c rho_i) recomputed here (m the centroid,
+    p the exact shape).  This decides membership only; the certificate itself is verified by
+    :func:`recheck_safe_set`.
     """
+    from .arb import _iv
+
     sc = Scenario.from_dict(header["scenario"])
     N, n = sc.n_agents, sc.dim
-    Q = np.asarray(q, dtype=float)
-    if Q.shape != (N, n) or not np.all(np.isfinite(Q)):
-        raise ParameterError(f"start: expected {N} agents x {n} finite coordinates, got shape {Q.shape}")
+    lo, hi = _box(sc, lo, hi)
     out: dict[str, Any] = {"covered": False, "phi_upper": None, "margin": None, "reason": ""}
     with ctx.workprec(PRECISION):
         try:
@@ -412,15 +462,11 @@ def start_in_safe_set(header: dict[str, Any], q: Any) -> dict[str, Any]:
         c = arb(float(header["level"]))
         ec = arb(1).exp() * c
         D = 2 * arb(float(header["M"])) * ec.sqrt() / arb(float(header["alpha"]))
-        inner = sc.replace(obstacles=[])
-        rel = Q[1:] - Q[0]
-        lo = np.nextafter(rel, -np.inf).reshape(-1)
-        hi = np.nextafter(rel, np.inf).reshape(-1)
-        v = _evaluate(inner, "relative", lo, hi, _t_ball(float(header["k"]["lo"]), float(header["k"]["lo"])),
-                      need_gradients=False)
-        phi_up = v.phi.upper() if v.phi is not None else None
-        out["phi_upper"] = None if phi_up is None else float(phi_up) * (1 + 1e-15)
-        qa = [[arb(float(x)) for x in row] for row in Q]
+        rlo, rhi = _relative_box(lo, hi)
+        k = float(header["k"]["lo"])
+        v = _evaluate(sc.replace(obstacles=[]), "relative", rlo, rhi, _t_ball(k, k), need_gradients=False)
+        out["phi_upper"] = phi_inner_box(sc, lo, hi, k)
+        qa = [[_iv(lo[i, m], hi[i, m]) for m in range(n)] for i in range(N)]
         m = [sum((qa[i][mm] for i in range(N)), arb(0)) / N for mm in range(n)]
         pbar = [sum((ex["p"][i][mm] for i in range(N)), Fraction(0)) / N for mm in range(n)]
         margins = []
@@ -435,12 +481,12 @@ def start_in_safe_set(header: dict[str, Any], q: Any) -> dict[str, Any]:
         low = min(_lower_float(x) for x in margins)
         out["margin"] = low
         if v.phi is None or not v.phi < c:
-            out["reason"] = (f"phi~ at the start is not proved < the level {float(header['level']):.6g} "
-                             f"(upper end {out['phi_upper']})")
+            out["reason"] = (f"not covered: phi at the start is not proved < the level {float(header['level']):.6g} "
+                             f"(upper end {out['phi_upper']:.6g})")
             return out
         if not all(x > 0 for x in margins):
-            out["reason"] = ("the centroid is not proved clear: an agent's formation slot plus the tube and the "
-                             f"drift D may come within d of an obstacle or the boundary (least margin {low:.4g})")
+            out["reason"] = ("not covered: the centroid is not proved clear (a formation slot plus the tube and "
+                             f"the drift D may come within d of an obstacle or the boundary; least margin {low:.4g})")
             return out
         out["covered"] = True
         out["reason"] = "certified: reaches the formation without contact (proof)"

@@ -584,7 +584,8 @@ def certify_safe_set(scenario: Scenario, k: float | None = None, level: float | 
     lam_bar = float(2 * gc.max_degree)
     alpha = float(lam / E ** 2) if alpha is None else float(alpha)
     if not (0 < alpha <= 4 * lam / E ** 2 * (1 - 1e-12)):
-        raise ParameterError(f"argument --alpha: must be in (0, 4 lambda / e^2 = {4 * lam / E ** 2:.6g}), got {alpha!r}")
+        raise ParameterError(f"argument --alpha: must be in (0, 4 lambda / e^2 = {4 * lam / E ** 2:.6g}), "
+                             f"got {alpha!r}")
     c_max = float(gc.g_min) / E * (1 - 1e-9)
     if level is not None and not (0 < level < c_max):
         raise ParameterError(f"argument --level: must be in (0, min g_ij / e = {c_max:.6g}) (e c < min g_ij), "
@@ -701,7 +702,7 @@ def check_starts(header: dict[str, Any], starts: Any) -> list[dict[str, Any]]:
     Q = np.asarray(starts, dtype=float)
     if Q.ndim == 2:
         Q = Q[None]
-    return [start_in_safe_set(header, q) for q in Q]
+    return [start_in_safe_set(header, q, q) for q in Q]
 
 
 def safe_set_summary(scenario: Scenario, k: float | None = None, *, level: float | None = None,

@@ -17,7 +17,7 @@ from ..errors import ParameterError
 from ..executor import get_executor
 from ..region import Region
 from ..scenario import load_scenario
-from . import _common
+from . import _common, _safeset
 
 EXIT = {"certified": 0, "refuted": 1, "undecided": 3}
 FILES = ("certificate.npz", "certify.json")
@@ -52,6 +52,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--force", action="store_true", help="overwrite files in --out")
     p.add_argument("--json", action="store_true", help="print one JSON object on stdout; progress on stderr")
     p.add_argument("--quiet", action="store_true", help="no progress line on stderr")
+    _safeset.add_arguments(p)
     p.set_defaults(func=run)
 
 
@@ -68,6 +69,10 @@ def run(args: argparse.Namespace) -> int:
     if args.scenario is None:
         raise ParameterError("argument SCENARIO: required (or give --recheck FILE)")
     sc = load_scenario(args.scenario)
+    if _safeset.wanted(args):
+        _positive("--k", args.k)
+        _positive("--time-limit", args.time_limit)
+        return _safeset.run(args, sc)
     _positive("--k", args.k)
     _positive("--all-k-above", args.all_k_above)
     _positive("--epsilon", args.epsilon)
