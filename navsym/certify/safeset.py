@@ -181,6 +181,9 @@ def level_geometry(sc: Scenario, gc: GraphConstants, c: float) -> dict[str, Any]
     eps = min(math.sqrt(float(d2)) - math.sqrt(ec * float(R)) for (i, j), R in gc.R.items()
               for d2 in [sum((x - y) ** 2 for x, y in zip(gc.p[i], gc.p[j]))])
     eps *= 1 - 1e-9
+    if eps > 0:  # rounded down to 4 significant bits: nearby levels share one compiled walk (a smaller
+        e2 = 2.0 ** math.floor(math.log2(eps))  # clamp is still valid, only weaker)
+        eps = e2 * math.floor(eps / e2 * 16) / 16
     tau = [math.sqrt(ec * float(r)) * (1 + 1e-12) for r in gc.rho]
     half = [math.sqrt(ec * float(gc.R[(0, j)])) * (1 + 1e-9) for j in range(1, sc.n_agents)]
     return {"epsilon": eps, "tube": tau, "half": half}
@@ -598,10 +601,22 @@ def certify_safe_set(scenario: Scenario, k: float | None = None, level: float | 
     best: tuple | None = None
     tried: list[dict[str, Any]] = []
     lo_c, hi_c = 0.0, c_max
+    if levels is None:
+        # the centroid room shrinks with the level (tau_i grows): no level above c_room leaves a
+        # centroid clear of the obstacles and the boundary (floating point: it only narrows the search)
+        a_, b_ = 0.0, c_max
+        if centroid_room(scenario, gc, level_geometry(scenario, gc, c_max)["tube"])[1] <= 0:
+            for _ in range(40):
+                mid = 0.5 * (a_ + b_)
+                if centroid_room(scenario, gc, level_geometry(scenario, gc, mid)["tube"])[1] > 0:
+                    a_ = mid
+                else:
+                    b_ = mid
+            hi_c = b_
     total_boxes = 0
     try:
         for step in range(len(levels) if levels else steps):
-            c = levels[step] if levels else (0.5 * (lo_c + hi_c) if best or step else 0.5 * c_max)
+            c = levels[step] if levels else 0.5 * (lo_c + hi_c)
             if time_limit is not None and time.monotonic() - t0 > time_limit:
                 break
             geo = level_geometry(scenario, gc, c)
