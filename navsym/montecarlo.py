@@ -198,6 +198,7 @@ def montecarlo(
     scheduler: Any = None,
     simulate_options: dict[str, Any] | None = None,
     cache: str | None = None,
+    starts: np.ndarray | None = None,
 ) -> MonteCarloResult:
     """Simulate ``runs`` random collision-free starts and count the outcomes.
 
@@ -245,7 +246,10 @@ def montecarlo(
     space = SearchSpace(sc, clearance=clearance)
     rng = np.random.default_rng(seed)
     N, n = sc.n_agents, sc.dim
-    starts = space.sample(rng, int(runs)).reshape(int(runs), N, n)
+    if starts is None:
+        starts = space.sample(rng, int(runs)).reshape(int(runs), N, n)
+    else:  # given starts (e.g. drawn inside a certified safe set)
+        starts = np.asarray(starts, dtype=float).reshape(int(runs), N, n)
     spec = {"scenario_toml": sc.to_toml(), "backend": model.backend,
             "cache": cache if cache is not None else (str(model.build_info.path.parent.parent)
                                                       if model.build_info is not None else None),

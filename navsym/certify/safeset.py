@@ -665,6 +665,8 @@ def certify_safe_set(scenario: Scenario, k: float | None = None, level: float | 
         "laplacian_floor": lam, "laplacian_max": lam_bar,
         "contact_levels": contact, "drift": drift, "tube": geo["tube"],
         "excludes": excludes_text(geo["epsilon"], drift, scenario),
+        # informational (a proposal centre for sampling starts; membership is always proved in arb)
+        "centroid": [float(x) for x in m_star], "centroid_margin": room - drift,
         "verdict": "certified", "seconds": run.seconds, "boxes": run.boxes,
         "created": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()),
         "navsym_version": _version(), "rules": {str(a): b for a, b in SAFE_RULES.items()},

@@ -9,6 +9,7 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
+from .. import safeset_report
 from ..errors import ParameterError
 from ..falsify import GLOBAL_METHODS, SearchSpace, falsify
 from ..model import build_model
@@ -75,6 +76,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--force", action="store_true", help="replace files of an earlier run in --out")
     _common.add_json_option(p)
     p.add_argument("--interpreted", action="store_true", help="CasADi's SX VM instead of compiled C")
+    safeset_report.add_certificate_option(p)
     p.set_defaults(func=run)
 
 
@@ -91,6 +93,7 @@ def run(args: argparse.Namespace) -> int:
         raise ParameterError(f"argument --seed: a non-negative integer, got {args.seed}")
     if args.workers is not None and args.workers < 0:
         raise ParameterError(f"argument --workers: a non-negative integer, got {args.workers}")
+    header = safeset_report.certificate_for(args.certificate, sc)
     prop = make_property(args.property, t_final=args.t_final)
     space = SearchSpace(sc, clearance=args.clearance, around=args.around,
                         k_range=None if args.k_range is None else tuple(args.k_range))
@@ -110,6 +113,13 @@ def run(args: argparse.Namespace) -> int:
         text = res.summary_text() + f"start written to {shown_file} (reproduce: navsym simulate {shown_file})\n"
         notes = write_run(res.trajectory, out_dir, "run", animate)
         d = {**res.to_dict(), "scenario_file": str(shown_file), "out": str(final)}
+        if header is not None:
+            if res.scenario.k != sc.k:  # a k-range search: the certificate is for the scenario's k only
+                d["safe_set"] = {"inside": False, "reason": f"the start was found at k = {res.scenario.k:g}; the "
+                                 f"certificate is for k = {sc.k:g}", "level": header["level"], "kind": "not covered"}
+            else:
+                d["safe_set"] = safeset_report.start_report(header, res.start)
+            text += safeset_report.report_line(d["safe_set"])
         if notes:
             d["notes"] = notes
         _common.write_results(out_dir, "falsify", d, text)

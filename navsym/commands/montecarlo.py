@@ -10,6 +10,7 @@ from pathlib import Path
 
 import numpy as np
 
+from .. import safeset_report
 from ..errors import ParameterError
 from ..model import build_model
 from ..montecarlo import montecarlo
@@ -37,6 +38,9 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--force", action="store_true", help="replace files of an earlier run in --out")
     _common.add_json_option(p)
     p.add_argument("--interpreted", action="store_true", help="CasADi's SX VM instead of compiled C")
+    safeset_report.add_certificate_option(p)
+    p.add_argument("--in-set", action="store_true",
+                   help="with --certificate: draw the starts inside the certified set (rejection, proved in arb)")
     p.set_defaults(func=run)
 
 
@@ -50,6 +54,10 @@ def run(args: argparse.Namespace) -> int:
         raise ParameterError(f"argument --t-final: a positive number, got {args.t_final}")
     if args.workers is not None and args.workers < 0:
         raise ParameterError(f"argument --workers: a non-negative integer, got {args.workers}")
+    header = safeset_report.certificate_for(args.certificate, sc)
+    if args.in_set and header is None:
+        raise ParameterError("argument --in-set: needs --certificate FILE")
+    given = safeset_report.sample_in_set(header, args.runs, seed=args.seed) if args.in_set else None
     out = Path(args.out if args.out is not None else f"montecarlo_{sc.name}")
     files = ["montecarlo.json", "summary.txt"] + [f"{h}.{e}" for h in HISTOGRAMS for e in ("png", "svg")]
     # Named generously, so --force replaces the whole set (no stale worst_N.toml of a larger earlier run).
@@ -61,7 +69,7 @@ def run(args: argparse.Namespace) -> int:
         with _common.status(f"simulating {args.runs} random starts", enabled=not args.json):
             res = montecarlo(model, args.runs, seed=args.seed, t_final=args.t_final, clearance=args.clearance,
                              keep_worst=args.keep_worst, workers=args.workers if args.scheduler is None else None,
-                             scheduler=args.scheduler)
+                             scheduler=args.scheduler, starts=given)
         worst_files = []
         for rank in range(len(res.worst)):
             f = out_dir / f"worst_{rank + 1}.toml"
@@ -73,6 +81,12 @@ def run(args: argparse.Namespace) -> int:
             w["scenario_file"] = f
         d["out"] = str(final)
         text = res.summary_text()
+        if header is not None:
+            from ..montecarlo import OUTCOMES
+
+            d["safe_set"], extra = safeset_report.split_outcomes(header, res.starts, res.outcomes, OUTCOMES)
+            d["safe_set"]["starts_drawn_in_set"] = bool(args.in_set)
+            text += extra
         _common.write_results(out_dir, "montecarlo", d, text)
     _common.print_results(args, d, text, staged.final)
     return 0

@@ -9,6 +9,7 @@ import shutil
 import time
 from pathlib import Path
 
+from .. import safeset_report
 from ..errors import ParameterError
 from ..model import build_model
 from ..simulate import DEFAULT_CONTACT_TOL, check_arguments, simulate
@@ -35,6 +36,7 @@ def register(sub: argparse._SubParsersAction) -> None:
                    help=f"stop when a distance falls below this (default {DEFAULT_CONTACT_TOL:g})")
     p.add_argument("--no-stop", action="store_true", help="do not stop when converged; run to --t-final")
     p.add_argument("--interpreted", action="store_true", help="use CasADi's SX VM instead of compiling C")
+    safeset_report.add_certificate_option(p)
     _common.add_json_option(p)
     p.set_defaults(func=run)
 
@@ -87,6 +89,7 @@ def run(args: argparse.Namespace) -> int:
     check_count("--max-steps", args.max_steps, LIMITS["steps"], minimum=1,
                 bytes_each=8 * (sc.n_agents * sc.dim * 6 + 4 * sc.n_agents + sc.n_agents ** 2))
     check_arguments(args.t_final, **options)
+    header = safeset_report.certificate_for(args.certificate, sc)
     with _common.status("building the model", enabled=not args.json):
         model = build_model(sc, backend="interpreted" if args.interpreted else "compiled")
     # Written into a staging directory, moved into place at the end (two runs never mix files).
@@ -99,6 +102,9 @@ def run(args: argparse.Namespace) -> int:
                           **options)
             summary = tr.summary()
             text = tr.summary_text()
+            if header is not None:
+                summary["safe_set"] = safeset_report.start_report(header, tr.positions[0])
+                text += safeset_report.report_line(summary["safe_set"])
             notes = _write_outputs(tr, staged.path, text, summary, args.animate) if staged is not None else []
         finally:
             progress.close()
