@@ -8,6 +8,7 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
+from .. import safeset_report
 from ..equilibria import find_equilibria
 from ..errors import ParameterError
 from ..model import build_model
@@ -30,6 +31,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--force", action="store_true", help="replace files of an earlier run in --out")
     _common.add_json_option(p)
     p.add_argument("--interpreted", action="store_true", help="CasADi's SX VM instead of compiled C")
+    safeset_report.add_certificate_option(p)
     p.set_defaults(func=run)
 
 
@@ -40,6 +42,7 @@ def run(args: argparse.Namespace) -> int:
         raise ParameterError(f"argument --seed: a non-negative integer, got {args.seed}")
     if not args.residual > 0:
         raise ParameterError(f"argument --residual: a positive number, got {args.residual}")
+    header = safeset_report.certificate_for(args.certificate, sc)
     out = Path(args.out if args.out is not None else f"equilibria_{sc.name}")
     # Every file a run can write is named, so --force replaces the whole set (no stale equilibrium_N.toml).
     names = ["equilibria.json", "summary.txt", *(f"equilibrium_{i + 1}.toml" for i in range(args.starts))]
@@ -59,6 +62,9 @@ def run(args: argparse.Namespace) -> int:
             files.append(str(final / f.name))
         d = {**res.to_dict(), "scenario_files": files, "out": str(final)}
         text = res.summary_text()
+        if header is not None:
+            d["safe_set"], extra = safeset_report.equilibria_against_level(header, res.equilibria)
+            text += extra
         _common.write_results(out_dir, "equilibria", d, text)
     _common.print_results(args, d, text, staged.final)
     return 0
