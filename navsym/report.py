@@ -34,7 +34,7 @@ __all__ = ["KBOUND_FIGURES", "REPORT_FILES", "VerifySettings", "run_verify", "wr
 
 REPORT_FILES = ("report.md", "report.html", "verify.json", "fig_trajectory.png", "fig_simulation.png",
                 "fig_worst_configuration.png", "fig_kbound_epsilon.png", "fig_kbound_trail.png",
-                "fig_kbound_worst.png")
+                "fig_kbound_worst.png", "fig_safe_set_phi.png")
 
 #: The figures :func:`kbound_figures` writes, by key, after its prefix.
 KBOUND_FIGURES = {"epsilon": "epsilon.png", "trail": "trail.png", "worst": "worst.png"}
@@ -50,7 +50,8 @@ class VerifySettings(dict):
     # The epsilon table (the empirical k at four more clearances) is `navsym kbound`'s; verify's
     # default run searches the region it reports on, so it stays a first command (see README).
     DEFAULTS = {"samples": 4096, "seed": 0, "n_starts": 8, "bisection_steps": 6, "epsilons": (),
-                "lemma_samples": 2048, "t_final": 20.0, "certify_time": 20.0}
+                "lemma_samples": 2048, "t_final": 20.0, "certify_time": 20.0,
+                "safe_set_time": 30.0}
 
     def __init__(self, **kw: Any):
         unknown = set(kw) - set(self.DEFAULTS)
@@ -233,6 +234,15 @@ def run_verify(scenario: Scenario, out: Path, settings: VerifySettings | None = 
     data["lemmas"] = [] if lemma_checks is None else lemma_checks(
         scenario, epsilon=region.epsilon, delta=delta, samples=s["lemma_samples"], seed=s["seed"], model=model)
     times["lemmas"] = time.perf_counter() - t
+    if s["safe_set_time"] >= 0:  # the certified safe set at the scenario's k (navsym.safeset_report)
+        from .safeset_report import verify_section
+
+        t = time.perf_counter()
+        step("safe set (navsym certify --safe-set)", 0.95)
+        data["safe_set"], fig_ss = verify_section(scenario, traj, out, s["safe_set_time"])
+        if fig_ss is not None:
+            figs["safe_set_phi"] = fig_ss
+        times["safe_set"] = time.perf_counter() - t
     data["seconds"] = {key: round(v, 2) for key, v in times.items()}  # no 17-digit floats in the report
     step("writing the report", 0.98)
     paths = write_report(out, data, figs, scenario, chk, kb, kb_g)
@@ -394,6 +404,10 @@ def _markdown(data: dict[str, Any], figs: dict[str, Path], sc: Scenario, chk: Ch
               "(not part of verify's default run)."]
     L += ["", f"![violations as k grows]({figs['kbound_trail'].name})", "",
           f"![worst configurations of the k search]({figs['kbound_worst'].name})", ""]
+    if data.get("safe_set"):
+        from .safeset_report import verify_markdown
+
+        L += verify_markdown(data["safe_set"], figs.get("safe_set_phi"))
     L += ["## 4. Lemma checks (optimised values against the printed bounds)", ""]
     L += _table(["equation", "claim", "optimised value", "bound", "holds", "attained at"],
                 [[r["equation"], r["claim"], r["value"], r["bound"], r["holds"],

@@ -136,3 +136,65 @@ def equilibria_against_level(header: dict[str, Any], equilibria: list) -> tuple[
             "phi >= level" if e.phi >= header["level"] else "phi < level, but outside the set (centroid condition)")
         lines.append(f"  #{idx + 1} phi {e.phi:.6g} vs level {header['level']:.6g}: {verdict}")
     return rows, "\n".join(lines) + "\n"
+
+
+def verify_section(scenario: Scenario, traj: Any, out: Any, time_limit: float) -> tuple[dict[str, Any], Any]:
+    """For ``navsym verify``: the largest safe-set level certified at the scenario's k within
+    ``time_limit`` s, whether the run's start is inside (arb), and a figure of phi along the run against
+    the level (``out / fig_safe_set_phi.png``).  Returns (data, figure path or None)."""
+    from pathlib import Path
+
+    import matplotlib.pyplot as plt
+
+    from .certify.safeset import SafeSetResult, certify_safe_set, graph_constants
+
+    try:
+        if time_limit > 0:
+            res = certify_safe_set(scenario, time_limit=time_limit, steps=4)
+        else:  # not attempted (verify --quick): the figure shows the bound min g_ij / e only
+            res = SafeSetResult("undecided", scenario, scenario.k, None,
+                                level_max=float(graph_constants(scenario).g_min) / math.e,
+                                reason="not attempted (--quick)")
+    except ParameterError as exc:  # e.g. inconsistent offsets, a disconnected graph
+        return {"verdict": "not applicable", "reason": str(exc)}, None
+    data = res.to_dict()
+    data.pop("tried", None)
+    data["start"] = start_report(res.header, traj.positions[0]) if res.verdict == "certified" else None
+    fig, ax = plt.subplots(figsize=(6, 3.2))
+    ax.semilogy(traj.times, traj.phi, color="0.2", label="phi along the run")
+    if res.level is not None:
+        ax.axhline(res.level, color="tab:green", ls="--", label=f"certified level {res.level:.4g}")
+    ax.axhline(res.level_max, color="tab:red", ls=":", label=f"min g_ij / e = {res.level_max:.4g}")
+    ax.set_xlabel("t")
+    ax.set_ylabel("phi")
+    ax.legend(fontsize=8)
+    ax.set_title(f"{scenario.name}: phi against the safe-set level (k = {scenario.k:g})")
+    path = Path(out) / "fig_safe_set_phi.png"
+    fig.savefig(path, dpi=110, bbox_inches="tight")
+    plt.close(fig)
+    if res.level is not None:
+        below = np.flatnonzero(np.asarray(traj.phi) < res.level)
+        data["run_enters_level_at"] = float(traj.times[below[0]]) if below.size else None
+    return data, path
+
+
+def verify_markdown(data: dict[str, Any], fig: Any) -> list[str]:
+    """The report's section on the safe set (lines of markdown)."""
+    L = ["## Safe set (`navsym certify --safe-set`, docs/maths.md section 9)", ""]
+    if data.get("verdict") != "certified":
+        L += [f"No safe-set level certified at k = {data.get('k', '?')} ({data.get('reason') or data.get('verdict')}); "
+              "undecided, not a refutation.", ""]
+    else:
+        st = data.get("start") or {}
+        L += [f"**Proof** at k = {data['k']:g}: every run starting with phi < {data['level']:.6g} (the largest level "
+              f"certified; no level >= min g_ij / e = {data['level_max']:.6g} can be) and its centroid clear of the "
+              f"obstacles and the boundary by d + tau_i + D (D = {data['drift']:.4g}) reaches the formation without "
+              "contact. Excluded: " + "; ".join(f"{k_}: {v}" for k_, v in data["excludes"].items()) + ".",
+              "", f"The scenario's start: {'inside (proof)' if st.get('inside') else 'not covered'} "
+              f"({st.get('reason', '')}).",
+              "" if data.get("run_enters_level_at") is None else
+              f"The simulated run enters {{phi < level}} at t = {data['run_enters_level_at']:.3g} (simulation: "
+              "evidence).", ""]
+    if fig is not None:
+        L += [f"![phi along the run against the level]({fig.name})", ""]
+    return L

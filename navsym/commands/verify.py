@@ -42,7 +42,7 @@ def run(args: argparse.Namespace) -> int:
     if args.quick:
         settings = VerifySettings(samples=min(args.samples, 512), seed=args.seed, n_starts=min(args.starts, 2),
                                   bisection_steps=2, epsilons=(), lemma_samples=256,
-                                  certify_time=min(args.certify_time, 5.0))
+                                  certify_time=min(args.certify_time, 5.0), safe_set_time=0.0)
     else:
         settings = VerifySettings(samples=args.samples, seed=args.seed, n_starts=args.starts,
                                   certify_time=args.certify_time)
