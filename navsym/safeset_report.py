@@ -59,7 +59,7 @@ def report_line(rep: dict[str, Any]) -> str:
     if rep["inside"]:
         return (f"safe set (certificate, level {rep['level']:.6g}): the start is INSIDE: certified: reaches the "
                 "formation without contact (proof)\n")
-    return f"safe set (certificate, level {rep['level']:.6g}): the start is not covered ({rep['reason']})\n"
+    return f"safe set (certificate, level {rep['level']:.6g}): the start is {rep['reason']}\n"
 
 
 def split_outcomes(header: dict[str, Any], starts: np.ndarray, outcomes: list[str],
@@ -175,6 +175,12 @@ def verify_section(scenario: Scenario, traj: Any, out: Any, time_limit: float) -
     if res.level is not None:
         below = np.flatnonzero(np.asarray(traj.phi) < res.level)
         data["run_enters_level_at"] = float(traj.times[below[0]]) if below.size else None
+        # the first recorded state proved inside the safe set: from there on the run is certified
+        data["run_enters_set_at"] = None
+        for j in below[:200]:
+            if start_report(res.header, traj.positions[j])["inside"]:
+                data["run_enters_set_at"] = float(traj.times[j])
+                break
     return data, path
 
 
@@ -187,14 +193,17 @@ def verify_markdown(data: dict[str, Any], fig: Any) -> list[str]:
     else:
         st = data.get("start") or {}
         L += [f"**Proof** at k = {data['k']:g}: every run starting with phi < {data['level']:.6g} (the largest level "
-              f"certified; no level >= min g_ij / e = {data['level_max']:.6g} can be) and its centroid clear of the "
+              f"the search certified in its budget; no level >= min g_ij / e = {data['level_max']:.6g} can be) "
+              "and its centroid clear of the "
               f"obstacles and the boundary by d + tau_i + D (D = {data['drift']:.4g}) reaches the formation without "
               "contact. Excluded: " + "; ".join(f"{k_}: {v}" for k_, v in data["excludes"].items()) + ".",
-              "", f"The scenario's start: {'inside (proof)' if st.get('inside') else 'not covered'} "
-              f"({st.get('reason', '')}).",
+              "", f"The scenario's start: {st.get('reason', '')}.",
               "" if data.get("run_enters_level_at") is None else
               f"The simulated run enters {{phi < level}} at t = {data['run_enters_level_at']:.3g} (simulation: "
-              "evidence).", ""]
+              "evidence)" + ("." if data.get("run_enters_set_at") is None else
+                             f"; its recorded state at t = {data['run_enters_set_at']:.3g} is proved inside the safe "
+                             "set (arb), so from there on the run is certified contact-free and convergent (the "
+                             "state itself comes from the simulation)."), ""]
     if fig is not None:
         L += [f"![phi along the run against the level]({fig.name})", ""]
     return L
