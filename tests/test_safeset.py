@@ -286,3 +286,92 @@ def test_runs_from_the_safe_set_converge_without_contact(tmp_path):
             for j in range(i + 1, sc.n_agents):
                 assert np.min(np.linalg.norm(Q[:, i] - Q[:, j], axis=1)) >= h["epsilon"]
         assert _gamma(sc, Q[-1]) < 1e-8
+
+
+# ---------------------------------------------------------------------------------------------
+# the CLI
+# ---------------------------------------------------------------------------------------------
+
+def test_cli_safe_set_json_keys_and_recheck(tmp_path, capsys):
+    from navsym.cli import main
+
+    out = tmp_path / "o"
+    code = main(["certify", "triangle", "--safe-set", "--level", "0.009", "--json", "--quiet", "--workers", "1",
+                 "--out", str(out)])
+    assert code == 0
+    data = json.loads(capsys.readouterr().out)
+    for key in ("verdict", "statement", "level", "k", "excludes", "certificate"):
+        assert key in data
+    assert data["verdict"] == "certified" and data["statement"] == "safe_set" and data["level"] == 0.009
+    assert set(data["excludes"]) == {"agent-agent", "agent-boundary"}
+    assert main(["certify", "--recheck", data["certificate"], "--json", "--workers", "1"]) == 0
+    assert json.loads(capsys.readouterr().out)["ok"]
+
+
+def test_cli_builtin_start_is_not_covered(tmp_path, capsys):
+    from navsym.cli import main
+
+    code = main(["certify", "triangle", "--start", "--json", "--quiet", "--workers", "1", "--out", str(tmp_path)])
+    assert code == 3
+    data = json.loads(capsys.readouterr().out)
+    assert data["statement"] == "safe_set" and not data["starts"][0]["covered"]
+
+
+def test_cli_starts_file_point_and_box(tmp_path, capsys, small_cert):
+    from navsym.cli import main
+
+    sc = load_scenario("triangle")
+    h = load_safe_set_certificate(small_cert[1])
+    q, _ = _on_ray(sc, 2.0, h["level"] * 0.5)
+    f = tmp_path / "s.toml"
+    f.write_text(f"starts = [{q.tolist()}]\n[[box]]\nlo = {(q - 1e-4).tolist()}\nhi = {(q + 1e-4).tolist()}\n")
+    code = main(["certify", "triangle", "--starts", str(f), "--level", str(h["level"]), "--json", "--quiet",
+                 "--workers", "1", "--out", str(tmp_path / "o")])
+    data = json.loads(capsys.readouterr().out)
+    assert code == 0 and [s["covered"] for s in data["starts"]] == [True, True]
+    c = tmp_path / "s.csv"
+    c.write_text("x1,y1,x2,y2,x3,y3\n" + ",".join(map(str, q.reshape(-1))) + "\n")
+    code = main(["certify", "triangle", "--starts", str(c), "--level", str(h["level"]), "--json", "--quiet",
+                 "--workers", "1", "--out", str(tmp_path / "o2")])
+    assert code == 0 and json.loads(capsys.readouterr().out)["starts"][0]["covered"]
+
+
+@pytest.mark.parametrize("argv,needle", [
+    (["--safe-set", "--level", "0.5"], "--level"),
+    (["--starts", "nope.toml"], "--starts"),
+    (["--safe-set", "--level", "0.009", "--alpha", "5"], "--alpha"),
+])
+def test_cli_bad_input_one_line_exit_two(tmp_path, capsys, argv, needle):
+    from navsym.cli import main
+
+    code = main(["certify", "triangle", *argv, "--quiet", "--out", str(tmp_path / "o")])
+    err = capsys.readouterr().err
+    assert code == 2 and needle in err and "Traceback" not in err
+
+
+def test_cli_bad_starts_csv(tmp_path, capsys):
+    from navsym.cli import main
+
+    c = tmp_path / "s.csv"
+    c.write_text("0.1,0.2,0.3\n")
+    code = main(["certify", "triangle", "--starts", str(c), "--quiet", "--out", str(tmp_path / "o")])
+    err = capsys.readouterr().err
+    assert code == 2 and "row 1" in err and "N*n = 6" in err
+
+
+def test_montecarlo_inside_the_set_split(tmp_path, capsys, small_cert):
+    from navsym.cli import main
+
+    code = main(["montecarlo", "triangle", "--certificate", str(small_cert[1]), "--in-set", "--runs", "6",
+                 "--workers", "1", "--json", "--out", str(tmp_path / "mc")])
+    assert code == 0
+    d = json.loads(capsys.readouterr().out)["safe_set"]
+    assert d["inside"]["runs"] == 6 and d["inside"]["converged"] == 6
+    assert d["inside"]["contact"] == 0 and d["inside"]["stalled"] == 0 and d["outside"]["runs"] == 0
+
+
+def test_certificate_for_another_scenario_is_refused(small_cert):
+    from navsym.safeset_report import certificate_for
+
+    with pytest.raises(ParameterError, match="--certificate"):
+        certificate_for(str(small_cert[1]), load_scenario("triangle_k1.2"))
