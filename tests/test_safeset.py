@@ -11,7 +11,7 @@ from fractions import Fraction
 import numpy as np
 import pytest
 from scipy.integrate import solve_ivp
-from scipy.optimize import minimize
+from scipy.optimize import least_squares
 
 from navsym import load_scenario
 from navsym.certify.arb_safeset import exact_constants, phi_inner_box, recheck_safe_set, start_in_safe_set
@@ -54,14 +54,15 @@ def test_contact_level_closed_form_matches_brute_force_minimisation():
             a[i], a[j] = 1, -1
             assert float(gc.R[(i, j)]) == pytest.approx(a @ Lp @ a, rel=1e-9)   # numpy pseudo-inverse
 
-            # brute force: minimise gamma_d over q with q_j := q_i, several random starts (BFGS)
-            def f(z, i=i, j=j):
+            # brute force: minimise gamma_d (a sum of squared residuals) over q with q_j := q_i, from
+            # random starts (trust-region least squares, no use of the closed form)
+            def res(z, i=i, j=j):
                 q = z.reshape(N, 2).copy()
                 q[j] = q[i]
-                return _gamma(sc, q)
+                return np.concatenate([q[a] - q[b] - np.asarray(c) for a, b, c in sc.edges])
 
-            best = min(minimize(f, rng.normal(size=2 * N), method="BFGS", options={"gtol": 1e-12}).fun
-                       for _ in range(3))
+            tol = dict(xtol=1e-15, ftol=1e-15, gtol=1e-15)
+            best = min(2 * least_squares(res, rng.normal(size=2 * N), method="trf", **tol).cost for _ in range(2))
             assert best == pytest.approx(float(g), rel=1e-6, abs=1e-12), (trial, i, j)
 
 
@@ -157,16 +158,19 @@ def test_recheck_rejects_a_dropped_drift_condition(small_cert, tmp_path):
     """M divided by 10 (and the drift recomputed to match): the header is consistent, the leaves fail."""
     _, path = small_cert
     bad = _tamper(path, tmp_path / "b.npz", M=lambda m: m / 10, drift=lambda d: d / 10)
-    r = recheck_safe_set(bad)
+    # a shallow bisection bound keeps the failing leaves cheap; the genuine certificate passes with it
+    assert recheck_safe_set(path, max_subdivision=2).ok
+    r = recheck_safe_set(bad, max_subdivision=2)
     assert not r.ok
-    assert any("drift" in f for f in r.failures)
+    assert all(f.split(": ", 1)[0].endswith(("(rule 5)", "(rule 6)")) for f in r.failures)
 
 
 def test_recheck_rejects_a_raised_rate(small_cert, tmp_path):
     _, path = small_cert
     lam = load_safe_set_certificate(path)["laplacian_floor"]
     bad = _tamper(path, tmp_path / "c.npz", alpha=lambda a: 3.9 * lam / math.e ** 2, drift=lambda d: d)
-    r = recheck_safe_set(bad)
+    assert recheck_safe_set(path, max_subdivision=2).ok
+    r = recheck_safe_set(bad, max_subdivision=2)
     assert not r.ok
 
 
