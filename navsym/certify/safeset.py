@@ -433,6 +433,8 @@ def _run_level(sc: Scenario, gc: GraphConstants, k: float, c: float, alpha: floa
         sp = np.flatnonzero(~leaf)
         if len(sp) and (((hi[sp] - lo[sp]) / dom_w).max(axis=1) < MIN_WIDTH).any():
             reason = f"a box narrower than {MIN_WIDTH:g} of the domain is not decided"
+            global LAST_STUCK
+            LAST_STUCK = (lo[sp], hi[sp], spec)
             stack.append((lo[sp], hi[sp], ids[sp]))
             child_of.append(np.full(len(ids), -1, np.int64))
             break
@@ -563,7 +565,7 @@ def certify_safe_set(scenario: Scenario, k: float | None = None, level: float | 
     Parameters
     ----------
     alpha : float, optional
-        The decrease rate required of S~ / gamma_d (default lambda / e^2, a quarter of the far
+        The decrease rate required of S~ / gamma_d (default 3 lambda / e^2, three quarters of the far
         value 4 lambda / e^2).
     time_limit : float, optional
         Wall seconds for the whole search; ``level_time`` per level (default time_limit / steps).
@@ -585,7 +587,7 @@ def certify_safe_set(scenario: Scenario, k: float | None = None, level: float | 
     if not lam > 0:
         raise ParameterError("safe set: no positive Laplacian floor (the graph must be connected)")
     lam_bar = float(2 * gc.max_degree)
-    alpha = float(lam / E ** 2) if alpha is None else float(alpha)
+    alpha = float(3 * lam / E ** 2) if alpha is None else float(alpha)
     if not (0 < alpha <= 4 * lam / E ** 2 * (1 - 1e-12)):
         raise ParameterError(f"argument --alpha: must be in (0, 4 lambda / e^2 = {4 * lam / E ** 2:.6g}), "
                              f"got {alpha!r}")

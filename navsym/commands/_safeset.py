@@ -33,7 +33,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     g.add_argument("--level", type=float, default=None, metavar="C",
                    help="--safe-set: the level c of {phi < c} (default: the largest found by bisection)")
     g.add_argument("--alpha", type=float, default=None, metavar="A",
-                   help="--safe-set: the decrease rate S >= A gamma_d required (default lambda_2 / e^2)")
+                   help="--safe-set: the rate of S >= A gamma_d (default 3 lambda_2 / e^2, at most 4 lambda_2 / e^2)")
     g.add_argument("--start", action="store_true", help="decide whether the scenario's own start is covered")
     g.add_argument("--starts", default=None, metavar="FILE",
                    help="decide whether the starts of FILE are covered (TOML: starts = [[[x, y], ...], ...] and/or "
