@@ -379,3 +379,33 @@ def test_certificate_for_another_scenario_is_refused(small_cert):
 
     with pytest.raises(ParameterError, match="--certificate"):
         certificate_for(str(small_cert[1]), load_scenario("triangle_k1.2"))
+
+
+def test_safe_set_summary_for_the_audit():
+    from navsym.certify.safeset import safe_set_summary
+
+    s = safe_set_summary(load_scenario("triangle"), level=0.009)
+    assert s["statement"] == "safe_set" and s["verdict"] == "certified" and s["kind"] == "proof"
+    assert s["level"] == 0.009 and s["level_max"] > s["level"] and s["start_covered"] is False
+    assert s["start_phi"] > s["level_max"]  # the built-in start needs 2 and 3 to pass each other
+    assert "agent-agent" in s["excludes"]
+
+
+@pytest.mark.slow
+def test_find_k_for_a_start(tmp_path, capsys):
+    """--find-k --starts: the smallest k tried whose safe set covers the start; the start is proved
+    covered at the reported k (and the certificate there re-checks)."""
+    from navsym.cli import main
+
+    sc = load_scenario("triangle")
+    q, _ = _on_ray(sc, 2.0, 0.012)
+    f = tmp_path / "s.toml"
+    f.write_text(f"starts = [{q.tolist()}]\n")
+    code = main(["certify", "triangle", "--find-k", "--starts", str(f), "--json", "--quiet", "--workers", "1",
+                 "--time-limit", "240", "--out", str(tmp_path / "o")])
+    data = json.loads(capsys.readouterr().out)
+    assert code == 0, data
+    b = data["k_bracket"]
+    assert b["covered"] == data["k"] and data["starts"][0]["covered"]
+    assert b["not_covered"] is None or b["not_covered"] < b["covered"]
+    assert recheck_safe_set(data["certificate"]).ok
