@@ -35,7 +35,13 @@ def certificate_for(path: str | None, sc: Scenario) -> dict[str, Any] | None:
     from .certify.safeset import load_safe_set_certificate
 
     h = load_safe_set_certificate(path)
-    if h.get("scenario_hash") != sc.content_hash():
+    # the statement does not depend on the start, the name or the notes: compare everything else
+    try:
+        other = Scenario.from_dict(h.get("scenario"))
+        same = other.replace(positions=sc.positions, name=sc.name, notes=sc.notes).content_hash() == sc.content_hash()
+    except (ValueError, TypeError):
+        same = False
+    if not same:
         other = (h.get("scenario") or {}).get("name", "?")
         ks = (h.get("k") or {}).get("lo")
         raise ParameterError(f"argument --certificate: {path!r} certifies scenario {other!r} at k = {ks}, not this "

@@ -409,3 +409,25 @@ def test_find_k_for_a_start(tmp_path, capsys):
     assert b["covered"] == data["k"] and data["starts"][0]["covered"]
     assert b["not_covered"] is None or b["not_covered"] < b["covered"]
     assert recheck_safe_set(data["certificate"]).ok
+
+
+def test_simulate_and_equilibria_with_a_certificate(tmp_path, capsys, small_cert):
+    from navsym.cli import main
+
+    assert main(["simulate", "triangle", "--certificate", str(small_cert[1]), "--json"]) == 0
+    rep = json.loads(capsys.readouterr().out)["safe_set"]
+    assert rep["inside"] is False and rep["phi_upper"] > rep["level"]
+    sc = load_scenario("triangle")
+    q, _ = _on_ray(sc, 2.0, 0.5 * small_cert[0].level)
+    f = tmp_path / "inside.toml"
+    f.write_text(sc.replace(positions=q).to_toml())
+    # the same scenario with another start (a user's TOML): the certificate applies, the start is inside
+    assert main(["simulate", str(f), "--certificate", str(small_cert[1]), "--json"]) == 0
+    rep = json.loads(capsys.readouterr().out)["safe_set"]
+    assert rep["inside"] is True and rep["kind"] == "proof"
+    assert main(["equilibria", "triangle", "--certificate", str(small_cert[1]), "--starts", "10", "--no-basin",
+                 "--json", "--out", str(tmp_path / "eq")]) == 0
+    d = json.loads(capsys.readouterr().out)
+    assert len(d["safe_set"]) == len(d["equilibria"])
+    assert all(r["phi_above_level"] or not r["inside"] for r in d["safe_set"])
+    assert not any(r["inside"] for r in d["safe_set"])
