@@ -182,6 +182,10 @@ def _start_entry(ch: dict, lo: np.ndarray, hi: np.ndarray) -> dict[str, Any]:
 def _not_coverable(sc: Scenario, k: float, starts, need: float, c_max: float) -> dict[str, Any]:
     why = (f"not covered: phi at the start(s) is >= {need:.4g}, above every certifiable level (min g_ij / e = "
            f"{c_max:.4g}: a set {{phi < c}} with e c >= min g_ij would contain contact points)")
+    g = max(sum(float(np.sum((hi[i] - hi[j] - np.asarray(c)) ** 2)) for i, j, c in sc.edges) for _, hi in starts)
+    if g / math.e >= c_max:
+        why += (f"; gamma_d at the start is {g:.4g} and phi >= gamma_d / e = {g / math.e:.4g} for every k, so no k "
+                "makes this start covered by a safe set")
     return {"verdict": "undecided", "statement": "safe_set", "scenario": sc.name, "level": None, "k": k,
             "excludes": {}, "certificate": None, "kind": "undecided", "level_max": c_max,
             "starts": [{"covered": False, "phi_upper": need, "reason": "see reason"} for _ in starts], "reason": why}
