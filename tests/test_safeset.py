@@ -329,20 +329,20 @@ def test_cli_starts_file_point_and_box(tmp_path, capsys, small_cert):
     q, _ = _on_ray(sc, 2.0, h["level"] * 0.5)
     f = tmp_path / "s.toml"
     f.write_text(f"starts = [{q.tolist()}]\n[[box]]\nlo = {(q - 1e-4).tolist()}\nhi = {(q + 1e-4).tolist()}\n")
-    code = main(["certify", "triangle", "--starts", str(f), "--level", str(h["level"]), "--json", "--quiet",
+    code = main(["certify", "triangle", "--starts-file", str(f), "--level", str(h["level"]), "--json", "--quiet",
                  "--workers", "1", "--out", str(tmp_path / "o")])
     data = json.loads(capsys.readouterr().out)
     assert code == 0 and [s["covered"] for s in data["starts"]] == [True, True]
     c = tmp_path / "s.csv"
     c.write_text("x1,y1,x2,y2,x3,y3\n" + ",".join(map(str, q.reshape(-1))) + "\n")
-    code = main(["certify", "triangle", "--starts", str(c), "--level", str(h["level"]), "--json", "--quiet",
+    code = main(["certify", "triangle", "--starts-file", str(c), "--level", str(h["level"]), "--json", "--quiet",
                  "--workers", "1", "--out", str(tmp_path / "o2")])
     assert code == 0 and json.loads(capsys.readouterr().out)["starts"][0]["covered"]
 
 
 @pytest.mark.parametrize("argv,needle", [
     (["--safe-set", "--level", "0.5"], "--level"),
-    (["--starts", "nope.toml"], "--starts"),
+    (["--starts-file", "nope.toml"], "--starts-file"),
     (["--safe-set", "--level", "0.009", "--alpha", "5"], "--alpha"),
 ])
 def test_cli_bad_input_one_line_exit_two(tmp_path, capsys, argv, needle):
@@ -358,7 +358,7 @@ def test_cli_bad_starts_csv(tmp_path, capsys):
 
     c = tmp_path / "s.csv"
     c.write_text("0.1,0.2,0.3\n")
-    code = main(["certify", "triangle", "--starts", str(c), "--quiet", "--out", str(tmp_path / "o")])
+    code = main(["certify", "triangle", "--starts-file", str(c), "--quiet", "--out", str(tmp_path / "o")])
     err = capsys.readouterr().err
     assert code == 2 and "row 1" in err and "N*n = 6" in err
 
@@ -393,7 +393,7 @@ def test_safe_set_summary_for_the_audit():
 
 @pytest.mark.slow
 def test_find_k_for_a_start(tmp_path, capsys):
-    """--find-k --starts: the smallest k tried whose safe set covers the start; the start is proved
+    """--find-k --starts-file: the smallest k tried whose safe set covers the start; the start is proved
     covered at the reported k (and the certificate there re-checks)."""
     from navsym.cli import main
 
@@ -401,7 +401,7 @@ def test_find_k_for_a_start(tmp_path, capsys):
     q, _ = _on_ray(sc, 2.0, 0.012)
     f = tmp_path / "s.toml"
     f.write_text(f"starts = [{q.tolist()}]\n")
-    code = main(["certify", "triangle", "--find-k", "--starts", str(f), "--json", "--quiet", "--workers", "1",
+    code = main(["certify", "triangle", "--find-k", "--starts-file", str(f), "--json", "--quiet", "--workers", "1",
                  "--time-limit", "240", "--out", str(tmp_path / "o")])
     data = json.loads(capsys.readouterr().out)
     assert code == 0, data

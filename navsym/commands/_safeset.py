@@ -1,4 +1,4 @@
-"""``navsym certify SCENARIO --safe-set [--level C] [--start | --starts FILE] [--find-k]``.
+"""``navsym certify SCENARIO --safe-set [--level C] [--start | --starts-file FILE] [--find-k]``.
 
 The safe-set part of ``navsym certify`` (docs/maths.md section 9): certify a level, search the
 largest one, decide whether starts are covered (proved in arb), or bracket the smallest k that
@@ -35,14 +35,14 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     g.add_argument("--alpha", type=float, default=None, metavar="A",
                    help="--safe-set: the rate of S >= A gamma_d (default 3 lambda_2 / e^2, at most 4 lambda_2 / e^2)")
     g.add_argument("--start", action="store_true", help="decide whether the scenario's own start is covered")
-    g.add_argument("--starts", default=None, metavar="FILE",
+    g.add_argument("--starts-file", default=None, metavar="FILE",
                    help="decide whether the starts of FILE are covered (TOML: starts = [[[x, y], ...], ...] and/or "
                         "[[box]] lo/hi per agent; CSV: one start per row, N*n numbers)")
 
 
 def wanted(args: argparse.Namespace) -> bool:
     return bool(getattr(args, "safe_set", False) or getattr(args, "start", False)
-                or getattr(args, "starts", None) is not None or getattr(args, "level", None) is not None)
+                or getattr(args, "starts_file", None) is not None or getattr(args, "level", None) is not None)
 
 
 def read_starts(path: str | Path, sc: Scenario) -> list[tuple[np.ndarray, np.ndarray]]:
@@ -50,16 +50,16 @@ def read_starts(path: str | Path, sc: Scenario) -> list[tuple[np.ndarray, np.nda
     path = Path(path)
     N, n = sc.n_agents, sc.dim
     if not path.is_file():
-        raise ParameterError(f"argument --starts: no such file {str(path)!r}")
+        raise ParameterError(f"argument --starts-file: no such file {str(path)!r}")
     out: list[tuple[np.ndarray, np.ndarray]] = []
 
     def arr(v: Any, where: str) -> np.ndarray:
         try:
             a = np.asarray(v, dtype=float)
         except (TypeError, ValueError):
-            raise ParameterError(f"argument --starts: {str(path)!r}: {where}: not numbers") from None
+            raise ParameterError(f"argument --starts-file: {str(path)!r}: {where}: not numbers") from None
         if a.shape != (N, n) or not np.all(np.isfinite(a)):
-            raise ParameterError(f"argument --starts: {str(path)!r}: {where}: expected {N} agents x {n} finite "
+            raise ParameterError(f"argument --starts-file: {str(path)!r}: {where}: expected {N} agents x {n} finite "
                                  f"coordinates, got shape {a.shape}")
         return a
 
@@ -67,20 +67,20 @@ def read_starts(path: str | Path, sc: Scenario) -> list[tuple[np.ndarray, np.nda
         try:
             data = tomllib.loads(path.read_text())
         except (tomllib.TOMLDecodeError, UnicodeDecodeError) as exc:
-            raise ParameterError(f"argument --starts: {str(path)!r}: not TOML ({exc})") from None
+            raise ParameterError(f"argument --starts-file: {str(path)!r}: not TOML ({exc})") from None
         unknown = set(data) - {"starts", "box"}
         if unknown:
-            raise ParameterError(f"argument --starts: {str(path)!r}: unknown key(s) {', '.join(sorted(unknown))} "
+            raise ParameterError(f"argument --starts-file: {str(path)!r}: unknown key(s) {', '.join(sorted(unknown))} "
                                  "(expected 'starts' and/or [[box]])")
         for s, v in enumerate(data.get("starts", [])):
             a = arr(v, f"starts[{s}]")
             out.append((a, a))
         for b, box in enumerate(data.get("box", [])):
             if not isinstance(box, dict) or set(box) != {"lo", "hi"}:
-                raise ParameterError(f"argument --starts: {str(path)!r}: box[{b}]: needs exactly 'lo' and 'hi'")
+                raise ParameterError(f"argument --starts-file: {str(path)!r}: box[{b}]: needs exactly 'lo' and 'hi'")
             lo, hi = arr(box["lo"], f"box[{b}].lo"), arr(box["hi"], f"box[{b}].hi")
             if not np.all(lo <= hi):
-                raise ParameterError(f"argument --starts: {str(path)!r}: box[{b}]: lo > hi somewhere")
+                raise ParameterError(f"argument --starts-file: {str(path)!r}: box[{b}]: lo > hi somewhere")
             out.append((lo, hi))
     elif path.suffix.lower() == ".csv":
         with path.open(newline="") as fh:
@@ -93,16 +93,16 @@ def read_starts(path: str | Path, sc: Scenario) -> list[tuple[np.ndarray, np.nda
                 except ValueError:
                     if r == 0:
                         continue  # a header line
-                    raise ParameterError(f"argument --starts: {str(path)!r}: row {r + 1}: not numbers") from None
+                    raise ParameterError(f"argument --starts-file: {str(path)!r}: row {r + 1}: not numbers") from None
                 if len(vals) != N * n:
-                    raise ParameterError(f"argument --starts: {str(path)!r}: row {r + 1}: {len(vals)} numbers, "
+                    raise ParameterError(f"argument --starts-file: {str(path)!r}: row {r + 1}: {len(vals)} numbers, "
                                          f"expected N*n = {N * n}")
                 a = arr(np.reshape(vals, (N, n)), f"row {r + 1}")
                 out.append((a, a))
     else:
-        raise ParameterError(f"argument --starts: {str(path)!r}: expected a .toml or .csv file")
+        raise ParameterError(f"argument --starts-file: {str(path)!r}: expected a .toml or .csv file")
     if not out:
-        raise ParameterError(f"argument --starts: {str(path)!r}: no starts in the file")
+        raise ParameterError(f"argument --starts-file: {str(path)!r}: no starts in the file")
     return out
 
 
@@ -125,8 +125,8 @@ def run(args: argparse.Namespace, sc: Scenario) -> int:
     starts: list[tuple[np.ndarray, np.ndarray]] = []
     if args.start:
         starts.append((sc.positions.copy(), sc.positions.copy()))
-    if args.starts is not None:
-        starts.extend(read_starts(args.starts, sc))
+    if args.starts_file is not None:
+        starts.extend(read_starts(args.starts_file, sc))
     gc = graph_constants(sc)
     c_max = float(gc.g_min) / math.e * (1 - 1e-9)
     out = Path(args.out) if args.out is not None else Path("certificates") / f"{sc.name}_safe_set"
@@ -138,7 +138,7 @@ def run(args: argparse.Namespace, sc: Scenario) -> int:
     try:
         if args.find_k:
             if not starts:
-                raise ParameterError("argument --find-k with --safe-set: give --start or --starts (the smallest k "
+                raise ParameterError("argument --find-k with --safe-set: give --start or --starts-file (the smallest k "
                                      "covering them)")
             data = _find_k(sc, starts, c_max, args, executor, out_dir, progress)
         else:
