@@ -30,6 +30,7 @@ from .arb import (
     _mul,
     _NoRegionPoint,
     _parse_header,
+    _pos_pow,
     _Reject,
     _replay,
     _sq,
@@ -274,6 +275,13 @@ class _SafeLeafChecker:
             return None
         if v.phi is not None and v.phi >= self.level:
             return None
+        # phi~ = gamma_d exp(-beta~^t) is increasing in gamma_d and decreasing in beta~ (t > 0), so
+        # phi~ >= gamma_lo exp(-beta_hi^t) on the box: tighter than the ball product of two wide balls
+        g_lo, b_hi = v.gamma_d.lower(), v.beta.upper()
+        if g_lo >= 0 and b_hi >= 0:
+            low = g_lo if b_hi == 0 else g_lo * (-(_pos_pow(b_hi, self.t))).exp()
+            if low >= self.level:
+                return None
         return self._bisect(self._above, lo, hi, depth)
 
     def _rate(self, lo, hi, depth):
