@@ -431,3 +431,14 @@ def test_simulate_and_equilibria_with_a_certificate(tmp_path, capsys, small_cert
     assert len(d["safe_set"]) == len(d["equilibria"])
     assert all(r["phi_above_level"] or not r["inside"] for r in d["safe_set"])
     assert not any(r["inside"] for r in d["safe_set"])
+
+
+def test_falsify_reports_the_start_against_the_certificate(tmp_path, capsys, small_cert):
+    from navsym.cli import main
+
+    main(["falsify", "triangle", "--property", "collision", "--budget", "2", "--no-local", "--no-animation",
+          "--certificate", str(small_cert[1]), "--json", "--out", str(tmp_path / "f")])
+    d = json.loads(capsys.readouterr().out)
+    rep = d["safe_set"]
+    assert rep["level"] == 0.009 and rep["inside"] is check_starts(
+        load_safe_set_certificate(small_cert[1]), np.asarray(d["start"]))[0]["covered"]
