@@ -158,9 +158,9 @@ def test_recheck_rejects_a_dropped_drift_condition(small_cert, tmp_path):
     """M divided by 10 (and the drift recomputed to match): the header is consistent, the leaves fail."""
     _, path = small_cert
     bad = _tamper(path, tmp_path / "b.npz", M=lambda m: m / 10, drift=lambda d: d / 10)
-    # a shallow bisection bound keeps the failing leaves cheap; the genuine certificate passes with it
-    assert recheck_safe_set(path, max_subdivision=2).ok
-    r = recheck_safe_set(bad, max_subdivision=2)
+    # no bisection keeps the failing leaves cheap; the genuine certificate passes without it too
+    assert recheck_safe_set(path, max_subdivision=0).ok
+    r = recheck_safe_set(bad, max_subdivision=0)
     assert not r.ok
     assert all(f.split(": ", 1)[0].endswith(("(rule 5)", "(rule 6)")) for f in r.failures)
 
@@ -169,8 +169,8 @@ def test_recheck_rejects_a_raised_rate(small_cert, tmp_path):
     _, path = small_cert
     lam = load_safe_set_certificate(path)["laplacian_floor"]
     bad = _tamper(path, tmp_path / "c.npz", alpha=lambda a: 3.9 * lam / math.e ** 2, drift=lambda d: d)
-    assert recheck_safe_set(path, max_subdivision=2).ok
-    r = recheck_safe_set(bad, max_subdivision=2)
+    assert recheck_safe_set(path, max_subdivision=0).ok
+    r = recheck_safe_set(bad, max_subdivision=0)
     assert not r.ok
 
 
@@ -433,6 +433,7 @@ def test_simulate_and_equilibria_with_a_certificate(tmp_path, capsys, small_cert
     assert not any(r["inside"] for r in d["safe_set"])
 
 
+@pytest.mark.slow
 def test_falsify_reports_the_start_against_the_certificate(tmp_path, capsys, small_cert):
     from navsym.cli import main
 
