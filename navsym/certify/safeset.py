@@ -48,6 +48,7 @@ BATCH = 4096
 CHUNK = 4 * BATCH
 MIN_WIDTH = 2.0 ** -30
 E = math.e
+_LAST_STUCK: list = []  # the undecided boxes of the last level stopped by a box too small to split
 
 
 # ---------------------------------------------------------------------------------------------
@@ -433,8 +434,7 @@ def _run_level(sc: Scenario, gc: GraphConstants, k: float, c: float, alpha: floa
         sp = np.flatnonzero(~leaf)
         if len(sp) and (((hi[sp] - lo[sp]) / dom_w).max(axis=1) < MIN_WIDTH).any():
             reason = f"a box narrower than {MIN_WIDTH:g} of the domain is not decided"
-            global LAST_STUCK
-            LAST_STUCK = (lo[sp], hi[sp], spec)
+            _LAST_STUCK[:] = [(lo[sp], hi[sp], spec)]  # for diagnostics (which boxes stopped the level)
             stack.append((lo[sp], hi[sp], ids[sp]))
             child_of.append(np.full(len(ids), -1, np.int64))
             break
