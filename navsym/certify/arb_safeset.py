@@ -259,8 +259,9 @@ class _SafeLeafChecker:
             return False
         w = [(-b).exp() for b in v.beta_i_t]
         r = [_mul(_mul(wi, bi), self.t) * _sqrt(s2) for wi, bi, s2 in zip(w, v.beta_i_t, v.sigma2)]
-        w_hi = max((x.upper() for x in w), key=float)
-        w_lo = min((x.lower() for x in w), key=float)
+        w_hi, w_lo = w[0].upper(), w[0].lower()
+        for x in w[1:]:  # arb max / min of the end points (exact), never an ordering through floats
+            w_hi, w_lo = w_hi.max(x.upper()), w_lo.min(x.lower())
         spread = w_hi - w_lo
         rs = arb(0)
         for x in r:
