@@ -338,6 +338,19 @@ def _check_chunk(task: tuple) -> dict[str, Any]:
 # the re-check
 # ---------------------------------------------------------------------------------------------
 
+def _statement_of(path: Path) -> str | None:
+    """The header's statement, or None when the header cannot be read (the full checks report why)."""
+    try:
+        with np.load(path, allow_pickle=False) as z:
+            if "header" not in z.files:
+                return None
+            h = _ref._parse_header(z["header"])
+    except Exception:  # noqa: BLE001 -- any damage is reported by the checks that follow
+        return None
+    st = h.get("statement") if isinstance(h, dict) else None
+    return st if isinstance(st, str) else None
+
+
 def _load(path: Path, max_subdivision: int):
     """Checks 1 and 2 (the reference's own header and tree functions): (cx, LO, HI, rule, bound, info)
     or a rejection line."""
@@ -410,6 +423,12 @@ def recheck_certificate(path: str | Path, executor: Any = None,
     t0 = time.perf_counter()
     p = Path(path)
     workers = 1 if executor is None else max(1, int(getattr(executor, "workers", 1)))
+    statement = _statement_of(p)
+    if statement not in (None, "S", "P"):  # e.g. "safe_set": its own rules, re-checked by the reference
+        r = _ref.recheck_certificate(p, executor=executor, max_subdivision=max_subdivision)
+        return FastRecheckResult(**dataclasses.asdict(r), engine="arb", workers=workers,
+                                 fallback_reason=f"statement {statement!r} is re-checked by the python-flint "
+                                                 "reference (the fast engine covers S and P)")
     reason = available()
     if reason is None:
         try:
