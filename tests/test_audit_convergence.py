@@ -67,3 +67,34 @@ def test_stable_equilibrium_is_proved_in_arb_and_a_saddle_is_not(get_model):
     assert prove_stable_equilibrium(m, moved).status == "undecided"
     v = audit.convergence_verdict([res]).to_dict()
     assert v["strength"].startswith("refutation") and "proved in arb" in v["correct"]
+
+
+def test_audit_rows_cite_the_certified_safe_set():
+    # the rows cite what the safe-set certifier proved (navsym.certify.safeset), computed, not written
+    from navsym.certify.safeset import safe_set_summary
+
+    sc = navsym.load_scenario("diamond")
+    ss = safe_set_summary(sc, level=0.004, time_limit=60)  # a level the certifier proves in a second
+    assert ss["verdict"] == "certified" and ss["level"] == pytest.approx(0.004)
+    cl = {"findings": [{"scenario": "diamond", "k": 2.0, "falsified": False, "runs": 10, "start": [],
+                        "contact": {"verdict": "clear", "distance": 0.1, "label": "agents 1 and 2", "time": 1.0},
+                        "montecarlo": {"runs": 10, "converged": 9, "contact": 0, "stalled": 1, "left_workspace": 0,
+                                       "failed": 0, "near_misses": 0, "smallest distance": 0.1},
+                        "certified": ss}]}
+    import navsym.commands.audit as A
+
+    orig = A.equilibria_results
+    try:
+        A.equilibria_results = lambda names: [_result(["saddle", "stable"])]  # phi 0.1 and 1.1: above 0.004
+        col, conv = A.closed_loop_records(cl)
+        assert "phi < 0.004" in col["correct"] and "proof, navsym certify --safe-set" in col["correct"]
+        assert "Proved convergence: diamond k = 2" in conv["correct"]
+        assert "above its scenario's certified level" in conv["correct"]
+        # an equilibrium below the level is reported as such, never hidden
+        A.equilibria_results = lambda names: [_result(["saddle"])]
+        low = dict(ss, level=0.5)
+        cl["findings"][0]["certified"] = low
+        _, conv2 = A.closed_loop_records(cl)
+        assert "below a certified level" in conv2["correct"] and "0.1" in conv2["correct"]
+    finally:
+        A.equilibria_results = orig

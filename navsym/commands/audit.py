@@ -71,12 +71,37 @@ AUDIT_FALSIFY_BUDGET = 150
 """Simulations of the audit's falsify search per built-in (navsym falsify's default is 400)."""
 AUDIT_MONTECARLO_RUNS = 100
 """Random starts of the audit's Monte Carlo per built-in."""
+AUDIT_SAFE_SET_TIME = 10.0
+"""Seconds of the audit's safe-set level search per built-in (`navsym certify --safe-set` searches
+until its own time limit; a shorter search certifies a smaller level, never a wrong one)."""
+
+
+def safe_set_finding(scenario) -> dict | None:
+    """What navsym certify --safe-set proves at the scenario's own k (navsym.certify.safeset), or None
+    when nothing is certified within :data:`AUDIT_SAFE_SET_TIME`."""
+    from ..certify.safeset import safe_set_summary
+    from ..errors import NavsymError
+
+    try:
+        s = safe_set_summary(scenario, time_limit=AUDIT_SAFE_SET_TIME)
+    except NavsymError:
+        return None
+    return s if s.get("verdict") == "certified" else None
+
+
+def safe_set_text(name: str, s: dict) -> str:
+    """One sentence of what a certified safe set proves (docs/maths.md section 10)."""
+    return (f"{name} k = {s['k']:g}: every run starting with phi < {s['level']:.4g} and its centroid within the "
+            f"certified disc reaches the formation with no agent-agent, agent-obstacle or agent-boundary contact "
+            f"(proof, navsym certify --safe-set; contact ceiling min g_ij / e = {s['level_max']:.4g}); the "
+            f"scenario's own start is {'inside' if s['start_covered'] else 'not inside'} it")
 
 
 def collision_findings(names: list[str]) -> list[dict]:
     """navsym.falsify (collision, whole workspace) and navsym.montecarlo on each built-in at its own k.
 
-    Each row has ``certified``: the hook for a safe-set certificate (None until one is attached).
+    Each row's ``certified`` is what ``navsym certify --safe-set`` proves at that k
+    (:func:`safe_set_finding`), or None.
     """
     from ..falsify import falsify
     from ..model import build_model
@@ -91,7 +116,7 @@ def collision_findings(names: list[str]) -> list[dict]:
                     "runs": int(f.runs), "contact": f.contact, "start": f.start.tolist(),
                     "montecarlo": {"runs": mc.runs, **mc.counts, "near_misses": mc.near_misses,
                                    "smallest distance": float(mc.min_distance.min())},
-                    "certified": None})
+                    "certified": safe_set_finding(m.scenario)})
     return out
 
 
@@ -117,8 +142,8 @@ def collision_verdict(findings: list[dict]):
         correct=(f"{text}. " + (f"A confirmed contact refutes avoidance for {', '.join(r['scenario'] for r in hit)} "
                                 "(a tight re-integration reaches the contact; evidence). " if hit else
                                 "No confirmed contact (not a proof of avoidance). ")
-                 + ("Safe-set certificates: " + "; ".join(f"{r['scenario']}: {r['certified']}" for r in cert) + ". "
-                    if cert else "")
+                 + ("What is proved instead, on certified safe sets: "
+                    + "; ".join(safe_set_text(r["scenario"], r["certified"]) for r in cert) + ". " if cert else "")
                  + "The guarantee is refuted analytically (row 'collision avoidance is guaranteed')"),
         refutes=[Check("a confirmed contact (navsym falsify / montecarlo)", True, "evidence")] if hit else None,
         holds=None if hit else [Check("no confirmed contact found (not a proof of avoidance)", True, "evidence")],
@@ -140,7 +165,8 @@ def closed_loop_records(cl: dict | None) -> list[dict]:
         findings = collision_findings(builtin_scenarios())
     ca = collision_verdict(findings)
     mc = {r["scenario"]: r["montecarlo"] for r in findings}
-    conv = convergence_verdict(equilibria_results(builtin_scenarios()), montecarlo=mc)
+    safe = {r["scenario"]: r["certified"] for r in findings if r.get("certified")}
+    conv = convergence_verdict(equilibria_results(builtin_scenarios()), montecarlo=mc, safe_sets=safe)
     return [ca.to_dict(), conv.to_dict()]
 
 
@@ -157,7 +183,8 @@ def equilibria_results(names: list[str]) -> list:
             for n in names]
 
 
-def convergence_verdict(results: list, prove: bool = True, montecarlo: dict | None = None):
+def convergence_verdict(results: list, prove: bool = True, montecarlo: dict | None = None,
+                        safe_sets: dict | None = None):
     """The convergence claim judged from equilibrium searches (navsym.equilibria.EquilibriaResult list).
 
     A stable equilibrium other than the formation has an open basin that never reaches the
@@ -165,7 +192,9 @@ def convergence_verdict(results: list, prove: bool = True, montecarlo: dict | No
     and its eigenvalues are computed in floating point; ``certified`` is the hook for a rigorous
     existence-and-stability proof, None until one is attached).  With ``prove`` each stable one is
     put to :func:`navsym.equilibrium_proof.prove_stable_equilibrium` (Krawczyk and Lyapunov in
-    arb); a proved one makes the refutation a proof.
+    arb); a proved one makes the refutation a proof.  ``safe_sets`` (scenario name -> the
+    :func:`safe_set_finding` dict) adds what is proved: convergence from every start of a certified
+    safe set, and the certified level against the equilibria's phi.
     """
     from derivations.verdict import Check, verdict
 
@@ -228,6 +257,14 @@ def convergence_verdict(results: list, prove: bool = True, montecarlo: dict | No
                       if n else "none was found (evidence, not a proof that there are none)"))
         refutes = [Check("non-formation equilibria found (navsym equilibria)", True, "evidence")] if n else None
         cex = None
+    if safe_sets:
+        below = [(r["scenario"], e["phi"]) for r in rows for e in r["equilibria"]
+                 if r["scenario"] in safe_sets and e["phi"] < safe_sets[r["scenario"]]["level"]]
+        correct += (". Proved convergence: " + "; ".join(safe_set_text(n, s_) for n, s_ in safe_sets.items())
+                    + (". Every non-formation equilibrium found has phi above its scenario's certified level"
+                       if not below else ". Equilibria with phi below a certified level, so outside the set's centroid "
+                       f"condition (some agent within d of an obstacle or the wall, where the proof does not reach): "
+                       f"{below}"))
     return verdict(
         "convergence: what S = 0 contains (LaSalle)", "Prop. IV.3, Sec. VI",
         paper=("if the inner products are positive, phi decreases monotonically, 'implying that the system will "
@@ -238,7 +275,7 @@ def convergence_verdict(results: list, prove: bool = True, montecarlo: dict | No
         explanation=(f"navsym.find_equilibria (Levenberg-Marquardt with the AD Jacobian from {EQUILIBRIA_STARTS} "
                      "random starts and the ends of stalled runs, Newton refinement, eigenvalues of du/dq) on every "
                      "built-in at its own k; the same search as `navsym equilibria`. Not exhaustive (evidence)."),
-        module="navsym.equilibria", evidence={"equilibria": rows, "montecarlo": montecarlo})
+        module="navsym.equilibria", evidence={"equilibria": rows, "montecarlo": montecarlo, "safe_sets": safe_sets})
 
 
 _FIELDS = ("positions", "edges", "obstacles", "R", "d", "k", "K", "lam")
