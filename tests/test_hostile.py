@@ -418,18 +418,25 @@ def test_output_dir_two_writers_one_wins_deterministic(tmp_path):
     assert {p.name: p.read_text() for p in target.iterdir()} == {"f.txt": "C"}
 
 
-def test_output_dir_force_keeps_foreign_files_and_drops_stale_outputs(tmp_path):
+def test_output_dir_refuses_a_directory_with_foreign_files_even_with_force(tmp_path):
+    # issue 23: --force acts only on navsym's own output (the command's expected file set)
     target = tmp_path / "mine"
     target.mkdir()
     (target / "notes.txt").write_text("user")
     (target / "a.png").write_text("old")
+    for force in (False, True):
+        with pytest.raises(OutputExistsError, match="not this command's output.*notes.txt"):
+            with output_dir(target, ["a.png", "b.png"], force=force):
+                pass
+    assert {p.name: p.read_text() for p in target.iterdir()} == {"notes.txt": "user", "a.png": "old"}
+    (target / "notes.txt").unlink()
     (target / "b.png").write_text("old")
     with pytest.raises(OutputExistsError, match="already holds a.png, b.png"):
         with output_dir(target, ["a.png", "b.png"]):
             pass
     with output_dir(target, ["a.png", "b.png"], force=True) as s:
         (s.path / "a.png").write_text("new")
-    assert {p.name: p.read_text() for p in target.iterdir()} == {"notes.txt": "user", "a.png": "new"}
+    assert {p.name: p.read_text() for p in target.iterdir()} == {"a.png": "new"}  # stale b.png dropped
 
 
 def test_failed_run_leaves_the_old_directory_untouched(tmp_path):

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import importlib
 import math
+from fractions import Fraction
 
 import numpy as np
 import pytest
@@ -126,14 +127,40 @@ def test_kbound_skips_the_certifier_on_the_sparse_model(triangle):
     assert any(v.kind == "not attempted" for v in r.values())
 
 
-@pytest.mark.parametrize("make", [lambda: formations.ring(170), lambda: formations.grid(180, seed=1)])
-def test_sparse_laplacian_floor_matches_dense_eigenvalues(make):
-    sc = make()
+# The sparse floor is nextafter(mu (1 - rel)) for the first rel in (1e-12, 1e-9, 1e-6, 1e-3) whose
+# rational value passes the exact check L^2 - lam L >= 0, with mu from eigsh: so lam <= lambda_min^+
+# and lam >= lambda_min^+ (1 - 1e-3) up to eigsh's error.  The references are independent of both
+# eigsh and LAPACK where possible: the cycle C_170 has lambda_min^+ = 4 sin^2(pi / 170) exactly
+# (compared in arb, a proved comparison); for the grid the reference is LAPACK's eigvalsh, whose
+# eigenvalues are within c n eps ||L||_2 of the true ones (Weyl), so both sides get that tolerance
+# (c = 64, n = 180, ||L||_2 <= 2 max degree <= 16): never an exact comparison across libraries.
+FLOOR_REL = 1e-3
+
+
+def test_sparse_laplacian_floor_of_a_ring_against_the_exact_eigenvalue():
+    import flint
+
+    sc = formations.ring(170)
+    assert len(sc.edges) == 170 and all(abs(i - j) in (1, 169) for i, j, _ in sc.edges)  # the cycle C_170
     lam, info = bounds._laplacian_floor_sparse(sc)
-    ev = np.linalg.eigvalsh(bounds.formation_laplacian(sc))
-    mu = ev[ev > 1e-9].min()
-    assert info["zero_eigenvalues"] == int(np.sum(ev < 1e-9))
-    assert lam <= mu and lam == pytest.approx(mu, rel=1e-8)
+    exact = 4 * flint.arb.pi().__truediv__(170).sin() ** 2
+    q = flint.arb(flint.fmpq(*Fraction(lam).as_integer_ratio()))
+    assert q < exact  # proved (arb): the floor is a lower bound
+    assert q > exact * (1 - 2 * FLOOR_REL)  # and not a vacuous one
+    assert info["zero_eigenvalues"] == 1
+
+
+def test_sparse_laplacian_floor_of_a_grid_against_lapack_with_its_error_bound():
+    sc = formations.grid(180, seed=1)
+    lam, info = bounds._laplacian_floor_sparse(sc)
+    L = bounds.formation_laplacian(sc)
+    ev = np.linalg.eigvalsh(L)
+    tol = 64 * L.shape[0] * np.finfo(float).eps * float(np.max(np.abs(ev)))
+    n_zero = int(np.sum(ev < 1e-6))  # the gap: lambda_min^+ of a connected 180-grid is ~1e-2 >> 1e-6
+    mu = ev[n_zero]
+    assert info["zero_eigenvalues"] == n_zero
+    assert lam <= mu + tol
+    assert lam >= mu * (1 - 2 * FLOOR_REL) - tol
 
 
 def test_sparse_psd_check_refutes_a_too_large_lambda():

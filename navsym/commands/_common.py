@@ -11,30 +11,29 @@ and ``tests/test_options.py`` checks it over all of them.
 from __future__ import annotations
 
 import argparse
-import errno
 import json
 import math
-import os
-import shutil
 import sys
-import tempfile
 import time
-from collections.abc import Callable, Iterable, Iterator
+from collections.abc import Callable, Iterator
 from contextlib import contextmanager
 from pathlib import Path
 from typing import Any
 
 from rich.console import Console
 
-from ..errors import NavsymError, ScenarioError
+from ..errors import ScenarioError
+from ..fsout import (  # noqa: F401  (re-exported: the commands' one atomic writer)
+    _CREATED,
+    OutputExistsError,
+    StagedDir,
+    output_dir,
+    output_file,
+    prepare_out_dir,
+    remove_empty_created,
+)
 from ..scenario import Scenario, load_scenario
-from ..textsafe import one_line
 from ..validate import LIMITS, check_count, check_seed, sample_bytes
-
-try:
-    import fcntl
-except ImportError:  # pragma: no cover - not POSIX
-    fcntl = None
 
 #: Defaults of the shared options (None: derived from the scenario, as the help says).
 DEFAULT_SAMPLES = 4096
@@ -230,10 +229,6 @@ def progress(description: str, enabled: bool = True, every: float = 2.0) -> Iter
         yield update
 
 
-class OutputExistsError(NavsymError, ValueError):
-    """An output file already exists (and --force was not given), or --out cannot be created."""
-
-
 def console(stderr: bool = False) -> Console:
     """A rich console (stderr for progress, so --json stdout stays clean)."""
     # emoji=False: ":name:" in a scenario name or note is text, not an emoji code.
@@ -258,320 +253,6 @@ def scenario_from_args(args: argparse.Namespace) -> Scenario:
     if getattr(args, "k", None) is not None:
         sc = sc.replace(k=args.k)
     return sc
-
-
-def prepare_out_dir(path: str | Path, files: Iterable[str], force: bool = False) -> Path:
-    """Create ``path`` if needed; refuse (OutputExistsError) if any of ``files`` exists there.
-
-    Not atomic (two runs can mix files): commands use :func:`output_dir`; this stays for
-    callers that write into a directory they own.
-    """
-    out = Path(path)
-    if out.exists() and not out.is_dir():
-        raise OutputExistsError(f"--out {str(out)!r} exists and is not a directory")
-    clash = [f for f in files if (out / f).exists()]
-    if clash and not force:
-        raise OutputExistsError(
-            f"{str(out)!r} already holds {', '.join(sorted(clash))}; choose another --out or pass --force"
-        )
-    missing = [p for p in (out, *out.parents) if not p.exists()]
-    try:
-        out.mkdir(parents=True, exist_ok=True)
-        _CREATED.extend(missing)
-    except OSError as exc:
-        raise OutputExistsError(f"cannot create --out {str(out)!r}: {exc.strerror or exc}") from None
-    if not os.access(out, os.W_OK):
-        raise OutputExistsError(f"cannot write to --out {str(out)!r}: permission denied")
-    return out
-
-
-class StagedDir:
-    """What :func:`output_dir` yields: write into ``path``; the files appear at ``final`` on success.
-
-    Attributes
-    ----------
-    path : Path
-        The private staging directory (a hidden sibling of ``final``) to write into.
-    final : Path
-        The output directory the staged files are moved to when the ``with`` block succeeds.
-    """
-
-    __slots__ = ("path", "final")
-
-    def __init__(self, path: Path, final: Path):
-        self.path = path
-        self.final = final
-
-    def __repr__(self) -> str:
-        return f"StagedDir(path={str(self.path)!r}, final={str(self.final)!r})"
-
-
-_STAGING_TAG = ".navsym-"
-_STALE_SECONDS = 60.0
-
-
-def _lock(path: Path) -> int | None:
-    """An exclusive, non-blocking flock on directory ``path``: its fd, or None if another process holds it.
-
-    flock is released by the kernel when the holder dies, so a killed run never leaves a
-    lock that blocks the next one (and nothing is written to the directory for it).
-    """
-    if fcntl is None:  # pragma: no cover - not POSIX: no locking, rename still decides
-        return -1
-    fd = os.open(path, os.O_RDONLY)
-    try:
-        fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
-    except OSError:
-        os.close(fd)
-        return None
-    return fd
-
-
-def _unlock(fd: int | None) -> None:
-    if fd is not None and fd >= 0:
-        os.close(fd)
-
-
-def _clean_stale(parent: Path, name: str) -> None:
-    """Remove staging/trash siblings of ``name`` left by killed runs (unlocked and older than a minute)."""
-    prefix = f".{name}{_STAGING_TAG}"
-    try:
-        entries = [e for e in os.scandir(parent) if e.name.startswith(prefix)]
-    except OSError:
-        return
-    now = time.time()
-    for e in entries:
-        try:
-            if not e.is_dir(follow_symlinks=False) or now - e.stat(follow_symlinks=False).st_mtime < _STALE_SECONDS:
-                continue
-            fd = _lock(Path(e.path))
-        except OSError:
-            continue
-        if fd is None:  # a live run is using it
-            continue
-        try:
-            shutil.rmtree(e.path, ignore_errors=True)
-        finally:
-            _unlock(fd)
-
-
-def _check_target(target: Path, files: Iterable[str], force: bool, flag: str, shown: str) -> list[str]:
-    """Entries of an existing output directory (after the refusals); [] if absent or empty."""
-    if target.is_symlink() and not target.exists():
-        raise OutputExistsError(f"{flag} {shown} is a dangling symbolic link")
-    if not target.exists():
-        return []
-    if not target.is_dir():
-        raise OutputExistsError(f"{flag} {shown} exists and is not a directory")
-    try:
-        entries = sorted(os.listdir(target))
-    except OSError as exc:
-        raise OutputExistsError(f"cannot read {flag} {shown}: {exc.strerror or exc}") from None
-    clash = [f for f in files if f in entries]
-    if clash and not force:
-        raise OutputExistsError(
-            f"{shown} already holds {', '.join(sorted(clash))}; choose another {flag} or pass --force"
-        )
-    return entries
-
-
-@contextmanager
-def output_dir(path: str | Path, files: Iterable[str], force: bool = False,
-               flag: str = "--out") -> Iterator[StagedDir]:
-    """Write a command's output directory atomically: every command that writes a directory uses this.
-
-    The files are written into a private staging directory (a hidden sibling of ``path``,
-    so on the same file system) and moved into place only when the ``with`` block succeeds:
-    a failure or an interrupt leaves nothing at ``path``, and two concurrent runs can never
-    mix their files.
-
-    * ``path`` absent (or an empty directory): the staging directory is renamed to ``path``
-      in one step.  If ``path`` appeared meanwhile (another run finished first), this run's
-      output is discarded and :class:`OutputExistsError` says so (the CLI exits 2): one wins.
-    * ``path`` an existing non-empty directory: an exclusive lock (``flock`` on the directory,
-      released by the kernel if the process dies) is taken at once; a second run fails
-      immediately.  Without ``force`` any of ``files`` already there is refused.  With
-      ``force`` the command's outputs are replaced as a whole: if the directory holds only
-      files of ``files`` it is swapped for the staging directory; if it holds other files too,
-      those stay, the staged files replace theirs, and outputs of ``files`` this run did not
-      write are deleted, so every navsym output in the directory comes from this run.
-
-    Everything that can be refused is refused on entry, before any work: a file in the way,
-    a clash, a parent that cannot be created, a place that cannot be written.
-
-    Parameters
-    ----------
-    path : str or Path
-        The output directory.
-    files : iterable of str
-        Every file name the command may write there (for clashes and stale outputs).
-    force : bool
-        Replace existing outputs (see above).
-    flag : str
-        The option named in error messages.
-
-    Yields
-    ------
-    StagedDir
-        ``.path`` to write into, ``.final`` where the files will be.
-
-    Raises
-    ------
-    OutputExistsError
-        (exit 2) on any refusal above.
-
-    Example
-    -------
-    >>> import tempfile, pathlib
-    >>> root = pathlib.Path(tempfile.mkdtemp())
-    >>> with output_dir(root / "out", ["a.txt"]) as out:
-    ...     _ = (out.path / "a.txt").write_text("x")
-    >>> sorted(p.name for p in (root / "out").iterdir())
-    ['a.txt']
-    """
-    files = list(files)
-    target = Path(path)
-    shown = repr(one_line(str(target), 200))
-    if not target.name or target.name in (".", ".."):
-        target = Path(os.path.abspath(target))
-    if not target.name:
-        raise OutputExistsError(f"{flag} {shown} cannot be replaced (it is a root directory)")
-    entries = _check_target(target, files, force, flag, shown)
-    parent = target.parent
-    missing = [p for p in (parent, *parent.parents) if not p.exists()]
-    try:
-        parent.mkdir(parents=True, exist_ok=True)
-    except OSError as exc:
-        raise OutputExistsError(f"cannot create {flag} {shown}: {exc.strerror or exc}") from None
-    _CREATED.extend(missing)
-    lock = None
-    if entries:
-        lock = _lock(target)
-        if lock is None:
-            raise OutputExistsError(f"{flag} {shown} is being written by another navsym run; wait for it or "
-                                    f"choose another {flag}")
-    try:
-        if entries:  # re-check under the lock: a run that finished meanwhile may have added files
-            entries = _check_target(target, files, force, flag, shown)
-        _clean_stale(parent, target.name)
-        try:
-            staging = Path(tempfile.mkdtemp(prefix=f".{target.name}{_STAGING_TAG}", dir=parent))
-        except OSError as exc:
-            raise OutputExistsError(f"cannot write to {flag} {shown}: {exc.strerror or exc}") from None
-        _umask = os.umask(0)
-        os.umask(_umask)
-        os.chmod(staging, 0o777 & ~_umask)  # mkdtemp's 0700 would become the output's mode
-        staging_lock = _lock(staging)  # marks it live for _clean_stale of concurrent runs
-        try:
-            yield StagedDir(staging, target)
-            _install(staging, target, entries, files, force, flag, shown)
-        finally:
-            _unlock(staging_lock)
-            if staging.exists():
-                shutil.rmtree(staging, ignore_errors=True)
-    finally:
-        _unlock(lock)
-
-
-def _install(staging: Path, target: Path, entries: list[str], files: list[str], force: bool, flag: str,
-             shown: str) -> None:
-    """Move the staged outputs into place (see output_dir)."""
-    if not entries:
-        try:
-            os.rename(staging, target)  # atomic; replaces only an empty directory
-        except OSError as exc:
-            if exc.errno in (errno.EEXIST, errno.ENOTEMPTY, errno.EISDIR, errno.ENOTDIR):
-                raise OutputExistsError(
-                    f"{flag} {shown} appeared while this run was writing it (another run?); this run's "
-                    "output was discarded") from None
-            raise OutputExistsError(f"cannot write {flag} {shown}: {exc.strerror or exc}") from None
-        return
-    produced = sorted(os.listdir(staging))
-    if force and set(entries) <= set(files):
-        # Only outputs of this command there: swap the whole directory.
-        trash = Path(tempfile.mkdtemp(prefix=f".{target.name}{_STAGING_TAG}trash-", dir=target.parent))
-        os.rename(target, trash / "old")
-        try:
-            os.rename(staging, target)
-        except OSError:
-            os.rename(trash / "old", target)
-            shutil.rmtree(trash, ignore_errors=True)
-            raise OutputExistsError(f"{flag} {shown} appeared while this run was replacing it (another "
-                                    "run?); the old directory was kept and this run's output discarded") from None
-        shutil.rmtree(trash, ignore_errors=True)
-        return
-    for name in produced:
-        os.replace(staging / name, target / name)
-    if force:
-        for name in files:
-            if name not in produced and name in entries:
-                try:
-                    (target / name).unlink()
-                except OSError:
-                    pass
-
-
-@contextmanager
-def output_file(path: str | Path, force: bool = False, flag: str = "--out") -> Iterator[Path]:
-    """Write one output file atomically: yields a temporary path beside it, moved into place on success.
-
-    Refused on entry (before any work): ``path`` exists without ``force``, is a directory, or
-    its parent is not a directory or not writable.  Without ``force`` the file is linked into
-    place, never over a file that appeared meanwhile.
-
-    Example
-    -------
-    >>> import tempfile, pathlib
-    >>> root = pathlib.Path(tempfile.mkdtemp())
-    >>> with output_file(root / "r.md") as tmp:
-    ...     _ = tmp.write_text("x")
-    >>> (root / "r.md").read_text()
-    'x'
-    """
-    target = Path(path)
-    shown = repr(one_line(str(target), 200))
-    if target.is_dir():
-        raise OutputExistsError(f"{flag} {shown} is a directory")
-    if target.exists() and not force:
-        raise OutputExistsError(f"{shown} exists; choose another {flag} or pass --force")
-    parent = target.resolve().parent
-    if not parent.is_dir():
-        raise OutputExistsError(f"cannot write {flag} {shown}: {repr(one_line(str(target.parent), 200))} "
-                                "is not a directory")
-    try:
-        fd, tmp_name = tempfile.mkstemp(prefix=f".{target.name}{_STAGING_TAG}", dir=parent)
-    except OSError as exc:
-        raise OutputExistsError(f"cannot write {flag} {shown}: {exc.strerror or exc}") from None
-    os.close(fd)
-    tmp = Path(tmp_name)
-    try:
-        yield tmp
-        if force:
-            os.replace(tmp, target)
-        else:
-            try:
-                os.link(tmp, target)
-            except FileExistsError:
-                raise OutputExistsError(f"{shown} appeared while this run was writing it (another run?); "
-                                        "this run's output was discarded") from None
-    finally:
-        if tmp.exists():
-            tmp.unlink()
-
-
-# Directories prepare_out_dir created during this command: removed again if the command fails
-# before writing anything into them (see remove_empty_created), so bad input leaves no trace.
-_CREATED: list[Path] = []
-
-
-def remove_empty_created() -> None:
-    """Remove the directories this command created and left empty (deepest first)."""
-    while _CREATED:
-        p = _CREATED.pop(0)
-        try:
-            p.rmdir()  # only succeeds when empty
-        except OSError:
-            pass
 
 
 def print_json(obj: Any) -> None:

@@ -175,11 +175,17 @@ def bound_text(rows: list[dict], epsilon: float, floor: float) -> str:
     return "\n".join(lines)
 
 
+def is_audit_output(head: bytes) -> bool:
+    """Whether the first bytes of a file are those of an audit navsym wrote (md, html or json)."""
+    return (head.startswith(b"# Audit of the paper's claims") or b"<title>navsym audit</title>" in head
+            or head.lstrip().startswith(b"[\n {"))
+
+
 def run(args: argparse.Namespace) -> int:
     if not args.epsilon > 0 or not args.floor > 0:
         raise ParameterError(f"--epsilon and --floor must be > 0, got {args.epsilon!r} and {args.floor!r}")
     # Refused before the long part (an existing, unwritable or misplaced --out); written atomically.
-    out_ctx = _common.output_file(args.out, args.force) if args.out else contextlib.nullcontext()
+    out_ctx = _common.output_file(args.out, args.force, own=is_audit_output) if args.out else contextlib.nullcontext()
     with out_ctx as tmp:
         text, n_claims = _audit_text(args)
         if tmp is not None:

@@ -88,10 +88,37 @@ def run(args: argparse.Namespace) -> int:
         raise ParameterError(f"argument --boundary-clearance: must be < R = {sc.R:g}, got {args.boundary_clearance:g}")
     region = Region(epsilon=eps, boundary_clearance=args.boundary_clearance)
     out = Path(args.out) if args.out is not None else Path("certificates") / sc.name
-    out_dir = _common.prepare_out_dir(out, FILES, args.force)
-    executor = get_executor(args.workers, args.scheduler)
     statement = "P" if args.per_agent else "S"
     progress = not args.quiet
+    # One atomic writer (navsym.fsout): refused before any work, staged, moved into place on success;
+    # an interrupt, a full disk or a concurrent run leaves nothing at --out.
+    with _common.output_dir(out, FILES, args.force) as staged:
+        data, verdict, line = _certify(args, sc, region, statement, staged.path, progress)
+        if data.get("certificate"):  # the staged file's final place
+            data["certificate"] = str(staged.final / Path(data["certificate"]).name)
+        (staged.path / "certify.json").write_text(json.dumps(data, indent=1, allow_nan=False) + "\n")
+    out_dir = staged.final
+    if args.json:
+        _common.print_json(data)
+    else:
+        out_c = _common.console()
+        out_c.print(f"[bold]{sc.name}[/bold]: region {region.describe(sc)}")
+        out_c.print(line)
+        if data.get("witness"):
+            w = data["witness"]
+            out_c.print("witness configuration: " + " ".join(
+                "(" + ", ".join(f"{x:.17g}" for x in row) + ")" for row in w["configuration"]))
+        if data.get("certificate"):
+            out_c.print(f"certificate: {data['certificate']} (re-check: navsym certify --recheck "
+                        f"{data['certificate']})")
+        out_c.print(f"wrote {out_dir / 'certify.json'}")
+    return EXIT[verdict]
+
+
+def _certify(args: argparse.Namespace, sc, region: Region, statement: str, out_dir: Path,
+             progress: bool) -> tuple[dict, str, str]:
+    """Run the certifier (or find-k) into ``out_dir``: (the JSON data, the verdict, the summary line)."""
+    executor = get_executor(args.workers, args.scheduler)
     from ..certify import certify, find_k
 
     try:
@@ -123,22 +150,7 @@ def run(args: argparse.Namespace) -> int:
             line = r.summary()
     finally:
         executor.close()
-    (out_dir / "certify.json").write_text(json.dumps(data, indent=1, allow_nan=False) + "\n")
-    if args.json:
-        _common.print_json(data)
-    else:
-        out_c = _common.console()
-        out_c.print(f"[bold]{sc.name}[/bold]: region {region.describe(sc)}")
-        out_c.print(line)
-        if data.get("witness"):
-            w = data["witness"]
-            out_c.print("witness configuration: " + " ".join(
-                "(" + ", ".join(f"{x:.17g}" for x in row) + ")" for row in w["configuration"]))
-        if data.get("certificate"):
-            out_c.print(f"certificate: {data['certificate']} (re-check: navsym certify --recheck "
-                        f"{data['certificate']})")
-        out_c.print(f"wrote {out_dir / 'certify.json'}")
-    return EXIT[verdict]
+    return data, verdict, line
 
 
 def recheck(args: argparse.Namespace) -> int:

@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import argparse
-import os
 from pathlib import Path
 
 from .. import formations
@@ -43,24 +42,17 @@ def run(args: argparse.Namespace) -> int:
     if not 2 <= args.n <= MAX_AGENTS:
         raise ParameterError(f"--n must be in 2..{MAX_AGENTS}, got {args.n}")
     out = Path(args.out)
-    if out.exists() and not args.force:
-        raise _common.OutputExistsError(f"--out {str(out)!r} exists; choose another file or pass --force")
-    if out.exists() and out.is_dir():
-        raise _common.OutputExistsError(f"--out {str(out)!r} is a directory")
-    kw = dict(spacing=args.spacing, d=args.d, k=args.k, K=args.K, perturbation=args.perturbation, seed=args.seed,
-              name=args.name)
-    if args.kind == "random":
-        kw["degree"] = args.degree
-    with _common.status(f"generating a {args.kind} of {args.n} agents", enabled=not args.json):
-        sc = formations.generate(args.kind, args.n, args.dim, **kw)
-        text = sc.to_toml()
-    parent = out.parent if str(out.parent) else Path(".")
-    if not parent.is_dir():
-        raise _common.OutputExistsError(f"--out {str(out)!r}: directory {str(parent)!r} does not exist")
-    # Write a temporary sibling and rename it into place: no half-written scenario file.
-    tmp = parent / f".{out.name}.{os.getpid()}.tmp"
-    tmp.write_text(text)
-    os.replace(tmp, out)
+    # One atomic writer (navsym.fsout): refused before the generation (a file navsym did not write, a
+    # device, a FIFO, a symbolic link, a directory), staged beside FILE and moved into place.
+    with _common.output_file(out, args.force, own=is_scenario_toml) as tmp:
+        kw = dict(spacing=args.spacing, d=args.d, k=args.k, K=args.K, perturbation=args.perturbation,
+                  seed=args.seed, name=args.name)
+        if args.kind == "random":
+            kw["degree"] = args.degree
+        with _common.status(f"generating a {args.kind} of {args.n} agents", enabled=not args.json):
+            sc = formations.generate(args.kind, args.n, args.dim, **kw)
+            text = sc.to_toml()
+        tmp.write_text(text)
     summary = {"out": str(out), "name": sc.name, "kind": args.kind, "n_agents": sc.n_agents, "dim": sc.dim,
                "edges": len(sc.edges), "R": sc.R, "d": sc.d, "k": sc.k, "K": sc.K}
     if args.json:
@@ -69,3 +61,8 @@ def run(args: argparse.Namespace) -> int:
         _common.console().print(f"wrote {out}: {sc.name}, {sc.n_agents} agents, {len(sc.edges)} edges, "
                                 f"dim {sc.dim}, R = {sc.R:.6g}, d = {sc.d:g}, k = {sc.k:g}", markup=False)
     return 0
+
+
+def is_scenario_toml(head: bytes) -> bool:
+    """Whether the first bytes of a file are those of a scenario navsym wrote (``Scenario.to_toml``)."""
+    return head.startswith(b"name = \"") and b"\ndim = " in head[:4096]
