@@ -20,7 +20,7 @@ from concurrent.futures.process import BrokenProcessPool
 
 import numpy as np
 
-from . import commands
+from . import commands, interrupt
 from .commands import _common
 from .errors import NavsymError, ScenarioError
 
@@ -58,7 +58,19 @@ def main(argv: Sequence[str] | None = None) -> int:
     except SystemExit as exc:  # bad flags (exit 2, one line already printed), --help, --version (0)
         return int(exc.code or 0)
     _common._CREATED.clear()
-    code = _run(args)
+    interrupt.reset()
+    import signal
+
+    old = {sig: signal.getsignal(sig) for sig in (signal.SIGINT, signal.SIGTERM)}
+    interrupt.install()
+    try:
+        code = _run(args)
+    finally:
+        for sig, h in old.items():
+            try:
+                signal.signal(sig, h)
+            except (ValueError, TypeError):  # pragma: no cover - not the main thread / foreign handler
+                pass
     if code != 0:  # a failed command leaves no empty output directories behind
         _common.remove_empty_created()
     _common._CREATED.clear()
@@ -75,7 +87,12 @@ def _run(args: argparse.Namespace) -> int:
 
 def _dispatch(args: argparse.Namespace) -> int:
     try:
-        return int(args.func(args) or 0)
+        code = int(args.func(args) or 0)
+        # A signal that a solver swallowed and nothing re-raised: never report success after it
+        # (certify answers an interruption itself: undecided, exit 3).
+        if interrupt.pending() is not None and code == 0:
+            interrupt.check()
+        return code
     except ScenarioError as exc:
         print(f"navsym: error: {exc}", file=sys.stderr)
         return EXIT_BAD_INPUT
@@ -95,9 +112,11 @@ def _dispatch(args: argparse.Namespace) -> int:
         print(f"navsym: error: {what} (most likely out of memory): use fewer --workers or a smaller "
               "search space (e.g. falsify --around R on a large formation)", file=sys.stderr)
         return EXIT_FAILURE
-    except KeyboardInterrupt:
-        print("navsym: interrupted", file=sys.stderr)
-        return 130
+    except KeyboardInterrupt as exc:
+        code = interrupt.exit_code(exc)
+        what = "SIGTERM" if code == 143 else "SIGINT"
+        print(f"navsym: interrupted ({what}): stopped, no result written", file=sys.stderr)
+        return code
 
 
 if __name__ == "__main__":  # pragma: no cover

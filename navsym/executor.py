@@ -36,7 +36,7 @@ from typing import Any
 from .errors import ParameterError
 
 __all__ = ["Executor", "SerialExecutor", "ProcessExecutor", "DaskExecutor", "get_executor",
-           "worker_cache", "default_workers", "MAX_WORKERS"]
+           "worker_cache", "default_workers", "MAX_WORKERS", "parse_scheduler_address", "probe_scheduler"]
 
 #: More worker processes than this is refused (each holds a compiled model and numpy).
 MAX_WORKERS = 256
@@ -151,15 +151,69 @@ class ProcessExecutor(_FutureExecutor):
 
         self.workers = int(workers)
         self._pool = ProcessPoolExecutor(max_workers=self.workers,
-                                         mp_context=multiprocessing.get_context("spawn"))
+                                         mp_context=multiprocessing.get_context("spawn"),
+                                         initializer=_worker_init, initargs=(os.getpid(),))
 
     def _submit(self, fn, task):
         return self._pool.submit(fn, task)
 
     def close(self) -> None:
         if self._pool is not None:
-            self._pool.shutdown(wait=True, cancel_futures=True)
+            from . import interrupt
+
+            if interrupt.pending() is not None:  # Ctrl-C / SIGTERM: do not wait for running tasks
+                for proc in list(getattr(self._pool, "_processes", {}).values()):
+                    try:
+                        proc.kill()
+                    except (OSError, AttributeError):  # pragma: no cover - already gone
+                        pass
+                self._pool.shutdown(wait=False, cancel_futures=True)
+            else:
+                self._pool.shutdown(wait=True, cancel_futures=True)
             self._pool = None
+
+
+#: Seconds between a worker's checks that its parent is alive (the watchdog beside PR_SET_PDEATHSIG).
+WATCHDOG_SECONDS = 0.5
+
+
+def _worker_init(parent: int) -> None:
+    """In each pool worker: exit when the parent dies, leave Ctrl-C to the parent.
+
+    On Linux ``prctl(PR_SET_PDEATHSIG, SIGKILL)`` makes the kernel kill the worker when its parent
+    thread exits (also by SIGKILL, when no handler of the parent runs); a daemon thread that
+    polls ``os.getppid()`` covers other systems and the case of a parent that died before the
+    prctl took effect.  SIGINT is ignored: a Ctrl-C reaches the whole process group, and only the
+    parent decides what an interruption means (it kills the workers, see ``close``).
+    """
+    import signal
+    import sys
+    import threading
+    import time
+
+    try:
+        signal.signal(signal.SIGINT, signal.SIG_IGN)
+    except ValueError:  # pragma: no cover - not the main thread
+        pass
+    if sys.platform.startswith("linux"):
+        try:
+            import ctypes
+
+            libc = ctypes.CDLL(None, use_errno=True)
+            PR_SET_PDEATHSIG = 1
+            libc.prctl(PR_SET_PDEATHSIG, signal.SIGKILL, 0, 0, 0)
+        except (OSError, AttributeError):  # pragma: no cover - no prctl: the watchdog alone
+            pass
+    if os.getppid() != parent:
+        os._exit(1)
+
+    def watch() -> None:
+        while True:
+            time.sleep(WATCHDOG_SECONDS)
+            if os.getppid() != parent:
+                os._exit(1)
+
+    threading.Thread(target=watch, name="navsym-parent-watchdog", daemon=True).start()
 
 
 class DaskExecutor(_FutureExecutor):
@@ -171,8 +225,11 @@ class DaskExecutor(_FutureExecutor):
         from distributed import Client
 
         self._own = not isinstance(scheduler, Client)
+        if self._own and isinstance(scheduler, str) and scheduler.strip().partition("://")[0] in ("tcp", "tls") \
+                or self._own and isinstance(scheduler, str) and "://" not in scheduler:
+            probe_scheduler(scheduler)  # refused / invalid address / no answer, each in bounded time
         try:
-            self._client = Client(scheduler, timeout=10) if self._own else scheduler
+            self._client = Client(scheduler, timeout=CONNECT_SECONDS) if self._own else scheduler
         except (OSError, TimeoutError) as exc:
             raise ParameterError(f"argument --scheduler: cannot reach Dask scheduler {scheduler!r}: {exc}") from None
         except (TypeError, ValueError) as exc:
@@ -195,6 +252,84 @@ class DaskExecutor(_FutureExecutor):
         if self._own and self._client is not None:
             self._client.close()
             self._client = None
+
+
+#: Seconds to open the TCP connection to a Dask scheduler, and to wait for its first message.
+CONNECT_SECONDS = 5.0
+ANSWER_SECONDS = 5.0
+
+
+def parse_scheduler_address(address: str) -> tuple[str, int]:
+    """``tcp://HOST:PORT`` (or ``HOST:PORT``) as (host, port); ParameterError for anything else."""
+    text = address.strip()
+    if "://" in text:
+        proto, _, text = text.partition("://")
+        if proto not in ("tcp", "tls"):
+            raise ParameterError(f"argument --scheduler: invalid address {address!r}: navsym reaches a Dask "
+                                 f"scheduler by tcp:// or tls://, not {proto}://")
+    host, sep, port = text.rpartition(":")
+    host = host.strip("[]")
+    if not sep or not host or not port.isdigit() or not 1 <= int(port) <= 65535:
+        raise ParameterError(f"argument --scheduler: invalid address {address!r}: expected tcp://HOST:PORT "
+                             "with a port in 1..65535")
+    return host, int(port)
+
+
+def probe_scheduler(address: str, connect: float | None = None, answer: float | None = None) -> None:
+    """Check that ``address`` is a Dask scheduler before handing it to ``distributed.Client``.
+
+    A scheduler speaks first: on accepting a connection it sends its handshake, a message whose
+    first 8 bytes are the frame count (a small little-endian integer).  So, with bounded waits:
+    no TCP connection (refused, unknown host, no route: ``connect`` seconds), no first message
+    (``answer`` seconds: a server that accepts and never answers, an HTTP server waiting for a
+    request), or a first message that is not a Dask frame header (a garbage server) are each one
+    ParameterError (exit 2) naming what happened.
+    """
+    import socket
+
+    connect = CONNECT_SECONDS if connect is None else connect
+    answer = ANSWER_SECONDS if answer is None else answer
+    host, port = parse_scheduler_address(address)
+    try:
+        sock = socket.create_connection((host, port), timeout=connect)
+    except ConnectionRefusedError:
+        raise ParameterError(f"argument --scheduler: connection to {address!r} refused (no Dask scheduler "
+                             "listens there)") from None
+    except socket.gaierror as exc:
+        raise ParameterError(f"argument --scheduler: invalid address {address!r}: unknown host "
+                             f"({exc.strerror or exc})") from None
+    except TimeoutError:
+        raise ParameterError(f"argument --scheduler: no answer from {address!r} within {connect:g} s "
+                             "(connection not accepted)") from None
+    except OSError as exc:
+        raise ParameterError(f"argument --scheduler: cannot reach {address!r}: {exc.strerror or exc}") from None
+    if address.strip().startswith("tls://"):  # the client speaks first in TLS: the handshake is Client's
+        sock.close()
+        return
+    try:
+        sock.settimeout(answer)
+        head = b""
+        try:
+            while len(head) < 8:
+                chunk = sock.recv(8 - len(head))
+                if not chunk:
+                    break
+                head += chunk
+        except TimeoutError:
+            raise ParameterError(f"argument --scheduler: no answer from {address!r} within {answer:g} s (it "
+                                 "accepted the connection but sent nothing: not a Dask scheduler?)") from None
+        except OSError as exc:
+            raise ParameterError(f"argument --scheduler: {address!r} dropped the connection "
+                                 f"({exc.strerror or exc})") from None
+        if len(head) < 8:
+            raise ParameterError(f"argument --scheduler: {address!r} closed the connection without a Dask "
+                                 "handshake (not a Dask scheduler)")
+        frames = int.from_bytes(head, "little")
+        if not 1 <= frames <= 64:
+            raise ParameterError(f"argument --scheduler: {address!r} answered {head!r}, which is not a Dask "
+                                 "message (not a Dask scheduler)")
+    finally:
+        sock.close()
 
 
 def get_executor(workers: int | None = None, scheduler: Any = None) -> Executor:
@@ -222,6 +357,13 @@ def get_executor(workers: int | None = None, scheduler: Any = None) -> Executor:
         workers = default_workers()
     if isinstance(workers, bool) or not isinstance(workers, int) or not 0 <= workers <= MAX_WORKERS:
         raise ParameterError(f"argument --workers: an integer in 0..{MAX_WORKERS}, got {workers!r}")
+    cores = default_workers()
+    if workers > cores:
+        import sys
+
+        print(f"navsym: note: --workers {workers} capped at {cores}, the cores this process may use "
+              "(more processes only compete for them)", file=sys.stderr)
+        workers = cores
     if workers <= 1:
         return SerialExecutor()
     return ProcessExecutor(workers)

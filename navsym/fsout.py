@@ -32,6 +32,7 @@ from collections.abc import Callable, Iterable, Iterator
 from contextlib import contextmanager
 from pathlib import Path
 
+from . import interrupt
 from .errors import NavsymError
 from .textsafe import one_line
 
@@ -201,7 +202,7 @@ def _check_target(target: Path, files: Iterable[str], force: bool, flag: str, sh
 
 @contextmanager
 def output_dir(path: str | Path, files: Iterable[str], force: bool = False,
-               flag: str = "--out") -> Iterator[StagedDir]:
+               flag: str = "--out", interrupt_ok: bool = False) -> Iterator[StagedDir]:
     """Write a command's output directory atomically: every command that writes a directory uses this.
 
     The files are written into a private staging directory (a hidden sibling of ``path``,
@@ -233,6 +234,10 @@ def output_dir(path: str | Path, files: Iterable[str], force: bool = False,
         Replace existing outputs (see above).
     flag : str
         The option named in error messages.
+    interrupt_ok : bool
+        Install the outputs also after a SIGINT / SIGTERM was recorded (``navsym certify``, whose
+        answer to an interruption is an undecided result); otherwise a recorded interruption is
+        raised again (:func:`navsym.interrupt.check`) and nothing is installed.
 
     Yields
     ------
@@ -288,6 +293,8 @@ def output_dir(path: str | Path, files: Iterable[str], force: bool = False,
         staging_lock = _lock(staging)  # marks it live for _clean_stale of concurrent runs
         try:
             yield StagedDir(staging, target)
+            if not interrupt_ok:  # an interruption a solver swallowed: no result is written
+                interrupt.check()
             _install(staging, target, entries, files, force, flag, shown)
         finally:
             _unlock(staging_lock)
@@ -401,6 +408,7 @@ def output_file(path: str | Path, force: bool = False, flag: str = "--out",
         tmp = Path(tmp_name)
         try:
             yield tmp
+            interrupt.check()
             if lock is None:
                 try:
                     os.link(tmp, target)

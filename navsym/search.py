@@ -32,6 +32,7 @@ from collections.abc import Callable, Sequence
 import casadi as ca
 import numpy as np
 
+from . import interrupt
 from .errors import ParameterError
 from .evaluate import DEFAULT_CHUNK, BatchEvaluator, classify
 from .model import NavModel
@@ -224,6 +225,7 @@ class WorstCaseSearch:
         scale = abs(f0) if math.isfinite(f0) and f0 != 0 else 1.0
         r = self.solver(x0=x0, p=[float(k), sc.K, max(scale, 1e-300)], lbg=self._lbg_in, ubg=self._ubg_in,
                         lbx=self.lbx, ubx=self.ubx)
+        interrupt.check()  # CasADi swallows a Ctrl-C inside IPOPT: raise it again (navsym.interrupt)
         st = self.solver.stats()
         q = np.array(r["x"], dtype=float).reshape(sc.n_agents, sc.dim)
         f1 = self.value(q, k)

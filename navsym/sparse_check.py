@@ -57,6 +57,7 @@ import casadi as ca
 import numpy as np
 from scipy.spatial import cKDTree
 
+from . import interrupt
 from .errors import ParameterError, SingularityError
 from .evaluate import classify, formation_tolerance
 from .kernel import agent_function
@@ -479,6 +480,7 @@ class _ClusterNLP:
         f0 = float(self.S(x0))
         scale = abs(f0) if math.isfinite(f0) and f0 != 0 else 1.0
         r = self.solver(x0=x0, p=max(scale, 1e-300), lbg=self.lbg, ubg=self.ubg, lbx=self.lbx, ubx=self.ubx)
+        interrupt.check()  # CasADi swallows a Ctrl-C inside IPOPT (navsym.interrupt)
         st = self.solver.stats()
         Q = self.Q0.copy()
         Q[self.C] = np.array(r["x"], dtype=float).reshape(len(self.C), self.sc.dim)

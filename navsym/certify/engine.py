@@ -307,7 +307,13 @@ def certify(
     if witness_search not in ("sample", "optimise"):
         raise ParameterError(f"witness_search must be 'sample' or 'optimise', got {witness_search!r}")
     if witness_samples:
-        w = search_witness(spec, k_lo, witness_samples, seed, optimise=witness_search == "optimise")
+        try:
+            w = search_witness(spec, k_lo, witness_samples, seed, optimise=witness_search == "optimise")
+        except KeyboardInterrupt:  # Ctrl-C / SIGTERM in the witness search: undecided, nothing proved
+            return CertifyResult("undecided", statement=statement, k_lo=k_lo, k_hi=k_hi, region=region,
+                                 scenario=scenario, coordinates=coordinates, boxes=0, seconds=now() - t0,
+                                 gamma_min=gamma_min, undecided_fraction=1.0, undecided_boxes=1,
+                                 interrupted=True, reason="interrupted", executor="this process")
         if w is not None:
             w["arb"] = _arb_witness_check(scenario, region, w, statement)
             return CertifyResult("refuted", statement=statement, k_lo=k_lo, k_hi=k_hi, region=region,

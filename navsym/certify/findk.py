@@ -187,15 +187,24 @@ def find_k(
         budget = left()
         if budget is not None:
             budget = max(budget * share, 1e-3)
-        r = certify(scenario, region, k=k, statement=statement, time_limit=budget, max_boxes=max_boxes,
-                    executor=ex, out=target, progress=progress, clock=clock, witness_search="optimise",
-                    witness_only=witness_only)
+        try:
+            r = certify(scenario, region, k=k, statement=statement, time_limit=budget, max_boxes=max_boxes,
+                        executor=ex, out=target, progress=progress, clock=clock, witness_search="optimise",
+                        witness_only=witness_only)
+        except KeyboardInterrupt:  # between the certifier's own handlers: this k is undecided
+            r = CertifyResult("undecided", statement=statement, k_lo=k, k_hi=k, region=region, scenario=scenario,
+                              coordinates="absolute", boxes=0, seconds=0.0, undecided_fraction=1.0,
+                              interrupted=True, reason="interrupted")
+        if r.interrupted:  # Ctrl-C / SIGTERM: no further k is tried
+            stopped.append(k)
         runs.append({"k": k, "verdict": r.verdict, "boxes": r.boxes, "seconds": round(r.seconds, 3),
                      "undecided_fraction": r.undecided_fraction, "witness_only": witness_only})
         return r
 
+    stopped: list[float] = []
+
     def out_of_time() -> bool:
-        return time_limit is not None and now() - t0 >= time_limit
+        return bool(stopped) or (time_limit is not None and now() - t0 >= time_limit)
 
     def wide() -> bool:
         return best_cert.k_lo / best_ref.k_lo - 1.0 > rel_width

@@ -22,6 +22,7 @@ from typing import Any
 
 from rich.console import Console
 
+from .. import interrupt
 from ..errors import ScenarioError
 from ..fsout import (  # noqa: F401  (re-exported: the commands' one atomic writer)
     _CREATED,
@@ -201,13 +202,14 @@ def progress(description: str, enabled: bool = True, every: float = 2.0) -> Iter
     """
     err = console(stderr=True)
     if not enabled:
-        yield lambda msg, f: None
+        yield lambda msg, f: interrupt.check()
         return
     t0 = time.perf_counter()
     if not err.is_terminal:
         last = [t0]
 
         def line(msg: str, fraction: float) -> None:
+            interrupt.check()  # between stages: an interruption a solver swallowed stops here
             now = time.perf_counter()
             if now - t0 >= 1.0 and now - last[0] >= every:
                 last[0] = now
@@ -224,6 +226,7 @@ def progress(description: str, enabled: bool = True, every: float = 2.0) -> Iter
         task = bar.add_task(description, total=1.0)
 
         def update(msg: str, fraction: float) -> None:
+            interrupt.check()
             bar.update(task, completed=max(0.0, min(1.0, fraction)), description=f"{description}: {msg}")
 
         yield update

@@ -92,7 +92,7 @@ def run(args: argparse.Namespace) -> int:
     progress = not args.quiet
     # One atomic writer (navsym.fsout): refused before any work, staged, moved into place on success;
     # an interrupt, a full disk or a concurrent run leaves nothing at --out.
-    with _common.output_dir(out, FILES, args.force) as staged:
+    with _common.output_dir(out, FILES, args.force, interrupt_ok=True) as staged:
         data, verdict, line = _certify(args, sc, region, statement, staged.path, progress)
         if data.get("certificate"):  # the staged file's final place
             data["certificate"] = str(staged.final / Path(data["certificate"]).name)
