@@ -9,7 +9,11 @@ The CLI installs :func:`install` once.  Both signals then
 CasADi calls Python's signal check inside IPOPT's iterations and swallows the exception (it logs
 ``KeyboardInterruptException`` and returns the iterate as if the solve had ended).  The record
 survives: :func:`check` raises again, and navsym calls it right after every solver call and between
-stages, so the command stops within about a second.  The CLI turns the interruption into one line
+stages, so the command stops within about a second.  Python runs a signal handler only when the
+main thread is back in the interpreter: a long C computation that holds it (CasADi building the
+model of a large formation) delays the stop until it returns.  The first signal therefore restores
+the system default, so a second SIGINT or SIGTERM ends the process at once (its staging folder is
+then removed by the next run, see :mod:`navsym.fsout`).  The CLI turns the interruption into one line
 and exit 130 (SIGINT) or 143 (SIGTERM); staging folders are removed by the ``finally`` blocks of
 :mod:`navsym.fsout` on the way out, so no result is written.  ``navsym certify`` keeps its documented
 answer (undecided, exit 3, no certificate): the certifier catches the interruption itself.
@@ -37,6 +41,12 @@ class Terminated(KeyboardInterrupt):
 
 def _handler(signum: int, frame) -> None:
     _PENDING.append(signum)
+    # A second signal acts at once (the system default: the process ends), also when the first one
+    # is still waiting for a long C computation (a model build) to give the interpreter back.
+    try:
+        signal.signal(signum, signal.SIG_DFL)
+    except (ValueError, OSError):  # pragma: no cover - not the main thread
+        pass
     if signum == signal.SIGTERM:
         raise Terminated()
     raise KeyboardInterrupt()

@@ -57,6 +57,7 @@ from flint import arb, ctx, fmpq, fmpq_mat
 
 from ..errors import ParameterError
 from ..scenario import Scenario
+from . import statement as _statement
 
 __all__ = ["enclose", "evaluate", "ArbValues", "verify_witness", "WitnessCheck",
            "recheck_certificate", "RecheckResult", "PRECISION", "DEFAULT_MAX_SUBDIVISION"]
@@ -984,6 +985,7 @@ class RecheckResult:
     evaluations: int = 0
     max_subdivision: int = DEFAULT_MAX_SUBDIVISION
     path: str = ""
+    statement: Any = None  # the navsym.certify.statement.Statement verified (None if the header was refused)
 
     def summary(self) -> str:
         """One line for the CLI."""
@@ -1254,21 +1256,20 @@ def recheck_certificate(path: str | Path, executor: Any = None,
         raise ParameterError(f"argument max_subdivision: an integer in 0..30, got {max_subdivision!r}")
     t0 = time.perf_counter()
     p = Path(path)
-    try:
-        with np.load(p, allow_pickle=False) as z:
-            arrays = {key: z[key] for key in z.files}
-    except (OSError, ValueError) as exc:
-        raise ParameterError(f"certificate file {str(p)!r}: cannot read it as an npz archive ({exc})") from None
+    # untrusted file: limits before reading, only the format's members (navsym.certify.statement)
+    arrays = _statement.read_certificate(p)
+    stated = None
 
     def reject(msg: str, leaves: int = 0) -> RecheckResult:
         return RecheckResult(False, leaves, [msg], time.perf_counter() - t0, 1,
-                             max_subdivision=max_subdivision, path=str(p))
+                             max_subdivision=max_subdivision, path=str(p), statement=stated)
 
     missing = [key for key in ("header", "split", "rule", "bound", "info") if key not in arrays]
     if missing:
         return reject(f"certificate: missing array(s) {', '.join(missing)}")
     try:
-        h = _parse_header(arrays["header"])
+        h = _statement.parse_header(arrays["header"])
+        stated = _statement.validate_statement(h)  # what is claimed; vacuous statements refused
         cx = _context(h)
         dom = h["domain"]
         dlo, dhi = np.asarray(dom["lo"], dtype=float), np.asarray(dom["hi"], dtype=float)
@@ -1276,7 +1277,7 @@ def recheck_certificate(path: str | Path, executor: Any = None,
         if split.dtype.kind not in "iu":
             raise _Reject(f"split: expected an integer array, got dtype {split.dtype}")
         LO, HI = _replay(split, dlo, dhi)
-    except _Reject as exc:
+    except (_Reject, _statement.StatementError) as exc:
         return reject(str(exc))
     L = len(LO)
     rule, bound, info = arrays["rule"], arrays["bound"], arrays["info"]
@@ -1311,7 +1312,7 @@ def recheck_certificate(path: str | Path, executor: Any = None,
                 failures.append(line)
     counts = {int(r): int(c) for r, c in zip(*np.unique(rule, return_counts=True))}
     return RecheckResult(n_fail == 0, L, failures, time.perf_counter() - t0, n_fail, counts,
-                         subdivided, evaluations, max_subdivision, str(p))
+                         subdivided, evaluations, max_subdivision, str(p), stated)
 
 
 def _scenario_of(cx: dict[str, Any]) -> Scenario:

@@ -17,6 +17,7 @@ from ..errors import ParameterError
 from ..executor import get_executor
 from ..region import Region
 from ..scenario import load_scenario
+from ..textsafe import literal, one_line
 from . import _common
 
 EXIT = {"certified": 0, "refuted": 1, "undecided": 3}
@@ -35,6 +36,11 @@ def register(sub: argparse._SubParsersAction) -> None:
                       help="certify every k >= K at once (t = 1/k is a coordinate)")
     mode.add_argument("--recheck", default=None, metavar="FILE",
                       help="re-verify a certificate with the independent arb evaluator")
+    p.add_argument("--expect-k", type=_common.positive, default=None, metavar="K",
+                   help="--recheck: also require that the certificate's statement covers this k (else exit 1)")
+    p.add_argument("--expect-scenario", default=None, metavar="FILE",
+                   help="--recheck: also require that the certificate is about this scenario (built-in name or "
+                        ".toml; compared by content hash, the scenario's own k aside; else exit 1)")
     p.add_argument("--epsilon", type=_common.nonnegative, default=None,
                    help="clearance between agents, to obstacles and to the boundary (default d/10)")
     p.add_argument("--delta", type=_common.positive, default=None,
@@ -102,16 +108,16 @@ def run(args: argparse.Namespace) -> int:
         _common.print_json(data)
     else:
         out_c = _common.console()
-        out_c.print(f"[bold]{sc.name}[/bold]: region {region.describe(sc)}")
-        out_c.print(line)
+        out_c.print(literal(sc.name, style="bold") + literal(f": region {region.describe(sc)}"))
+        out_c.print(line, markup=False)
         if data.get("witness"):
             w = data["witness"]
             out_c.print("witness configuration: " + " ".join(
-                "(" + ", ".join(f"{x:.17g}" for x in row) + ")" for row in w["configuration"]))
+                "(" + ", ".join(f"{x:.17g}" for x in row) + ")" for row in w["configuration"]), markup=False)
         if data.get("certificate"):
-            out_c.print(f"certificate: {data['certificate']} (re-check: navsym certify --recheck "
-                        f"{data['certificate']})")
-        out_c.print(f"wrote {out_dir / 'certify.json'}")
+            out_c.print(f"certificate: {one_line(data['certificate'], 0)} (re-check: navsym certify --recheck "
+                        f"{one_line(data['certificate'], 0)})", markup=False)
+        out_c.print(f"wrote {one_line(out_dir / 'certify.json', 0)}", markup=False)
     return EXIT[verdict]
 
 
@@ -154,25 +160,68 @@ def _certify(args: argparse.Namespace, sc, region: Region, statement: str, out_d
 
 
 def recheck(args: argparse.Namespace) -> int:
+    """--recheck FILE: the statement first (read as untrusted input, vacuous ones refused), the
+    expectations, then the arb re-check; every line says what was verified."""
+    from ..certify import statement as _statement
+
     path = Path(args.recheck)
-    if not path.is_file():
-        raise ParameterError(f"argument --recheck: no such file {str(path)!r}")
     try:
         from ..certify import arb
     except ImportError:
         raise ParameterError("argument --recheck: the arb re-checker (navsym.certify.arb) is not part "
                              "of this build") from None
+    shown = repr(one_line(str(path), 200))
+    try:
+        st = _statement.load_statement(path)
+    except _statement.StatementError as exc:
+        return _refused(args, path, str(exc), bad_file=not _statement_refusal(exc))
+    unmet = _unmet_expectations(args, st)
+    if unmet:
+        return _refused(args, path, unmet, statement=st)
     executor = get_executor(args.workers, args.scheduler)
     try:
         res = arb.recheck_certificate(path, executor=executor)
     except (ValueError, KeyError, OSError) as exc:
-        print(f"navsym: error: --recheck {str(path)!r}: {exc}", file=sys.stderr)
+        print(f"navsym: error: --recheck {shown}: {one_line(exc, 300)}", file=sys.stderr)
         return 2
     finally:
         executor.close()
+    stated = res.statement or st
     if args.json:
         _common.print_json({"ok": res.ok, "leaves": res.leaves, "failures": list(res.failures),
-                            "seconds": res.seconds, "certificate": str(path)})
+                            "seconds": res.seconds, "certificate": str(path), "statement": stated.to_dict()})
     else:
-        _common.console().print(res.summary())
+        con = _common.console()
+        con.print(res.summary(), markup=False, soft_wrap=True)
+        con.print(("verified: " if res.ok else "claimed (NOT verified): ") + stated.describe(), markup=False,
+                  soft_wrap=True)
     return 0 if res.ok else 1
+
+
+def _statement_refusal(exc: Exception) -> bool:
+    """A refused statement (exit 1, like a failed re-check) rather than an unreadable file (exit 2)."""
+    return str(exc).startswith("header field")
+
+
+def _unmet_expectations(args: argparse.Namespace, st) -> str:
+    if args.expect_k is not None and not st.covers_k(args.expect_k):
+        return f"--expect-k {args.expect_k:g}: the certificate states {st.k_text()}, which does not cover it"
+    if args.expect_scenario is not None:
+        want = load_scenario(args.expect_scenario)
+        if want.replace(k=st.scenario.k).content_hash() != st.scenario_hash:
+            return (f"--expect-scenario {one_line(args.expect_scenario, 100)!r}: the certificate is about scenario "
+                    f"{one_line(st.scenario_name)!r} (sha256 {st.scenario_hash}), not this one")
+    return ""
+
+
+def _refused(args: argparse.Namespace, path: Path, msg: str, statement=None, bad_file: bool = False) -> int:
+    shown = repr(one_line(str(path), 200))
+    if bad_file:
+        print(f"navsym: error: --recheck {shown}: {one_line(msg, 400)}", file=sys.stderr)
+        return 2
+    if args.json:
+        _common.print_json({"ok": False, "leaves": 0, "failures": [msg], "seconds": 0.0, "certificate": str(path),
+                            "statement": None if statement is None else statement.to_dict()})
+    else:
+        _common.console().print(f"re-check FAILED: {one_line(msg, 400)}", markup=False, soft_wrap=True)
+    return 1
