@@ -136,11 +136,41 @@ def _sha256_file(path: Path) -> str:
     return h.hexdigest()
 
 
-def _entry_valid(entry: Path) -> bool:
+#: Largest meta.json / functions.so read back from the cache (anything larger is not an entry).
+_MAX_META_BYTES = 1 << 16
+_MAX_LIB_BYTES = 1 << 30
+
+
+def _regular(path: Path, limit: int) -> bool:
+    """``path`` is a regular file (not a symbolic link, FIFO or device) of at most ``limit`` bytes."""
+    import stat
+
     try:
+        st = os.lstat(path)
+    except OSError:
+        return False
+    return stat.S_ISREG(st.st_mode) and st.st_size <= limit
+
+
+def _entry_valid(entry: Path, key: str | None = None, source: str | None = None) -> bool:
+    """A cache entry read back as untrusted: a real directory holding regular files only, whose
+    meta.json names this ``key``, whose functions.c is this ``source`` and whose functions.so has
+    the SHA-256 meta.json records (a FIFO or a link to /dev/zero is never opened)."""
+    import stat
+
+    try:
+        if not stat.S_ISDIR(os.lstat(entry).st_mode):
+            return False
+        if not (_regular(entry / _META, _MAX_META_BYTES) and _regular(entry / _LIB, _MAX_LIB_BYTES)):
+            return False
         meta = json.loads((entry / _META).read_text())
+        if not isinstance(meta, dict) or (key is not None and meta.get("key") != key):
+            return False
+        if source is not None:
+            if not _regular(entry / _SRC, _MAX_LIB_BYTES) or (entry / _SRC).read_text() != source:
+                return False
         return meta.get("lib_sha256") == _sha256_file(entry / _LIB)
-    except (OSError, ValueError):
+    except (OSError, ValueError, UnicodeDecodeError, RecursionError):
         return False
 
 
@@ -247,10 +277,11 @@ def compile_library(
     root = cache_dir(cache)
     root.mkdir(parents=True, exist_ok=True)
     entry = root / key[:32]
-    if entry.exists():
-        if _entry_valid(entry):
+    if os.path.lexists(entry):
+        if _entry_valid(entry, key, source):
             return entry / _LIB, key, True
-        log.warning("cache entry %s is corrupted; rebuilding", entry)
+        log.warning("navsym: warning: model cache entry %s does not match its key or hash (corrupted or "
+                    "replaced); rebuilding it", entry)
         _discard(entry)
     clean_stale(root)
     work = Path(tempfile.mkdtemp(prefix=".build-", dir=root))
@@ -264,7 +295,7 @@ def compile_library(
             os.rename(work, entry)
         except OSError:
             # Another process installed the same content first; use theirs if it is sound.
-            if not _entry_valid(entry):
+            if not _entry_valid(entry, key, source):
                 _discard(entry)
                 os.rename(work, entry)
     finally:
@@ -300,7 +331,16 @@ def compile_functions(
     t0 = time.perf_counter()
     source = generate_source(functions, name)
     lib, key, reused = compile_library(source, cache)
-    loaded = {f.name(): ca.external(f.name(), str(lib)) for f in functions}
+    try:
+        loaded = {f.name(): ca.external(f.name(), str(lib)) for f in functions}
+    except RuntimeError as exc:
+        if not reused:
+            raise BuildError(f"cannot load the compiled model {lib}: {str(exc).splitlines()[0][:200]}") from None
+        # a cached library that matches its recorded hash but does not load (forged meta.json): rebuild
+        log.warning("navsym: warning: model cache entry %s does not load; rebuilding it", lib.parent)
+        _discard(lib.parent)
+        lib, key, reused = compile_library(source, cache)
+        loaded = {f.name(): ca.external(f.name(), str(lib)) for f in functions}
     info = BuildInfo(path=lib, key=key, reused=reused, seconds=time.perf_counter() - t0)
     log.info(info.describe())
     return loaded, info

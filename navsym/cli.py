@@ -106,6 +106,11 @@ def _dispatch(args: argparse.Namespace) -> int:
         where = f" {exc.filename!r}" if getattr(exc, "filename", None) else ""
         print(f"navsym: error: {exc.strerror or exc}{where}", file=sys.stderr)
         return EXIT_FAILURE
+    except (OverflowError, ZeroDivisionError) as exc:
+        # a value so large (or small) that arithmetic on it fails: bad input that no flag check caught
+        print(f"navsym: error: a value is out of the range navsym can compute with ({type(exc).__name__}: "
+              f"{str(exc)[:120]}); use smaller numbers", file=sys.stderr)
+        return EXIT_BAD_INPUT
     except (BrokenProcessPool, MemoryError) as exc:
         # a worker killed by the system (out of memory, most often) or this process out of memory
         what = "a worker process died" if isinstance(exc, BrokenProcessPool) else "out of memory"

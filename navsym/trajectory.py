@@ -305,13 +305,24 @@ class Trajectory:
         NavsymError
             If the file is not a navsym trajectory.
         """
-        try:
+        import os
+        import stat
+
+        try:  # read back as untrusted: a regular file only (a FIFO or a device could block)
+            if not stat.S_ISREG(os.stat(path).st_mode):
+                raise NavsymError(f"{str(path)!r} is not a regular file")
             with np.load(Path(path), allow_pickle=False) as data:
-                meta = json.loads(str(data["meta"]))
+                text = str(data["meta"])
+                if len(text) > (64 << 20):
+                    raise ValueError("metadata above 64 MiB")
+                meta = json.loads(text)
                 arrays = {name: data[name] for name in _ARRAYS}
-        except (OSError, KeyError, ValueError) as exc:
-            raise NavsymError(f"{str(path)!r} is not a navsym trajectory file: {exc}") from None
-        if meta.get("format") != "navsym-trajectory":
+        except NavsymError:
+            raise
+        except Exception as exc:  # BadZipFile, zlib.error, EOFError, RecursionError, ...: one line
+            raise NavsymError(f"{str(path)!r} is not a navsym trajectory file: {type(exc).__name__}: "
+                              f"{str(exc)[:200]}") from None
+        if not isinstance(meta, dict) or meta.get("format") != "navsym-trajectory":
             raise NavsymError(f"{str(path)!r} is not a navsym trajectory file")
         return cls(Scenario.from_toml(meta["scenario_toml"]), arrays, meta["stop_reason"], meta["contact"],
                    meta["info"])

@@ -49,7 +49,19 @@ LIMITS: dict[str, Limit] = {
     "bisection": Limit(50, "precision: beyond ~50 halvings k does not change in double precision"),
     "steps": Limit(10_000_000, "memory: every step is recorded (N n + 4N + pairs values each)"),
     "slots": Limit(4096, "memory of the generated C: one fixed table row per slot and agent"),
+    "runs": Limit(1_000_000, "time: one simulation per run (0.05-1 s each)"),
+    "keep_worst": Limit(1000, "files: one scenario TOML per kept run"),
+    "eq_starts": Limit(100_000, "time: one Newton search per start (~0.05 s each)"),
+    "budget": Limit(1_000_000, "time: one adaptive simulation each (0.05-1 s)"),
 }
+
+#: Seconds one unit of these counts costs at least (for the estimate in the error).
+SECONDS_EACH = {"runs": 0.05, "eq_starts": 0.05, "budget": 0.05}
+
+#: Largest horizon (seconds of simulated time) a run may ask for: the recorded steps grow with it.
+MAX_T_FINAL = 1e6
+#: Largest wall-time budget (seconds) a command's certifier may be given: a week.
+MAX_SECONDS = 7 * 86400.0
 
 
 def human_bytes(n: float) -> str:

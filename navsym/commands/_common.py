@@ -34,7 +34,7 @@ from ..fsout import (  # noqa: F401  (re-exported: the commands' one atomic writ
     remove_empty_created,
 )
 from ..scenario import Scenario, load_scenario
-from ..validate import LIMITS, check_count, check_seed, sample_bytes
+from ..validate import LIMITS, MAX_SECONDS, check_count, check_seed, sample_bytes
 
 #: Defaults of the shared options (None: derived from the scenario, as the help says).
 DEFAULT_SAMPLES = 4096
@@ -110,10 +110,19 @@ def add_region_options(p: argparse.ArgumentParser, scenario_free: bool = False) 
                             "switches the boundary term off, so the certifier works in relative coordinates)")
 
 
+def seconds(text: str) -> float:
+    """argparse type: a time budget in seconds, 0 <= S <= MAX_SECONDS (a week)."""
+    v = nonnegative(text)
+    if v > MAX_SECONDS:
+        raise argparse.ArgumentTypeError(f"at most {MAX_SECONDS:g} s (a week), got {text}")
+    return v
+
+
 def add_certify_time_option(p: argparse.ArgumentParser, default: float) -> None:
     """--certify-time S: the budget of the certifier (navsym certify's find-k) inside another command."""
-    p.add_argument("--certify-time", type=nonnegative, default=default, metavar="S",
-                   help=f"seconds for the certifier's proved / refuted bracket of k (default {default:g}; 0 skips it)")
+    p.add_argument("--certify-time", type=seconds, default=default, metavar="S",
+                   help=f"seconds for the certifier's proved / refuted bracket of k (default {default:g}; 0 skips "
+                        f"it; at most {MAX_SECONDS:g})")
 
 
 def add_search_options(p: argparse.ArgumentParser) -> None:
@@ -178,6 +187,8 @@ def check_search_budget(args: argparse.Namespace, scenario: Scenario) -> None:
 
 def region_from_args(args: argparse.Namespace, scenario: Scenario):
     """The Region of the shared region options (defaults: clearance d / 10, no floors)."""
+    import numpy as np
+
     from ..region import RegionError, default_region
 
     region = default_region(scenario, epsilon=args.epsilon, delta=args.delta, gamma_floor=args.gamma_floor,
@@ -186,6 +197,18 @@ def region_from_args(args: argparse.Namespace, scenario: Scenario):
     if region.epsilon >= scenario.R:
         raise RegionError(f"argument --epsilon: {region.epsilon:g} leaves no room in a workspace of "
                           f"R = {scenario.R:g}")
+    # Floors beyond what any configuration of the workspace reaches leave an empty region: refused
+    # before any arithmetic on them (||q_i - q_j - c_ij|| <= 2 R + |c_ij|).
+    reach = 2 * scenario.R + max((float(np.linalg.norm(c)) for _, _, c in scenario.edges), default=0.0)
+    if region.delta is not None and region.delta > reach:
+        raise RegionError(f"argument --delta: {region.delta:g} exceeds every edge label's reach 2 R + |c_ij| = "
+                          f"{reach:g}: empty region")
+    if region.gamma_floor is not None and region.gamma_floor > len(scenario.edges) * reach ** 2:
+        raise RegionError(f"argument --gamma-floor: {region.gamma_floor:g} exceeds the largest gamma_d in the "
+                          f"workspace (at most {len(scenario.edges) * reach ** 2:g}): empty region")
+    if region.grad_floor is not None and region.grad_floor > 2 * scenario.n_agents * reach:
+        raise RegionError(f"argument --grad-floor: {region.grad_floor:g} exceeds the largest goal gradient in the "
+                          f"workspace (at most {2 * scenario.n_agents * reach:g}): empty region")
     if region.boundary_clearance is not None and region.boundary_clearance >= scenario.R:
         raise RegionError(f"argument --boundary-clearance: {region.boundary_clearance:g} leaves no room in a "
                           f"workspace of R = {scenario.R:g}")

@@ -49,7 +49,8 @@ def register(sub: argparse._SubParsersAction) -> None:
                    help="every agent at least B inside the workspace boundary (default epsilon); "
                         "B >= d with no obstacles lets the search run in relative coordinates")
     p.add_argument("--per-agent", action="store_true", help="decide P_i > 0 for every agent instead of S > 0")
-    p.add_argument("--time-limit", type=float, default=600.0, metavar="S", help="budget in seconds (default 600)")
+    p.add_argument("--time-limit", type=_common.seconds, default=600.0, metavar="S",
+                   help="budget in seconds (default 600; at most a week)")
     p.add_argument("--max-boxes", type=int, default=None, metavar="M", help="budget in boxes")
     p.add_argument("--rel-width", type=float, default=0.15, help="--find-k: relative bracket width (default 0.15)")
     _common.add_executor_options(p)

@@ -11,6 +11,7 @@ from pathlib import Path
 from ..equilibria import find_equilibria
 from ..errors import ParameterError
 from ..model import build_model
+from ..validate import LIMITS, SECONDS_EACH, check_count, check_number
 from . import _common
 from .falsify import positive_int
 
@@ -19,7 +20,8 @@ def register(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("equilibria", help="find equilibria u(q) = 0 other than the formation and classify them")
     _common.add_scenario_argument(p)
     p.add_argument("--starts", default=50, type=_common.count,
-                   help="random collision-free starts of the search for equilibria, u = 0 (default 50)")
+                   help="random collision-free starts of the search for equilibria, u = 0 (default 50; at most "
+                        f"{LIMITS['eq_starts'].maximum}, {LIMITS['eq_starts'].why})")
     p.add_argument("--seed", type=_common.count, default=0, help="seed of the starts (default 0)")
     p.add_argument("--residual", type=float, default=1e-10, help="report only points with ||u|| below this "
                    "(default 1e-10)")
@@ -36,6 +38,8 @@ def register(sub: argparse._SubParsersAction) -> None:
 def run(args: argparse.Namespace) -> int:
     sc = _common.scenario_from_args(args)
     positive_int("--starts", args.starts)
+    check_count("--starts", args.starts, LIMITS["eq_starts"], seconds_each=SECONDS_EACH["eq_starts"])
+    check_number("--residual", args.residual, minimum=0.0, strict=True, maximum=1.0)
     if args.seed < 0:
         raise ParameterError(f"argument --seed: a non-negative integer, got {args.seed}")
     if not args.residual > 0:

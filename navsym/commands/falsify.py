@@ -13,6 +13,7 @@ from ..errors import ParameterError
 from ..falsify import GLOBAL_METHODS, SearchSpace, falsify
 from ..model import build_model
 from ..properties import PROPERTIES, make_property
+from ..validate import LIMITS, MAX_T_FINAL, SECONDS_EACH, check_count, check_number
 from . import _common
 
 FIGURES = ("trajectories", "distances", "phi", "S")
@@ -56,12 +57,15 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--property", required=True, choices=tuple(PROPERTIES), help="the property to falsify")
     p.add_argument("--k-range", type=float, nargs=2, metavar=("A", "B"), default=None,
                    help="also search k in [A, B]")
-    p.add_argument("--budget", type=int, default=200, help="adaptive simulations of the search (default 200)")
+    p.add_argument("--budget", type=_common.count, default=200,
+                   help=f"adaptive simulations of the search (default 200; at most {LIMITS['budget'].maximum}, "
+                        f"{LIMITS['budget'].why})")
     p.add_argument("--around", type=float, default=None, metavar="SCALE",
                    help="search the scenario's start +- SCALE per coordinate (default: the whole workspace)")
     p.add_argument("--clearance", type=float, default=None,
                    help="every start keeps this distance to agents, obstacles and the boundary (default d/4)")
-    p.add_argument("--t-final", type=float, default=20.0, help="horizon (deadline for convergence; default 20)")
+    p.add_argument("--t-final", type=float, default=20.0,
+                   help=f"horizon (deadline for convergence; default 20; at most {MAX_T_FINAL:g})")
     p.add_argument("--method", choices=GLOBAL_METHODS, default="de",
                    help="global stage: differential evolution (default) or dual annealing")
     p.add_argument("--no-local", action="store_true", help="skip the local stage (fixed-step AD sensitivities)")
@@ -87,6 +91,15 @@ def _out_files(animate: bool) -> list[str]:
 def run(args: argparse.Namespace) -> int:
     sc = _common.scenario_from_args(args)
     positive_int("--budget", args.budget)
+    check_count("--budget", args.budget, LIMITS["budget"], seconds_each=SECONDS_EACH["budget"])
+    check_number("--t-final", args.t_final, minimum=0.0, strict=True, maximum=MAX_T_FINAL)
+    if args.clearance is not None:
+        check_number("--clearance", args.clearance, minimum=0.0, maximum=sc.R)
+    if args.around is not None:
+        check_number("--around", args.around, minimum=0.0, strict=True, maximum=1e6)
+    if args.k_range is not None:
+        for v in args.k_range:
+            check_number("--k-range", v, minimum=0.0, strict=True, maximum=1e300)
     if args.seed < 0:
         raise ParameterError(f"argument --seed: a non-negative integer, got {args.seed}")
     if args.workers is not None and args.workers < 0:

@@ -13,6 +13,7 @@ import numpy as np
 from ..errors import ParameterError
 from ..model import build_model
 from ..montecarlo import montecarlo
+from ..validate import LIMITS, MAX_T_FINAL, SECONDS_EACH, check_count, check_number
 from . import _common
 from .falsify import positive_int
 
@@ -23,13 +24,17 @@ def register(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("montecarlo", help="simulate random collision-free starts; outcome shares with Wilson "
                        "intervals")
     _common.add_scenario_argument(p)
-    p.add_argument("--runs", type=int, required=True, help="number of random starts")
+    p.add_argument("--runs", type=_common.count, required=True,
+                   help=f"number of random starts (at most {LIMITS['runs'].maximum}, {LIMITS['runs'].why})")
     p.add_argument("--seed", type=_common.count, default=0,
                    help="seed (default 0): same seed, same counts on every executor")
-    p.add_argument("--t-final", type=float, default=20.0, help="horizon of each run (default 20)")
+    p.add_argument("--t-final", type=float, default=20.0,
+                   help=f"horizon of each run (default 20; at most {MAX_T_FINAL:g})")
     p.add_argument("--clearance", type=float, default=None,
                    help="starts keep this distance to agents, obstacles and the boundary (default d/4)")
-    p.add_argument("--keep-worst", type=int, default=5, help="runs closest to contact kept as scenarios (default 5)")
+    p.add_argument("--keep-worst", type=_common.count, default=5,
+                   help="runs closest to contact kept as scenarios (default 5; at most "
+                        f"{LIMITS['keep_worst'].maximum})")
     _common.add_executor_options(p)
     p.add_argument("--out", metavar="DIR", default=None,
                    help="write montecarlo.json, summary.txt, histograms and the worst runs as scenario TOMLs "
@@ -44,6 +49,11 @@ def run(args: argparse.Namespace) -> int:
     sc = _common.scenario_from_args(args)
     positive_int("--runs", args.runs)
     positive_int("--keep-worst", args.keep_worst + 1)
+    check_count("--runs", args.runs, LIMITS["runs"], minimum=1, seconds_each=SECONDS_EACH["runs"])
+    check_count("--keep-worst", args.keep_worst, LIMITS["keep_worst"])
+    check_number("--t-final", args.t_final, minimum=0.0, strict=True, maximum=MAX_T_FINAL)
+    if args.clearance is not None:
+        check_number("--clearance", args.clearance, minimum=0.0, maximum=sc.R)
     if args.seed < 0:
         raise ParameterError(f"argument --seed: a non-negative integer, got {args.seed}")
     if not (args.t_final > 0 and np.isfinite(args.t_final)):

@@ -7,10 +7,16 @@ from pathlib import Path
 
 from .. import formations
 from ..errors import ParameterError
+from ..scenario import GAIN_RANGE, K_RANGE
+from ..scenario import MAX_AGENTS as _SCENARIO_MAX_AGENTS
+from ..validate import check_int, check_number
 from . import _common
 
-MAX_AGENTS = 1_000_000
-"""Largest --n accepted (about 0.3 GB of TOML and minutes of generation at the limit)."""
+MAX_AGENTS = _SCENARIO_MAX_AGENTS
+"""Largest --n accepted: what :func:`navsym.load_scenario` reads back (about 17 MB of TOML)."""
+#: Ranges of the float flags (checked before any arithmetic): lengths as a scenario file allows them,
+#: with room for R ~ spacing sqrt(N); k and K as the scenario loader documents them.
+SPACING_RANGE = (1e-6, 1e6)
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -20,10 +26,11 @@ def register(sub: argparse._SubParsersAction) -> None:
     new = actions.add_parser("new", help="write a generated formation scenario to a TOML file")
     new.add_argument("kind", choices=formations.KINDS, help="ring, grid (lattice) or random (geometric graph)")
     new.add_argument("--n", type=int, required=True, metavar="N",
-                     help=f"number of agents, 2..{MAX_AGENTS}")
+                     help=f"number of agents, 2..{MAX_AGENTS} (what a scenario file may hold)")
     new.add_argument("--dim", type=int, choices=(2, 3), default=2, help="dimension (default 2)")
     new.add_argument("--spacing", type=float, default=None,
-                     help="distance between neighbouring formation points (default 1.5 d)")
+                     help=f"distance between neighbouring formation points (default 1.5 d; in [{SPACING_RANGE[0]:g}, "
+                          f"{SPACING_RANGE[1]:g}])")
     new.add_argument("--d", type=float, default=0.2, help="sensing radius (default 0.2)")
     new.add_argument("--k", type=float, default=2.0, help="tuning parameter k (default 2)")
     new.add_argument("--K", type=float, default=1.0, help="gain K (default 1)")
@@ -40,7 +47,15 @@ def register(sub: argparse._SubParsersAction) -> None:
 
 def run(args: argparse.Namespace) -> int:
     if not 2 <= args.n <= MAX_AGENTS:
-        raise ParameterError(f"--n must be in 2..{MAX_AGENTS}, got {args.n}")
+        raise ParameterError(f"argument --n: must be in 2..{MAX_AGENTS} (what a scenario file may hold), got {args.n}")
+    if args.spacing is not None:
+        check_number("--spacing", args.spacing, minimum=SPACING_RANGE[0], maximum=SPACING_RANGE[1])
+    check_number("--d", args.d, minimum=SPACING_RANGE[0], maximum=SPACING_RANGE[1])
+    check_number("--k", args.k, minimum=K_RANGE[0], maximum=K_RANGE[1])
+    check_number("--K", args.K, minimum=GAIN_RANGE[0], maximum=GAIN_RANGE[1])
+    check_number("--perturbation", args.perturbation, minimum=0.0, maximum=0.5)
+    check_number("--degree", args.degree, minimum=0.0, strict=True, maximum=float(args.n - 1))
+    check_int("--seed", args.seed, minimum=0, maximum=2**63 - 1)
     out = Path(args.out)
     # One atomic writer (navsym.fsout): refused before the generation (a file navsym did not write, a
     # device, a FIFO, a symbolic link, a directory), staged beside FILE and moved into place.
