@@ -96,7 +96,7 @@ def test_cli_scenario_new(tmp_path, capsys):
 @pytest.mark.parametrize("argv, word", [
     (["--n", "0"], "--n"),
     (["--n", "10", "--perturbation", "0.7"], "perturbation"),
-    (["--n", "10", "--d", "0"], "d must be"),
+    (["--n", "10", "--d", "0"], "--d: must be"),
 ])
 def test_cli_scenario_bad_input(argv, word, tmp_path, capsys):
     out = tmp_path / "x.toml"
