@@ -35,7 +35,7 @@ import functools
 import re
 from pathlib import Path
 from types import SimpleNamespace
-from typing import Literal
+from typing import Any, Literal
 
 import casadi as ca
 import numpy as np
@@ -321,6 +321,7 @@ def generate_controller(
     prefix: str = "navctrl",
     constants: Constants = "baked",
     scratch: Scratch = "stack",
+    scenario_arg: str | None = None,
 ) -> GeneratedController:
     """Generate the standalone C99 per-agent controller of ``scenario``.
 
@@ -340,6 +341,10 @@ def generate_controller(
         Kernel temporaries as C locals (registers and stack), or in a work array of
         ``<PREFIX>_WORK_SIZE`` reals that the caller provides (e.g. a static buffer when
         the stack is small).
+    scenario_arg : str, optional
+        How ``navsym codegen`` was given the scenario (a built-in name or a TOML path), for the
+        header's "regenerate with" command (default: the scenario's name).  The command names it,
+        ``--k`` and every option, so running it reproduces the files exactly.
 
     Returns
     -------
@@ -374,8 +379,11 @@ def generate_controller(
     gc = dict(prefix=prefix, precision=precision, constants=constants, scratch=scratch,
               dim=scenario.dim, max_neighbours=M, max_sensed_agents=A, max_sensed_obstacles=B,
               work_size=work, param_names=params)
+    regenerate = regenerate_command(scenario_arg if scenario_arg is not None else scenario.name, scenario.k,
+                                    precision=precision, prefix=prefix, max_neighbours=M, max_sensed_agents=A,
+                                    max_sensed_obstacles=B, constants=constants, scratch=scratch)
     files = {
-        f"{prefix}.h": _header(scenario, f, **gc),
+        f"{prefix}.h": _header(scenario, f, regenerate=regenerate, **gc),
         f"{prefix}.c": _source(kernel, **gc),
         f"{prefix}_scenario.h": _scenario_header(scenario, prefix, precision),
     }
@@ -486,7 +494,29 @@ def _macros(prefix: str) -> str:
     return prefix.upper()
 
 
-def _header(sc: Scenario, f: ca.Function, *, prefix: str, precision: str, constants: str,
+_COMMAND_OK = re.compile(r"[A-Za-z0-9 _.,:;+=()\[\]/'@%~-]*")
+
+
+def regenerate_command(scenario_arg: str, k: float, **options: Any) -> _Safe:
+    """The ``navsym codegen`` command (without ``--out``) that writes these files again, as C comment text.
+
+    The scenario argument, ``--k`` (the shortest repr that reads back to the same double) and every
+    option, shell-quoted.  A scenario path a C comment cannot hold literally (``*/``, ``/*``, ``??``,
+    a newline, a backslash, non-ASCII) is replaced by ``SCENARIO`` and the header says so.
+    """
+    import shlex
+
+    argv = ["navsym", "codegen", str(scenario_arg), "--k", repr(float(k))]
+    for name, value in options.items():
+        argv += ["--" + name.replace("_", "-"), str(value)]
+    text = shlex.join(argv)
+    if not _COMMAND_OK.fullmatch(text) or "*/" in text or "/*" in text or "??" in text:
+        argv[2] = "SCENARIO"
+        text = shlex.join(argv) + " (SCENARIO: the scenario file, whose path a C comment cannot show)"
+    return _Safe(text)
+
+
+def _header(sc: Scenario, f: ca.Function, *, regenerate: str, prefix: str, precision: str, constants: str,
             scratch: str, dim: int, max_neighbours: int, max_sensed_agents: int,
             max_sensed_obstacles: int, work_size: int, param_names: tuple[str, ...]) -> str:
     counts = operation_counts(f)
@@ -497,7 +527,7 @@ def _header(sc: Scenario, f: ca.Function, *, prefix: str, precision: str, consta
                    casadi_version=c_comment_text(ca.__version__), precision=_Safe(precision),
                    constants=_Safe(constants), dim=dim, max_neighbours=max_neighbours,
                    max_sensed_agents=max_sensed_agents, max_sensed_obstacles=max_sensed_obstacles,
-                   work_size=work_size, counts=counts, consts=_Safe(consts))
+                   work_size=work_size, counts=counts, consts=_Safe(consts), regenerate=regenerate)
 
 
 def _source(kernel: str, *, prefix: str, precision: str, constants: str, scratch: str, dim: int,

@@ -39,6 +39,15 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.set_defaults(func=run)
 
 
+def _scenario_arg(given: str) -> str:
+    """The scenario as the header's regenerate command names it: a built-in name, or the file's absolute path."""
+    import os
+
+    from ..scenario import builtin_scenarios
+
+    return given if given in builtin_scenarios() and not os.path.exists(given) else os.path.abspath(given)
+
+
 def run(args: argparse.Namespace) -> int:
     sc = _common.scenario_from_args(args)
     for flag in ("max_neighbours", "max_sensed_agents", "max_sensed_obstacles"):
@@ -49,6 +58,7 @@ def run(args: argparse.Namespace) -> int:
             sc, precision=args.precision, max_neighbours=args.max_neighbours,
             max_sensed_agents=args.max_sensed_agents, max_sensed_obstacles=args.max_sensed_obstacles,
             prefix=args.prefix, constants=args.constants, scratch=args.scratch,
+            scenario_arg=_scenario_arg(args.scenario),
         )
     except NavsymError as exc:
         raise CodegenOptionError(str(exc)) from None
