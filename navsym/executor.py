@@ -225,9 +225,13 @@ class DaskExecutor(_FutureExecutor):
         from distributed import Client
 
         self._own = not isinstance(scheduler, Client)
-        if self._own and isinstance(scheduler, str) and scheduler.strip().partition("://")[0] in ("tcp", "tls") \
-                or self._own and isinstance(scheduler, str) and "://" not in scheduler:
-            probe_scheduler(scheduler)  # refused / invalid address / no answer, each in bounded time
+        if self._own and isinstance(scheduler, str):
+            scheme = scheduler.strip().partition("://")[0] if "://" in scheduler else ""
+            if scheme in ("", "tcp", "tls"):
+                probe_scheduler(scheduler)  # refused / invalid address / no answer, each in bounded time
+            elif scheme not in ("inproc", "ucx", "ws", "wss"):
+                raise ParameterError(f"argument --scheduler: invalid address {scheduler!r}: unknown scheme "
+                                     f"{scheme}:// (Dask speaks tcp://, tls://, ws://, wss://, ucx://)")  # refused / invalid address / no answer, each in bounded time
         try:
             self._client = Client(scheduler, timeout=CONNECT_SECONDS) if self._own else scheduler
         except (OSError, TimeoutError) as exc:

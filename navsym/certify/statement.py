@@ -314,7 +314,7 @@ def validate_statement(header: dict[str, Any]) -> Statement:
     if unsupported:
         raise StatementError(f"header field 'region': {', '.join(unsupported)} not supported by certificate format 1 "
                              "(navsym certify refuses them)")
-    eps = _finite("region.epsilon", reg.get("epsilon"), 0.0, sc.R, strict_lo=True)
+    eps = _finite("region.epsilon", reg.get("epsilon"), 0.0, strict_lo=True)
     b = _finite("region.boundary_clearance", reg.get("boundary_clearance"), 0.0, allow_none=True)
     b_eff = eps if b is None else b
     if not eps < sc.R:

@@ -243,14 +243,17 @@ def progress(description: str, enabled: bool = True, every: float = 2.0) -> Iter
         return
     from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn
 
+    from ..textsafe import escape_markup
+
     bar = Progress(TextColumn("{task.description}"), BarColumn(), TextColumn("{task.percentage:>3.0f}%"),
                    TimeElapsedColumn(), console=err, transient=True)
     with bar:
-        task = bar.add_task(description, total=1.0)
+        task = bar.add_task(escape_markup(description), total=1.0)
 
         def update(msg: str, fraction: float) -> None:
             interrupt.check()
-            bar.update(task, completed=max(0.0, min(1.0, fraction)), description=f"{description}: {msg}")
+            bar.update(task, completed=max(0.0, min(1.0, fraction)),
+                       description=escape_markup(f"{description}: {msg}"))
 
         yield update
 
@@ -305,7 +308,9 @@ def status(message: str, enabled: bool = True) -> Iterator[None]:
     if not enabled:
         yield
         return
-    with console(stderr=True).status(message):
+    from ..textsafe import literal
+
+    with console(stderr=True).status(literal(message)):  # names in the message are text, not markup
         yield
 
 
