@@ -162,6 +162,18 @@ class ProcessExecutor(_FutureExecutor):
             from . import interrupt
 
             if interrupt.pending() is not None:  # Ctrl-C / SIGTERM: do not wait for running tasks
+                import threading
+
+                previous = threading.excepthook
+
+                def quiet(args, previous=previous):
+                    # the pool's manager thread, seeing its killed workers, fails to mark the futures
+                    # cancelled here as broken (InvalidStateError, CPython gh-94777): not the user's business
+                    if args.exc_type is not None and args.exc_type.__name__ == "InvalidStateError":
+                        return
+                    previous(args)
+
+                threading.excepthook = quiet
                 for proc in list(getattr(self._pool, "_processes", {}).values()):
                     try:
                         proc.kill()
@@ -231,7 +243,7 @@ class DaskExecutor(_FutureExecutor):
                 probe_scheduler(scheduler)  # refused / invalid address / no answer, each in bounded time
             elif scheme not in ("inproc", "ucx", "ws", "wss"):
                 raise ParameterError(f"argument --scheduler: invalid address {scheduler!r}: unknown scheme "
-                                     f"{scheme}:// (Dask speaks tcp://, tls://, ws://, wss://, ucx://)")  # refused / invalid address / no answer, each in bounded time
+                                     f"{scheme}:// (Dask speaks tcp://, tls://, ws://, wss://, ucx://)")
         try:
             self._client = Client(scheduler, timeout=CONNECT_SECONDS) if self._own else scheduler
         except (OSError, TimeoutError) as exc:

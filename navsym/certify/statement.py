@@ -43,6 +43,7 @@ from typing import Any
 import numpy as np
 
 from ..errors import ParameterError
+from ..scenario import K_RANGE as _SCENARIO_K_RANGE
 
 __all__ = ["K_RANGE", "LIMITS", "MAX_AGENTS", "Statement", "StatementError", "load_statement", "parse_header",
            "read_certificate", "validate_statement"]
@@ -54,8 +55,9 @@ FORMAT = "navsym.certificate/1"
 #: of this kind closes, and exact checks of the header grow as N^3).
 MAX_AGENTS = 32
 
-#: The k a statement may cover (``navsym certify --k`` accepts the same range).
-K_RANGE = (1e-3, 1e6)
+#: The k a statement may cover: :data:`navsym.scenario.K_RANGE`, the loader's documented range
+#: (``navsym certify --k`` accepts the same).
+K_RANGE = _SCENARIO_K_RANGE
 
 #: The statements a re-check engine knows: code -> what it claims.  Other statements (e.g. safe
 #: sets) register here with what they claim, so every engine validates them the same way.

@@ -75,6 +75,15 @@ def run(args: argparse.Namespace) -> int:
     if args.scenario is None:
         raise ParameterError("argument SCENARIO: required (or give --recheck FILE)")
     sc = load_scenario(args.scenario)
+    from ..certify.statement import MAX_AGENTS
+    from ..scenario import K_RANGE
+
+    if sc.n_agents > MAX_AGENTS:  # what a certificate may claim (navsym.certify.statement)
+        raise ParameterError(f"argument SCENARIO: {sc.n_agents} agents; navsym certify accepts at most {MAX_AGENTS}")
+    for flag, v in (("--k", args.k), ("--all-k-above", args.all_k_above)):
+        if v is not None and math.isfinite(v) and not K_RANGE[0] <= v <= K_RANGE[1]:
+            raise ParameterError(f"argument {flag}: {v:g} is outside the supported range [{K_RANGE[0]:g}, "
+                                 f"{K_RANGE[1]:g}]")
     _positive("--k", args.k)
     _positive("--all-k-above", args.all_k_above)
     _positive("--epsilon", args.epsilon)

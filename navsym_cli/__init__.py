@@ -1,0 +1,32 @@
+"""The ``navsym`` command's entry point: SIGINT / SIGTERM handled from the first instruction on.
+
+Importing navsym (numpy, scipy, CasADi) takes a few seconds; a Ctrl-C or SIGTERM in that time would
+otherwise print Python's traceback of the import (or end the process without a word).  This module
+imports nothing heavy: it installs handlers that end the process with one line and exit 130 / 143
+(nothing has begun, so nothing is written), then hands over to :func:`navsym.cli.main`, which
+installs navsym's own handlers (:mod:`navsym.interrupt`).
+"""
+
+from __future__ import annotations
+
+import os
+import signal
+import sys
+
+
+def _early(signum: int, frame) -> None:
+    name = "SIGTERM" if signum == signal.SIGTERM else "SIGINT"
+    sys.stderr.write(f"navsym: interrupted ({name}) while starting: nothing done\n")
+    sys.stderr.flush()
+    os._exit(128 + signum)
+
+
+def main() -> int:
+    signal.signal(signal.SIGINT, _early)
+    signal.signal(signal.SIGTERM, _early)
+    from navsym.cli import main as navsym_main
+
+    return navsym_main()
+
+
+__all__ = ["main"]
