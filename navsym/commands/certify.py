@@ -13,6 +13,7 @@ import math
 import sys
 from pathlib import Path
 
+from .. import interrupt
 from ..errors import ParameterError
 from ..executor import get_executor
 from ..region import Region
@@ -110,6 +111,13 @@ def run(args: argparse.Namespace) -> int:
     # an interrupt, a full disk or a concurrent run leaves nothing at --out.
     with _common.output_dir(out, FILES, args.force, interrupt_ok=True) as staged:
         data, verdict, line = _certify(args, sc, region, statement, staged.path, progress)
+        if interrupt.pending() is not None and verdict != "undecided":
+            # interrupted (a find-k after an earlier certified k, or a stop a solver swallowed): the
+            # documented answer is undecided, exit 3, no certificate
+            for f in staged.path.glob("certificate*.npz"):
+                f.unlink()
+            data.update(verdict="undecided", certificate=None, interrupted=True)
+            verdict, line = "undecided", "undecided: interrupted (SIGINT / SIGTERM) before the run ended"
         if data.get("certificate"):  # the staged file's final place
             data["certificate"] = str(staged.final / Path(data["certificate"]).name)
         (staged.path / "certify.json").write_text(json.dumps(data, indent=1, allow_nan=False) + "\n")
