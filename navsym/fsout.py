@@ -400,11 +400,13 @@ def output_file(path: str | Path, force: bool = False, flag: str = "--out",
             os.close(lock)
             raise
     try:
+        _clean_stale_files(parent, target.name)
         try:
             fd, tmp_name = tempfile.mkstemp(prefix=f".{target.name}{_STAGING_TAG}", dir=parent)
         except OSError as exc:
             raise OutputExistsError(f"cannot write {flag} {shown}: {exc.strerror or exc}") from None
-        os.close(fd)
+        if fcntl is not None:  # marks the temporary file live for _clean_stale_files of other runs
+            fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
         tmp = Path(tmp_name)
         try:
             yield tmp
@@ -424,9 +426,36 @@ def output_file(path: str | Path, force: bool = False, flag: str = "--out",
         finally:
             if os.path.lexists(tmp):
                 tmp.unlink()
+            os.close(fd)
     finally:
         if lock is not None:
             os.close(lock)
+
+
+def _clean_stale_files(parent: Path, name: str) -> None:
+    """Remove temporary files of :func:`output_file` left by killed runs (unlocked, older than a minute)."""
+    prefix = f".{name}{_STAGING_TAG}"
+    try:
+        entries = [e for e in os.scandir(parent) if e.name.startswith(prefix)]
+    except OSError:
+        return
+    now = time.time()
+    for e in entries:
+        try:
+            st = e.stat(follow_symlinks=False)
+            if not stat.S_ISREG(st.st_mode) or now - st.st_mtime < _STALE_SECONDS:
+                continue
+            fd = os.open(e.path, os.O_RDONLY | getattr(os, "O_NOFOLLOW", 0) | getattr(os, "O_NONBLOCK", 0))
+        except OSError:
+            continue
+        try:
+            if fcntl is not None:
+                fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)  # raises if a live run holds it
+            os.unlink(e.path)
+        except OSError:
+            pass
+        finally:
+            os.close(fd)
 
 
 # Directories prepare_out_dir created during this command: removed again if the command fails

@@ -740,3 +740,26 @@ def test_codegen_regenerate_command_reproduces_the_files(tmp_path, capsys, monke
     assert main([*argv[1:], "--out", str(b)]) == 0
     capsys.readouterr()
     assert {p.name: p.read_bytes() for p in a.iterdir()} == {p.name: p.read_bytes() for p in b.iterdir()}
+
+
+def test_staging_left_by_killed_runs_is_removed_by_the_next_run_but_not_a_live_one(tmp_path):
+    old = time.time() - 3600
+    stale_file = tmp_path / ".r.toml.navsym-dead"
+    stale_file.write_text("partial")
+    live_file = tmp_path / ".r.toml.navsym-live"
+    live_file.write_text("being written")
+    stale_dir = tmp_path / ".out.navsym-dead"
+    stale_dir.mkdir()
+    (stale_dir / "a.txt").write_text("partial")
+    for p in (stale_file, live_file, stale_dir):
+        os.utime(p, (old, old))
+    fd = os.open(live_file, os.O_RDONLY)
+    fcntl.flock(fd, fcntl.LOCK_EX)  # a run still writing it (as output_file holds it)
+    try:
+        with output_file(tmp_path / "r.toml") as t:
+            t.write_text("new")
+        with output_dir(tmp_path / "out", ["a.txt"]) as s:
+            (s.path / "a.txt").write_text("new")
+    finally:
+        os.close(fd)
+    assert sorted(os.listdir(tmp_path)) == [".r.toml.navsym-live", "out", "r.toml"]
