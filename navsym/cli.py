@@ -87,6 +87,24 @@ def _run(args: argparse.Namespace) -> int:
 
 def _dispatch(args: argparse.Namespace) -> int:
     try:
+        return _dispatch_reported(args)
+    except Exception:
+        # Any other failure while an interruption is recorded is its consequence (a signal inside a
+        # C extension's import surfaces as ImportError): one line, 130 / 143, like the interruption.
+        if interrupt.pending() is None:
+            raise
+        return _interrupted(None)
+
+
+def _interrupted(exc: BaseException | None) -> int:
+    code = interrupt.exit_code(exc)
+    what = "SIGTERM" if code == 143 else "SIGINT"
+    print(f"navsym: interrupted ({what}): stopped, no result written", file=sys.stderr)
+    return code
+
+
+def _dispatch_reported(args: argparse.Namespace) -> int:
+    try:
         code = int(args.func(args) or 0)
         # A signal that a solver swallowed and nothing re-raised: never report success after it
         # (certify answers an interruption itself: undecided, exit 3).
@@ -94,34 +112,41 @@ def _dispatch(args: argparse.Namespace) -> int:
             interrupt.check()
         return code
     except ScenarioError as exc:
+        if interrupt.pending() is not None:  # a consequence of the interruption
+            return _interrupted(None)
         print(f"navsym: error: {exc}", file=sys.stderr)
         return EXIT_BAD_INPUT
     except NavsymError as exc:
+        if interrupt.pending() is not None:  # a consequence of the interruption
+            return _interrupted(None)
         first, *rest = str(exc).splitlines() or [""]
         print(f"navsym: error: {first}", file=sys.stderr)
         if rest and getattr(args, "verbose", False):
             print("\n".join(rest), file=sys.stderr)
         return EXIT_FAILURE if not isinstance(exc, ValueError) else EXIT_BAD_INPUT
     except OSError as exc:  # a file system problem (disk full, permissions): one line, not a traceback
+        if interrupt.pending() is not None:  # a consequence of the interruption
+            return _interrupted(None)
         where = f" {exc.filename!r}" if getattr(exc, "filename", None) else ""
         print(f"navsym: error: {exc.strerror or exc}{where}", file=sys.stderr)
         return EXIT_FAILURE
     except (OverflowError, ZeroDivisionError) as exc:
+        if interrupt.pending() is not None:  # a consequence of the interruption
+            return _interrupted(None)
         # a value so large (or small) that arithmetic on it fails: bad input that no flag check caught
         print(f"navsym: error: a value is out of the range navsym can compute with ({type(exc).__name__}: "
               f"{str(exc)[:120]}); use smaller numbers", file=sys.stderr)
         return EXIT_BAD_INPUT
     except (BrokenProcessPool, MemoryError) as exc:
+        if interrupt.pending() is not None:  # a consequence of the interruption
+            return _interrupted(None)
         # a worker killed by the system (out of memory, most often) or this process out of memory
         what = "a worker process died" if isinstance(exc, BrokenProcessPool) else "out of memory"
         print(f"navsym: error: {what} (most likely out of memory): use fewer --workers or a smaller "
               "search space (e.g. falsify --around R on a large formation)", file=sys.stderr)
         return EXIT_FAILURE
     except KeyboardInterrupt as exc:
-        code = interrupt.exit_code(exc)
-        what = "SIGTERM" if code == 143 else "SIGINT"
-        print(f"navsym: interrupted ({what}): stopped, no result written", file=sys.stderr)
-        return code
+        return _interrupted(exc)
 
 
 if __name__ == "__main__":  # pragma: no cover
