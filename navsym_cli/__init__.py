@@ -4,7 +4,8 @@ Importing navsym (numpy, scipy, CasADi) takes a few seconds; a Ctrl-C or SIGTERM
 otherwise print Python's traceback of the import (or end the process without a word).  This module
 imports nothing heavy: it installs handlers that end the process with one line and exit 130 / 143
 (nothing has begun, so nothing is written), then hands over to :func:`navsym.cli.main`, which
-installs navsym's own handlers (:mod:`navsym.interrupt`).
+installs navsym's own handlers (:mod:`navsym.interrupt`).  After an interruption the process ends
+with ``os._exit`` once the command has cleaned up, so no exit handler can keep it alive.
 """
 
 from __future__ import annotations
@@ -24,9 +25,18 @@ def _early(signum: int, frame) -> None:
 def main() -> int:
     signal.signal(signal.SIGINT, _early)
     signal.signal(signal.SIGTERM, _early)
+    from navsym import interrupt
     from navsym.cli import main as navsym_main
 
-    return navsym_main()
+    code = navsym_main()
+    if interrupt.pending() is not None:
+        # Interrupted: the staging folders are gone and the answer is printed.  End here: the exit
+        # handlers of concurrent.futures would join the pool's threads, which can wait for ever on the
+        # pipes of the workers navsym killed.
+        sys.stdout.flush()
+        sys.stderr.flush()
+        os._exit(code)
+    return code
 
 
 __all__ = ["main"]
