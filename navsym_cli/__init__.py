@@ -25,6 +25,9 @@ def _early(signum: int, frame) -> None:
 def main() -> int:
     signal.signal(signal.SIGINT, _early)
     signal.signal(signal.SIGTERM, _early)
+    # multiprocessing's resource tracker (a process of its own, started with these warning options)
+    # unlinks the pool's semaphores after an interrupted run ends with os._exit: it need not say so.
+    sys.warnoptions.append("ignore:resource_tracker:UserWarning")
     from navsym import interrupt
     from navsym.cli import main as navsym_main
 
