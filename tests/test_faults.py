@@ -618,9 +618,12 @@ def _alive(pid: int) -> bool:
 def test_workers_are_capped_by_the_cores_with_a_note(capsys):
     from navsym.executor import default_workers, get_executor
 
-    ex = get_executor(workers=256)
+    cores = default_workers()
+    if cores >= 256:
+        pytest.skip("256 cores or more: no count above the cores is accepted at all")
+    ex = get_executor(workers=cores + 1)
     try:
-        assert ex.workers <= default_workers()
+        assert ex.workers == cores or (cores == 1 and ex.kind == "serial")
     finally:
         ex.close()
     assert "capped at" in capsys.readouterr().err
