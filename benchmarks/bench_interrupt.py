@@ -3,7 +3,7 @@
 For each command: start it, send the signal after a fixed delay (the command is then inside its main
 work: IPOPT for verify, the box loop or a witness search for certify, a pool of workers for
 montecarlo), and print the seconds from the signal to the process's exit, its exit code and the CPU
-seconds of the run.  Run: ``.venv/bin/python benchmarks/bench_interrupt.py [DELAY]``.
+seconds of the run.  Run: ``.venv/bin/python benchmarks/bench_interrupt.py [DELAY [COMMAND,...]]``.
 """
 
 from __future__ import annotations
@@ -29,9 +29,12 @@ COMMANDS = {
 
 def main() -> None:
     delay = float(sys.argv[1]) if len(sys.argv) > 1 else 6.0
+    only = set(sys.argv[2].split(",")) if len(sys.argv) > 2 else set(COMMANDS)
     print(f"signal sent {delay:g} s after the start; seconds from the signal to the exit")
     print(f"{'command':18} {'signal':8} {'exit':>5} {'stop s':>7} {'CPU s':>7}")
     for name, argv in COMMANDS.items():
+        if name not in only:
+            continue
         for sig in (signal.SIGINT, signal.SIGTERM):
             with tempfile.TemporaryDirectory() as tmp:
                 before = resource.getrusage(resource.RUSAGE_CHILDREN)
