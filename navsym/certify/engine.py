@@ -211,6 +211,8 @@ def certify(
     formation_rule: bool = True,
     witness_search: str = "sample",
     witness_only: bool = False,
+    resume: str | Path | None = None,
+    checkpoint_every: float = 30.0,
 ) -> CertifyResult:
     """Decide S(q) > 0 (``statement="S"``) or every P_i(q) > 0 (``"P"``) on ``region``.
 
@@ -306,7 +308,16 @@ def certify(
     gamma_min = gamma_min_of(scenario)
     if witness_search not in ("sample", "optimise"):
         raise ParameterError(f"witness_search must be 'sample' or 'optimise', got {witness_search!r}")
-    if witness_samples:
+    ckpt = saved = None
+    if resume is not None and not witness_only:
+        from .resume import Checkpoint
+
+        ckpt = Checkpoint(resume, {"spec": list(spec.key), "k_lo": k_lo, "k_hi": k_hi,
+                                   "domain": [dom_lo.tolist(), dom_hi.tolist()],
+                                   "witness_samples": witness_samples, "seed": seed,
+                                   "witness_search": witness_search}, every=checkpoint_every)
+        saved = ckpt.load()
+    if witness_samples and saved is None:  # a checkpoint is only written after this search found nothing
         w = search_witness(spec, k_lo, witness_samples, seed, optimise=witness_search == "optimise")
         if w is not None:
             w["arb"] = _arb_witness_check(scenario, region, w, statement)
@@ -345,23 +356,44 @@ def certify(
     reason = ""
     interrupted = False
     chunk = CHUNK  # independent of the executor: the same boxes in the same order everywhere
+    prior_seconds = 0.0
+    sessions = 1
+    if saved is not None:
+        stack, stuck = saved["stack"], saved["stuck"]
+        node_of, split_of, child_of = saved["node_of"], saved["split_of"], saved["child_of"]
+        leaf_ids, leaf_rule, leaf_bound, leaf_info = (saved["leaf_ids"], saved["leaf_rule"], saved["leaf_bound"],
+                                                      saved["leaf_info"])
+        next_id, boxes, decided = saved["next_id"], saved["boxes"], saved["decided"]
+        best_upper, prior_seconds, sessions = saved["best_upper"], saved["seconds"], saved["sessions"] + 1
+        rule_counts.update(saved["rule_counts"])
+    boxes0 = boxes  # the budget counts this session's boxes
+
+    def state() -> dict:
+        return {"dim": len(dom_lo), "stack": stack, "stuck": stuck, "node_of": node_of, "split_of": split_of,
+                "child_of": child_of, "leaf_ids": leaf_ids, "leaf_rule": leaf_rule, "leaf_bound": leaf_bound,
+                "leaf_info": leaf_info, "next_id": next_id, "boxes": boxes, "decided": decided,
+                "best_upper": best_upper, "rule_counts": rule_counts, "seconds": prior_seconds + now() - t0,
+                "sessions": sessions}
+
     try:
         while stack:
             if time_limit is not None and now() - t0 > time_limit:
                 reason = f"time limit {time_limit:g} s"
                 break
-            if max_boxes is not None and boxes >= max_boxes:
+            if max_boxes is not None and boxes - boxes0 >= max_boxes:
                 reason = f"box limit {max_boxes}"
                 break
             lo, hi, ids, plb = current = stack.pop()
             if len(lo) > chunk:
                 stack.append((lo[:-chunk], hi[:-chunk], ids[:-chunk], plb[:-chunk]))
                 lo, hi, ids, plb = lo[-chunk:], hi[-chunk:], ids[-chunk:], plb[-chunk:]
-            if max_boxes is not None and boxes + len(lo) > max_boxes:
-                take = max(1, max_boxes - boxes)
+            if max_boxes is not None and boxes - boxes0 + len(lo) > max_boxes:
+                take = max(1, max_boxes - (boxes - boxes0))
                 stack.append((lo[:-take], hi[:-take], ids[:-take], plb[:-take]))
                 lo, hi, ids, plb = lo[-take:], hi[-take:], ids[-take:], plb[-take:]
             current = (lo, hi, ids, plb)
+            # undo record: an interruption while this round is folded in restores the state before it
+            undo = (len(stack), len(stuck), len(node_of), next_id, boxes, decided, dict(rule_counts), best_upper)
             tasks = [(spec, lo[s:s + BATCH], hi[s:s + BATCH], k_lo, k_hi, dom_w)
                      for s in range(0, len(lo), BATCH)]
             results = list(ex.imap(classify_batch, tasks))
@@ -419,10 +451,16 @@ def certify(
             queue = sum(len(b[0]) for b in stack)
             lower = min((float(b[3].min()) for b in stack if len(b[3])), default=np.inf)
             show(boxes, boxes / max(el, 1e-9), decided, queue, lower, best_upper)
+            if ckpt is not None and ckpt.due():
+                ckpt.save(state())
     except KeyboardInterrupt:
         interrupted = True
         reason = "interrupted"
         if current is not None:  # the boxes in flight are still undecided
+            n_st, n_stuck, n_tree, next_id, boxes, decided, rule_counts, best_upper = undo
+            del stack[n_st:], stuck[n_stuck:]
+            for lst in (node_of, split_of, child_of, leaf_ids, leaf_rule, leaf_bound, leaf_info):
+                del lst[n_tree:]
             stack.append(current)
     finally:
         if own:
@@ -431,6 +469,12 @@ def certify(
     queue = sum(len(b[0]) for b in stack)
     lower = min((float(b[3].min()) for b in stack if len(b[3])), default=np.inf)
     show(boxes, boxes / max(seconds, 1e-9), decided, queue, lower, best_upper, final=True)
+    if ckpt is not None:
+        if witness is None and stack and (interrupted or reason):
+            ckpt.save(state())
+        elif witness is not None or not stack:
+            ckpt.finish("refuted" if witness is not None else ("certified" if not stuck else "undecided"))
+    seconds += prior_seconds
     common = dict(statement=statement, k_lo=k_lo, k_hi=k_hi, region=region, scenario=scenario,
                   coordinates=coordinates, boxes=boxes, rule_counts=rule_counts,
                   executor=ex.describe(), gamma_min=gamma_min, best_upper=best_upper)

@@ -131,6 +131,7 @@ def find_k(
     out: str | Path | None = None,
     progress: bool = False,
     clock: str = "wall",
+    resume: str | Path | None = None,
 ) -> CertifiedK:
     """Bracket the threshold k on ``region``: largest refuted and smallest certified k.
 
@@ -154,6 +155,9 @@ def find_k(
         Directory for the certificate of the smallest certified k (``certificate.npz``).
     clock : {"wall", "cpu"}
         What ``time_limit`` counts (see :func:`~navsym.certify.certify`).
+    resume : path, optional
+        Checkpoint directory: each full run at a k keeps its state in ``resume/k=<k>`` (see
+        :func:`~navsym.certify.certify`), so a repeated ``find_k`` continues where it stopped.
 
     Example
     -------
@@ -189,7 +193,8 @@ def find_k(
             budget = max(budget * share, 1e-3)
         r = certify(scenario, region, k=k, statement=statement, time_limit=budget, max_boxes=max_boxes,
                     executor=ex, out=target, progress=progress, clock=clock, witness_search="optimise",
-                    witness_only=witness_only)
+                    witness_only=witness_only,
+                    resume=None if resume is None or witness_only else Path(resume) / f"k={k!r}")
         runs.append({"k": k, "verdict": r.verdict, "boxes": r.boxes, "seconds": round(r.seconds, 3),
                      "undecided_fraction": r.undecided_fraction, "witness_only": witness_only})
         return r

@@ -50,6 +50,9 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--out", default=None, metavar="DIR",
                    help="write certificate.npz and certify.json here (default certificates/SCENARIO)")
     p.add_argument("--force", action="store_true", help="overwrite files in --out")
+    p.add_argument("--resume", default=None, metavar="DIR",
+                   help="checkpoint directory: the pending boxes and the tree are saved there while the run "
+                        "goes; run again with the same DIR to continue an interrupted or budget-stopped run")
     p.add_argument("--json", action="store_true", help="print one JSON object on stdout; progress on stderr")
     p.add_argument("--quiet", action="store_true", help="no progress line on stderr")
     p.set_defaults(func=run)
@@ -98,7 +101,7 @@ def run(args: argparse.Namespace) -> int:
         if args.find_k:
             res = find_k(sc, region, rel_width=args.rel_width, time_limit=args.time_limit,
                          max_boxes=args.max_boxes, statement=statement, executor=executor, out=out_dir,
-                         progress=progress)
+                         progress=progress, resume=args.resume)
             data = res.to_dict()
             # Refutations alone answer "how large must k be?" only if no k was left undecided: a budget
             # that ran out above the refuted k leaves the threshold undecided (exit 3, not 1).
@@ -116,7 +119,7 @@ def run(args: argparse.Namespace) -> int:
         else:
             r = certify(sc, region, k=args.k, k_all_above=args.all_k_above, statement=statement,
                         time_limit=args.time_limit, max_boxes=args.max_boxes, executor=executor,
-                        out=out_dir, progress=progress)
+                        out=out_dir, progress=progress, resume=args.resume)
             data = r.to_dict()
             data["scenario"] = sc.name
             verdict = r.verdict
