@@ -1260,6 +1260,14 @@ def recheck_certificate(path: str | Path, executor: Any = None,
     except (OSError, ValueError) as exc:
         raise ParameterError(f"certificate file {str(p)!r}: cannot read it as an npz archive ({exc})") from None
 
+    return _recheck_arrays(arrays, p, executor, max_subdivision, batch_size, t0)
+
+
+def _recheck_arrays(arrays: dict[str, np.ndarray], p: Path, executor: Any, max_subdivision: int,
+                    batch_size: int | None, t0: float) -> RecheckResult:
+    """The checks of :func:`recheck_certificate` on the arrays of one certificate (and, for rule 4,
+    of the embedded interior certificate, re-checked whole first)."""
+
     def reject(msg: str, leaves: int = 0) -> RecheckResult:
         return RecheckResult(False, leaves, [msg], time.perf_counter() - t0, 1,
                              max_subdivision=max_subdivision, path=str(p))
@@ -1267,9 +1275,21 @@ def recheck_certificate(path: str | Path, executor: Any = None,
     missing = [key for key in ("header", "split", "rule", "bound", "info") if key not in arrays]
     if missing:
         return reject(f"certificate: missing array(s) {', '.join(missing)}")
+    interior_ok = False
+    if "interior_header" in arrays:
+        sub = {key[len("interior_"):]: v for key, v in arrays.items() if key.startswith("interior_")}
+        sub_res = _recheck_arrays(sub, p, executor, max_subdivision, batch_size, t0)
+        if not sub_res.ok:
+            return reject("interior certificate (rule 4): " + (sub_res.failures[0] if sub_res.failures
+                                                                else "rejected"))
+        interior_ok = True
     try:
         h = _parse_header(arrays["header"])
         cx = _context(h)
+        cx["interior_ok"] = False
+        if interior_ok:
+            _interior_matches(h, _parse_header(arrays["interior_header"]))
+            cx["interior_ok"] = True
         dom = h["domain"]
         dlo, dhi = np.asarray(dom["lo"], dtype=float), np.asarray(dom["hi"], dtype=float)
         split = arrays["split"]
@@ -1312,6 +1332,32 @@ def recheck_certificate(path: str | Path, executor: Any = None,
     counts = {int(r): int(c) for r, c in zip(*np.unique(rule, return_counts=True))}
     return RecheckResult(n_fail == 0, L, failures, time.perf_counter() - t0, n_fail, counts,
                          subdivided, evaluations, max_subdivision, str(p))
+
+
+def _interior_matches(h: dict[str, Any], sub: dict[str, Any]) -> None:
+    """Rule 4: the embedded certificate states S° > 0 for this scenario without obstacles, in
+    relative coordinates with boundary clearance d, epsilon <= this one, a k range containing this one."""
+    sc = Scenario.from_dict(h["scenario"])
+    want = sc.replace(obstacles=[]).to_dict()
+    if sub.get("scenario") != want:
+        raise _Reject("interior certificate (rule 4): its scenario is not this scenario without obstacles")
+    if sub.get("statement") != "S" or h.get("statement") != "S":
+        raise _Reject("interior certificate (rule 4): statement 'S' needed in both certificates")
+    if sub.get("coordinates") != "relative" or h.get("coordinates") != "absolute":
+        raise _Reject("interior certificate (rule 4): relative coordinates inside an absolute certificate needed")
+    sreg, reg = _region_dict(sub.get("region")), _region_dict(h.get("region"))
+    if _exact(_boundary_clearance(sreg)) != _exact(sc.d):
+        raise _Reject(f"interior certificate (rule 4): boundary clearance {_boundary_clearance(sreg)!r} is not "
+                      f"d = {sc.d!r}")
+    if not _exact(float(sreg["epsilon"])) <= _exact(float(reg["epsilon"])):
+        raise _Reject("interior certificate (rule 4): its epsilon is larger than this certificate's")
+    if sreg.get("box") is not None:
+        raise _Reject("interior certificate (rule 4): a region box is not allowed there")
+    k, sk = h["k"], sub.get("k") or {}
+    lo_ok = isinstance(sk.get("lo"), (int, float)) and _exact(float(sk["lo"])) <= _exact(float(k["lo"]))
+    hi_ok = sk.get("hi") is None or (k.get("hi") is not None and _exact(float(sk["hi"])) >= _exact(float(k["hi"])))
+    if not (lo_ok and hi_ok):
+        raise _Reject(f"interior certificate (rule 4): its k range {sk!r} does not contain this one's {k!r}")
 
 
 def _scenario_of(cx: dict[str, Any]) -> Scenario:
@@ -1564,7 +1610,23 @@ class _LeafChecker:
             if self.cx["laplacian_floor"] is None:
                 return "rule 3 (formation) needs the header field 'laplacian_floor'"
             return self._formation(lo, hi, 0)
-        return f"rule code {rule} is not known to this re-check (codes 0, 1, 2, 3)"
+        if rule == 4:
+            if self.statement != "S" or self.coords != "absolute":
+                return "rule 4 (interior) is valid for statement 'S' in absolute coordinates only"
+            if not self.cx.get("interior_ok"):
+                return "rule 4 (interior) needs an embedded interior certificate that re-checks"
+            return self._interior(self._q(lo, hi))
+        return f"rule code {rule} is not known to this re-check (codes 0 to 4)"
+
+    def _interior(self, q) -> str | None:
+        """Rule 4: every agent at least d from the boundary and from every obstacle on the box."""
+        for a in range(self.sc.n_agents):
+            if not (self.Rd >= 0 and sum((_sq(x) for x in q[a]), _ZERO) <= self.Rd * self.Rd):
+                return f"agent {a} not proved at least d from the boundary"
+            for t in range(self.sc.n_obstacles):
+                if not self._r2_obstacle(q, a, t) >= self.d2:
+                    return f"agent {a} and obstacle {t} not proved at least d apart"
+        return None
 
     def _formation(self, lo: np.ndarray, hi: np.ndarray, depth: int) -> str | None:
         """Rule 3 on box ∩ region: gamma_d |c|^2 < 4 lambda min_i E_i^2, with E_i = e^{-beta^t - beta_i^t}

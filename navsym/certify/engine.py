@@ -85,6 +85,7 @@ class CertifyResult:
     reason: str = ""
     executor: str = "this process"
     gamma_min: float = 0.0
+    interior: dict[str, Any] | None = None
 
     @property
     def k(self) -> float:
@@ -115,6 +116,7 @@ class CertifyResult:
             "reason": self.reason,
             "executor": self.executor,
             "gamma_min": self.gamma_min,
+            "interior": self.interior,
             "kind": {"certified": "proof", "refuted": "refutation", "undecided": "undecided"}[self.verdict],
         }
 
@@ -213,6 +215,7 @@ def certify(
     witness_only: bool = False,
     resume: str | Path | None = None,
     checkpoint_every: float = 30.0,
+    interior_rule: bool = True,
 ) -> CertifyResult:
     """Decide S(q) > 0 (``statement="S"``) or every P_i(q) > 0 (``"P"``) on ``region``.
 
@@ -316,8 +319,8 @@ def certify(
                                    "domain": [dom_lo.tolist(), dom_hi.tolist()],
                                    "witness_samples": witness_samples, "seed": seed,
                                    "witness_search": witness_search}, every=checkpoint_every)
-        saved = ckpt.load()
-    if witness_samples and saved is None:  # a checkpoint is only written after this search found nothing
+    # a checkpoint is only written after this search found nothing
+    if witness_samples and (ckpt is None or not ckpt.path.exists()):
         w = search_witness(spec, k_lo, witness_samples, seed, optimise=witness_search == "optimise")
         if w is not None:
             w["arb"] = _arb_witness_check(scenario, region, w, statement)
@@ -326,6 +329,8 @@ def certify(
                                  seconds=now() - t0, witness=w, gamma_min=gamma_min,
                                  best_upper=w["S_upper"], reason="witness found by sampling, sign proved",
                                  executor="this process")
+    interior = None
+    interior_arrays = None
     if witness_only:
         return CertifyResult("undecided", statement=statement, k_lo=k_lo, k_hi=k_hi, region=region,
                              scenario=scenario, coordinates=coordinates, boxes=0, seconds=now() - t0,
@@ -333,6 +338,20 @@ def certify(
                              reason="witness search only: no witness found", executor="this process")
     own = executor is None
     ex = get_executor(workers) if own else executor
+    from . import interior as _interior
+
+    if interior_rule and _interior.applies(scenario, region, statement, coordinates):
+        sub_budget = None if time_limit is None else time_limit / 3.0
+        interior_arrays, interior = _interior.interior_certificate(
+            scenario, region, None if tcoord else k_lo, k_lo if tcoord else None, time_limit=sub_budget,
+            max_boxes=max_boxes, executor=ex, progress=False, witness_samples=witness_samples, seed=seed,
+            clock=clock, formation_rule=formation_rule,
+            resume=None if resume is None else Path(resume) / "interior")
+        if interior_arrays is not None:
+            spec = dataclasses.replace(spec, interior=True)
+    if ckpt is not None:  # the problem as it is run (with or without rule 4)
+        ckpt.problem["spec"] = json.loads(json.dumps(list(spec.key)))
+        saved = ckpt.load()
     show = progress if callable(progress) else _Progress(bool(progress), f"certify {scenario.name} k={k_lo:g}"
                                                          + ("+" if tcoord else ""))
     # the tree: per node its split coordinate (-1 leaf) and first child; per leaf its rule data
@@ -477,7 +496,7 @@ def certify(
     seconds += prior_seconds
     common = dict(statement=statement, k_lo=k_lo, k_hi=k_hi, region=region, scenario=scenario,
                   coordinates=coordinates, boxes=boxes, rule_counts=rule_counts,
-                  executor=ex.describe(), gamma_min=gamma_min, best_upper=best_upper)
+                  executor=ex.describe(), gamma_min=gamma_min, best_upper=best_upper, interior=interior)
     if witness is not None:
         w = {"configuration": witness["configuration"], "S_upper": witness["upper"], "k": witness["k"]}
         w["arb"] = _arb_witness_check(scenario, region, w, statement)
@@ -527,7 +546,10 @@ def certify(
             "created": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()),
             "navsym_version": _version(), "rules": {str(c): n for c, n in RULES.items()},
         }
-        write_certificate(path, header, pre_split, rule_arr[leaves], bound_arr[leaves], info_arr[leaves])
+        if interior is not None:
+            header["interior"] = interior
+        write_certificate(path, header, pre_split, rule_arr[leaves], bound_arr[leaves], info_arr[leaves],
+                          extra=interior_arrays if rule_counts.get("interior") else None)
         res.certificate = str(path)
     return res
 
@@ -561,12 +583,13 @@ def _preorder(split: np.ndarray, child: np.ndarray) -> np.ndarray:
 
 
 def write_certificate(path: Path, header: dict, split: np.ndarray, rule: np.ndarray, bound: np.ndarray,
-                      info: np.ndarray) -> None:
+                      info: np.ndarray, extra: dict[str, np.ndarray] | None = None) -> None:
     """Write the npz of docs/certificate.md (written to a temporary name, then renamed)."""
     path.parent.mkdir(parents=True, exist_ok=True)
     tmp = path.with_name(path.name + ".tmp.npz")
     np.savez_compressed(tmp, header=np.array(json.dumps(header, allow_nan=False)), split=split.astype(np.int16),
-                        rule=rule.astype(np.int8), bound=bound.astype(np.float64), info=info.astype(np.int32))
+                        rule=rule.astype(np.int8), bound=bound.astype(np.float64), info=info.astype(np.int32),
+                        **(extra or {}))
     tmp.replace(path)
 
 

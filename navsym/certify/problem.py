@@ -38,7 +38,7 @@ from .interval import IntervalFunction, down, up
 __all__ = ["Spec", "Problem", "RULES", "problem_for", "gamma_min_of"]
 
 #: Rule codes of docs/certificate.md.
-RULES = {0: "enclosure", 1: "outside", 2: "far", 3: "formation"}
+RULES = {0: "enclosure", 1: "outside", 2: "far", 3: "formation", 4: "interior"}
 
 # classification codes returned by Problem.classify
 CLOSED, SPLIT = 0, 1
@@ -64,13 +64,14 @@ class Spec:
     formation_rule: bool = True  # rule 3 (docs/certificate.md) where it applies
     subdivide: int = 4  # parts of a chain's root interval where its derivative has no sign
     backend: str = "c"      # "c": generated C (navsym.certify.cinterval), "numpy": navsym.certify.interval
+    interior: bool = False  # rule 4 (a certificate of the obstacle-free relative problem is at hand)
 
     @property
     def key(self) -> tuple:
         return ("navsym.certify", self.scenario_json, self.region_json, self.statement,
                 self.coordinates, self.k_coordinate, self.mean_value, self.monotone, self.clamp,
                 self.log_form, self.model_form, self.expanded_form, self.formation_rule, self.subdivide,
-                self.backend)
+                self.backend, self.interior)
 
 
 def gamma_min_of(sc: Scenario) -> float:
@@ -532,14 +533,16 @@ class Problem:
             slo, shi = down(slo + lo[..., a]), up(shi + hi[..., a])
         return np.maximum(slo, 0.0), shi
 
-    def geometry(self, lo: np.ndarray, hi: np.ndarray):
-        """Rule 1 and rule 2 tests: (outside (B,), info (B, 3), far (B,))."""
+    def geometry(self, lo: np.ndarray, hi: np.ndarray, with_interior: bool = False):
+        """Rule 1 and rule 2 tests: (outside (B,), info (B, 3), far (B,)); ``with_interior``: also
+        rule 4's test (every agent >= d from the boundary and every obstacle on the box)."""
         B = len(lo)
         ql, qh = self.positions(lo, hi)
         N = self.N
         outside = np.zeros(B, bool)
         info = np.zeros((B, 3), np.int32)
         far = np.ones(B, bool)
+        interior = np.ones(B, bool)
         for a in range(N):
             for b in range(a + 1, N):
                 sl, sh = self._sqdist(ql[:, a], qh[:, a], ql[:, b], qh[:, b])
@@ -554,6 +557,7 @@ class Problem:
                 info[new] = (1, a, t)
                 outside |= new
                 far &= sl >= self.d2_hi
+                interior &= sl >= self.d2_hi
             if not self.relative:
                 z = np.zeros(self.n)
                 sl, sh = self._sqdist(ql[:, a], qh[:, a], z, z)
@@ -561,6 +565,9 @@ class Problem:
                 info[new] = (2, a, 0)
                 outside |= new
                 far &= sh <= self.rd2_lo
+                interior &= sh <= self.rd2_lo
+        if with_interior:
+            return outside, info, far, (interior if not self.relative else np.zeros(B, bool))
         return outside, info, far
 
     def k_interval(self, lo: np.ndarray, hi: np.ndarray, k_lo: float, k_hi: float | None):
@@ -747,11 +754,13 @@ def classify_batch(task: tuple) -> dict[str, Any]:
     rule = np.full(B, -1, np.int8)
     bound = np.full(B, np.nan)
     flo_all = np.full(B, np.nan)
-    outside, info, far = pb.geometry(lo, hi)
+    outside, info, far, interior = pb.geometry(lo, hi, with_interior=True)
     rule[outside] = 1
     if spec.statement == "S":
         far &= ~outside
         rule[far] = 2
+        if spec.interior:  # rule 4: S = S° there, certified by the embedded relative certificate
+            rule[interior & ~outside & ~far] = 4
     info[rule != 1] = 0
     todo = np.flatnonzero(rule < 0)
     split = np.full(B, -1, np.int16)
