@@ -1272,6 +1272,17 @@ def _recheck_arrays(arrays: dict[str, np.ndarray], p: Path, executor: Any, max_s
         return RecheckResult(False, leaves, [msg], time.perf_counter() - t0, 1,
                              max_subdivision=max_subdivision, path=str(p))
 
+    if "links" in arrays and "header" in arrays:  # the aggregate-bound certificate (navsym.certify.aggcert)
+        from .aggcert import KIND, recheck_aggregate
+
+        try:
+            h = _parse_header(arrays["header"])
+        except _Reject as exc:
+            return reject(str(exc))
+        if h.get("kind") == KIND:
+            fails = recheck_aggregate(h, arrays)
+            return RecheckResult(not fails, len(arrays["links"]), fails[:_MAX_FAILURE_LINES],
+                                 time.perf_counter() - t0, len(fails), path=str(p))
     missing = [key for key in ("header", "split", "rule", "bound", "info") if key not in arrays]
     if missing:
         return reject(f"certificate: missing array(s) {', '.join(missing)}")

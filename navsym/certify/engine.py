@@ -86,6 +86,7 @@ class CertifyResult:
     executor: str = "this process"
     gamma_min: float = 0.0
     interior: dict[str, Any] | None = None
+    held_by: dict[str, Any] | None = None
 
     @property
     def k(self) -> float:
@@ -117,6 +118,7 @@ class CertifyResult:
             "executor": self.executor,
             "gamma_min": self.gamma_min,
             "interior": self.interior,
+            "held_by": self.held_by,
             "kind": {"certified": "proof", "refuted": "refutation", "undecided": "undecided"}[self.verdict],
         }
 
@@ -131,8 +133,9 @@ class CertifyResult:
         if self.verdict == "refuted":
             return (f"refuted (witness): {what} fails for {ks}: S upper end {self.witness['S_upper']:.4g} < 0 "
                     f"at k = {self.witness['k']:.6g}; {self.boxes} boxes, {self.seconds:.1f} s")
+        held = "" if not self.held_by else f"; {self.held_by['summary']}"
         return (f"undecided for {ks}: {self.undecided_fraction:.3g} of the domain volume left "
-                f"({self.undecided_boxes} boxes) after {self.boxes} boxes, {self.seconds:.1f} s ({self.reason})")
+                f"({self.undecided_boxes} boxes) after {self.boxes} boxes, {self.seconds:.1f} s ({self.reason}){held}")
 
 
 def _arb_witness_check(scenario: Scenario, region: Region, w: dict[str, Any], statement: str) -> dict[str, Any] | None:
@@ -510,8 +513,17 @@ def certify(
         vol = sum(float(np.prod((b[1] - b[0]) / dom_w, axis=1).sum()) for b in stack)
         global _LAST_PENDING
         _LAST_PENDING = stack
+        held = None
+        try:  # which constraints hold the pending boxes (a sampled diagnosis, evidence only)
+            from .diagnose import describe_pending, pending_report
+
+            rep = pending_report(scenario, region, coordinates, stack, dom_lo, dom_hi, k_lo, samples=4,
+                                 max_boxes=1000, seed=seed)
+            held = {"summary": describe_pending(rep), "categories": rep.get("categories"), "top": rep.get("top")}
+        except (ArithmeticError, RuntimeError, ValueError):
+            held = None
         return CertifyResult("undecided", seconds=seconds, undecided_fraction=vol, undecided_boxes=queue,
-                             best_lower=lower, interrupted=interrupted, reason=reason, **common)
+                             best_lower=lower, interrupted=interrupted, reason=reason, held_by=held, **common)
     # certified: serialise the tree in preorder
     nodes = np.concatenate(node_of)
     n_nodes = next_id

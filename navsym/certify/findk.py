@@ -105,8 +105,9 @@ class CertifiedK:
         if self.k_refuted is not None:
             parts.append(f"refuted at k = {self.k_refuted:.4g} (witness, S < 0 proved)")
         if self.undecided is not None:
+            held = self.undecided.get("held_by")
             parts.append(f"undecided at k = {self.undecided['k']:.4g} ({self.undecided['fraction']:.2g} of the "
-                         "domain left)")
+                         "domain left" + (f"; {held}" if held else "") + ")")
         if not parts:
             parts.append("nothing decided")
         head = "certified k"
@@ -115,6 +116,18 @@ class CertifiedK:
         if self.monotone is False:
             parts.append("NOT monotone in k")
         return f"{head}: " + "; ".join(parts) + f" [{self.seconds:.1f} s]"
+
+    def runs_table(self) -> str:
+        """Every k tried, in order, with its verdict (one line each)."""
+        kinds = {"refuted": "refuted (witness)", "certified": "certified (proof)", "undecided": "undecided"}
+        lines = []
+        for r in self.runs:
+            how = "witness search" if r.get("witness_only") else "branch and bound"
+            extra = f", {r['undecided_fraction']:.3g} of the domain left" if r["verdict"] == "undecided" else ""
+            held = f"; {r['held_by']}" if r.get("held_by") else ""
+            lines.append(f"  k = {r['k']:.6g}: {kinds.get(r['verdict'], r['verdict'])} by {how}, {r['boxes']} boxes, "
+                         f"{r['seconds']:.1f} s{extra}{held}")
+        return "\n".join(lines)
 
 
 def find_k(
@@ -196,7 +209,8 @@ def find_k(
                     witness_only=witness_only,
                     resume=None if resume is None or witness_only else Path(resume) / f"k={k!r}")
         runs.append({"k": k, "verdict": r.verdict, "boxes": r.boxes, "seconds": round(r.seconds, 3),
-                     "undecided_fraction": r.undecided_fraction, "witness_only": witness_only})
+                     "undecided_fraction": r.undecided_fraction, "witness_only": witness_only,
+                     "held_by": None if not r.held_by else r.held_by["summary"]})
         return r
 
     def out_of_time() -> bool:
@@ -248,7 +262,8 @@ def find_k(
                     k = best_ref.k_lo * (1.0 + rel_width) * (1.0 - 1e-12)
                     continue
                 if undecided is None:
-                    undecided = {"k": k, "fraction": r.undecided_fraction, "reason": r.reason}
+                    undecided = {"k": k, "fraction": r.undecided_fraction, "reason": r.reason,
+                                 "held_by": runs[-1]["held_by"]}
                 k *= 2.0
                 doublings += 1
         # 4. bisection with full runs where the bracket is still wider than asked
@@ -260,7 +275,8 @@ def find_k(
             elif r.verdict == "certified":
                 best_cert = r
             else:
-                undecided = {"k": k, "fraction": r.undecided_fraction, "reason": r.reason}
+                undecided = {"k": k, "fraction": r.undecided_fraction, "reason": r.reason,
+                             "held_by": runs[-1]["held_by"]}
                 break
         if best_cert is not None and best_ref is not None and undecided is not None \
                 and undecided["k"] < best_cert.k_lo:

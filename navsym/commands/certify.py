@@ -115,7 +115,7 @@ def run(args: argparse.Namespace) -> int:
                 data["witness"] = {"configuration": data["witness"]["configuration"],
                                    "S_upper": data["witness"]["S_upper"], "k": data["witness"]["k"],
                                    "arb": data["witness"].get("arb")}  # the independent confirmation
-            line = res.summary()
+            line = res.summary() + "\nevery k tried:\n" + res.runs_table()
         else:
             r = certify(sc, region, k=args.k, k_all_above=args.all_k_above, statement=statement,
                         time_limit=args.time_limit, max_boxes=args.max_boxes, executor=executor,

@@ -18,7 +18,8 @@ from ..textsafe import escape_markup, literal
 from ..validate import LIMITS, check_count, check_number
 from . import _common
 
-KBOUND_FILES = ("kbound.json", *(f"kbound_{name}" for name in KBOUND_FIGURES.values()))
+KBOUND_FILES = ("kbound.json", "aggregate_certificate.npz",
+                *(f"kbound_{name}" for name in KBOUND_FIGURES.values()))
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -76,6 +77,7 @@ def run(args: argparse.Namespace) -> int:
                            n_starts=args.starts, bisection_steps=args.bisection, progress=update,
                            certify_time=args.certify_time)
         data = res.to_dict()
+        data["aggregate_certificate"] = _aggregate_certificate(sc, region, staged)
         if staged is not None:
             (staged.path / "kbound.json").write_text(json.dumps(data, indent=1, allow_nan=False) + "\n")
             from ..report import kbound_figures
@@ -86,12 +88,31 @@ def run(args: argparse.Namespace) -> int:
         _common.print_json(data)
     else:
         print_kbound(res, sc)
+        agg = data["aggregate_certificate"]
+        if agg.get("certificate"):
+            _common.console().print(f"aggregate bound k = {agg['k']:.6g}: certificate {agg['certificate']} "
+                                    f"(re-check: navsym certify --recheck {agg['certificate']})", markup=False)
         if out_dir is not None:
             _common.console().print(f"wrote {', '.join(str(out_dir / f) for f in KBOUND_FILES)}", markup=False)
     return 0 if res.empirical_k is not None else EXIT_UNDECIDED
 
 
 EXIT_UNDECIDED = 3
+
+
+def _aggregate_certificate(sc, region, staged) -> dict:
+    """Write the certificate of the aggregate bound (navsym.certify.aggcert): into the output
+    directory, else certificates/SCENARIO/; returns {"k", "certificate" (final path or None), ...}."""
+    from pathlib import Path
+
+    from ..certify.aggcert import write_aggregate_certificate
+
+    name = "aggregate_certificate.npz"
+    where = staged.path if staged is not None else Path("certificates") / sc.name
+    info = write_aggregate_certificate(sc, region, where / name)
+    if info.get("certificate") and staged is not None:
+        info["certificate"] = str(staged.final / name)
+    return info
 
 
 def fmt_k(v) -> str:
