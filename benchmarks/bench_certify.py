@@ -22,7 +22,15 @@ Cases
    form alone, and the default with the mean-value form; boxes and CPU seconds, and the ratio to
    the default.
 
-Run: ``python benchmarks/bench_certify.py [--cap 120] [--cases 0 1 2 3 4]``.
+5. (``--cases 5``) issue 18, the user's region (absolute coordinates, boundary term active, epsilon
+   0.02): ``triangle`` k = 100, ``square_obs`` k = 150 (between its empirical 74.5 and the aggregate
+   3196), ``diamond`` k = 100, each with today's code (``interior_rule=False``) and with rule 4, in the
+   same run and under the same cap; the reference ``triangle_complete --find-k`` and the arb
+   re-check of its certificate (target: re-check <= certify); the box walk of ``triangle`` k = 100
+   for a fixed box budget on this process, 2 local workers and a Dask LocalCluster of 2 (same
+   verdict and the same undecided volume; the speed-up in wall seconds).
+
+Run: ``python benchmarks/bench_certify.py [--cap 120] [--cases 0 1 2 3 4 5]``.
 """
 
 from __future__ import annotations
@@ -87,6 +95,8 @@ def main() -> None:
         r = certify(sc, inactive, k=300, time_limit=args.cap, clock="cpu")
         _row("one obstacle, 6-D, k=300", r.verdict, r.boxes, time.monotonic() - t0,
              time.process_time() - c0, 60.0, _note(r))
+    if 5 in args.cases:
+        _issue18(args.cap)
     if 4 in args.cases:
         for name in ("triangle", "diamond"):
             sc = navsym.load_scenario(name)
@@ -95,6 +105,79 @@ def main() -> None:
                 r = certify(sc, Region(epsilon=0.02), k=k, time_limit=args.cap, clock="cpu")
                 _row(f"{name} k={k:g}, boundary active ({sc.n_agents * sc.dim}-D)", r.verdict, r.boxes,
                      time.monotonic() - t0, time.process_time() - c0, None, _note(r))
+
+
+SQUARE_OBS = "/work/shared/scenarios/square_obs.toml"
+
+
+def _issue18(cap: float) -> None:
+    """Case 5: the targets of issue 18 against today's code (rule 4 off) in the same run."""
+    import os
+
+    from navsym.certify import recheck_certificate
+    from navsym.executor import get_executor
+
+    region = Region(epsilon=0.02)
+    cases = [("triangle", 100.0, 600.0, "bracket within 15 % in <= 600 s"),
+             (SQUARE_OBS, 150.0, 1800.0, "certified k <= 2 x 74.5 in <= 1800 s"),
+             ("diamond", 100.0, 3600.0, "certified k <= 2 x empirical in <= 3600 s on 2 cores")]
+    for name, k, target, what in cases:
+        if name == SQUARE_OBS and not os.path.exists(name):
+            print(f"{name}: not found, skipped", flush=True)
+            continue
+        sc = navsym.load_scenario(name)
+        for label, interior in (("today", False), ("rule 4", True)):
+            w0, c0 = time.perf_counter(), time.process_time()
+            r = certify(sc, region, k=k, time_limit=cap, clock="cpu", interior_rule=interior)
+            wall, cpu = time.perf_counter() - w0, time.process_time() - c0
+            held = "" if not r.held_by else r.held_by["summary"]
+            _row(f"{sc.name} k={k:g} absolute [{label}]", r.verdict, r.boxes, wall, cpu, target,
+                 f"{what}; left {r.undecided_fraction:.3g}; rules {r.rule_counts}; {held}")
+    # the reference bracket and the re-check of its certificate
+    import tempfile
+
+    tc = navsym.load_scenario("triangle_complete")
+    with tempfile.TemporaryDirectory() as tmp:
+        w0, c0 = time.perf_counter(), time.process_time()
+        fk = find_k(tc, Region(epsilon=0.02, boundary_clearance=0.2), time_limit=max(cap, 60.0), clock="cpu",
+                    out=tmp)
+        wall, cpu = time.perf_counter() - w0, time.process_time() - c0
+        _row("triangle_complete --find-k", fk.status, sum(r["boxes"] for r in fk.runs), wall, cpu, 60.0,
+             f"({fk.k_refuted}, {fk.k_certified}]")
+        if fk.certificate:
+            w1, c1 = time.perf_counter(), time.process_time()
+            chk = recheck_certificate(fk.certificate)
+            _row("  re-check of its certificate (arb)", "accepted" if chk.ok else "REJECTED", chk.leaves,
+                 time.perf_counter() - w1, time.process_time() - c1, cpu,
+                 f"{chk.leaves / max(chk.seconds, 1e-9):,.0f} leaves/s; target <= certify's {cpu:.1f} CPU s")
+    # executors: the same box budget on this process, 2 local workers, a Dask LocalCluster of 2
+    tri = navsym.load_scenario("triangle")
+    budget = 400_000
+    base = None
+    for label in ("this process", "2 local workers", "Dask LocalCluster(2)"):
+        cluster = None
+        if label.startswith("Dask"):
+            try:
+                from dask.distributed import LocalCluster
+            except ImportError:
+                print("dask.distributed not installed: Dask case skipped", flush=True)
+                continue
+            cluster = LocalCluster(n_workers=2, threads_per_worker=1, processes=True, dashboard_address=None)
+            ex = get_executor(None, cluster)
+        else:
+            ex = get_executor(1 if label == "this process" else 2)
+        try:
+            w0, c0 = time.perf_counter(), time.process_time()
+            r = certify(tri, region, k=100.0, max_boxes=budget, executor=ex, interior_rule=False,
+                        witness_samples=0)
+            wall, cpu = time.perf_counter() - w0, time.process_time() - c0
+        finally:
+            ex.close()
+            if cluster is not None:
+                cluster.close()
+        base = wall if base is None else base
+        _row(f"triangle k=100, {budget} boxes, {label}", r.verdict, r.boxes, wall, cpu, None,
+             f"left {r.undecided_fraction:.6g}; wall speed-up {base / wall:.2f}x (cpu s: this process only)")
 
 
 def _variants(tc, region, k, cap) -> None:
