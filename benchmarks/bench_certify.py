@@ -24,11 +24,12 @@ Cases
 
 5. (``--cases 5``) issue 18, the user's region (absolute coordinates, boundary term active, epsilon
    0.02): ``triangle`` k = 100, ``square_obs`` k = 150 (between its empirical 74.5 and the aggregate
-   3196), ``diamond`` k = 100, each with today's code (``interior_rule=False``) and with rule 4, in the
-   same run and under the same cap; the reference ``triangle_complete --find-k`` and the arb
-   re-check of its certificate (target: re-check <= certify); the box walk of ``triangle`` k = 100
-   for a fixed box budget on this process, 2 local workers and a Dask LocalCluster of 2 (same
-   verdict and the same undecided volume; the speed-up in wall seconds).
+   3196), ``diamond`` k = 100, each with today's code (``interior_rule=False``), with rule 4, and with
+   rule 4 plus chain subdivision 16 and the mean-value form, in the same run and under the same cap;
+   the reference ``triangle_complete --find-k`` and the arb re-check of its certificate (target:
+   re-check <= certify); the box walk of ``triangle`` k = 100 for a fixed box budget on this
+   process, 2 local workers and a Dask LocalCluster of 2 (same verdict and the same undecided
+   volume; the speed-up in wall seconds).
 
 Run: ``python benchmarks/bench_certify.py [--cap 120] [--cases 0 1 2 3 4 5]``.
 """
@@ -126,9 +127,12 @@ def _issue18(cap: float) -> None:
             print(f"{name}: not found, skipped", flush=True)
             continue
         sc = navsym.load_scenario(name)
-        for label, interior in (("today", False), ("rule 4", True)):
+        variants = (("today", False, 4, False), ("rule 4", True, 4, False),
+                    ("rule 4, subdivide 16, mean value", True, 16, True))
+        for label, interior, sub, mv in variants:
             w0, c0 = time.perf_counter(), time.process_time()
-            r = certify(sc, region, k=k, time_limit=cap, clock="cpu", interior_rule=interior)
+            r = certify(sc, region, k=k, time_limit=cap, clock="cpu", interior_rule=interior, subdivide=sub,
+                        mean_value=mv)
             wall, cpu = time.perf_counter() - w0, time.process_time() - c0
             held = "" if not r.held_by else r.held_by["summary"]
             _row(f"{sc.name} k={k:g} absolute [{label}]", r.verdict, r.boxes, wall, cpu, target,
