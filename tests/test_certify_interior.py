@@ -97,8 +97,7 @@ def test_rule4_leaves_sampled_and_optimised_never_negative(run):
 def test_recheck_accepts_rule4_leaves_and_rejects_perturbations(run, tmp_path):
     sc, r, arrays = run
     full = recheck_certificate(r.certificate)
-    # every rule-4 leaf and the embedded certificate pass (failures, if any, name other rules)
-    assert not any("(rule 4)" in m or "interior" in m for m in full.failures), full.failures[:3]
+    assert full.ok and full.rule_counts[4] == r.rule_counts["interior"], full.failures[:3]
     idx4 = np.flatnonzero(arrays["rule"] == 4)
     # perturbations of the whole file: each must be rejected for its own reason
 

@@ -74,6 +74,15 @@ FORMAT = "navsym.certificate/1"
 _MAX_FAILURE_LINES = 10
 
 
+#: Rule 3 leaves may be bisected this many levels beyond ``max_subdivision``: in absolute coordinates the
+#: interval walk closes formation boxes that cross the workspace boundary, where arb's enclosure of the
+#: boundary factor needs smaller sub-boxes (measured on two-agent certificates with an obstacle: at k = 100,
+#: 38 rule-3 leaves unproved at depth 10, none at 14; at k = 600, 4 unproved at 14, none at 18; the
+#: re-check time grew by 20 %).  Every 4 levels the inequality is tried at the centre, so a false leaf
+#: is rejected early.
+RULE3_EXTRA_DEPTH = 8
+
+
 class _CannotEnclose(ArithmeticError):
     """beta or beta_i is not bounded away from 0 on the box (contact in reach)."""
 
@@ -1639,10 +1648,9 @@ class _LeafChecker:
                     return f"agent {a} and obstacle {t} not proved at least d apart"
         return None
 
-    def _formation(self, lo: np.ndarray, hi: np.ndarray, depth: int) -> str | None:
-        """Rule 3 on box ∩ region: gamma_d |c|^2 < 4 lambda min_i E_i^2, with E_i = e^{-beta^t - beta_i^t}
-        and c_i = E_i (beta^t + beta_i^t) t |sigma_i| (docs/certificate.md), |sigma_i|^2 from the square
-        form, bisecting if needed."""
+    def _formation_sides(self, lo: np.ndarray, hi: np.ndarray) -> tuple[arb | None, arb] | None:
+        """(4 lambda E_min^2, gamma_d |c|^2) on box ∩ region (first None where |sigma_i|^2 has no
+        enclosure); None when the box has no point of the region."""
         self.evaluations += 1
         region = (self.eps2, self.Rb2 if self.coords == "absolute" else None)
         try:
@@ -1650,18 +1658,34 @@ class _LeafChecker:
                           region=region)
         except _NoRegionPoint:
             return None
-        if v.sigma2 is not None:
-            t = self._t(lo, hi)
-            E = [(-(v.beta_t + b)).exp() for b in v.beta_i_t]
-            c2 = _ZERO
-            for Ei, bi, s2 in zip(E, v.beta_i_t, v.sigma2):
-                ci = _mul(_mul(Ei, v.beta_t + bi), t)
-                c2 += _mul(_sq(ci), s2.max(_ZERO))  # |sigma_i|^2 >= 0: its enclosure's lower end may not be
-            emin = E[0]
-            for Ei in E[1:]:
-                emin = emin.min(Ei)
-            if 4 * arb(self.cx["laplacian_floor"]) * _sq(emin) > _mul(v.gamma_d, c2):
-                return None
-        if depth >= self.max_depth:
-            return f"rule 3 (formation) not proved within {self.max_depth} bisection levels"
+        if v.sigma2 is None:
+            return None, _ZERO
+        t = self._t(lo, hi)
+        E = [(-(v.beta_t + b)).exp() for b in v.beta_i_t]
+        c2 = _ZERO
+        for Ei, bi, s2 in zip(E, v.beta_i_t, v.sigma2):
+            ci = _mul(_mul(Ei, v.beta_t + bi), t)
+            c2 += _mul(_sq(ci), s2.max(_ZERO))  # |sigma_i|^2 >= 0: its enclosure's lower end may not be
+        emin = E[0]
+        for Ei in E[1:]:
+            emin = emin.min(Ei)
+        return 4 * arb(self.cx["laplacian_floor"]) * _sq(emin), _mul(v.gamma_d, c2)
+
+    def _formation(self, lo: np.ndarray, hi: np.ndarray, depth: int) -> str | None:
+        """Rule 3 on box ∩ region: gamma_d |c|^2 < 4 lambda min_i E_i^2, with E_i = e^{-beta^t - beta_i^t}
+        and c_i = E_i (beta^t + beta_i^t) t |sigma_i| (docs/certificate.md), |sigma_i|^2 from the square
+        form, bisecting if needed."""
+        sides = self._formation_sides(lo, hi)
+        if sides is None:
+            return None
+        if sides[0] is not None and sides[0] > sides[1]:
+            return None
+        if depth and depth % 4 == 0:  # a false leaf is reported without 2^depth sub-boxes
+            mid = np.float64(0.5) * (lo + hi)
+            if self._in_region(mid):
+                pt = self._formation_sides(mid, mid)
+                if pt is not None and pt[0] is not None and pt[0] <= pt[1]:
+                    return "the inequality of rule 3 fails at a point of the box"
+        if depth >= self.max_depth + RULE3_EXTRA_DEPTH:
+            return f"rule 3 (formation) not proved within {self.max_depth + RULE3_EXTRA_DEPTH} bisection levels"
         return self._bisect(self._formation, lo, hi, depth)
