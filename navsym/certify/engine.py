@@ -43,6 +43,8 @@ BATCH = 4096
 MIN_WIDTH = 2.0**-36
 #: Boxes taken from the stack per round (split into BATCH-sized tasks).
 CHUNK = 4 * BATCH
+#: Default chain subdivision per coordinate choice (measured, docs in certify()).
+SUBDIVIDE = {"relative": 4, "absolute": 4}
 
 
 @dataclasses.dataclass
@@ -219,6 +221,7 @@ def certify(
     resume: str | Path | None = None,
     checkpoint_every: float = 30.0,
     interior_rule: bool = True,
+    subdivide: int | None = None,
 ) -> CertifyResult:
     """Decide S(q) > 0 (``statement="S"``) or every P_i(q) > 0 (``"P"``) on ``region``.
 
@@ -307,8 +310,13 @@ def certify(
     elif coordinates not in ("relative", "absolute") or (coordinates == "relative" and allowed != "relative"):
         raise ParameterError(f"coordinates {coordinates!r} not allowed here (relative needs no obstacles and "
                              "boundary clearance >= d)")
+    if subdivide is None:
+        subdivide = SUBDIVIDE[coordinates]
+    if isinstance(subdivide, bool) or not isinstance(subdivide, (int, np.integer)) or not 1 <= subdivide <= 256:
+        raise ParameterError(f"subdivide must be an integer in 1..256, got {subdivide!r}")
     spec = Spec(json.dumps(scenario.to_dict(), sort_keys=True), json.dumps(region.to_dict(), sort_keys=True),
-                statement, coordinates, tcoord, mean_value, monotone, formation_rule=formation_rule)
+                statement, coordinates, tcoord, mean_value, monotone, formation_rule=formation_rule,
+                subdivide=int(subdivide))
     dom_lo, dom_hi = domain_of(scenario, region, coordinates, k_lo, k_hi, tcoord)
     dom_w = dom_hi - dom_lo
     gamma_min = gamma_min_of(scenario)
@@ -344,7 +352,7 @@ def certify(
     from . import interior as _interior
 
     if interior_rule and _interior.applies(scenario, region, statement, coordinates):
-        sub_budget = None if time_limit is None else time_limit / 3.0
+        sub_budget = None if time_limit is None else time_limit / 5.0
         interior_arrays, interior = _interior.interior_certificate(
             scenario, region, None if tcoord else k_lo, k_lo if tcoord else None, time_limit=sub_budget,
             max_boxes=max_boxes, executor=ex, progress=False, witness_samples=witness_samples, seed=seed,
