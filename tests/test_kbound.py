@@ -109,8 +109,9 @@ def test_corrected_bound_is_respected_by_the_checker(get_model):
     assert none is None and "agent 1 has degree >= 2" in why["reason"]
 
 
-def test_kbound_cli_json(capsys, cache_dir, monkeypatch):
+def test_kbound_cli_json(capsys, cache_dir, monkeypatch, tmp_path):
     monkeypatch.setenv("NAVSYM_CACHE_DIR", cache_dir)
+    monkeypatch.chdir(tmp_path)  # the aggregate certificate goes to certificates/triangle/ here
     rc = main(["kbound", "triangle", "--json", "--k-grid", "1", "64", "--samples", "128", "--starts", "1",
                "--bisection", "1", "--epsilons"])
     assert rc == 0
@@ -122,6 +123,12 @@ def test_kbound_cli_json(capsys, cache_dir, monkeypatch):
     assert data["corrected_bound"] is None  # no floor in the default region (and agent 1 has degree 2)
     # The default region is check's (no label floor); (23) is evaluated at delta = d / 4.
     assert data["region"]["delta"] is None and data["delta"] == 0.05
+    # the proved aggregate k comes with a certificate file that the re-check accepts
+    agg = data["aggregate_certificate"]
+    assert agg["k"] == data["aggregate_bound"] and (tmp_path / agg["certificate"]).is_file()
+    from navsym.certify import recheck_certificate
+
+    assert recheck_certificate(tmp_path / agg["certificate"]).ok
 
 
 @pytest.mark.slow
