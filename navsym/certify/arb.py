@@ -75,6 +75,15 @@ FORMAT = "navsym.certificate/1"
 _MAX_FAILURE_LINES = 10
 
 
+#: Rule 3 leaves may be bisected this many levels beyond ``max_subdivision``: in absolute coordinates the
+#: interval walk closes formation boxes that cross the workspace boundary, where arb's enclosure of the
+#: boundary factor needs smaller sub-boxes (measured on two-agent certificates with an obstacle: at k = 100,
+#: 38 rule-3 leaves unproved at depth 10, none at 14; at k = 600, 4 unproved at 14, none at 18; the
+#: re-check time grew by 20 %).  Every 4 levels the inequality is tried at the centre, so a false leaf
+#: is rejected early.
+RULE3_EXTRA_DEPTH = 8
+
+
 class _CannotEnclose(ArithmeticError):
     """beta or beta_i is not bounded away from 0 on the box (contact in reach)."""
 
@@ -1258,15 +1267,41 @@ def recheck_certificate(path: str | Path, executor: Any = None,
     p = Path(path)
     # untrusted file: limits before reading, only the format's members (navsym.certify.statement)
     arrays = _statement.read_certificate(p)
+    return _recheck_arrays(arrays, p, executor, max_subdivision, batch_size, t0)
+
+
+def _recheck_arrays(arrays: dict[str, np.ndarray], p: Path, executor: Any, max_subdivision: int,
+                    batch_size: int | None, t0: float) -> RecheckResult:
+    """The checks of :func:`recheck_certificate` on the arrays of one certificate (and, for rule 4,
+    of the embedded interior certificate, re-checked whole first)."""
     stated = None
 
     def reject(msg: str, leaves: int = 0) -> RecheckResult:
         return RecheckResult(False, leaves, [msg], time.perf_counter() - t0, 1,
                              max_subdivision=max_subdivision, path=str(p), statement=stated)
 
+    if "links" in arrays and "header" in arrays:  # the aggregate-bound certificate (navsym.certify.aggcert)
+        from .aggcert import KIND, recheck_aggregate
+
+        try:
+            h = _parse_header(arrays["header"])
+        except _Reject as exc:
+            return reject(str(exc))
+        if h.get("kind") == KIND:
+            fails = recheck_aggregate(h, arrays)
+            return RecheckResult(not fails, len(arrays["links"]), fails[:_MAX_FAILURE_LINES],
+                                 time.perf_counter() - t0, len(fails), path=str(p))
     missing = [key for key in ("header", "split", "rule", "bound", "info") if key not in arrays]
     if missing:
         return reject(f"certificate: missing array(s) {', '.join(missing)}")
+    interior_ok = False
+    if "interior_header" in arrays:
+        sub = {key[len("interior_"):]: v for key, v in arrays.items() if key.startswith("interior_")}
+        sub_res = _recheck_arrays(sub, p, executor, max_subdivision, batch_size, t0)
+        if not sub_res.ok:
+            return reject("interior certificate (rule 4): " + (sub_res.failures[0] if sub_res.failures
+                                                                else "rejected"))
+        interior_ok = True
     try:
         h = _statement.parse_header(arrays["header"])
         if h.get("statement") == "safe_set":  # its own header and rules (docs/certificate.md, "safe_set")
@@ -1274,6 +1309,10 @@ def recheck_certificate(path: str | Path, executor: Any = None,
             return recheck_safe_set(p, executor=executor, max_subdivision=max_subdivision, batch_size=batch_size)
         stated = _statement.validate_statement(h)  # what is claimed; vacuous statements refused
         cx = _context(h)
+        cx["interior_ok"] = False
+        if interior_ok:
+            _interior_matches(h, _parse_header(arrays["interior_header"]))
+            cx["interior_ok"] = True
         dom = h["domain"]
         dlo, dhi = np.asarray(dom["lo"], dtype=float), np.asarray(dom["hi"], dtype=float)
         split = arrays["split"]
@@ -1316,6 +1355,32 @@ def recheck_certificate(path: str | Path, executor: Any = None,
     counts = {int(r): int(c) for r, c in zip(*np.unique(rule, return_counts=True))}
     return RecheckResult(n_fail == 0, L, failures, time.perf_counter() - t0, n_fail, counts,
                          subdivided, evaluations, max_subdivision, str(p), stated)
+
+
+def _interior_matches(h: dict[str, Any], sub: dict[str, Any]) -> None:
+    """Rule 4: the embedded certificate states S° > 0 for this scenario without obstacles, in
+    relative coordinates with boundary clearance d, epsilon <= this one, a k range containing this one."""
+    sc = Scenario.from_dict(h["scenario"])
+    want = sc.replace(obstacles=[]).to_dict()
+    if sub.get("scenario") != want:
+        raise _Reject("interior certificate (rule 4): its scenario is not this scenario without obstacles")
+    if sub.get("statement") != "S" or h.get("statement") != "S":
+        raise _Reject("interior certificate (rule 4): statement 'S' needed in both certificates")
+    if sub.get("coordinates") != "relative" or h.get("coordinates") != "absolute":
+        raise _Reject("interior certificate (rule 4): relative coordinates inside an absolute certificate needed")
+    sreg, reg = _region_dict(sub.get("region")), _region_dict(h.get("region"))
+    if _exact(_boundary_clearance(sreg)) != _exact(sc.d):
+        raise _Reject(f"interior certificate (rule 4): boundary clearance {_boundary_clearance(sreg)!r} is not "
+                      f"d = {sc.d!r}")
+    if not _exact(float(sreg["epsilon"])) <= _exact(float(reg["epsilon"])):
+        raise _Reject("interior certificate (rule 4): its epsilon is larger than this certificate's")
+    if sreg.get("box") is not None:
+        raise _Reject("interior certificate (rule 4): a region box is not allowed there")
+    k, sk = h["k"], sub.get("k") or {}
+    lo_ok = isinstance(sk.get("lo"), (int, float)) and _exact(float(sk["lo"])) <= _exact(float(k["lo"]))
+    hi_ok = sk.get("hi") is None or (k.get("hi") is not None and _exact(float(sk["hi"])) >= _exact(float(k["hi"])))
+    if not (lo_ok and hi_ok):
+        raise _Reject(f"interior certificate (rule 4): its k range {sk!r} does not contain this one's {k!r}")
 
 
 def _scenario_of(cx: dict[str, Any]) -> Scenario:
@@ -1568,12 +1633,27 @@ class _LeafChecker:
             if self.cx["laplacian_floor"] is None:
                 return "rule 3 (formation) needs the header field 'laplacian_floor'"
             return self._formation(lo, hi, 0)
-        return f"rule code {rule} is not known to this re-check (codes 0, 1, 2, 3)"
+        if rule == 4:
+            if self.statement != "S" or self.coords != "absolute":
+                return "rule 4 (interior) is valid for statement 'S' in absolute coordinates only"
+            if not self.cx.get("interior_ok"):
+                return "rule 4 (interior) needs an embedded interior certificate that re-checks"
+            return self._interior(self._q(lo, hi))
+        return f"rule code {rule} is not known to this re-check (codes 0 to 4)"
 
-    def _formation(self, lo: np.ndarray, hi: np.ndarray, depth: int) -> str | None:
-        """Rule 3 on box ∩ region: gamma_d |c|^2 < 4 lambda min_i E_i^2, with E_i = e^{-beta^t - beta_i^t}
-        and c_i = E_i (beta^t + beta_i^t) t |sigma_i| (docs/certificate.md), |sigma_i|^2 from the square
-        form, bisecting if needed."""
+    def _interior(self, q) -> str | None:
+        """Rule 4: every agent at least d from the boundary and from every obstacle on the box."""
+        for a in range(self.sc.n_agents):
+            if not (self.Rd >= 0 and sum((_sq(x) for x in q[a]), _ZERO) <= self.Rd * self.Rd):
+                return f"agent {a} not proved at least d from the boundary"
+            for t in range(self.sc.n_obstacles):
+                if not self._r2_obstacle(q, a, t) >= self.d2:
+                    return f"agent {a} and obstacle {t} not proved at least d apart"
+        return None
+
+    def _formation_sides(self, lo: np.ndarray, hi: np.ndarray) -> tuple[arb | None, arb] | None:
+        """(4 lambda E_min^2, gamma_d |c|^2) on box ∩ region (first None where |sigma_i|^2 has no
+        enclosure); None when the box has no point of the region."""
         self.evaluations += 1
         region = (self.eps2, self.Rb2 if self.coords == "absolute" else None)
         try:
@@ -1581,18 +1661,34 @@ class _LeafChecker:
                           region=region)
         except _NoRegionPoint:
             return None
-        if v.sigma2 is not None:
-            t = self._t(lo, hi)
-            E = [(-(v.beta_t + b)).exp() for b in v.beta_i_t]
-            c2 = _ZERO
-            for Ei, bi, s2 in zip(E, v.beta_i_t, v.sigma2):
-                ci = _mul(_mul(Ei, v.beta_t + bi), t)
-                c2 += _mul(_sq(ci), s2.max(_ZERO))  # |sigma_i|^2 >= 0: its enclosure's lower end may not be
-            emin = E[0]
-            for Ei in E[1:]:
-                emin = emin.min(Ei)
-            if 4 * arb(self.cx["laplacian_floor"]) * _sq(emin) > _mul(v.gamma_d, c2):
-                return None
-        if depth >= self.max_depth:
-            return f"rule 3 (formation) not proved within {self.max_depth} bisection levels"
+        if v.sigma2 is None:
+            return None, _ZERO
+        t = self._t(lo, hi)
+        E = [(-(v.beta_t + b)).exp() for b in v.beta_i_t]
+        c2 = _ZERO
+        for Ei, bi, s2 in zip(E, v.beta_i_t, v.sigma2):
+            ci = _mul(_mul(Ei, v.beta_t + bi), t)
+            c2 += _mul(_sq(ci), s2.max(_ZERO))  # |sigma_i|^2 >= 0: its enclosure's lower end may not be
+        emin = E[0]
+        for Ei in E[1:]:
+            emin = emin.min(Ei)
+        return 4 * arb(self.cx["laplacian_floor"]) * _sq(emin), _mul(v.gamma_d, c2)
+
+    def _formation(self, lo: np.ndarray, hi: np.ndarray, depth: int) -> str | None:
+        """Rule 3 on box ∩ region: gamma_d |c|^2 < 4 lambda min_i E_i^2, with E_i = e^{-beta^t - beta_i^t}
+        and c_i = E_i (beta^t + beta_i^t) t |sigma_i| (docs/certificate.md), |sigma_i|^2 from the square
+        form, bisecting if needed."""
+        sides = self._formation_sides(lo, hi)
+        if sides is None:
+            return None
+        if sides[0] is not None and sides[0] > sides[1]:
+            return None
+        if depth and depth % 4 == 0:  # a false leaf is reported without 2^depth sub-boxes
+            mid = np.float64(0.5) * (lo + hi)
+            if self._in_region(mid):
+                pt = self._formation_sides(mid, mid)
+                if pt is not None and pt[0] is not None and pt[0] <= pt[1]:
+                    return "the inequality of rule 3 fails at a point of the box"
+        if depth >= self.max_depth + RULE3_EXTRA_DEPTH:
+            return f"rule 3 (formation) not proved within {self.max_depth + RULE3_EXTRA_DEPTH} bisection levels"
         return self._bisect(self._formation, lo, hi, depth)

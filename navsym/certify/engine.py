@@ -43,6 +43,8 @@ BATCH = 4096
 MIN_WIDTH = 2.0**-36
 #: Boxes taken from the stack per round (split into BATCH-sized tasks).
 CHUNK = 4 * BATCH
+#: Default chain subdivision per coordinate choice (measured, docs in certify()).
+SUBDIVIDE = {"relative": 4, "absolute": 4}
 
 
 @dataclasses.dataclass
@@ -85,6 +87,8 @@ class CertifyResult:
     reason: str = ""
     executor: str = "this process"
     gamma_min: float = 0.0
+    interior: dict[str, Any] | None = None
+    held_by: dict[str, Any] | None = None
 
     @property
     def k(self) -> float:
@@ -115,6 +119,8 @@ class CertifyResult:
             "reason": self.reason,
             "executor": self.executor,
             "gamma_min": self.gamma_min,
+            "interior": self.interior,
+            "held_by": self.held_by,
             "kind": {"certified": "proof", "refuted": "refutation", "undecided": "undecided"}[self.verdict],
         }
 
@@ -129,8 +135,9 @@ class CertifyResult:
         if self.verdict == "refuted":
             return (f"refuted (witness): {what} fails for {ks}: S upper end {self.witness['S_upper']:.4g} < 0 "
                     f"at k = {self.witness['k']:.6g}; {self.boxes} boxes, {self.seconds:.1f} s")
+        held = "" if not self.held_by else f"; {self.held_by['summary']}"
         return (f"undecided for {ks}: {self.undecided_fraction:.3g} of the domain volume left "
-                f"({self.undecided_boxes} boxes) after {self.boxes} boxes, {self.seconds:.1f} s ({self.reason})")
+                f"({self.undecided_boxes} boxes) after {self.boxes} boxes, {self.seconds:.1f} s ({self.reason}){held}")
 
 
 def _arb_witness_check(scenario: Scenario, region: Region, w: dict[str, Any], statement: str) -> dict[str, Any] | None:
@@ -211,6 +218,10 @@ def certify(
     formation_rule: bool = True,
     witness_search: str = "sample",
     witness_only: bool = False,
+    resume: str | Path | None = None,
+    checkpoint_every: float = 30.0,
+    interior_rule: bool = True,
+    subdivide: int | None = None,
 ) -> CertifyResult:
     """Decide S(q) > 0 (``statement="S"``) or every P_i(q) > 0 (``"P"``) on ``region``.
 
@@ -303,14 +314,28 @@ def certify(
     elif coordinates not in ("relative", "absolute") or (coordinates == "relative" and allowed != "relative"):
         raise ParameterError(f"coordinates {coordinates!r} not allowed here (relative needs no obstacles and "
                              "boundary clearance >= d)")
+    if subdivide is None:
+        subdivide = SUBDIVIDE[coordinates]
+    if isinstance(subdivide, bool) or not isinstance(subdivide, (int, np.integer)) or not 1 <= subdivide <= 256:
+        raise ParameterError(f"subdivide must be an integer in 1..256, got {subdivide!r}")
     spec = Spec(json.dumps(scenario.to_dict(), sort_keys=True), json.dumps(region.to_dict(), sort_keys=True),
-                statement, coordinates, tcoord, mean_value, monotone, formation_rule=formation_rule)
+                statement, coordinates, tcoord, mean_value, monotone, formation_rule=formation_rule,
+                subdivide=int(subdivide))
     dom_lo, dom_hi = domain_of(scenario, region, coordinates, k_lo, k_hi, tcoord)
     dom_w = dom_hi - dom_lo
     gamma_min = gamma_min_of(scenario)
     if witness_search not in ("sample", "optimise"):
         raise ParameterError(f"witness_search must be 'sample' or 'optimise', got {witness_search!r}")
-    if witness_samples:
+    ckpt = saved = None
+    if resume is not None and not witness_only:
+        from .resume import Checkpoint
+
+        ckpt = Checkpoint(resume, {"spec": list(spec.key), "k_lo": k_lo, "k_hi": k_hi,
+                                   "domain": [dom_lo.tolist(), dom_hi.tolist()],
+                                   "witness_samples": witness_samples, "seed": seed,
+                                   "witness_search": witness_search}, every=checkpoint_every)
+    # a checkpoint is only written after this search found nothing
+    if witness_samples and (ckpt is None or not ckpt.path.exists()):
         try:
             w = search_witness(spec, k_lo, witness_samples, seed, optimise=witness_search == "optimise")
         except KeyboardInterrupt:  # Ctrl-C / SIGTERM in the witness search: undecided, nothing proved
@@ -325,6 +350,8 @@ def certify(
                                  seconds=now() - t0, witness=w, gamma_min=gamma_min,
                                  best_upper=w["S_upper"], reason="witness found by sampling, sign proved",
                                  executor="this process")
+    interior = None
+    interior_arrays = None
     if witness_only:
         return CertifyResult("undecided", statement=statement, k_lo=k_lo, k_hi=k_hi, region=region,
                              scenario=scenario, coordinates=coordinates, boxes=0, seconds=now() - t0,
@@ -332,6 +359,20 @@ def certify(
                              reason="witness search only: no witness found", executor="this process")
     own = executor is None
     ex = get_executor(workers) if own else executor
+    from . import interior as _interior
+
+    if interior_rule and _interior.applies(scenario, region, statement, coordinates):
+        sub_budget = None if time_limit is None else time_limit / 5.0
+        interior_arrays, interior = _interior.interior_certificate(
+            scenario, region, None if tcoord else k_lo, k_lo if tcoord else None, time_limit=sub_budget,
+            max_boxes=max_boxes, executor=ex, progress=False, witness_samples=witness_samples, seed=seed,
+            clock=clock, formation_rule=formation_rule,
+            resume=None if resume is None else Path(resume) / "interior")
+        if interior_arrays is not None:
+            spec = dataclasses.replace(spec, interior=True)
+    if ckpt is not None:  # the problem as it is run (with or without rule 4)
+        ckpt.problem["spec"] = json.loads(json.dumps(list(spec.key)))
+        saved = ckpt.load()
     show = progress if callable(progress) else _Progress(bool(progress), f"certify {scenario.name} k={k_lo:g}"
                                                          + ("+" if tcoord else ""))
     # the tree: per node its split coordinate (-1 leaf) and first child; per leaf its rule data
@@ -355,23 +396,44 @@ def certify(
     reason = ""
     interrupted = False
     chunk = CHUNK  # independent of the executor: the same boxes in the same order everywhere
+    prior_seconds = 0.0
+    sessions = 1
+    if saved is not None:
+        stack, stuck = saved["stack"], saved["stuck"]
+        node_of, split_of, child_of = saved["node_of"], saved["split_of"], saved["child_of"]
+        leaf_ids, leaf_rule, leaf_bound, leaf_info = (saved["leaf_ids"], saved["leaf_rule"], saved["leaf_bound"],
+                                                      saved["leaf_info"])
+        next_id, boxes, decided = saved["next_id"], saved["boxes"], saved["decided"]
+        best_upper, prior_seconds, sessions = saved["best_upper"], saved["seconds"], saved["sessions"] + 1
+        rule_counts.update(saved["rule_counts"])
+    boxes0 = boxes  # the budget counts this session's boxes
+
+    def state() -> dict:
+        return {"dim": len(dom_lo), "stack": stack, "stuck": stuck, "node_of": node_of, "split_of": split_of,
+                "child_of": child_of, "leaf_ids": leaf_ids, "leaf_rule": leaf_rule, "leaf_bound": leaf_bound,
+                "leaf_info": leaf_info, "next_id": next_id, "boxes": boxes, "decided": decided,
+                "best_upper": best_upper, "rule_counts": rule_counts, "seconds": prior_seconds + now() - t0,
+                "sessions": sessions}
+
     try:
         while stack:
             if time_limit is not None and now() - t0 > time_limit:
                 reason = f"time limit {time_limit:g} s"
                 break
-            if max_boxes is not None and boxes >= max_boxes:
+            if max_boxes is not None and boxes - boxes0 >= max_boxes:
                 reason = f"box limit {max_boxes}"
                 break
             lo, hi, ids, plb = current = stack.pop()
             if len(lo) > chunk:
                 stack.append((lo[:-chunk], hi[:-chunk], ids[:-chunk], plb[:-chunk]))
                 lo, hi, ids, plb = lo[-chunk:], hi[-chunk:], ids[-chunk:], plb[-chunk:]
-            if max_boxes is not None and boxes + len(lo) > max_boxes:
-                take = max(1, max_boxes - boxes)
+            if max_boxes is not None and boxes - boxes0 + len(lo) > max_boxes:
+                take = max(1, max_boxes - (boxes - boxes0))
                 stack.append((lo[:-take], hi[:-take], ids[:-take], plb[:-take]))
                 lo, hi, ids, plb = lo[-take:], hi[-take:], ids[-take:], plb[-take:]
             current = (lo, hi, ids, plb)
+            # undo record: an interruption while this round is folded in restores the state before it
+            undo = (len(stack), len(stuck), len(node_of), next_id, boxes, decided, dict(rule_counts), best_upper)
             tasks = [(spec, lo[s:s + BATCH], hi[s:s + BATCH], k_lo, k_hi, dom_w)
                      for s in range(0, len(lo), BATCH)]
             results = list(ex.imap(classify_batch, tasks))
@@ -429,10 +491,16 @@ def certify(
             queue = sum(len(b[0]) for b in stack)
             lower = min((float(b[3].min()) for b in stack if len(b[3])), default=np.inf)
             show(boxes, boxes / max(el, 1e-9), decided, queue, lower, best_upper)
+            if ckpt is not None and ckpt.due():
+                ckpt.save(state())
     except KeyboardInterrupt:
         interrupted = True
         reason = "interrupted"
         if current is not None:  # the boxes in flight are still undecided
+            n_st, n_stuck, n_tree, next_id, boxes, decided, rule_counts, best_upper = undo
+            del stack[n_st:], stuck[n_stuck:]
+            for lst in (node_of, split_of, child_of, leaf_ids, leaf_rule, leaf_bound, leaf_info):
+                del lst[n_tree:]
             stack.append(current)
     finally:
         if own:
@@ -441,9 +509,15 @@ def certify(
     queue = sum(len(b[0]) for b in stack)
     lower = min((float(b[3].min()) for b in stack if len(b[3])), default=np.inf)
     show(boxes, boxes / max(seconds, 1e-9), decided, queue, lower, best_upper, final=True)
+    if ckpt is not None:
+        if witness is None and stack and (interrupted or reason):
+            ckpt.save(state())
+        elif witness is not None or not stack:
+            ckpt.finish("refuted" if witness is not None else ("certified" if not stuck else "undecided"))
+    seconds += prior_seconds
     common = dict(statement=statement, k_lo=k_lo, k_hi=k_hi, region=region, scenario=scenario,
                   coordinates=coordinates, boxes=boxes, rule_counts=rule_counts,
-                  executor=ex.describe(), gamma_min=gamma_min, best_upper=best_upper)
+                  executor=ex.describe(), gamma_min=gamma_min, best_upper=best_upper, interior=interior)
     if witness is not None:
         w = {"configuration": witness["configuration"], "S_upper": witness["upper"], "k": witness["k"]}
         w["arb"] = _arb_witness_check(scenario, region, w, statement)
@@ -457,8 +531,17 @@ def certify(
         vol = sum(float(np.prod((b[1] - b[0]) / dom_w, axis=1).sum()) for b in stack)
         global _LAST_PENDING
         _LAST_PENDING = stack
+        held = None
+        try:  # which constraints hold the pending boxes (a sampled diagnosis, evidence only)
+            from .diagnose import describe_pending, pending_report
+
+            rep = pending_report(scenario, region, coordinates, stack, dom_lo, dom_hi, k_lo, samples=4,
+                                 max_boxes=1000, seed=seed)
+            held = {"summary": describe_pending(rep), "categories": rep.get("categories"), "top": rep.get("top")}
+        except (ArithmeticError, RuntimeError, ValueError):
+            held = None
         return CertifyResult("undecided", seconds=seconds, undecided_fraction=vol, undecided_boxes=queue,
-                             best_lower=lower, interrupted=interrupted, reason=reason, **common)
+                             best_lower=lower, interrupted=interrupted, reason=reason, held_by=held, **common)
     # certified: serialise the tree in preorder
     nodes = np.concatenate(node_of)
     n_nodes = next_id
@@ -493,7 +576,10 @@ def certify(
             "created": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()),
             "navsym_version": _version(), "rules": {str(c): n for c, n in RULES.items()},
         }
-        write_certificate(path, header, pre_split, rule_arr[leaves], bound_arr[leaves], info_arr[leaves])
+        if interior is not None:
+            header["interior"] = interior
+        write_certificate(path, header, pre_split, rule_arr[leaves], bound_arr[leaves], info_arr[leaves],
+                          extra=interior_arrays if rule_counts.get("interior") else None)
         res.certificate = str(path)
     return res
 
@@ -527,12 +613,13 @@ def _preorder(split: np.ndarray, child: np.ndarray) -> np.ndarray:
 
 
 def write_certificate(path: Path, header: dict, split: np.ndarray, rule: np.ndarray, bound: np.ndarray,
-                      info: np.ndarray) -> None:
+                      info: np.ndarray, extra: dict[str, np.ndarray] | None = None) -> None:
     """Write the npz of docs/certificate.md (written to a temporary name, then renamed)."""
     path.parent.mkdir(parents=True, exist_ok=True)
     tmp = path.with_name(path.name + ".tmp.npz")
     np.savez_compressed(tmp, header=np.array(json.dumps(header, allow_nan=False)), split=split.astype(np.int16),
-                        rule=rule.astype(np.int8), bound=bound.astype(np.float64), info=info.astype(np.int32))
+                        rule=rule.astype(np.int8), bound=bound.astype(np.float64), info=info.astype(np.int32),
+                        **(extra or {}))
     tmp.replace(path)
 
 

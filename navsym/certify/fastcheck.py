@@ -339,15 +339,22 @@ def _check_chunk(task: tuple) -> dict[str, Any]:
 # ---------------------------------------------------------------------------------------------
 
 def _statement_of(path: Path) -> str | None:
-    """The header's statement, or None when the header cannot be read (the full checks report why)."""
+    """The header's statement ("aggregate" for the aggregate-bound certificate, "S+interior" for a
+    certificate with rule 4's embedded certificate), or None when the header cannot be read (the
+    full checks report why)."""
     try:
         with np.load(path, allow_pickle=False) as z:
             if "header" not in z.files:
                 return None
             h = _ref._parse_header(z["header"])
+            interior = "interior_header" in z.files
     except Exception:  # noqa: BLE001 -- any damage is reported by the checks that follow
         return None
+    if isinstance(h, dict) and h.get("kind") == "aggregate":
+        return "aggregate"
     st = h.get("statement") if isinstance(h, dict) else None
+    if interior and isinstance(st, str):
+        return st + "+interior"
     return st if isinstance(st, str) else None
 
 
@@ -424,11 +431,11 @@ def recheck_certificate(path: str | Path, executor: Any = None,
     p = Path(path)
     workers = 1 if executor is None else max(1, int(getattr(executor, "workers", 1)))
     statement = _statement_of(p)
-    if statement not in (None, "S", "P"):  # e.g. "safe_set": its own rules, re-checked by the reference
+    if statement not in (None, "S", "P"):  # safe_set, aggregate, rule 4's embedded proof: the reference
         r = _ref.recheck_certificate(p, executor=executor, max_subdivision=max_subdivision)
         return FastRecheckResult(**dataclasses.asdict(r), engine="arb", workers=workers,
                                  fallback_reason=f"statement {statement!r} is re-checked by the python-flint "
-                                                 "reference (the fast engine covers S and P)")
+                                                 "reference (the fast engine covers S and P with rules 0-3)")
     reason = available()
     if reason is None:
         try:

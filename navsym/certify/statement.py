@@ -77,9 +77,13 @@ LIMITS = {
     "depth": 32,
     "int_digits": 18,
 }
-_ARRAYS = ("header", "split", "rule", "bound", "info")
+_BASE_ARRAYS = ("header", "split", "rule", "bound", "info")
+#: the members read: the format's arrays, the embedded certificate of rule 4 (``interior_*``) and the
+#: chain of the aggregate-bound certificate (``links``)
+_ARRAYS = _BASE_ARRAYS + tuple(f"interior_{a}" for a in _BASE_ARRAYS) + ("links",)
 #: bytes per entry of each array (the largest dtype the format allows), for the decompressed-size limit
-_ENTRY_BYTES = {"split": 8, "rule": 8, "bound": 8, "info": 24}
+_ENTRY_BYTES = {"split": 8, "rule": 8, "bound": 8, "info": 24, "links": 24,
+                "interior_split": 8, "interior_rule": 8, "interior_bound": 8, "interior_info": 24}
 _BYTES_PER_LEAF = 600
 _LEAVES_PER_SECOND = 2500
 
@@ -121,7 +125,7 @@ def read_certificate(path: str | Path) -> dict[str, Any]:
                 info = by_name.get(f"{key}.npy")
                 if info is None:
                     continue
-                limit = LIMITS["header_bytes"] if key == "header" else \
+                limit = LIMITS["header_bytes"] if key.endswith("header") else \
                     _ENTRY_BYTES[key] * LIMITS["nodes"] + 4096
                 if info.file_size > limit:
                     nodes = info.file_size // _ENTRY_BYTES.get(key, 1)
@@ -228,6 +232,8 @@ class Statement:
     interior_point: tuple[tuple[float, ...], ...]
     #: statement "safe_set" only: {"level", "centroid", "centroid_margin", "alpha", "M"} (docs/certificate.md)
     safe_set: dict[str, Any] | None = None
+    #: the aggregate-bound certificate only (kind "aggregate"): {"links", "laplacian_floor", "gamma_max"}
+    aggregate: dict[str, Any] | None = None
 
     @property
     def scenario_name(self) -> str:
@@ -250,6 +256,11 @@ class Statement:
         r = self.region
         b = r.boundary_margin
         box = "" if r.box is None else f", every coordinate in [{r.box[0]:g}, {r.box[1]:g}]"
+        if self.aggregate is not None:
+            return (f"{STATEMENTS[self.kind]} (statement {self.kind}, the aggregate bound) for {self.k_text()} "
+                    f"(strictly above), where gamma_d > 0, on the region epsilon = {r.epsilon!r} (every pairwise, "
+                    f"obstacle and boundary distance) of scenario {one_line(self.scenario_name)!r} "
+                    f"(sha256 {self.scenario_hash})")
         if self.safe_set is not None:
             ss = self.safe_set
             return (f"{STATEMENTS[self.kind]} (statement safe_set) for {self.k_text()}: the set phi~ < "
@@ -272,6 +283,7 @@ class Statement:
                 "domain": {"lo": list(self.domain_lo), "hi": list(self.domain_hi)},
                 "interior_point": [list(p) for p in self.interior_point],
                 **({"safe_set": dict(self.safe_set)} if self.safe_set is not None else {}),
+                **({"aggregate": dict(self.aggregate)} if self.aggregate is not None else {}),
                 "text": self.describe()}
 
 
@@ -305,6 +317,8 @@ def validate_statement(header: dict[str, Any]) -> Statement:
         raise StatementError("header: not a JSON object")
     if header.get("format") != FORMAT:
         raise StatementError(f"header field 'format': expected {FORMAT!r}, got {str(header.get('format'))[:60]!r}")
+    if header.get("kind") == "aggregate":
+        return _aggregate_statement(header)
     kind = header.get("statement")
     if kind not in STATEMENTS:
         raise StatementError(f"header field 'statement': one of {', '.join(sorted(STATEMENTS))}, got "
@@ -390,6 +404,45 @@ def validate_statement(header: dict[str, Any]) -> Statement:
                              "nothing; refused")
     return Statement(kind, sc, sc.content_hash(), k_lo, k_hi, k_coord, coords, region, lo, hi, gmin,
                      tuple(tuple(float(x) for x in row) for row in point), safe)
+
+
+def _aggregate_statement(header: dict[str, Any]) -> Statement:
+    """The statement of an aggregate-bound certificate (docs/certificate.md, ``kind: "aggregate"``):
+    S > 0 for every k > K on the clearance region epsilon."""
+    from ..region import Region
+    from ..scenario import Scenario
+
+    raw_sc = header.get("scenario")
+    agents = raw_sc.get("agents") if isinstance(raw_sc, dict) else None
+    if isinstance(agents, list) and len(agents) > MAX_AGENTS:
+        raise StatementError(f"header field 'scenario': {len(agents)} agents; at most {MAX_AGENTS}")
+    try:
+        sc = Scenario.from_dict(raw_sc)
+    except (ValueError, TypeError) as exc:
+        raise StatementError(f"header field 'scenario': {str(exc)[:200]}") from None
+    if header.get("scenario_hash") != sc.content_hash():
+        raise StatementError("header field 'scenario_hash': does not match the scenario")
+    if header.get("statement") != "S":
+        raise StatementError(f"header field 'statement': 'S' for an aggregate-bound certificate, got "
+                             f"{str(header.get('statement'))[:60]!r}")
+    reg = header.get("region")
+    eps = _finite("region.epsilon", reg.get("epsilon") if isinstance(reg, dict) else None, 0.0, strict_lo=True)
+    if not eps < sc.R:
+        raise StatementError(f"header field 'region.epsilon': {eps!r} >= R = {sc.R!r}: empty region")
+    k = header.get("k")
+    if not isinstance(k, dict):
+        raise StatementError("header field 'k': expected {'lo': K, 'hi': null}")
+    k_lo = _finite("k.lo", k.get("lo"), K_RANGE[0], K_RANGE[1])
+    if k.get("hi") is not None:
+        raise StatementError("header field 'k.hi': null (every k above K) for an aggregate-bound certificate")
+    region = Region(epsilon=eps, boundary_clearance=eps)
+    point = interior_point(sc, region, 0.0)
+    if point is None:
+        raise StatementError(f"header field 'region': no configuration strictly inside the region was found "
+                             f"({region.describe(sc)}): it is empty or of measure zero; refused")
+    agg = {"laplacian_floor": header.get("laplacian_floor"), "gamma_max": header.get("gamma_max")}
+    return Statement("S", sc, sc.content_hash(), k_lo, None, None, "none", region, (), (), 0.0,
+                     tuple(tuple(float(x) for x in row) for row in point), None, agg)
 
 
 def _q(x: float) -> Fraction:
