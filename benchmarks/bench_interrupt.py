@@ -38,7 +38,7 @@ def main() -> None:
         for sig in (signal.SIGINT, signal.SIGTERM):
             with tempfile.TemporaryDirectory() as tmp:
                 before = resource.getrusage(resource.RUSAGE_CHILDREN)
-                p = subprocess.Popen([sys.executable, "-m", "navsym_cli", *argv, "--out", str(Path(tmp) / "o")],
+                p = subprocess.Popen([sys.executable, "-m", "navsym", *argv, "--out", str(Path(tmp) / "o")],
                                      cwd=tmp, env=dict(os.environ, PYTHONPATH=str(ROOT)),
                                      stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
                 time.sleep(delay)

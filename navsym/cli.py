@@ -150,6 +150,6 @@ def _dispatch_reported(args: argparse.Namespace) -> int:
 
 
 if __name__ == "__main__":  # pragma: no cover
-    from navsym_cli import main as _entry  # the console entry point (signals handled, a clean end)
+    from navsym._entry import main as _entry  # the console entry point (signals handled, a clean end)
 
     sys.exit(_entry())

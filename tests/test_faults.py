@@ -68,7 +68,7 @@ def _one_line(err: str) -> str:
 def _run(argv, **kw):
     """The CLI in a fresh process (signals, races and mounts need one)."""
     env = dict(os.environ, PYTHONPATH=str(ROOT))
-    return subprocess.run([sys.executable, "-m", "navsym_cli", *argv], capture_output=True, text=True,
+    return subprocess.run([sys.executable, "-m", "navsym", *argv], capture_output=True, text=True,
                           env=env, **kw)
 
 
@@ -225,7 +225,7 @@ def test_two_scenario_new_processes_exactly_one_wins(tmp_path):
     out = tmp_path / "r.toml"
     argv = ["scenario", "new", "ring", "--n", "2000", "--out", str(out)]
     env = dict(os.environ, PYTHONPATH=str(ROOT))
-    procs = [subprocess.Popen([sys.executable, "-m", "navsym_cli", *argv, "--seed", str(s)], env=env,
+    procs = [subprocess.Popen([sys.executable, "-m", "navsym", *argv, "--seed", str(s)], env=env,
                               stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True) for s in (1, 2)]
     res = [(p.wait(timeout=120), p.stderr.read()) for p in procs]
     codes = sorted(c for c, _ in res)
@@ -253,7 +253,7 @@ def run_on_small_disk(tmp_path: Path, argv: list[str], mode: str) -> tuple[int, 
         pytest.skip(why)
     mnt = tmp_path / "mnt"
     mnt.mkdir()
-    cmd = " ".join(shlex.quote(a) for a in [sys.executable, "-m", "navsym_cli", *argv])
+    cmd = " ".join(shlex.quote(a) for a in [sys.executable, "-m", "navsym", *argv])
     fill = "dd if=/dev/zero of=$M/fill bs=4k 2>/dev/null; " if mode == "full" else ""
     ro = "mount -o remount,ro $M; " if mode == "ro" else ""
     script = (f"M={shlex.quote(str(mnt))}; mount -t tmpfs -o size=256k tmpfs $M && mkdir $M/keep && {fill}{ro}"
@@ -565,7 +565,7 @@ def test_an_interrupt_a_solver_swallowed_is_raised_again_and_no_result_is_writte
 def test_simulate_stops_on_sigterm_with_exit_143_and_leaves_nothing(tmp_path):
     out = tmp_path / "sim"
     env = dict(os.environ, PYTHONPATH=str(ROOT))
-    p = subprocess.Popen([sys.executable, "-m", "navsym_cli", "simulate", "triangle", "--t-final", "1e5",
+    p = subprocess.Popen([sys.executable, "-m", "navsym", "simulate", "triangle", "--t-final", "1e5",
                           "--max-steps", "10000000", "--out", str(out)], env=env, stdout=subprocess.PIPE,
                          stderr=subprocess.PIPE, text=True, cwd=tmp_path)
     deadline = time.time() + 120

@@ -39,7 +39,7 @@ COMMANDS = {
 
 def _popen(argv, cwd):
     env = dict(os.environ, PYTHONPATH=str(ROOT))
-    return subprocess.Popen([sys.executable, "-m", "navsym_cli", *argv], cwd=cwd, env=env, text=True,
+    return subprocess.Popen([sys.executable, "-m", "navsym", *argv], cwd=cwd, env=env, text=True,
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE)
 
 
@@ -162,7 +162,7 @@ def test_a_certify_rerun_after_a_full_disk_is_not_refused(tmp_path):
     out = tmp_path / "mnt" / "o"
     rc, err, left = run_on_small_disk(tmp_path, ["certify", str(sc), "--out", str(out), *PAIR_CERTIFY], "full")
     assert rc == 1 and sorted(left) == ["fill", "keep"], (rc, err, left)
-    r = subprocess.run([sys.executable, "-m", "navsym_cli", "certify", str(sc), "--out", str(out), *PAIR_CERTIFY],
+    r = subprocess.run([sys.executable, "-m", "navsym", "certify", str(sc), "--out", str(out), *PAIR_CERTIFY],
                        capture_output=True, text=True, env=dict(os.environ, PYTHONPATH=str(ROOT)), timeout=300)
     assert r.returncode == 0, r.stderr
     assert sorted(os.listdir(out)) == ["certificate.npz", "certify.json"]

@@ -1,6 +1,7 @@
 """The ``navsym`` command's entry point: SIGINT / SIGTERM handled from the first instruction on.
 
-Importing navsym (numpy, scipy, CasADi) takes a few seconds; a Ctrl-C or SIGTERM in that time would
+``import navsym`` itself is cheap (its names are lazy), so this module can live in the package; the
+command's modules (numpy, scipy, CasADi) take a few seconds to import, and a Ctrl-C or SIGTERM in that time would
 otherwise print Python's traceback of the import (or end the process without a word).  This module
 imports nothing heavy: it installs handlers that end the process with one line and exit 130 / 143
 (nothing has begun, so nothing is written), then hands over to :func:`navsym.cli.main`, which

@@ -1,7 +1,0 @@
-"""``python -m navsym_cli``: the ``navsym`` command."""
-
-import sys
-
-from navsym_cli import main
-
-sys.exit(main())
