@@ -10,7 +10,7 @@ import pytest
 NOTEBOOKS = sorted((Path(__file__).resolve().parent.parent / "notebooks").glob("*.ipynb"))
 
 #: figures each notebook must show inline (PNG outputs), at least: one per figure its cells draw
-MIN_IMAGES = {"paper_audit.ipynb": 2, "paper_figures.ipynb": 7, "tutorial.ipynb": 4}
+MIN_IMAGES = {"paper_audit.ipynb": 2, "paper_figures.ipynb": 7, "tutorial.ipynb": 5}
 
 
 def test_every_notebook_has_an_image_count():
