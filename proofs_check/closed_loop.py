@@ -101,7 +101,7 @@ def _invariant_line_start(sc) -> np.ndarray | None:
     if sc.name not in ("triangle", "triangle_k1.2"):
         return None
     try:
-        from derivations import prop_iv3_family as fam
+        from navsym.derivations import prop_iv3_family as fam
 
         data = fam.scenario_data("triangle")
     except (ImportError, ValueError):
@@ -125,7 +125,7 @@ def _family_seeds(sc, k: float) -> list[np.ndarray]:
     try:
         import mpmath as mp
 
-        from derivations import prop_iv3_family as fam
+        from navsym.derivations import prop_iv3_family as fam
 
         data = fam.scenario_data(sc.name)
         with mp.workdps(30):
