@@ -100,7 +100,9 @@ def verdicts() -> tuple[Verdict, ...]:
     loose = float(ce["(s + 1) * printed (18)"]) / float(ce["(s + 1) * max |grad beta_it| (true max, s = 0)"])
     exceeds = bool(ce["|grad_i beta_i| exact"] > ce["max F = 8 (1 + d^4)/(3 sqrt(3) d) (>= true max)"])
     corr = {"product rule (19)": pr, "bar_beta_it in [0, 1] (eq02: each factor in [0, 1])":
-            all(v.status == "holds" for v in __import__(f"{__package__}.eq02_ranges", fromlist=["x"]).verdicts()[:1])}
+            # the range claim holds as corrected (lambda <= (1 + d^4)/d^4): each factor in [0, 1] either way
+            all(v.status in ("holds", "holds_with_correction")
+                for v in __import__(f"{__package__}.eq02_ranges", fromlist=["x"]).verdicts()[:1])}
     count_txt = ("|grad_i beta_i| <= (s + N) max |grad beta_it| (boundary, s obstacles, N - 1 agents), with the "
                  "per-term max of Lemma IV.2 (corrected); '=' is only '<='")
     return (

@@ -250,6 +250,8 @@ def montecarlo(
         Extra keyword arguments of :func:`navsym.simulate` (rtol, atol, ...).
     cache : str, optional
         The compiled-model cache directory the workers use (default: the model's own).
+    starts : array_like (runs, N, n), optional
+        The starts to run instead of random ones (e.g. drawn inside a certified safe set).
 
     Returns
     -------

@@ -124,7 +124,6 @@ def _family_seeds(sc, k: float) -> list[np.ndarray]:
         return []
     try:
         import mpmath as mp
-
         from navsym.derivations import prop_iv3_family as fam
 
         data = fam.scenario_data(sc.name)

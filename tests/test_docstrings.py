@@ -14,7 +14,8 @@ import pytest
 
 import navsym
 
-MODULES = sorted(m.name for m in pkgutil.walk_packages(navsym.__path__, "navsym."))
+# navsym.__main__ runs the command when imported (python -m navsym): it has no examples to run
+MODULES = sorted(m.name for m in pkgutil.walk_packages(navsym.__path__, "navsym.") if m.name != "navsym.__main__")
 #: modules whose examples take more than a few seconds (a search, a k search, a falsification)
 SLOW = {"navsym.check", "navsym.kbound", "navsym.falsify"}
 

@@ -425,9 +425,10 @@ def test_simulate_and_equilibria_with_a_certificate(tmp_path, capsys, small_cert
     assert main(["simulate", str(f), "--certificate", str(small_cert[1]), "--json"]) == 0
     rep = json.loads(capsys.readouterr().out)["safe_set"]
     assert rep["inside"] is True and rep["kind"] == "proof"
-    assert main(["equilibria", "triangle", "--certificate", str(small_cert[1]), "--starts", "10", "--no-basin",
-                 "--json", "--out", str(tmp_path / "eq")]) == 0
+    code = main(["equilibria", "triangle", "--certificate", str(small_cert[1]), "--starts", "10", "--no-basin",
+                 "--json", "--out", str(tmp_path / "eq")])
     d = json.loads(capsys.readouterr().out)
+    assert code == (1 if d["equilibria"] else 0)  # docs/exit_codes.md: 1 when non-formation equilibria are found
     assert len(d["safe_set"]) == len(d["equilibria"])
     assert all(r["phi_above_level"] or not r["inside"] for r in d["safe_set"])
     assert not any(r["inside"] for r in d["safe_set"])

@@ -35,8 +35,8 @@ all: $(BUILD)/loop
 # changed scenario never leaves stale code behind).
 GEN_FILES = navctrl.c navctrl.h navctrl_scenario.h
 $(BUILD)/navctrl.c: FORCE
-	mkdir -p $(BUILD)/.gen
-	$(NAVSYM) codegen $(SCENARIO) --out $(BUILD)/.gen --precision $(PRECISION) --force --json > $(BUILD)/.gen/summary.json
+	mkdir -p $(BUILD)
+	$(NAVSYM) codegen $(SCENARIO) --out $(BUILD)/.gen --precision $(PRECISION) --force --json > $(BUILD)/codegen.json
 	for f in $(GEN_FILES); do cmp -s $(BUILD)/.gen/$$f $(BUILD)/$$f || cp $(BUILD)/.gen/$$f $(BUILD)/$$f; done
 
 $(BUILD)/navctrl.h $(BUILD)/navctrl_scenario.h: $(BUILD)/navctrl.c

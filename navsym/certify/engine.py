@@ -277,6 +277,19 @@ def certify(
     witness_only : bool
         Stop after the witness search: ``refuted`` or ``undecided`` (no branch and bound; the
         whole domain is left).  ``find_k`` climbs the refuted end this way.
+    resume : path, optional
+        A checkpoint directory (navsym.certify.resume): the pending boxes and the tree are saved
+        there atomically while the run goes on and on an undecided stop; a later call with the same
+        problem and directory continues where it stopped (the same boxes in the same order).
+    checkpoint_every : float
+        Seconds between checkpoints (with ``resume``).
+    interior_rule : bool
+        In absolute coordinates, close boxes on which every agent is >= d from the wall and the
+        obstacles by an embedded relative certificate of the obstacle-free problem (rule 4,
+        docs/certificate.md).
+    subdivide : int, optional
+        Sub-intervals of the univariate chains whose derivative has no sign (default per
+        coordinates; the arb re-check must follow it, see docs/certificate.md).
 
     Returns
     -------

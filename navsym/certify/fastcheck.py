@@ -153,7 +153,8 @@ def generate_c(sc: Scenario, arb_header: str = "<arb.h>", prec: int = _ref.PRECI
         edges=[(int(i), int(j), [_hex(x) for x in c]) for i, j, c in sc.edges],
         obstacles=[[_hex(x) for x in p] for p in sc.obstacles],
         R=_hex(sc.R), d=_hex(sc.d), lam_default=int(lam_default),
-        lam_value=_hex(0.0 if lam_default else sc.lam_override))
+        lam_value=_hex(0.0 if lam_default else sc.lam_override),
+        rule3_extra_depth=int(_ref.RULE3_EXTRA_DEPTH))
 
 
 def _cc() -> str | None:
@@ -338,6 +339,11 @@ def _check_chunk(task: tuple) -> dict[str, Any]:
 # the re-check
 # ---------------------------------------------------------------------------------------------
 
+def _fields_of(r: Any) -> dict[str, Any]:
+    """A dataclass's fields, shallow (its Statement holds a frozen Scenario that asdict cannot copy)."""
+    return {f.name: getattr(r, f.name) for f in dataclasses.fields(r)}
+
+
 def _statement_of(path: Path) -> str | None:
     """The header's statement ("aggregate" for the aggregate-bound certificate, "S+interior" for a
     certificate with rule 4's embedded certificate), or None when the header cannot be read (the
@@ -433,7 +439,7 @@ def recheck_certificate(path: str | Path, executor: Any = None,
     statement = _statement_of(p)
     if statement not in (None, "S", "P"):  # safe_set, aggregate, rule 4's embedded proof: the reference
         r = _ref.recheck_certificate(p, executor=executor, max_subdivision=max_subdivision)
-        return FastRecheckResult(**dataclasses.asdict(r), engine="arb", workers=workers,
+        return FastRecheckResult(**_fields_of(r), engine="arb", workers=workers,
                                  fallback_reason=f"statement {statement!r} is re-checked by the python-flint "
                                                  "reference (the fast engine covers S and P with rules 0-3)")
     reason = available()
@@ -449,7 +455,7 @@ def recheck_certificate(path: str | Path, executor: Any = None,
             print(f"navsym: note: the fast re-check is unavailable ({reason}); using the python-flint "
                   "re-check", file=sys.stderr)
         r = _ref.recheck_certificate(p, executor=executor, max_subdivision=max_subdivision)
-        return FastRecheckResult(**dataclasses.asdict(r), engine="arb", workers=workers, fallback_reason=reason)
+        return FastRecheckResult(**_fields_of(r), engine="arb", workers=workers, fallback_reason=reason)
 
     def reject(msg: str, leaves: int = 0) -> FastRecheckResult:
         return FastRecheckResult(False, leaves, [msg], time.perf_counter() - t0, 1,

@@ -134,7 +134,7 @@ def graph_constants(sc: Scenario) -> GraphConstants:
 
     >>> from navsym import load_scenario
     >>> gc = graph_constants(load_scenario("triangle"))
-    >>> gc.R[(1, 2)], float(gc.g[(1, 2)])
+    >>> gc.R[(1, 2)], round(float(gc.g[(1, 2)]), 12)   # |p_2 - p_3|^2 / R_23 = 0.16 / 2
     (Fraction(2, 1), 0.08)
     """
     N = sc.n_agents

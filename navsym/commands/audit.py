@@ -255,7 +255,7 @@ def convergence_verdict(results: list, prove: bool = True, montecarlo: dict | No
                    + ("None found is stable (each has an eigenvalue with positive real part), so the evidence refutes "
                       "convergence from every start but is consistent with almost global convergence (not a proof)"
                       if n else "none was found (evidence, not a proof that there are none)"))
-        refutes = [Check("non-formation equilibria found (navsym equilibria)", True, "evidence")] if n else None
+        refutes = [Check("non-formation equilibria found (navsym equilibria)", True, "evidence")] if n else []
         cex = None
     if safe_sets:
         below = [(r["scenario"], e["phi"]) for r in rows for e in r["equilibria"]
@@ -270,7 +270,7 @@ def convergence_verdict(results: list, prove: bool = True, montecarlo: dict | No
         paper=("if the inner products are positive, phi decreases monotonically, 'implying that the system will "
                "eventually reach its desired configuration' (proof of Prop. IV.3); the abstract claims almost global "
                "convergence"),
-        correct=correct, refutes=refutes, counterexample=cex,
+        correct=correct, refutes=refutes or None, counterexample=cex,
         holds=None if refutes else [Check("no non-formation equilibrium found (not a proof)", True, "evidence")],
         explanation=(f"navsym.find_equilibria (Levenberg-Marquardt with the AD Jacobian from {EQUILIBRIA_STARTS} "
                      "random starts and the ends of stalled runs, Newton refinement, eigenvalues of du/dq) on every "

@@ -136,16 +136,17 @@ def run(args: argparse.Namespace) -> int:
         _common.print_json(data)
     else:
         out_c = _common.console()
-        out_c.print(literal(sc.name, style="bold") + literal(f": region {region.describe(sc)}"))
-        out_c.print(line, markup=False)
+        out_c.print(literal(sc.name, style="bold") + literal(f": region {region.describe(sc)}"), soft_wrap=True)
+        out_c.print(line, markup=False, soft_wrap=True)
         if data.get("witness"):
             w = data["witness"]
             out_c.print("witness configuration: " + " ".join(
-                "(" + ", ".join(f"{x:.17g}" for x in row) + ")" for row in w["configuration"]), markup=False)
+                "(" + ", ".join(f"{x:.17g}" for x in row) + ")" for row in w["configuration"]),
+                markup=False, soft_wrap=True)
         if data.get("certificate"):
             out_c.print(f"certificate: {one_line(data['certificate'], 0)} (re-check: navsym certify --recheck "
-                        f"{one_line(data['certificate'], 0)})", markup=False)
-        out_c.print(f"wrote {one_line(out_dir / 'certify.json', 0)}", markup=False)
+                        f"{one_line(data['certificate'], 0)})", markup=False, soft_wrap=True)
+        out_c.print(f"wrote {one_line(out_dir / 'certify.json', 0)}", markup=False, soft_wrap=True)
     return EXIT[verdict]
 
 
@@ -210,7 +211,7 @@ def recheck(args: argparse.Namespace) -> int:
     try:
         if args.recheck_engine == "fast":
             from ..certify import fastcheck
-            res = fastcheck.recheck_certificate(path, executor=executor)
+            res: arb.RecheckResult = fastcheck.recheck_certificate(path, executor=executor)
         else:
             res = arb.recheck_certificate(path, executor=executor)
     except (ValueError, KeyError, OSError) as exc:

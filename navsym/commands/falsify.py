@@ -46,7 +46,7 @@ def write_run(tr, out_dir: Path, stem: str, animate: bool, closest: dict | None 
             continue
         ax = plot.plot_clearances(tr, closest=closest) if name == "clearances" else getattr(plot, f"plot_{name}")(tr)
         plot.save_figure(ax.figure, out_dir / f"{stem}_{name}")
-        plt.close(ax.figure)
+        plt.close(ax.figure)  # type: ignore[arg-type]  # an Axes' figure is a Figure here
     if animate:
         if tr.scenario.dim == 2:
             plot.animate(tr, out_dir / f"{stem}_animation.gif")
