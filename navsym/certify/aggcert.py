@@ -95,7 +95,9 @@ def write_aggregate_certificate(scenario: Scenario, region_or_epsilon: Any, path
     p = Path(path)
     p.parent.mkdir(parents=True, exist_ok=True)
     tmp = p.with_name(p.name + ".tmp.npz")
-    np.savez_compressed(tmp, header=np.array(json.dumps(header, allow_nan=False)), links=arr)
+    from .statement import seal
+
+    np.savez_compressed(tmp, header=np.array(json.dumps(seal(header, {"links": arr}), allow_nan=False)), links=arr)
     tmp.replace(p)
     return {"k": b.k, "certificate": str(p), "links": len(links)}
 

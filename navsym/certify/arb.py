@@ -1267,7 +1267,17 @@ def recheck_certificate(path: str | Path, executor: Any = None,
     p = Path(path)
     # untrusted file: limits before reading, only the format's members (navsym.certify.statement)
     arrays = _statement.read_certificate(p)
-    return _recheck_arrays(arrays, p, executor, max_subdivision, batch_size, t0)
+    res = _recheck_arrays(arrays, p, executor, max_subdivision, batch_size, t0)
+    return _with_payload_check(res, arrays)
+
+
+def _with_payload_check(res: RecheckResult, arrays: dict[str, np.ndarray]) -> RecheckResult:
+    """The re-check's result with the payload hash verified (navsym.certify.statement.payload_problem):
+    a mismatch is one more failure, whatever the leaves said."""
+    msg = _statement.payload_problem(arrays)
+    if msg is None:
+        return res
+    return dataclasses.replace(res, ok=False, failures=[*res.failures, msg], n_failures=res.n_failures + 1)
 
 
 def _recheck_arrays(arrays: dict[str, np.ndarray], p: Path, executor: Any, max_subdivision: int,

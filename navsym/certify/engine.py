@@ -630,9 +630,12 @@ def write_certificate(path: Path, header: dict, split: np.ndarray, rule: np.ndar
     """Write the npz of docs/certificate.md (written to a temporary name, then renamed)."""
     path.parent.mkdir(parents=True, exist_ok=True)
     tmp = path.with_name(path.name + ".tmp.npz")
-    np.savez_compressed(tmp, header=np.array(json.dumps(header, allow_nan=False)), split=split.astype(np.int16),
-                        rule=rule.astype(np.int8), bound=bound.astype(np.float64), info=info.astype(np.int32),
-                        **(extra or {}))
+    from .statement import seal
+
+    arrays = {"split": split.astype(np.int16), "rule": rule.astype(np.int8), "bound": bound.astype(np.float64),
+              "info": info.astype(np.int32), **(extra or {})}
+    sealed = seal(header, arrays)  # payload_sha256: the re-check detects any later change of the file
+    np.savez_compressed(tmp, header=np.array(json.dumps(sealed, allow_nan=False)), **arrays)
     tmp.replace(path)
 
 

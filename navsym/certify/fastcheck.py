@@ -504,7 +504,10 @@ def recheck_certificate(path: str | Path, executor: Any = None,
             failures.append(f"leaf {int(r)} (rule {int(rule[r])}): rejected by the fast evaluator "
                             f"(not re-worded by the reference: more than {MAX_CONFIRM} rejected leaves)")
     counts = {int(a): int(c) for a, c in zip(*np.unique(rule, return_counts=True))}
-    return FastRecheckResult(n_fail == 0, L, failures, time.perf_counter() - t0, n_fail, counts, subdivided,
-                             evaluations, max_subdivision, str(p), engine="fast", prepass=prepass,
-                             deferred=int(len(deferred)),
-                             disputed=disputed, workers=workers)
+    res = FastRecheckResult(n_fail == 0, L, failures, time.perf_counter() - t0, n_fail, counts, subdivided,
+                            evaluations, max_subdivision, str(p), engine="fast", prepass=prepass,
+                            deferred=int(len(deferred)),
+                            disputed=disputed, workers=workers)
+    from . import statement as _statement
+
+    return _ref._with_payload_check(res, _statement.read_certificate(p))  # the payload hash, as the reference

@@ -12,13 +12,21 @@ The file ``DIR/state.npz`` is written to a temporary name and renamed (atomic on
 interruption during a save leaves the previous checkpoint intact.  Its ``meta`` names the problem
 (the :class:`~navsym.certify.problem.Spec` key, the k range, the domain); a checkpoint of another
 problem is refused with a clear error, never silently continued.
+
+A checkpoint read back is untrusted input (it may be damaged or edited): a regular file only, at
+most :data:`MAX_STATE_BYTES`, only its known members, each within its declared size, no pickles,
+the ``meta`` JSON bounded (:func:`navsym.certify.statement.parse_header`), every array's dtype and
+shape checked against the others, and the ``payload_sha256`` of the arrays and ``meta`` verified:
+any mismatch is one line naming the file, never a resumed run on altered boxes.
 """
 
 from __future__ import annotations
 
 import json
 import os
+import stat
 import time
+import zipfile
 from pathlib import Path
 from typing import Any
 
@@ -30,6 +38,73 @@ __all__ = ["Checkpoint", "STATE_FILE"]
 
 STATE_FILE = "state.npz"
 STATE_FORMAT = "navsym.certify-state/1"
+#: Largest checkpoint read back (bytes, on disk and decompressed): about 40 M pending boxes in 8-D.
+MAX_STATE_BYTES = 8 << 30
+_BLOCK_KEYS = tuple(f"{p}_{s}" for p in ("stack", "stuck") for s in ("len", "lo", "hi", "ids", "plb"))
+_TREE_KEYS = ("node_of", "split_of", "child_of", "leaf_ids", "leaf_rule", "leaf_bound", "leaf_info")
+_MEMBERS = frozenset(_BLOCK_KEYS + _TREE_KEYS + ("meta",))
+
+
+def _bad(path: Path, why: str) -> ParameterError:
+    return ParameterError(f"argument --resume: {str(path)!r} is not a usable checkpoint: {why}")
+
+
+def _read_state(path: Path) -> dict[str, np.ndarray]:
+    """The members of a checkpoint file, read as untrusted input (see the module docstring)."""
+    try:
+        st = os.stat(path)
+    except OSError as exc:
+        raise _bad(path, exc.strerror or str(exc)) from None
+    if not stat.S_ISREG(st.st_mode):
+        raise _bad(path, "not a regular file")
+    if st.st_size > MAX_STATE_BYTES:
+        raise _bad(path, f"{st.st_size} bytes, above the limit of {MAX_STATE_BYTES}")
+    out: dict[str, np.ndarray] = {}
+    try:
+        with open(path, "rb") as f, zipfile.ZipFile(f) as zf:
+            infos = zf.infolist()
+            if len(infos) > len(_MEMBERS) or sum(i.file_size for i in infos) > MAX_STATE_BYTES:
+                raise _bad(path, f"{len(infos)} members declaring {sum(i.file_size for i in infos)} bytes")
+            for info in infos:
+                name = info.filename[:-4] if info.filename.endswith(".npy") else None
+                if name not in _MEMBERS:
+                    raise _bad(path, f"unknown member {info.filename[:60]!r}")
+                with zf.open(info) as m:
+                    out[name] = np.lib.format.read_array(m, allow_pickle=False)
+    except ParameterError:
+        raise
+    except Exception as exc:  # untrusted bytes: BadZipFile, zlib.error, EOFError, ValueError, ...
+        raise _bad(path, f"{type(exc).__name__}: {str(exc)[:200]}") from None
+    missing = sorted(_MEMBERS - set(out))
+    if missing:
+        raise _bad(path, f"missing member(s) {', '.join(missing[:4])}")
+    return out
+
+
+def _check_shapes(path: Path, a: dict[str, np.ndarray], D: int) -> None:
+    """Every array's dtype and shape agree with the others (a bounded, linear check)."""
+    for prefix in ("stack", "stuck"):
+        n = a[prefix + "_len"]
+        if n.ndim != 1 or n.dtype.kind not in "iu" or (n.size and int(n.min()) < 0):
+            raise _bad(path, f"{prefix}_len: expected non-negative integers")
+        m = int(n.sum())
+        for key, tail, kinds in (("lo", (D,), "f"), ("hi", (D,), "f"), ("ids", (), "iu"), ("plb", (), "f")):
+            x = a[f"{prefix}_{key}"]
+            if x.shape != (m, *tail) or x.dtype.kind not in kinds:
+                raise _bad(path, f"{prefix}_{key}: shape {x.shape} / dtype {x.dtype}, expected {(m, *tail)}")
+        lo, hi = a[prefix + "_lo"], a[prefix + "_hi"]
+        if m and not (np.all(np.isfinite(lo)) and np.all(np.isfinite(hi)) and np.all(lo <= hi)):
+            raise _bad(path, f"{prefix}: boxes with non-finite or crossed bounds")
+    L = a["leaf_ids"].shape
+    for key, tail, kinds in (("leaf_rule", (), "iu"), ("leaf_bound", (), "f"), ("leaf_info", (3,), "iu")):
+        x = a[key]
+        if x.shape != (*L, *tail) or x.dtype.kind not in kinds:
+            raise _bad(path, f"{key}: shape {x.shape} / dtype {x.dtype}, expected {(*L, *tail)}")
+    for key in ("node_of", "split_of", "child_of", "leaf_ids"):
+        if a[key].ndim != 1 or a[key].dtype.kind not in "iu":
+            raise _bad(path, f"{key}: expected a 1-d integer array")
+    if a["node_of"].shape != a["split_of"].shape or a["node_of"].shape != a["child_of"].shape:
+        raise _bad(path, "node_of / split_of / child_of: different lengths")
 
 
 def _cat(blocks: list, col: int, shape_tail: tuple, dtype) -> np.ndarray:
@@ -58,15 +133,20 @@ class Checkpoint:
     def load(self) -> dict[str, Any] | None:
         """The saved state, or None when there is none (a fresh run).  A state of another problem
         or a damaged file is a ParameterError naming the file."""
-        if not self.path.exists():
+        if not os.path.lexists(self.path):
             return None
+        from .statement import StatementError, parse_header, payload_digest
+
+        a = _read_state(self.path)
         try:
-            with np.load(self.path, allow_pickle=False) as z:
-                a = {k: z[k] for k in z.files}
-            meta = json.loads(str(a["meta"][()]))
-        except (OSError, ValueError, KeyError) as exc:
-            raise ParameterError(f"argument --resume: {str(self.path)!r} is not a readable checkpoint "
-                                 f"({exc})") from None
+            meta = parse_header(a["meta"])
+        except StatementError as exc:
+            raise _bad(self.path, f"meta: {exc}") from None
+        if not isinstance(meta, dict):
+            raise _bad(self.path, "meta: not a JSON object")
+        body = {k: v for k, v in a.items() if k != "meta"}
+        if meta.get("payload_sha256") != payload_digest(meta, body):
+            raise _bad(self.path, "its content does not match its payload_sha256 (damaged or edited)")
         if meta.get("format") != STATE_FORMAT:
             raise ParameterError(f"argument --resume: {str(self.path)!r}: format {meta.get('format')!r}, "
                                  f"expected {STATE_FORMAT!r}")
@@ -75,6 +155,17 @@ class Checkpoint:
                           if meta.get("problem", {}).get(k) != self.problem.get(k))
             raise ParameterError(f"argument --resume: {str(self.path)!r} is the checkpoint of another problem "
                                  f"(differs in {', '.join(diff) or 'its fields'}); use another directory")
+
+        dom = self.problem.get("domain")
+        D = len(dom[0]) if isinstance(dom, list) and dom and isinstance(dom[0], list) else a["stack_lo"].shape[-1]
+        _check_shapes(self.path, a, int(D))
+        try:
+            counters = (int(meta["next_id"]), int(meta["boxes"]), float(meta["decided"]), float(meta["best_upper"]),
+                        float(meta["seconds"]))
+        except (KeyError, TypeError, ValueError) as exc:
+            raise _bad(self.path, f"meta: a counter is missing or not a number ({exc})") from None
+        if counters[0] < 0 or counters[1] < 0 or not 0.0 <= counters[2] <= 1.0 + 1e-9:
+            raise _bad(self.path, "meta: counters out of range")
 
         def blocks(prefix: str) -> list[tuple]:
             n = a[prefix + "_len"]
@@ -129,7 +220,9 @@ class Checkpoint:
                 "rule_counts": state["rule_counts"], "seconds": float(state["seconds"]),
                 "sessions": int(state.get("sessions", 1)), "history": state.get("history", []),
                 "saved": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime())}
-        arrays["meta"] = np.array(json.dumps(meta, allow_nan=False))
+        from .statement import seal
+
+        arrays["meta"] = np.array(json.dumps(seal(meta, arrays), allow_nan=False))
         tmp = self.path.with_name(self.path.name + f".tmp{os.getpid()}.npz")
         np.savez(tmp, **arrays)
         os.replace(tmp, self.path)

@@ -31,6 +31,7 @@ navsym.certify.statement.StatementError: header: JSON nested deeper than 32 leve
 from __future__ import annotations
 
 import dataclasses
+import hashlib
 import json
 import math
 import os
@@ -148,6 +149,46 @@ def read_certificate(path: str | Path) -> dict[str, Any]:
         raise StatementError(f"certificate {shown}: {n} tree nodes need ~{n / 2 * _BYTES_PER_LEAF / 2**30:.3g} GiB "
                              f"to re-check; at most {LIMITS['nodes']}")
     return out
+
+
+def payload_digest(header: dict[str, Any], arrays: dict[str, Any]) -> str:
+    """SHA-256 of a certificate's content: its header (canonical JSON, without ``payload_sha256``)
+    and every array but the header (name, dtype, shape and bytes, in name order).  The writer
+    stores it in the header as ``payload_sha256``; every re-check recomputes it (docs/certificate.md):
+    a file changed after it was written (a flipped bit that still decompresses, an edited array or
+    header field) is reported, whatever its leaves say."""
+    h = {k: v for k, v in header.items() if k != "payload_sha256"}
+    m = hashlib.sha256(json.dumps(h, sort_keys=True, allow_nan=False).encode())
+    for name in sorted(arrays):
+        if name == "header":
+            continue
+        a = np.ascontiguousarray(arrays[name])
+        m.update(f"{name}|{a.dtype.str}|{a.shape}|".encode())
+        m.update(a.tobytes())
+    return m.hexdigest()
+
+
+def seal(header: dict[str, Any], arrays: dict[str, Any]) -> dict[str, Any]:
+    """``header`` with its ``payload_sha256`` (computed on the header as it will be read back)."""
+    h = json.loads(json.dumps(header, allow_nan=False))
+    h["payload_sha256"] = payload_digest(h, arrays)
+    return h
+
+
+def payload_problem(arrays: dict[str, Any]) -> str | None:
+    """None when the stored ``payload_sha256`` matches the content, else one line saying why not
+    (a certificate without the field is reported as unsealed: its content cannot be checked)."""
+    try:
+        h = parse_header(arrays["header"])
+    except (StatementError, KeyError):
+        return None  # the header's own checks report it
+    want = h.get("payload_sha256")
+    if want is None:
+        return "payload: no payload_sha256 in the header (an unsealed certificate: its content is not verified)"
+    if not isinstance(want, str) or want != payload_digest(h, arrays):
+        return ("payload: the content does not match the header's payload_sha256 (the file was changed after "
+                "it was written)")
+    return None
 
 
 def _depth_ok(text: str, limit: int) -> bool:
