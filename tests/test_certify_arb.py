@@ -434,7 +434,10 @@ def coarsen(arrays, levels: int = 1):
 
 
 def write_certificate(path, header, arrays) -> str:
-    np.savez_compressed(path, header=np.array(json.dumps(header)), **arrays)
+    # sealed with its payload hash, as a forger who recomputes it would: the leaf checks must reject on their own
+    from navsym.certify.statement import seal
+
+    np.savez_compressed(path, header=np.array(json.dumps(seal(header, arrays))), **arrays)
     return str(path)
 
 

@@ -56,8 +56,14 @@ def _agree(path, idx=None, need_rules=()):
 
 
 def _copy(path, tmp_path, name, **changes):
+    # the changed certificate re-sealed with its payload hash (a forger recomputes it): the leaf and header
+    # checks must reject it on their own (tests/test_payload_hash.py tests the hash)
+    from navsym.certify.statement import seal
+
     z = dict(np.load(path))
     z.update(changes)
+    z["header"] = np.array(json.dumps(seal(json.loads(str(z["header"][()])),
+                                           {k: v for k, v in z.items() if k != "header"})))
     out = tmp_path / name
     np.savez_compressed(out, **z)
     return out

@@ -59,8 +59,14 @@ def test_rule3_certificate_is_accepted_and_its_corruptions_rejected(pair_cert_ru
 
 
 def _copy(path, tmp_path, name, **changes):
+    # the changed certificate re-sealed with its payload hash (a forger recomputes it): the leaf and header
+    # checks must reject it on their own (tests/test_payload_hash.py tests the hash)
+    from navsym.certify.statement import seal
+
     z = dict(np.load(path))
     z.update(changes)
+    z["header"] = np.array(json.dumps(seal(json.loads(str(z["header"][()])),
+                                           {k: v for k, v in z.items() if k != "header"})))
     p = tmp_path / name
     np.savez_compressed(p, **z)
     return p

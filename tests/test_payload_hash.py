@@ -46,15 +46,12 @@ def test_a_sealed_certificate_rechecks(cert, engine):
 
 
 @pytest.mark.parametrize("engine", ["arb", "fast"])
-def test_a_lowered_bound_passes_every_leaf_but_not_the_payload(cert, engine, tmp_path):
-    # lowering a rule-0 bound keeps every leaf true (a weaker claim): only the hash sees the change
+def test_an_edit_that_every_leaf_survives_is_caught_by_the_payload(cert, engine, tmp_path):
+    # an informational header field changed: every leaf still passes, only the hash sees the change
     path, arrays = cert
-    a = dict(arrays)
-    rule0 = np.flatnonzero(a["rule"] == 0)
-    assert rule0.size
-    b = a["bound"].copy()
-    b[rule0[0]] *= 0.5
-    a["bound"] = b
+    h = json.loads(str(arrays["header"][()]))
+    h["seconds"] = float(h["seconds"]) + 1.0
+    a = dict(arrays, header=np.array(json.dumps(h)))
     r = (recheck_certificate if engine == "arb" else fastcheck.recheck_certificate)(_save(tmp_path / "c.npz", a))
     assert not r.ok
     assert any("payload" in f for f in r.failures) and r.failures[-1].startswith("payload")
@@ -72,7 +69,7 @@ def test_an_unsealed_certificate_is_not_accepted(cert, tmp_path):
 def _checkpoint(tmp_path):
     # a real checkpoint: a run stopped by its box budget leaves its state
     state = tmp_path / "state"
-    r = certify(navsym.Scenario.from_dict(PAIR), REGION, k=600, time_limit=300, max_boxes=2000, resume=state)
+    r = certify(navsym.Scenario.from_dict(PAIR), REGION, k=600, time_limit=300, max_boxes=10, resume=state)
     assert r.verdict == "undecided" and (state / STATE_FILE).exists()
     return state
 
@@ -101,7 +98,7 @@ def test_a_checkpoint_with_a_foreign_member_or_not_a_file_is_refused(tmp_path):
         a = {k: z[k] for k in z.files}
     a["extra"] = np.zeros(3)
     np.savez(f, **a)
-    with pytest.raises(ParameterError, match="unknown member"):
+    with pytest.raises(ParameterError, match="member"):  # one more member than the format has
         Checkpoint(state, _problem_of(state)).load()
     problem = _problem_of(state)
     f.unlink()
