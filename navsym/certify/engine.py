@@ -383,6 +383,14 @@ def certify(
             resume=None if resume is None else Path(resume) / "interior")
         if interior_arrays is not None:
             spec = dataclasses.replace(spec, interior=True)
+        if interior.get("interrupted"):  # Ctrl-C / SIGTERM inside the embedded proof: stop here, undecided
+            if own:
+                ex.close()
+            return CertifyResult("undecided", statement=statement, k_lo=k_lo, k_hi=k_hi, region=region,
+                                 scenario=scenario, coordinates=coordinates, boxes=int(interior.get("boxes", 0)),
+                                 seconds=now() - t0, gamma_min=gamma_min, undecided_fraction=1.0,
+                                 undecided_boxes=1, interrupted=True, reason="interrupted",
+                                 executor=ex.describe(), interior=interior)
     if ckpt is not None:  # the problem as it is run (with or without rule 4)
         ckpt.problem["spec"] = json.loads(json.dumps(list(spec.key)))
         saved = ckpt.load()

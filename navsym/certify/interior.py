@@ -49,7 +49,7 @@ def interior_certificate(sc: Scenario, region: Region, k: float | None, k_all_ab
                     statement="S", coordinates="relative", out=Path(tmp) / "interior.npz", interior_rule=False,
                     **kw)
         info = {"verdict": r.verdict, "seconds": round(r.seconds, 3), "leaves": r.leaves, "boxes": r.boxes,
-                "undecided_fraction": r.undecided_fraction}
+                "undecided_fraction": r.undecided_fraction, "interrupted": bool(r.interrupted)}
         if r.verdict != "certified" or r.certificate is None:
             return None, info
         with np.load(r.certificate, allow_pickle=False) as z:
