@@ -17,6 +17,7 @@ nav:
   - Tutorial: tutorial.ipynb
   - Scenario files: scenario.md
   - Command line: cli.md
+  - Exit codes: exit_codes.md
   - API reference:
       - Overview: api/index.md
       - Scenarios and models: api/models.md
