@@ -76,6 +76,13 @@ def test_audit_rows_cite_the_certified_safe_set():
     sc = navsym.load_scenario("diamond")
     ss = safe_set_summary(sc, level=0.004, time_limit=60)  # a level the certifier proves in a second
     assert ss["verdict"] == "certified" and ss["level"] == pytest.approx(0.004)
+    # and at the proved aggregate k of the scenario (certified there too, the same level)
+    from navsym.bounds import aggregate_k_bound
+    from navsym.region import default_region
+
+    k_proved = float(aggregate_k_bound(sc, default_region(sc)).k)
+    ss["at_proved_k"] = safe_set_summary(sc, k=k_proved, level=0.004, time_limit=60)
+    assert ss["at_proved_k"]["verdict"] == "certified"
     cl = {"findings": [{"scenario": "diamond", "k": 2.0, "falsified": False, "runs": 10, "start": [],
                         "contact": {"verdict": "clear", "distance": 0.1, "label": "agents 1 and 2", "time": 1.0},
                         "montecarlo": {"runs": 10, "converged": 9, "contact": 0, "stalled": 1, "left_workspace": 0,
@@ -88,6 +95,7 @@ def test_audit_rows_cite_the_certified_safe_set():
         A.equilibria_results = lambda names: [_result(["saddle", "stable"])]  # phi 0.1 and 1.1: above 0.004
         col, conv = A.closed_loop_records(cl)
         assert "phi < 0.004" in col["correct"] and "proof, navsym certify --safe-set" in col["correct"]
+        assert f"at the proved k = {k_proved:.6g} (aggregate bound)" in col["correct"]
         assert "Proved convergence: diamond k = 2" in conv["correct"]
         assert "above its scenario's certified level" in conv["correct"]
         # an equilibrium below the level is reported as such, never hidden

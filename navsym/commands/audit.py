@@ -86,7 +86,19 @@ def safe_set_finding(scenario) -> dict | None:
         s = safe_set_summary(scenario, time_limit=AUDIT_SAFE_SET_TIME)
     except NavsymError:
         return None
-    return s if s.get("verdict") == "certified" else None
+    if s.get("verdict") != "certified":
+        return None
+    # and at the proved k: the aggregate bound on the scenario's default region (a certificate, kbound)
+    from ..bounds import aggregate_k_bound
+    from ..region import default_region
+
+    try:
+        k_proved = float(aggregate_k_bound(scenario, default_region(scenario)).k)
+        at = safe_set_summary(scenario, k=k_proved, time_limit=AUDIT_SAFE_SET_TIME)
+        s["at_proved_k"] = at if at.get("verdict") == "certified" else {"k": k_proved, "verdict": at.get("verdict")}
+    except (NavsymError, ValueError, OverflowError):
+        s["at_proved_k"] = None
+    return s
 
 
 def safe_set_text(name: str, s: dict) -> str:
@@ -94,7 +106,9 @@ def safe_set_text(name: str, s: dict) -> str:
     return (f"{name} k = {s['k']:g}: every run starting with phi < {s['level']:.4g} and its centroid within the "
             f"certified disc reaches the formation with no agent-agent, agent-obstacle or agent-boundary contact "
             f"(proof, navsym certify --safe-set; contact ceiling min g_ij / e = {s['level_max']:.4g}); the "
-            f"scenario's own start is {'inside' if s['start_covered'] else 'not inside'} it")
+            f"scenario's own start is {'inside' if s['start_covered'] else 'not inside'} it"
+            + (f"; at the proved k = {s['at_proved_k']['k']:.6g} (aggregate bound) the certified level is "
+               f"{s['at_proved_k']['level']:.4g}" if (s.get("at_proved_k") or {}).get("level") is not None else ""))
 
 
 def collision_findings(names: list[str]) -> list[dict]:
