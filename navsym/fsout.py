@@ -136,25 +136,38 @@ def _unlock(fd: int | None) -> None:
         os.close(fd)
 
 
-def _clean_stale(parent: Path, name: str) -> None:
-    """Remove staging/trash siblings of ``name`` left by killed runs (unlocked and older than a minute)."""
+def _stale_entries(parent: Path, name: str, is_kind) -> list[str]:
+    """Paths of the staging/temporary siblings of ``name`` (``.NAME`` + the staging tag) whose lstat
+    mode satisfies ``is_kind`` and that are older than a minute: candidates left by killed runs
+    (each caller still takes the entry's lock before removing it, so a live run keeps its own)."""
     prefix = f".{name}{_STAGING_TAG}"
     try:
         entries = [e for e in os.scandir(parent) if e.name.startswith(prefix)]
     except OSError:
-        return
+        return []
     now = time.time()
+    out = []
     for e in entries:
         try:
-            if not e.is_dir(follow_symlinks=False) or now - e.stat(follow_symlinks=False).st_mtime < _STALE_SECONDS:
-                continue
-            fd = _lock(Path(e.path))
+            st = e.stat(follow_symlinks=False)
+        except OSError:
+            continue
+        if is_kind(st.st_mode) and now - st.st_mtime >= _STALE_SECONDS:
+            out.append(e.path)
+    return out
+
+
+def _clean_stale(parent: Path, name: str) -> None:
+    """Remove staging/trash siblings of ``name`` left by killed runs (unlocked and older than a minute)."""
+    for path in _stale_entries(parent, name, stat.S_ISDIR):
+        try:
+            fd = _lock(Path(path))
         except OSError:
             continue
         if fd is None:  # a live run is using it
             continue
         try:
-            shutil.rmtree(e.path, ignore_errors=True)
+            shutil.rmtree(path, ignore_errors=True)
         finally:
             _unlock(fd)
 
@@ -434,24 +447,15 @@ def output_file(path: str | Path, force: bool = False, flag: str = "--out",
 
 def _clean_stale_files(parent: Path, name: str) -> None:
     """Remove temporary files of :func:`output_file` left by killed runs (unlocked, older than a minute)."""
-    prefix = f".{name}{_STAGING_TAG}"
-    try:
-        entries = [e for e in os.scandir(parent) if e.name.startswith(prefix)]
-    except OSError:
-        return
-    now = time.time()
-    for e in entries:
+    for path in _stale_entries(parent, name, stat.S_ISREG):
         try:
-            st = e.stat(follow_symlinks=False)
-            if not stat.S_ISREG(st.st_mode) or now - st.st_mtime < _STALE_SECONDS:
-                continue
-            fd = os.open(e.path, os.O_RDONLY | getattr(os, "O_NOFOLLOW", 0) | getattr(os, "O_NONBLOCK", 0))
+            fd = os.open(path, os.O_RDONLY | getattr(os, "O_NOFOLLOW", 0) | getattr(os, "O_NONBLOCK", 0))
         except OSError:
             continue
         try:
             if fcntl is not None:
                 fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)  # raises if a live run holds it
-            os.unlink(e.path)
+            os.unlink(path)
         except OSError:
             pass
         finally:
