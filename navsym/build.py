@@ -27,6 +27,7 @@ NAVSYM_CFLAGS    : replaces the default optimisation flags (``-O1``: for CasADi'
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
 import functools
 import hashlib
@@ -283,26 +284,38 @@ def compile_library(
         log.warning("navsym: warning: model cache entry %s does not match its key or hash (corrupted or "
                     "replaced); rebuilding it", entry)
         _discard(entry)
+    with staged_entry(root) as work:
+        _compile(source, work, cc, flags)
+        install_entry(work, entry, {"key": key, "cc": _compiler_id(cc), "flags": flags, "casadi": ca.__version__,
+                                    "lib_sha256": _sha256_file(work / _LIB)}, source)
+    return entry / _LIB, key, False
+
+
+@contextlib.contextmanager
+def staged_entry(root: Path):
+    """A fresh, locked build directory in the cache ``root`` (stale ones of killed runs cleaned
+    first); removed on exit unless :func:`install_entry` moved it into place."""
     clean_stale(root)
     work = Path(tempfile.mkdtemp(prefix=".build-", dir=root))
     held = _try_lock(work)  # live: clean_stale of other processes leaves it alone
     try:
-        _compile(source, work, cc, flags)
-        meta = {"key": key, "cc": _compiler_id(cc), "flags": flags, "casadi": ca.__version__,
-                "lib_sha256": _sha256_file(work / _LIB)}
-        (work / _META).write_text(json.dumps(meta, indent=1))
-        try:
-            os.rename(work, entry)
-        except OSError:
-            # Another process installed the same content first; use theirs if it is sound.
-            if not _entry_valid(entry, key, source):
-                _discard(entry)
-                os.rename(work, entry)
+        yield work
     finally:
         _release(held)
         if work.exists():
             shutil.rmtree(work, ignore_errors=True)
-    return entry / _LIB, key, False
+
+
+def install_entry(work: Path, entry: Path, meta: dict, source: str | None = None) -> None:
+    """Write ``meta`` (with its ``key`` and ``lib_sha256``) and move ``work`` to ``entry`` atomically;
+    if another process installed the same content first, keep theirs when it is sound."""
+    (work / _META).write_text(json.dumps(meta, indent=1))
+    try:
+        os.rename(work, entry)
+    except OSError:
+        if not _entry_valid(entry, meta["key"], source):
+            _discard(entry)
+            os.rename(work, entry)
 
 
 def compile_functions(

@@ -68,7 +68,6 @@ import json
 import math
 import os
 import shutil
-import tempfile
 import threading
 import time
 import types
@@ -526,26 +525,13 @@ def compile_c(source: str, cache: str | os.PathLike | None = None, flags: Sequen
     entry = root / ("ci-" + key[:32])
     lib = entry / _build._LIB
     if entry.exists():
-        if _build._entry_valid(entry):
+        if _build._entry_valid(entry, key, source):
             return lib, key, True
         _build._discard(entry)
-    _build.clean_stale(root)
-    work = Path(tempfile.mkdtemp(prefix=".build-", dir=root))
-    held = _build._try_lock(work)
-    try:
+    with _build.staged_entry(root) as work:
         _build._compile(source, work, cc, flags)
-        meta = {"key": key, "cc": cc_id, "flags": flags, "lib_sha256": _build._sha256_file(work / _build._LIB)}
-        (work / _build._META).write_text(json.dumps(meta, indent=1))
-        try:
-            os.rename(work, entry)
-        except OSError:  # another process installed the same content first
-            if not _build._entry_valid(entry):
-                _build._discard(entry)
-                os.rename(work, entry)
-    finally:
-        _build._release(held)
-        if work.exists():
-            shutil.rmtree(work, ignore_errors=True)
+        _build.install_entry(work, entry, {"key": key, "cc": cc_id, "flags": flags,
+                                           "lib_sha256": _build._sha256_file(work / _build._LIB)}, source)
     return lib, key, False
 
 

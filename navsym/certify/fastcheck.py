@@ -201,33 +201,18 @@ def _compile(source: str, libs: list[str], cache: str | os.PathLike | None = Non
     entry = root / ("rc-" + key[:32])
     lib = entry / _build._LIB
     if entry.exists():
-        if _build._entry_valid(entry):
+        if _build._entry_valid(entry, key, source):
             return lib
         _build._discard(entry)
-    _build.clean_stale(root)
-    work = Path(tempfile.mkdtemp(prefix=".build-", dir=root))
-    held = _build._try_lock(work)
-    try:
-        src = work / _build._SRC
-        src.write_text(source)
-        cmd = [cc, *_CFLAGS, str(src), "-o", str(work / _build._LIB), *libs]
+    with _build.staged_entry(root) as work:
+        (work / _build._SRC).write_text(source)
+        cmd = [cc, *_CFLAGS, str(work / _build._SRC), "-o", str(work / _build._LIB), *libs]
         out = subprocess.run(cmd, capture_output=True, text=True)
         if out.returncode != 0:
             raise BuildError(f"compiling the fast re-check failed: {' '.join(cmd)} exited with {out.returncode}",
                              stderr=out.stderr)
-        meta = {"key": key, "cc": cc_id, "flags": _CFLAGS, "libs": libs,
-                "lib_sha256": _build._sha256_file(work / _build._LIB)}
-        (work / _build._META).write_text(json.dumps(meta, indent=1))
-        try:
-            os.rename(work, entry)
-        except OSError:  # another process installed the same content first
-            if not _build._entry_valid(entry):
-                _build._discard(entry)
-                os.rename(work, entry)
-    finally:
-        _build._release(held)
-        if work.exists():
-            shutil.rmtree(work, ignore_errors=True)
+        _build.install_entry(work, entry, {"key": key, "cc": cc_id, "flags": _CFLAGS, "libs": libs,
+                                           "lib_sha256": _build._sha256_file(work / _build._LIB)}, source)
     return lib
 
 
